@@ -1,0 +1,3 @@
+from gspnr_cli.cli import main
+
+main()

@@ -1,0 +1,244 @@
+"""The ``gspnr`` command line: the only module (with :mod:`gspnr_cli.io`) that touches files
+and the terminal. Exit codes: 0 ok, 2 bad input or usage, 1 internal error.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import sys
+import traceback
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from gspnr_cli import __version__
+from gspnr_cli.errors import GspnrError, GspnrErrors
+
+app = typer.Typer(
+    name="gspnr",
+    help="Plan and coordinate robot teams with Generalized Stochastic Petri Nets with Rewards.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+    rich_markup_mode=None,
+)
+err = Console(stderr=True, highlight=False, soft_wrap=True)
+
+MapOpt = typer.Option(None, "--map", "-m", help="Map file for a mission (overrides the mission's 'map:').")
+JsonOpt = typer.Option(False, "--json", help="Machine-readable output on stdout.")
+
+
+def _fail(e: GspnrError) -> None:
+    for line in str(e).splitlines():
+        err.print(f"error: {line}", markup=False)
+
+
+def command(fn: Callable) -> Callable:
+    """Turn input errors into one-line messages and exit 2; internal errors into exit 1."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except GspnrError as e:
+            _fail(e)
+            raise typer.Exit(2)
+        except (typer.Exit, typer.Abort, KeyboardInterrupt):
+            raise
+        except BrokenPipeError:
+            raise typer.Exit(0)
+        except Exception as e:  # a bug: say so plainly
+            if os.environ.get("GSPNR_DEBUG"):
+                traceback.print_exc()
+            err.print(f"internal error: {type(e).__name__}: {e} (set GSPNR_DEBUG=1 for a traceback)",
+                      markup=False)
+            raise typer.Exit(1)
+
+    return wrapper
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"gspnr {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
+    """Plan and coordinate robot teams with Generalized Stochastic Petri Nets with Rewards."""
+
+
+def _emit_json(data: Any) -> None:
+    sys.stdout.write(json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def _load(source: str, map_path: Optional[str]):
+    from gspnr_cli.io import load_net
+    return load_net(source, map_path)
+
+
+@app.command()
+@command
+def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or net.json files ('-': stdin)."),
+             map_path: Optional[str] = MapOpt, json_out: bool = JsonOpt) -> None:
+    """Check files; a mission is also composed (over --map, a map among FILES, or its own map)."""
+    from gspnr_cli.io import load_document, net_from_documents
+
+    docs, errors, results = [], [], []
+    for f in files:
+        try:
+            docs.append(load_document(f))
+        except GspnrErrors as e:
+            errors.extend(e.errors)
+            results.append({"file": f, "ok": False, "errors": [str(x) for x in e.errors]})
+        except GspnrError as e:
+            errors.append(e)
+            results.append({"file": f, "ok": False, "errors": [str(e)]})
+    maps = [d for d in docs if d.kind == "map"]
+    map_doc = None
+    try:
+        if map_path:
+            map_doc = load_document(map_path, expect="map")
+        elif len(maps) == 1:
+            map_doc = maps[0]
+    except GspnrError as e:
+        errors.append(e)
+    for d in docs:
+        entry: dict[str, Any] = {"file": d.source.name, "kind": d.kind, "ok": True}
+        try:
+            if d.kind != "map":
+                net = net_from_documents(d, map_doc)
+                entry.update(net_id=net.net_id, places=net.n_places, transitions=net.n_transitions)
+        except GspnrErrors as e:
+            errors.extend(e.errors)
+            entry.update(ok=False, errors=[str(x) for x in e.errors])
+        except GspnrError as e:
+            errors.append(e)
+            entry.update(ok=False, errors=[str(e)])
+        results.append(entry)
+    if json_out:
+        _emit_json({"ok": not errors, "files": results})
+    else:
+        for r in results:
+            if r["ok"]:
+                extra = f" ({r['places']} places, {r['transitions']} transitions)" if "places" in r else ""
+                err.print(f"ok: {r['file']}: {r['kind']}{extra}", markup=False)
+    if errors:
+        raise GspnrErrors(errors)
+
+
+@app.command()
+@command
+def compose(source: str = typer.Argument(..., help="Mission, hand-written net or net.json ('-': stdin)."),
+            map_path: Optional[str] = MapOpt,
+            output: str = typer.Option("-", "--output", "-o", help="Output net.json ('-': stdout)."),
+            json_out: bool = typer.Option(False, "--json", help="Print a summary as JSON on stdout "
+                                                                "(needs -o FILE).")) -> None:
+    """Compose (or normalize) a net and write the canonical net.json."""
+    from gspnr_cli.io import netjson
+    from gspnr_cli.io.files import write_text
+
+    if json_out and output == "-":
+        raise GspnrError("--json prints a summary on stdout: write the net to a file with -o FILE")
+    net = _load(source, map_path)
+    write_text(output, netjson.dumps(net))
+    if json_out:
+        _emit_json({"output": output, "net_id": net.net_id, "places": net.n_places,
+                    "transitions": net.n_transitions})
+    elif output != "-":
+        err.print(f"wrote {output}: {net.n_places} places, {net.n_transitions} transitions, "
+                  f"net_id {net.net_id[:19]}…", markup=False)
+
+
+@app.command()
+@command
+def info(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
+         map_path: Optional[str] = MapOpt, json_out: bool = JsonOpt) -> None:
+    """Counts by kind, robot classes, resources, rewards and structural warnings."""
+    from gspnr_cli.analysis import summary
+
+    s = summary(_load(source, map_path))
+    if json_out:
+        _emit_json(s)
+        return
+    out = Console(highlight=False)
+    t = Table(title=f"{s['name']}  {s['net_id'][:23]}…", show_header=False, title_justify="left")
+    t.add_column("what", style="bold")
+    t.add_column("value")
+    k = s["transitions_by_kind"]
+    t.add_row("places", f"{s['places']} ({s['robot_places']} robot, {s['resource_places']} resource)")
+    t.add_row("transitions", f"{s['transitions']} ({k['action']} action, {k['random']} random, "
+                             f"{k['timed']} timed)")
+    a = s["arcs"]
+    t.add_row("arcs", f"{a['input'] + a['output'] + a['inhibitor']} ({a['input']} input, {a['output']} output, "
+                      f"{a['inhibitor']} inhibitor)")
+    for c, v in s["classes"].items():
+        t.add_row(f"class {c}", f"{v['tokens']} robot(s), {v['places']} places")
+    if s["resources"]:
+        t.add_row("resources", ", ".join(f"{n}={v}" for n, v in s["resources"].items()))
+    t.add_row("initial marking", ", ".join(f"{n}={v}" for n, v in s["initial_marking"].items()) or "(empty)")
+    for r in s["rewards"]:
+        if "place" in r:
+            t.add_row("reward", f"place {r['place']}: {r['value']:g} per time unit"
+                                + (" per token" if r["per_token"] else " while marked"))
+        else:
+            t.add_row("reward", f"transition {r['transition']}: {r['value']:g} per firing")
+    out.print(t, markup=False)
+    for w in s["warnings"]:
+        err.print(f"warning: {w}", markup=False)
+
+
+@app.command()
+@command
+def render(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
+           map_path: Optional[str] = MapOpt,
+           output: str = typer.Option("-", "--output", "-o", help="Output .dot/.svg/.png/.pdf ('-': stdout)."),
+           fmt: Optional[str] = typer.Option(None, "--format", "-f",
+                                             help="dot, svg, png or pdf (default: from -o's suffix, else dot).")
+           ) -> None:
+    """Draw the net with Graphviz (DOT always; SVG/PNG/PDF need the 'dot' program)."""
+    from gspnr_cli.io.files import write_bytes
+    from gspnr_cli.render import render as draw
+
+    if fmt is None:
+        suffix = Path(output).suffix.lower().lstrip(".") if output != "-" else ""
+        fmt = suffix or "dot"
+    net = _load(source, map_path)
+    write_bytes(output, draw(net, fmt.lower()))
+    if output != "-":
+        err.print(f"wrote {output}", markup=False)
+
+
+@app.command()
+@command
+def schema(output: str = typer.Option("schemas", "--output", "-o", help="Directory for the JSON Schemas."),
+           check: bool = typer.Option(False, "--check", help="Only check that the files are up to date.")) -> None:
+    """Write JSON Schemas of the file formats (for YAML editors) into a directory."""
+    from gspnr_cli.io.files import write_text
+    from gspnr_cli.io.schemas import schema_texts
+
+    stale = []
+    for name, text in schema_texts().items():
+        path = Path(output) / name
+        if check:
+            if not path.exists() or path.read_text(encoding="utf-8") != text:
+                stale.append(str(path))
+        else:
+            write_text(str(path), text)
+            err.print(f"wrote {path}", markup=False)
+    if stale:
+        raise GspnrError(f"stale schemas: {', '.join(stale)} (run: gspnr schema -o {output})")
+
+
+def main() -> None:
+    try:
+        app()
+    except BrokenPipeError:
+        sys.stderr.close()
+        sys.exit(0)

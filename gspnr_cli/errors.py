@@ -1,0 +1,42 @@
+"""User-facing errors.
+
+Every problem with the user's input is a :class:`GspnrError`: the CLI prints it as one line,
+``file:line:col: message``, and exits with code 2. Anything else escaping the core is a bug
+(exit code 1).
+"""
+
+from __future__ import annotations
+
+
+class GspnrError(Exception):
+    """An input problem, located in a file when the location is known."""
+
+    def __init__(self, message: str, file: str | None = None, line: int | None = None,
+                 col: int | None = None):
+        super().__init__(message)
+        self.message = message
+        self.file = file
+        self.line = line
+        self.col = col
+
+    def __str__(self) -> str:
+        where = ""
+        if self.file:
+            where = self.file
+            if self.line:
+                where += f":{self.line}"
+                if self.col:
+                    where += f":{self.col}"
+            where += ": "
+        return where + self.message.replace("\n", " ")
+
+
+class GspnrErrors(GspnrError):
+    """Several input problems found in one pass (each printed on its own line)."""
+
+    def __init__(self, errors: list[GspnrError]):
+        super().__init__(str(errors[0]) if errors else "invalid input")
+        self.errors = errors
+
+    def __str__(self) -> str:
+        return "\n".join(str(e) for e in self.errors)

@@ -1,0 +1,266 @@
+"""The GSPNR: an immutable net of numpy arrays, the contract every later stage reads.
+
+Places and transitions are kept sorted by name, so indices are canonical: two files that
+describe the same net give the same arrays and the same :attr:`Net.net_id`. Semantics of
+every field: ``docs/semantics.md``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+import scipy.sparse as sp
+
+from gspnr_cli.errors import GspnrError
+
+FORMAT = "gspnr-net/1"
+
+ROBOT, RESOURCE = 0, 1
+ROLE_NAMES = ("robot", "resource")
+ACTION, RANDOM, TIMED = 0, 1, 2
+KIND_NAMES = ("action", "random", "timed")
+INFINITE = 0  # `servers` value meaning infinite servers
+
+
+@dataclass(frozen=True)
+class PlaceDef:
+    name: str
+    tokens: int = 0
+    role: str = "robot"
+    robot_class: str | None = "robot"  # None for resources
+
+
+@dataclass(frozen=True)
+class TransitionDef:
+    name: str
+    kind: str
+    rate: float | None = None  # timed only
+    weight: float | None = None  # random only
+    servers: int = INFINITE  # timed only; 0 = infinite
+    priority: int | None = None  # immediate only (default 1)
+
+
+@dataclass(frozen=True)
+class ArcDef:
+    place: str
+    transition: str
+    direction: str  # "in" | "out" | "inhibitor"
+    weight: int = 1
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def _frozen_csr(m: sp.csr_matrix) -> sp.csr_matrix:
+    for arr in (m.data, m.indices, m.indptr):
+        arr.setflags(write=False)
+    return m
+
+
+@dataclass(frozen=True, eq=False)
+class Net:
+    """A validated GSPNR.
+
+    Arrays (P places, T transitions, all read-only):
+
+    - ``initial[P]``: initial marking; ``role[P]``: ROBOT or RESOURCE; ``place_class[P]``:
+      robot class name ('' for resources).
+    - ``kind[T]``: ACTION, RANDOM or TIMED; ``rate[T]`` (timed, else nan); ``weight[T]``
+      (random, else nan); ``servers[T]`` (timed, 0 = infinite); ``priority[T]`` (immediate,
+      0 for timed).
+    - ``pre``, ``post``, ``inhibit``: sparse T x P integer matrices of arc weights.
+    - ``place_reward[P]`` earned per unit of time while the place holds >= 1 token,
+      ``place_reward_per_token[P]`` per unit of time per token, ``transition_reward[T]`` per
+      firing.
+    """
+
+    places: tuple[str, ...]
+    initial: np.ndarray
+    role: np.ndarray
+    place_class: tuple[str, ...]
+    transitions: tuple[str, ...]
+    kind: np.ndarray
+    rate: np.ndarray
+    weight: np.ndarray
+    servers: np.ndarray
+    priority: np.ndarray
+    pre: sp.csr_matrix
+    post: sp.csr_matrix
+    inhibit: sp.csr_matrix
+    place_reward: np.ndarray
+    place_reward_per_token: np.ndarray
+    transition_reward: np.ndarray
+    name: str = ""
+    provenance: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_places(self) -> int:
+        return len(self.places)
+
+    @property
+    def n_transitions(self) -> int:
+        return len(self.transitions)
+
+    @cached_property
+    def place_index(self) -> dict[str, int]:
+        return {n: i for i, n in enumerate(self.places)}
+
+    @cached_property
+    def transition_index(self) -> dict[str, int]:
+        return {n: i for i, n in enumerate(self.transitions)}
+
+    @cached_property
+    def incidence(self) -> sp.csr_matrix:
+        """``post - pre``: the marking change of each transition (T x P)."""
+        return _frozen_csr((self.post - self.pre).tocsr())
+
+    @cached_property
+    def robot_classes(self) -> dict[str, list[int]]:
+        """Robot class -> indices of its places, classes sorted by name."""
+        out: dict[str, list[int]] = {}
+        for i, c in enumerate(self.place_class):
+            if self.role[i] == ROBOT:
+                out.setdefault(c, []).append(i)
+        return dict(sorted(out.items()))
+
+    def arcs(self) -> list[ArcDef]:
+        """All arcs, sorted by transition, direction (in, out, inhibitor), place."""
+        out: list[ArcDef] = []
+        for direction, m in (("in", self.pre), ("out", self.post), ("inhibitor", self.inhibit)):
+            coo = m.tocoo()
+            for t, p, w in zip(coo.row.tolist(), coo.col.tolist(), coo.data.tolist()):
+                out.append(ArcDef(self.places[p], self.transitions[t], direction, int(w)))
+        order = {"in": 0, "out": 1, "inhibitor": 2}
+        out.sort(key=lambda a: (self.transition_index[a.transition], order[a.direction],
+                                self.place_index[a.place]))
+        return out
+
+    def canonical(self) -> dict[str, Any]:
+        """The net as plain data, without name or provenance: what :attr:`net_id` hashes."""
+        places = []
+        for i, n in enumerate(self.places):
+            d: dict[str, Any] = {"name": n, "role": ROLE_NAMES[self.role[i]], "tokens": int(self.initial[i])}
+            if self.role[i] == ROBOT:
+                d["class"] = self.place_class[i]
+            places.append(d)
+        transitions = []
+        for j, n in enumerate(self.transitions):
+            k = int(self.kind[j])
+            d = {"name": n, "kind": KIND_NAMES[k]}
+            if k == TIMED:
+                d["rate"] = float(self.rate[j])
+                d["servers"] = "infinite" if self.servers[j] == INFINITE else int(self.servers[j])
+            else:
+                d["priority"] = int(self.priority[j])
+                if k == RANDOM:
+                    d["weight"] = float(self.weight[j])
+            transitions.append(d)
+        arcs = [{"place": a.place, "transition": a.transition, "direction": a.direction,
+                 "weight": a.weight} for a in self.arcs()]
+        place_rewards = []
+        for i, n in enumerate(self.places):
+            if self.place_reward[i] != 0:
+                place_rewards.append({"place": n, "value": float(self.place_reward[i]), "per_token": False})
+            if self.place_reward_per_token[i] != 0:
+                place_rewards.append({"place": n, "value": float(self.place_reward_per_token[i]),
+                                      "per_token": True})
+        transition_rewards = [{"transition": n, "value": float(self.transition_reward[j])}
+                              for j, n in enumerate(self.transitions) if self.transition_reward[j] != 0]
+        return {
+            "places": places,
+            "transitions": transitions,
+            "arcs": arcs,
+            "rewards": {"places": place_rewards, "transitions": transition_rewards},
+            "initial_marking": {n: int(self.initial[i]) for i, n in enumerate(self.places)
+                                if self.initial[i] != 0},
+            "classes": {c: {"places": [self.places[i] for i in idx],
+                            "tokens": int(self.initial[idx].sum())}
+                        for c, idx in self.robot_classes.items()},
+        }
+
+    @cached_property
+    def net_id(self) -> str:
+        """sha256 of the canonical net (names, kinds, rates, arcs, rewards, initial marking)."""
+        blob = json.dumps(self.canonical(), sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+        return "sha256:" + hashlib.sha256(blob.encode("utf-8")).hexdigest()
+
+    def marking_str(self, marking: Iterable[int]) -> str:
+        """``L1=1, NavigatingL1-L2=1``: the marked places of a marking, in net order."""
+        return ", ".join(f"{self.places[i]}={int(v)}" for i, v in enumerate(marking) if v)
+
+
+def build_net(places: Iterable[PlaceDef], transitions: Iterable[TransitionDef], arcs: Iterable[ArcDef],
+              place_rewards: Mapping[str, float] | None = None,
+              place_rewards_per_token: Mapping[str, float] | None = None,
+              transition_rewards: Mapping[str, float] | None = None,
+              name: str = "", provenance: Mapping[str, Any] | None = None) -> Net:
+    """Assemble a :class:`Net` from element definitions, sorting everything by name.
+
+    The definitions must already be consistent (unique names, arcs to existing elements);
+    :mod:`gspnr_cli.compose` and :mod:`gspnr_cli.io.netjson` check that with file locations.
+    """
+    pl = sorted(places, key=lambda p: p.name)
+    tr = sorted(transitions, key=lambda t: t.name)
+    pidx = {p.name: i for i, p in enumerate(pl)}
+    tidx = {t.name: j for j, t in enumerate(tr)}
+    P, T = len(pl), len(tr)
+    kinds = {"action": ACTION, "random": RANDOM, "timed": TIMED}
+    mats: dict[str, tuple[list[int], list[int], list[int]]] = {d: ([], [], []) for d in ("in", "out", "inhibitor")}
+    for a in arcs:
+        if a.place not in pidx:
+            raise GspnrError(f"arc of transition '{a.transition}' names unknown place '{a.place}'")
+        if a.transition not in tidx:
+            raise GspnrError(f"arc of place '{a.place}' names unknown transition '{a.transition}'")
+        rows, cols, vals = mats[a.direction]
+        rows.append(tidx[a.transition])
+        cols.append(pidx[a.place])
+        vals.append(int(a.weight))
+
+    def csr(d: str) -> sp.csr_matrix:
+        rows, cols, vals = mats[d]
+        m = sp.csr_matrix((np.asarray(vals, dtype=np.int64), (np.asarray(rows, dtype=np.int64),
+                                                               np.asarray(cols, dtype=np.int64))),
+                          shape=(T, P), dtype=np.int64)
+        m.sum_duplicates()
+        m.sort_indices()
+        return _frozen_csr(m)
+
+    def vec(values: Mapping[str, float] | None, index: dict[str, int], n: int) -> np.ndarray:
+        out = np.zeros(n, dtype=np.float64)
+        for k, v in (values or {}).items():
+            out[index[k]] += v
+        return _frozen(out)
+
+    kind = np.array([kinds[t.kind] for t in tr], dtype=np.uint8)
+    return Net(
+        places=tuple(p.name for p in pl),
+        initial=_frozen(np.array([p.tokens for p in pl], dtype=np.int64)),
+        role=_frozen(np.array([RESOURCE if p.role == "resource" else ROBOT for p in pl], dtype=np.uint8)),
+        place_class=tuple("" if p.role == "resource" else (p.robot_class or "robot") for p in pl),
+        transitions=tuple(t.name for t in tr),
+        kind=_frozen(kind),
+        rate=_frozen(np.array([t.rate if t.kind == "timed" else np.nan for t in tr], dtype=np.float64)),
+        weight=_frozen(np.array([(t.weight if t.weight is not None else 1.0) if t.kind == "random" else np.nan
+                                 for t in tr], dtype=np.float64)),
+        servers=_frozen(np.array([t.servers if t.kind == "timed" else INFINITE for t in tr], dtype=np.int64)),
+        priority=_frozen(np.array([0 if t.kind == "timed" else (t.priority or 1) for t in tr], dtype=np.int64)),
+        pre=csr("in"), post=csr("out"), inhibit=csr("inhibitor"),
+        place_reward=vec(place_rewards, pidx, P),
+        place_reward_per_token=vec(place_rewards_per_token, pidx, P),
+        transition_reward=vec(transition_rewards, tidx, T),
+        name=name,
+        provenance=dict(provenance or {}),
+    )
+
+
+def with_provenance(net: Net, name: str, provenance: Mapping[str, Any]) -> Net:
+    """The same net under another name/provenance (the net_id does not change)."""
+    from dataclasses import replace
+    return replace(net, name=name, provenance=dict(provenance))

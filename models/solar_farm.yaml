@@ -1,0 +1,92 @@
+# yaml-language-server: $schema=../schemas/mission.schema.json
+# The paper's inspection application (Section 3.6, Figure 14): two inspector robots with two
+# battery levels and one mobile charger inspect four solar panels, each once per round.
+#
+# Durations (means, time units): travel = the map's edge durations (11-29); inspection 90;
+# recharge 180. After every move or inspection an inspector's battery drops High -> Low with
+# probability 0.25 (a random switch). A Low inspector is recharged by the charger at the same
+# node (a cooperative action). Each panel's `r.Required_<panel>` token allows one inspection
+# per round; when all four are done, `InspectedAll` refills them.
+# Rewards: +200 per finished inspection; -1 per time unit per Low-battery inspector.
+kind: mission
+name: solar_farm
+map: ../maps/solar_farm.yaml
+sets:
+  battery: [High, Low]
+classes:
+  inspector: {location: "<node>_Inspector<battery>"}
+  charger: {location: "<node>_Charger"}
+templates:
+  inspector_navigation:
+    per: edge
+    over: [battery]
+    class: inspector
+    places: ["<from>_Inspector<battery>", "InspectorNav_<from>_<to>_<battery>"]
+    transitions:
+      - {name: "InspectorGo_<from>_<to>_<battery>", kind: action,
+         in: ["<from>_Inspector<battery>"], out: ["InspectorNav_<from>_<to>_<battery>"]}
+      - {name: "InspectorArrived_<from>_<to>_<battery>", kind: timed,
+         in: ["InspectorNav_<from>_<to>_<battery>"], out: ["BatteryCheck_<to>_<battery>"]}
+  battery:                      # the discharge random switch after each move or inspection
+    per: node
+    over: [battery]
+    class: inspector
+    places: ["BatteryCheck_<node>_<battery>", "<node>_Inspector<battery>", "<node>_Inspector<battery+1>"]
+    transitions:
+      - {name: "BatteryKeep_<node>_<battery>", kind: random, weight: 3, priority: 2,
+         in: ["BatteryCheck_<node>_<battery>"], out: ["<node>_Inspector<battery>"]}
+      # left out for the last level (Low): <battery+1> is past the end of the set
+      - {name: "BatteryDrop_<node>_<battery>", kind: random, weight: 1, priority: 2,
+         in: ["BatteryCheck_<node>_<battery>"], out: ["<node>_Inspector<battery+1>"]}
+  inspection:
+    per: node
+    over: [battery]
+    class: inspector
+    places:
+      - "<node>_Inspector<battery>"
+      - "Inspecting_<node>_<battery>"
+      - {name: "r.Required_<node>", tokens: 1}
+      - "r.Inspected"
+    transitions:
+      - {name: "Inspect_<node>_<battery>", kind: action,
+         in: ["<node>_Inspector<battery>", "r.Required_<node>"], out: ["Inspecting_<node>_<battery>"]}
+      - {name: "FinishedInspect_<node>_<battery>", kind: timed, mean: 90,
+         in: ["Inspecting_<node>_<battery>"], out: ["BatteryCheck_<node>_<battery>", "r.Inspected"]}
+      # every panel's instance adds its refill arc to the one global InspectedAll transition
+      - {name: InspectedAll, kind: random, priority: 3, out: ["r.Required_<node>"]}
+  charger_navigation:
+    per: edge
+    class: charger
+    places: ["<from>_Charger", "ChargerNav_<from>_<to>", "<to>_Charger"]
+    transitions:
+      - {name: "ChargerGo_<from>_<to>", kind: action, in: ["<from>_Charger"], out: ["ChargerNav_<from>_<to>"]}
+      - {name: "ChargerArrived_<from>_<to>", kind: timed, in: ["ChargerNav_<from>_<to>"], out: ["<to>_Charger"]}
+  recharge:                     # cooperative: a Low inspector and the charger at the same node
+    per: node
+    places:
+      - {name: "<node>_InspectorLow", class: inspector}
+      - {name: "<node>_InspectorHigh", class: inspector}
+      - {name: "<node>_Charger", class: charger}
+      - {name: "Recharging_<node>_InspectorLow", class: inspector}
+      - {name: "Recharging_<node>_Charger", class: charger}
+    transitions:
+      - {name: "Recharge_<node>", kind: action, in: ["<node>_InspectorLow", "<node>_Charger"],
+         out: ["Recharging_<node>_InspectorLow", "Recharging_<node>_Charger"]}
+      - {name: "FinishedRecharge_<node>", kind: timed, mean: 180, servers: 1,
+         in: ["Recharging_<node>_InspectorLow", "Recharging_<node>_Charger"],
+         out: ["<node>_InspectorHigh", "<node>_Charger"]}
+apply:
+  - {template: inspector_navigation, edges: all}
+  - {template: charger_navigation, edges: all}
+  - {template: battery, nodes: all}
+  - {template: inspection, tags: [panel]}
+  - {template: recharge, nodes: all}
+net:
+  arcs:
+    - {from: r.Inspected, to: InspectedAll, weight: 4}   # all four panels inspected: new round
+robots:
+  - {class: inspector, at: Center, count: 2, state: {battery: High}}
+  - {class: charger, at: Center}
+rewards:
+  - {transition: "FinishedInspect_*", value: 200}
+  - {place: "*Low*", value: -1, per_token: true}
