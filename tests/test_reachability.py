@@ -1,0 +1,181 @@
+"""Reachable markings: hand-derived nets, the paper's examples, and a brute-force reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from gspnr_cli.errors import GspnrError
+from gspnr_cli.io import load_net
+from gspnr_cli.mdp import WAIT_COPY, build_mdp, max_exit_rate
+from gspnr_cli.net import ArcDef, PlaceDef, TransitionDef, build_net
+from gspnr_cli.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE, explore
+
+import reference
+
+
+def net_of(places, transitions, arcs, **rewards):
+    return build_net([PlaceDef(n, k) for n, k in places],
+                     [TransitionDef(*t) if isinstance(t, tuple) else t for t in transitions],
+                     [ArcDef(*a) for a in arcs], **rewards)
+
+
+def figure6():
+    """The paper's Figure 6: P1 holds 2 tokens; t1 (rate 2) P1->P2, t2 (rate 1) P1->P3;
+    actions t3 P2->P1, t4 P3->P2, t5 P3->P1."""
+    return net_of([("P1", 2), ("P2", 0), ("P3", 0)],
+                  [TransitionDef("t1", "timed", rate=2.0), TransitionDef("t2", "timed", rate=1.0),
+                   ("t3", "action"), ("t4", "action"), ("t5", "action")],
+                  [("P1", "t1", "in"), ("P2", "t1", "out"), ("P1", "t2", "in"), ("P3", "t2", "out"),
+                   ("P2", "t3", "in"), ("P1", "t3", "out"), ("P3", "t4", "in"), ("P2", "t4", "out"),
+                   ("P3", "t5", "in"), ("P1", "t5", "out")])
+
+
+def _by_marking(ss):
+    return {tuple(int(x) for x in m): int(k) for m, k in zip(ss.markings, ss.kind)}
+
+
+def test_figure6_three_markings():
+    ss = explore(figure6())
+    assert _by_marking(ss) == {(2, 0, 0): TANGIBLE, (1, 1, 0): VANISHING, (1, 0, 1): VANISHING}
+    # from [2,0,0]: t1 with 2 servers busy (infinite servers, 2 tokens), t2 likewise
+    out = sorted((ss.net.transitions[t], int(m)) for s, t, m in zip(ss.src, ss.trans, ss.mult) if s == 0)
+    assert out == [("t1", 2), ("t2", 2)]
+
+
+def test_figure1_counts(root):
+    net = load_net(str(root / "models/navigation.yaml"))
+    ss = explore(net)
+    assert ss.counts() == {"markings": 23, "vanishing": 13, "tangible": 10, "dead": 0}
+    # a robot that arrives decides at once: two robots share a location place only initially
+    loc = [net.place_index[p] for p in ("L1", "L2", "L3")]
+    together = [i for i, m in enumerate(ss.markings) if m[loc].sum() == 2]
+    assert together == [0]
+    w = explore(net, allow_wait=True)
+    assert w.counts()["markings"] == 28
+    assert len(np.unique(w.src[w.flag == WAIT_FIRE])) == 12
+    mdp = build_mdp(w)
+    assert mdp.n_states == 40
+    assert int((mdp.state_kind == WAIT_COPY).sum()) == 12
+
+
+def test_figure1_toolbox_rates_one_server_eta_14(root):
+    """The MATLAB toolbox tutorial: rates L1-L3 2, L3-L1 5, L1-L2 0.5, L2-L1 8, one server."""
+    base = load_net(str(root / "models/navigation.yaml"))
+    rates = {"ArrivedL1-L3": 2.0, "ArrivedL3-L1": 5.0, "ArrivedL1-L2": 0.5, "ArrivedL2-L1": 8.0}
+    trans = []
+    for j, name in enumerate(base.transitions):
+        if name in rates:
+            trans.append(TransitionDef(name, "timed", rate=rates[name], servers=1))
+        else:
+            trans.append(TransitionDef(name, "action"))
+    net = build_net([PlaceDef(p, int(base.initial[i])) for i, p in enumerate(base.places)], trans, base.arcs())
+    ss = explore(net)
+    assert ss.counts()["markings"] == 23  # whatever the rates
+    assert max_exit_rate(ss) == 13.0
+    assert build_mdp(ss).eta == 14.0
+
+
+def test_shipped_examples_match_reference(root):
+    for f in ("models/navigation.yaml", "models/cleaning.yaml"):
+        net = load_net(str(root / f))
+        for wait in (False, True):
+            ss = explore(net, allow_wait=wait)
+            markings, kinds, _ = reference.explore(net, allow_wait=wait)
+            names = {"tangible": TANGIBLE, "vanishing": VANISHING, "dead": DEAD}
+            assert _by_marking(ss) == {m: names[k] for m, k in zip(markings, kinds)}
+
+
+def test_unbounded_net_is_refused():
+    net = net_of([("A", 1), ("B", 0)], [TransitionDef("grow", "timed", rate=1.0)],
+                 [("A", "grow", "in"), ("A", "grow", "out"), ("B", "grow", "out")])
+    with pytest.raises(GspnrError, match="place 'B' exceeds --token-bound 100"):
+        explore(net, token_bound=100)
+
+
+def test_max_states_is_refused():
+    net = net_of([("A", 1), ("B", 0)], [TransitionDef("grow", "timed", rate=1.0)],
+                 [("A", "grow", "in"), ("A", "grow", "out"), ("B", "grow", "out")])
+    with pytest.raises(GspnrError, match="more than --max-states 50"):
+        explore(net, max_states=50)
+
+
+def test_timeless_trap_reported_with_path():
+    # A -(go, action)-> B; B and C swap tokens forever with immediate random transitions
+    net = net_of([("A", 1), ("B", 0), ("C", 0)],
+                 [("go", "action"), TransitionDef("bc", "random"), TransitionDef("cb", "random")],
+                 [("A", "go", "in"), ("B", "go", "out"), ("B", "bc", "in"), ("C", "bc", "out"),
+                  ("C", "cb", "in"), ("B", "cb", "out")])
+    with pytest.raises(GspnrError, match=r"timeless trap: 2 vanishing marking\(s\).*reached by go"):
+        explore(net)
+
+
+def test_priority_and_inhibitor():
+    # hi (priority 2) pre-empts lo; inh is blocked while X holds a token
+    net = net_of([("S", 1), ("X", 1), ("H", 0), ("L", 0)],
+                 [TransitionDef("hi", "random", priority=2), TransitionDef("lo", "action", priority=1),
+                  TransitionDef("inh", "timed", rate=1.0)],
+                 [("S", "hi", "in"), ("H", "hi", "out"), ("S", "lo", "in"), ("L", "lo", "out"),
+                  ("X", "inh", "in"), ("S", "inh", "inhibitor"), ("S", "inh", "out")])
+    ss = explore(net, check_traps=False)
+    got = _by_marking(ss)
+
+    def mk(**tokens):
+        return tuple(tokens.get(p, 0) for p in net.places)
+
+    # initial: hi and lo enabled, hi wins; then H=1,X=1: inh enabled (S empty) -> S=1 again, X=0
+    assert got[mk(S=1, X=1)] == VANISHING
+    fired = {ss.net.transitions[t] for s, t in zip(ss.src, ss.trans) if s == 0}
+    assert fired == {"hi"}
+    assert got[mk(H=1, X=1)] == TANGIBLE
+    assert got[mk(S=1, H=1)] == VANISHING  # hi again
+    assert got[mk(H=2)] == DEAD
+    assert len(got) == 4
+
+
+@st.composite
+def random_nets(draw):
+    P = draw(st.integers(2, 5))
+    T = draw(st.integers(1, 6))
+    places = [(f"p{i}", draw(st.integers(0, 2))) for i in range(P)]
+    trans, arcs = [], []
+    for j in range(T):
+        kind = draw(st.sampled_from(["action", "random", "timed"]))
+        name = f"t{j}"
+        if kind == "timed":
+            servers = draw(st.sampled_from([0, 1, 2]))
+            trans.append(TransitionDef(name, "timed", rate=draw(st.sampled_from([0.5, 1.0, 2.0, 3.0])),
+                                       servers=servers))
+        else:
+            trans.append(TransitionDef(name, kind, weight=draw(st.sampled_from([1.0, 2.0]))
+                                       if kind == "random" else None, priority=draw(st.integers(1, 2))))
+        ins = draw(st.lists(st.integers(0, P - 1), min_size=1, max_size=2, unique=True))
+        outs = draw(st.lists(st.integers(0, P - 1), min_size=0, max_size=2, unique=True))
+        for p in ins:
+            arcs.append((f"p{p}", name, "in", draw(st.integers(1, 2))))
+        for p in outs:
+            arcs.append((f"p{p}", name, "out", draw(st.integers(1, 2))))
+        if draw(st.booleans()) and draw(st.booleans()):
+            p = draw(st.integers(0, P - 1))
+            arcs.append((f"p{p}", name, "inhibitor", draw(st.integers(1, 2))))
+    prew = {f"p{draw(st.integers(0, P - 1))}": draw(st.sampled_from([-1.0, 0.5, 2.0]))}
+    trew = {f"t{draw(st.integers(0, T - 1))}": draw(st.sampled_from([-3.0, 1.0, 5.0]))}
+    return net_of(places, trans, arcs, place_rewards=prew, transition_rewards=trew)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_nets(), st.booleans())
+def test_random_nets_match_reference(net, wait):
+    try:
+        markings, kinds, _ = reference.explore(net, allow_wait=wait, token_bound=6, max_states=3000)
+    except reference.TooBig:
+        with pytest.raises(GspnrError):
+            explore(net, allow_wait=wait, token_bound=6, max_states=3000, check_traps=False)
+        return
+    ss = explore(net, allow_wait=wait, token_bound=6, max_states=3000, check_traps=False)
+    names = {"tangible": TANGIBLE, "vanishing": VANISHING, "dead": DEAD}
+    assert _by_marking(ss) == {m: names[k] for m, k in zip(markings, kinds)}
+    # same numbering: breadth-first in transition order
+    assert [tuple(int(x) for x in m) for m in ss.markings] == markings

@@ -1,0 +1,99 @@
+"""Solver results against hand-derived values, a brute-force reference, and exact evaluation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from gspnr_cli.errors import GspnrError
+from gspnr_cli.io import load_net
+from gspnr_cli.mdp import RANDOM_SWITCH, WAIT, build_mdp
+from gspnr_cli.net import TransitionDef
+from gspnr_cli.reachability import explore
+from gspnr_cli.solvers import evaluate_discounted, solve_discounted
+
+import reference
+from test_reachability import net_of, random_nets
+
+
+def work_or_rest():
+    """One robot in A chooses 'work' (W: reward 2/time, rate 1 back) or 'rest' (R: 1/time, rate 2)."""
+    return net_of([("A", 1), ("W", 0), ("R", 0)],
+                  [("work", "action"), ("rest", "action"), TransitionDef("doneW", "timed", rate=1.0),
+                   TransitionDef("doneR", "timed", rate=2.0)],
+                  [("A", "work", "in"), ("W", "work", "out"), ("W", "doneW", "in"), ("A", "doneW", "out"),
+                   ("A", "rest", "in"), ("R", "rest", "out"), ("R", "doneR", "in"), ("A", "doneR", "out")],
+                  place_rewards={"W": 2.0, "R": 1.0})
+
+
+@pytest.mark.parametrize("method", ["value-iteration", "policy-iteration"])
+def test_hand_derived_discounted(method):
+    g = 0.99
+    net = work_or_rest()
+    mdp = build_mdp(explore(net))
+    assert mdp.eta == 3.0  # max exit rate 2 + 1
+    sol = solve_discounted(mdp, gamma=g, epsilon=1e-9, method=method)
+    # always work: V(W) = 2/3 + g(1/3 V(A) + 2/3 V(W)), V(A) = g V(W)
+    vw = (2 / 3) / (1 - 2 * g / 3 - g * g / 3)
+    va = g * vw
+    s = {net.marking_str(explore(net).markings[i]): i for i in range(mdp.n_markings)}
+    assert sol.values[s["A=1"]] == pytest.approx(va, abs=1e-8)
+    assert sol.values[s["W=1"]] == pytest.approx(vw, abs=1e-8)
+    assert net.transitions[mdp.code[sol.choice[s["A=1"]]]] == "work"
+    assert sol.bound <= 1e-9
+
+
+def test_minimize_picks_rest():
+    net = work_or_rest()
+    mdp = build_mdp(explore(net))
+    sol = solve_discounted(mdp, gamma=0.9, epsilon=1e-9, maximize=False)
+    assert net.transitions[mdp.code[sol.choice[0]]] == "rest"
+
+
+def test_gamma_out_of_range():
+    mdp = build_mdp(explore(work_or_rest()))
+    for g in (0.0, 1.0, 1.5, -0.1):
+        with pytest.raises(GspnrError, match="--gamma must be in"):
+            solve_discounted(mdp, gamma=g)
+
+
+def _compare_with_reference(net, wait, gamma, method):
+    markings, kinds, states, eta = reference.mdp(net, allow_wait=wait)
+    ref = reference.discounted_values(states, gamma)
+    ss = explore(net, allow_wait=wait, check_traps=False)
+    mdp = build_mdp(ss)
+    assert mdp.eta == pytest.approx(eta)
+    assert mdp.n_states == len(states)
+    assert mdp.n_choices == sum(len(c) for c in states.values())
+    sol = solve_discounted(mdp, gamma=gamma, epsilon=1e-7, method=method)
+    index = {tuple(int(x) for x in m): i for i, m in enumerate(ss.markings)}
+    for k, m in enumerate(markings):
+        assert sol.values[index[m]] == pytest.approx(ref[k], abs=1e-6, rel=1e-9)
+    # exact evaluation of the returned policy is within the reported bound of the optimum
+    exact = evaluate_discounted(mdp, sol.choice, gamma)
+    opt = np.array([ref[k] for k in range(len(markings))])
+    order = np.array([index[m] for m in markings])
+    assert np.max(np.abs(exact[order] - opt)) <= max(sol.bound, 1e-9) + 1e-7
+    return mdp, sol
+
+
+@pytest.mark.parametrize("method", ["value-iteration", "policy-iteration"])
+def test_shipped_navigation_matches_reference(root, method):
+    net = load_net(str(root / "models/navigation.yaml"))
+    for wait in (False, True):
+        _compare_with_reference(net, wait, 0.99, method)
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_nets(), st.booleans(), st.sampled_from([0.5, 0.9, 0.99]),
+       st.sampled_from(["value-iteration", "policy-iteration"]))
+def test_random_nets_discounted_match_reference(net, wait, gamma, method):
+    try:
+        reference.explore(net, allow_wait=wait, token_bound=6, max_states=400)
+    except reference.TooBig:
+        return
+    mdp, sol = _compare_with_reference(net, wait, gamma, method)
+    codes = set(mdp.code.tolist())
+    assert codes <= set(range(net.n_transitions)) | {RANDOM_SWITCH, WAIT, -3}
