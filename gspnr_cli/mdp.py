@@ -143,9 +143,9 @@ def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
         e_choice.append(ids[pos[es]]); e_dst.append(dst[sel]); e_prob.append(rate[sel] / eta)
         e_choice.append(ids); e_dst.append(me); e_prob.append(1.0 - exit_rate / eta)
 
-    # F) dead markings stay
+    # F) dead markings stay; time goes on (1/eta per step) with no reward
     dead = np.flatnonzero(kind == DEAD)
-    ids = add_choices(dead, 2, np.full(len(dead), STAY), np.zeros(len(dead)), 0.0)
+    ids = add_choices(dead, 2, np.full(len(dead), STAY), np.zeros(len(dead)), 1.0 / eta)
     e_choice.append(ids); e_dst.append(dead); e_prob.append(np.ones(len(ids)))
 
     state = np.concatenate(c_state).astype(np.int64)
@@ -167,3 +167,48 @@ def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
                duration=np.concatenate(c_dur)[order].astype(np.float64),
                code=code[order].astype(np.int32), state_kind=state_kind, marking=marking,
                eta=float(eta), n_markings=N)
+
+
+def maximal_end_components(mdp: MDP) -> tuple[np.ndarray, np.ndarray]:
+    """Maximal end components: ``(mec[state], internal[choice])``.
+
+    ``mec[s]`` is the MEC id of state ``s`` (-1 when ``s`` is in none); ``internal[c]`` says
+    that choice ``c`` stays inside its state's MEC with probability 1. Iterated SCC
+    decomposition, removing choices that can leave their SCC, until stable.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    n = mdp.n_states
+    cs = mdp.choice_state
+    coo = mdp.P.tocoo()
+    e_choice, e_dst = coo.row, coo.col
+    alive_choice = np.ones(mdp.n_choices, dtype=bool)
+    alive_state = np.ones(n, dtype=bool)
+    while True:
+        keep = alive_choice[e_choice]
+        g = sp.csr_matrix((np.ones(int(keep.sum()), dtype=np.int8), (cs[e_choice[keep]], e_dst[keep])),
+                          shape=(n, n))
+        _, label = connected_components(g, directed=True, connection="strong")
+        label = np.where(alive_state, label, -1)
+        leaves = (label[e_dst] != label[cs[e_choice]]) | ~alive_state[e_dst]
+        bad = np.zeros(mdp.n_choices, dtype=bool)
+        bad[e_choice[leaves]] = True
+        bad &= alive_choice
+        # a choice with no entries (none here: every row sums to 1) would be bad too
+        if not bad.any():
+            break
+        alive_choice &= ~bad
+        has = np.zeros(n, dtype=bool)
+        has[cs[alive_choice]] = True
+        alive_state &= has
+    mec = np.where(alive_state, label, -1)
+    # renumber MECs 0..k-1 by their smallest state
+    ids = np.unique(mec[mec >= 0])
+    if len(ids):
+        first = np.full(ids.max() + 1, n, dtype=np.int64)
+        np.minimum.at(first, mec[mec >= 0], np.flatnonzero(mec >= 0))
+        order = np.argsort(first[ids], kind="stable")
+        remap = np.full(ids.max() + 1, -1, dtype=np.int64)
+        remap[ids[order]] = np.arange(len(ids))
+        mec = np.where(mec >= 0, remap[np.maximum(mec, 0)], -1)
+    return mec, alive_choice & (mec[cs] >= 0)

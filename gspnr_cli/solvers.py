@@ -17,7 +17,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.mdp import MDP
+from gspnr_cli.mdp import MDP, maximal_end_components
 
 METHODS = ("value-iteration", "policy-iteration")
 
@@ -122,3 +122,271 @@ def _pi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_i
     bound = gamma * residual / (1.0 - gamma)
     return Solution(v, choice, it, bound, "discounted", "policy-iteration", maximize,
                     {"gamma": gamma, "epsilon": epsilon})
+
+
+# --- end components, quotient, total and long-run average ----------------------------------------
+
+def _attractor(mdp: MDP, internal: np.ndarray, target: np.ndarray, choice: np.ndarray) -> None:
+    """Within end components, make every state of ``~target`` (in an EC) pick an internal choice
+    that reaches ``target`` with probability 1 (positive progress each layer). In place."""
+    cs = mdp.choice_state
+    coo = mdp.P.tocoo()
+    keep = internal[coo.row]
+    e_c, e_d = coo.row[keep], coo.col[keep]
+    done = target.copy()
+    n = mdp.n_states
+    while True:
+        hit = done[e_d] & ~done[cs[e_c]]
+        if not hit.any():
+            break
+        cand = e_c[hit]
+        best = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
+        np.minimum.at(best, cs[cand], cand)
+        new = best < np.iinfo(np.int64).max
+        choice[new] = best[new]
+        done |= new
+
+
+def _quotient(mdp: MDP, mec: np.ndarray, internal: np.ndarray, leave_reward: np.ndarray,
+              stay_reward: np.ndarray):
+    """MECs collapsed: (Q, row_start, reward, origin choice (-1 = stay), node_of_state)."""
+    n = mdp.n_states
+    transient = mec < 0
+    k = int(mec.max()) + 1 if (mec >= 0).any() else 0
+    n_tr = int(transient.sum())
+    node = np.empty(n, dtype=np.int64)
+    node[transient] = np.arange(n_tr)
+    node[~transient] = n_tr + mec[~transient]
+    n_nodes = n_tr + k
+    cs = mdp.choice_state
+    leaving = np.flatnonzero(~internal)
+    lnode = node[cs[leaving]]
+    rows_node = np.concatenate([lnode, n_tr + np.arange(k)])
+    origin = np.concatenate([leaving, np.full(k, -1)])
+    reward = np.concatenate([leave_reward[leaving], stay_reward])
+    order = np.argsort(rows_node, kind="stable")
+    rows_node, origin, reward = rows_node[order], origin[order], reward[order]
+    sub = mdp.P[origin[origin >= 0]].tocoo()
+    # row r of sub is origin row r among the leaving ones, in the new order
+    new_row = np.flatnonzero(origin >= 0)[sub.row]
+    Q = sp.csr_matrix((sub.data, (new_row, node[sub.col])), shape=(len(origin), n_nodes))
+    Q.sum_duplicates()
+    counts = np.bincount(rows_node, minlength=n_nodes)
+    row_start = np.concatenate([[0], np.cumsum(counts)])
+    return Q, row_start, reward, origin, node
+
+
+def _pi_transient(Q: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, maximize: bool,
+                  start: np.ndarray, max_iterations: int = 10_000):
+    """Policy iteration for total reward when every policy terminates (Q substochastic, proper)."""
+    n = len(row_start) - 1
+    cs = np.repeat(np.arange(n), np.diff(row_start))
+    choice = start.copy()
+    f = np.maximum if maximize else np.minimum
+    it = 0
+    while True:
+        it += 1
+        A = sp.identity(n, format="csc") - Q[choice].tocsc()
+        v = spla.spsolve(A, reward[choice]) if n else np.zeros(0)
+        v = np.atleast_1d(v)
+        q = reward + Q @ v
+        best = f.reduceat(q, row_start[:-1]) if n else q
+        cur = q[choice]
+        scale = 1e-12 * (1 + np.abs(cur))
+        improve = best > cur + scale if maximize else best < cur - scale
+        if not improve.any() or it >= max_iterations:
+            residual = float(np.max(np.abs(best - v))) if n else 0.0
+            return v, choice, it, residual
+        good = q >= best[cs] - scale[cs] if maximize else q <= best[cs] + scale[cs]
+        first = np.minimum.reduceat(np.where(good, np.arange(len(q)), len(q)), row_start[:-1])
+        choice = np.where(improve, first, choice)
+
+
+def _expand(mdp: MDP, mec: np.ndarray, internal: np.ndarray, node: np.ndarray, origin: np.ndarray,
+            qchoice: np.ndarray, inner: np.ndarray | None) -> np.ndarray:
+    """Per original state, a choice realizing the quotient policy (attractors inside MECs)."""
+    n = mdp.n_states
+    choice = np.full(n, -1, dtype=np.int64)
+    target = np.zeros(n, dtype=bool)
+    picked = origin[qchoice]  # per node: an original choice, or -1 (stay)
+    leave = picked >= 0
+    cs = mdp.choice_state
+    choice[cs[picked[leave]]] = picked[leave]
+    target[cs[picked[leave]]] = True
+    stay_nodes = np.flatnonzero(~leave)
+    in_stay = np.isin(node, stay_nodes) & (mec >= 0)
+    if inner is not None:  # the recurrent support of each MEC's optimal inner policy
+        sup = in_stay & (inner >= 0)
+        choice[sup] = inner[sup]
+        target |= sup
+    else:  # any internal choice keeps a stay-MEC inside forever
+        first_internal = np.minimum.reduceat(np.where(internal, np.arange(mdp.n_choices), mdp.n_choices),
+                                             mdp.row_start[:-1])
+        choice[in_stay] = first_internal[in_stay]
+        target |= in_stay
+    _attractor(mdp, internal, target, choice)
+    assert (choice >= 0).all(), "internal: quotient policy does not cover every state"
+    return choice
+
+
+def solve_total(mdp: MDP, maximize: bool = True, epsilon: float = 1e-6) -> Solution:
+    """Expected total reward until a dead marking (or forever in a zero-reward end component).
+
+    Refused when an end component carries non-zero reward (the total is unbounded or
+    undefined). Otherwise every end component is collapsed (it may be left by any of its
+    choices, or stayed in with reward 0) and the quotient, where every policy terminates, is
+    solved exactly by policy iteration.
+    """
+    mec, internal = maximal_end_components(mdp)
+    bad = internal & (mdp.reward != 0)
+    if bad.any():
+        c = int(np.flatnonzero(bad)[0])
+        raise GspnrError(_unbounded_message(mdp, c))
+    k = int(mec.max()) + 1 if (mec >= 0).any() else 0
+    Q, row_start, reward, origin, node = _quotient(mdp, mec, internal, mdp.reward, np.zeros(k))
+    start = np.minimum.reduceat(np.where(origin < 0, np.arange(len(origin)), row_start[1:][
+        np.repeat(np.arange(len(row_start) - 1), np.diff(row_start))]), row_start[:-1]) \
+        if len(origin) else np.zeros(0, dtype=np.int64)
+    start = np.minimum(start, row_start[1:] - 1)
+    v, qchoice, it, residual = _pi_transient(Q, row_start, reward, maximize, start)
+    choice = _expand(mdp, mec, internal, node, origin, qchoice, None)
+    values = v[node]
+    return Solution(values, choice, it, residual, "total", "policy-iteration", maximize, {"epsilon": epsilon})
+
+
+def _unbounded_message(mdp: MDP, c: int) -> str:
+    return ("total reward is unbounded or undefined: the robots can cycle forever through an end "
+            f"component that earns non-zero reward (e.g. choice {int(mdp.code[c])} in MDP state "
+            f"{int(mdp.choice_state[c])}); use --objective discounted or --objective average")
+
+
+def _mec_gain_lp(mdp: MDP, states: np.ndarray, choices: np.ndarray, maximize: bool):
+    """Optimal long-run reward per unit of time inside one MEC, by linear programming.
+
+    Variables: frequency x_c of each internal choice per unit of time. Balance: for every
+    state, outflow = inflow; normalization: sum tau_c x_c = 1. Returns (gain, inner policy
+    on the support: state -> choice).
+    """
+    from scipy.optimize import linprog
+
+    pos = np.full(mdp.n_states, -1, dtype=np.int64)
+    pos[states] = np.arange(len(states))
+    cs = mdp.choice_state[choices]
+    sub = mdp.P[choices].tocoo()
+    m = len(states)
+    rows = np.concatenate([pos[cs], pos[sub.col], np.full(len(choices), m)])
+    cols = np.concatenate([np.arange(len(choices)), sub.row, np.arange(len(choices))])
+    vals = np.concatenate([np.ones(len(choices)), -sub.data, mdp.duration[choices]])
+    A = sp.csr_matrix((vals, (rows, cols)), shape=(m + 1, len(choices)))
+    b = np.zeros(m + 1)
+    b[m] = 1.0
+    c = -mdp.reward[choices] if maximize else mdp.reward[choices]
+    if not (mdp.duration[choices] > 0).any():
+        raise GspnrError("long-run average is undefined: the robots can loop through immediate "
+                         "choices forever without time passing (a zeno end component)")
+    res = linprog(c, A_eq=A, b_eq=b, bounds=(0, None), method="highs",
+                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
+    if res.status == 3:
+        raise GspnrError("long-run average is unbounded: a loop of immediate choices earns reward "
+                         "without time passing (zeno behaviour); give those transitions a duration")
+    if res.status != 0:
+        raise RuntimeError(f"LP for an end component failed: {res.message}")
+    x = res.x
+    gain = float(-res.fun if maximize else res.fun)
+    inner = np.full(mdp.n_states, -1, dtype=np.int64)
+    big = x > 1e-12 * max(1.0, float(x.max()))
+    # per support state, its most frequent choice
+    order = np.lexsort((-x, cs))
+    sel = order[big[order]]
+    first = np.unique(cs[sel], return_index=True)[1]
+    inner[cs[sel[first]]] = choices[sel[first]]
+    return gain, inner
+
+
+def solve_average(mdp: MDP, maximize: bool = True, epsilon: float = 1e-6) -> Solution:
+    """Optimal long-run average reward per unit of time, multichain MDPs included.
+
+    Each maximal end component's optimal gain is found by an LP; the quotient (MECs
+    collapsed, staying in MEC k earns its gain once) is then a terminating total-reward
+    problem solved exactly by policy iteration. ``bound`` is the difference between the
+    values and an exact evaluation of the returned policy (:func:`evaluate_average`).
+    """
+    mec, internal = maximal_end_components(mdp)
+    k = int(mec.max()) + 1 if (mec >= 0).any() else 0
+    gains = np.zeros(k)
+    inner = np.full(mdp.n_states, -1, dtype=np.int64)
+    cs = mdp.choice_state
+    for j in range(k):
+        states = np.flatnonzero(mec == j)
+        choices = np.flatnonzero(internal & (mec[cs] == j))
+        gains[j], pol = _mec_gain_lp(mdp, states, choices, maximize)
+        inner[states] = pol[states]
+    Q, row_start, reward, origin, node = _quotient(mdp, mec, internal, np.zeros(mdp.n_choices), gains)
+    start = _stay_or_first(origin, row_start)
+    v, qchoice, it, residual = _pi_transient(Q, row_start, reward, maximize, start)
+    choice = _expand(mdp, mec, internal, node, origin, qchoice, inner)
+    optimum = v[node]  # from the LPs: optimal up to the LP tolerance
+    values = evaluate_average(mdp, choice)  # exact for the returned policy
+    bound = float(np.max(np.abs(values - optimum))) + 1e-9 * (1.0 + float(np.max(np.abs(optimum), initial=0)))
+    return Solution(values, choice, it, bound, "average", "lp+policy-iteration", maximize,
+                    {"epsilon": epsilon, "end_components": k})
+
+
+def _stay_or_first(origin: np.ndarray, row_start: np.ndarray) -> np.ndarray:
+    n = len(row_start) - 1
+    node_of_row = np.repeat(np.arange(n), np.diff(row_start))
+    stay = np.where(origin < 0, np.arange(len(origin)), len(origin))
+    s = np.minimum.reduceat(stay, row_start[:-1]) if n else np.zeros(0, dtype=np.int64)
+    return np.where(s < len(origin), s, row_start[:-1]).astype(np.int64)
+
+
+def evaluate_average(mdp: MDP, choice: np.ndarray) -> np.ndarray:
+    """Exact long-run reward per unit of time of a fixed policy, per state (multichain).
+
+    Bottom SCCs of the policy's chain are its recurrent classes; each has gain
+    (pi . r) / (pi . tau) with pi its stationary distribution; a transient state's gain is the
+    absorption-weighted mix, from one sparse solve.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    Ppi = mdp.P[choice].tocsr()
+    r, tau = mdp.reward[choice], mdp.duration[choice]
+    n = mdp.n_states
+    _, label = connected_components(Ppi, directed=True, connection="strong")
+    coo = Ppi.tocoo()
+    leaves = np.zeros(label.max() + 1 if n else 0, dtype=bool)
+    leaves[label[coo.row[label[coo.row] != label[coo.col]]]] = True
+    recurrent = ~leaves[label]
+    R = np.flatnonzero(recurrent)
+    g = np.zeros(n)
+    if len(R):
+        PRR = Ppi[R][:, R]
+        M = (PRR - sp.identity(len(R), format="csr")).T.tolil()
+        lab = label[R]
+        _, first = np.unique(lab, return_index=True)
+        pos_in_R = np.empty(label.max() + 1, dtype=np.int64)
+        for row in first:  # one normalization row per recurrent class
+            M.rows[row] = []
+            M.data[row] = []
+        M = M.tocsr()
+        norm = sp.csr_matrix((np.ones(len(R)), (first[np.searchsorted(np.unique(lab), lab)], np.arange(len(R)))),
+                             shape=(len(R), len(R)))
+        M = M + norm
+        rhs = np.zeros(len(R))
+        rhs[first] = 1.0
+        pi = spla.spsolve(M.tocsc(), rhs)
+        pi = np.atleast_1d(pi)
+        classes, inv = np.unique(lab, return_inverse=True)
+        num = np.bincount(inv, weights=pi * r[R])
+        den = np.bincount(inv, weights=pi * tau[R])
+        if (den <= 0).any():
+            raise GspnrError("long-run average is undefined: the policy loops through immediate "
+                             "choices forever without time passing")
+        g[R] = (num / den)[inv]
+        del pos_in_R
+    T = np.flatnonzero(~recurrent)
+    if len(T):
+        A = sp.identity(len(T), format="csc") - Ppi[T][:, T].tocsc()
+        b = Ppi[T][:, R] @ g[R] if len(R) else np.zeros(len(T))
+        g[T] = np.atleast_1d(spla.spsolve(A, b))
+    return g

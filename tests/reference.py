@@ -123,7 +123,7 @@ def mdp(net: Net, allow_wait: bool = False, eta: float | None = None):
         if kinds[i] == "tangible":
             choices.append(timed_choice(i, i, False))
         elif kinds[i] == "dead":
-            choices.append(("stay", 0.0, 0.0, {i: 1.0}))
+            choices.append(("stay", 0.0, 1.0 / eta, {i: 1.0}))  # time goes on, no reward
         else:
             rnd = [(t, j) for t, j, _, w in edges[i] if not w and net.kind[t] == RANDOM]
             for t, j, _, w in edges[i]:
@@ -162,3 +162,71 @@ def discounted_values(states: dict, gamma: float, maximize: bool = True, tol: fl
             break
         v = new
     return {k: float(v[pos[k]]) for k in keys}
+
+
+def policies(states: dict, limit: int = 400):
+    """All deterministic stationary policies (state -> choice index), if there are few."""
+    import itertools
+    keys = list(states)
+    sizes = [len(states[k]) for k in keys]
+    total = 1
+    for s in sizes:
+        total *= s
+        if total > limit:
+            return None
+    return [dict(zip(keys, combo)) for combo in itertools.product(*(range(s) for s in sizes))]
+
+
+def _chain(states: dict, policy: dict):
+    keys = list(states)
+    pos = {k: i for i, k in enumerate(keys)}
+    n = len(keys)
+    P = np.zeros((n, n))
+    r = np.zeros(n)
+    tau = np.zeros(n)
+    for k in keys:
+        _, rew, dur, succ = states[k][policy[k]]
+        for s, p in succ.items():
+            P[pos[k], pos[s]] += p
+        r[pos[k]] = rew
+        tau[pos[k]] = dur
+    return keys, P, r, tau
+
+
+def _limit(P: np.ndarray) -> np.ndarray:
+    A = (P + np.eye(len(P))) / 2  # aperiodic, same stationary behaviour
+    for _ in range(80):
+        A = A @ A
+        A /= A.sum(axis=1, keepdims=True)  # keep rows stochastic despite rounding
+    return A
+
+
+def average_of_policy(states: dict, policy: dict) -> dict | None:
+    """Long-run reward per unit of time of a policy per state (None: a class takes no time)."""
+    keys, P, r, tau = _chain(states, policy)
+    L = _limit(P)
+    rec = np.diag(L) > 1e-12
+    num, den = L @ r, L @ tau
+    if (den[rec] <= 1e-12).any():
+        return None
+    g_rec = np.where(rec, num / np.where(rec, den, 1.0), 0.0)
+    g = L @ g_rec
+    return dict(zip(keys, g.tolist()))
+
+
+def total_of_policy(states: dict, policy: dict) -> dict | None:
+    """Expected total reward of a policy per state (None: a recurrent class earns reward)."""
+    keys, P, r, tau = _chain(states, policy)
+    L = _limit(P)
+    if np.max(np.abs(L @ r)) > 1e-9:
+        return None
+    rec = np.diag(L) > 1e-12
+    T = ~rec
+    v = np.zeros(len(keys))
+    # rewards on recurrent states are zero in the limit but may be non-zero per step only if
+    # they cancel; require them to be exactly zero for a finite total
+    if np.max(np.abs(r[rec]), initial=0.0) > 0:
+        return None
+    if T.any():
+        v[T] = np.linalg.solve(np.eye(int(T.sum())) - P[np.ix_(T, T)], r[T])
+    return dict(zip(keys, v.tolist()))

@@ -12,7 +12,7 @@ from gspnr_cli.io import load_net
 from gspnr_cli.mdp import RANDOM_SWITCH, WAIT, build_mdp
 from gspnr_cli.net import TransitionDef
 from gspnr_cli.reachability import explore
-from gspnr_cli.solvers import evaluate_discounted, solve_discounted
+from gspnr_cli.solvers import evaluate_discounted, solve_average, solve_discounted, solve_total
 
 import reference
 from test_reachability import net_of, random_nets
@@ -97,3 +97,88 @@ def test_random_nets_discounted_match_reference(net, wait, gamma, method):
     mdp, sol = _compare_with_reference(net, wait, gamma, method)
     codes = set(mdp.code.tolist())
     assert codes <= set(range(net.n_transitions)) | {RANDOM_SWITCH, WAIT, -3}
+
+
+def _our_index(states: dict, n_markings: int) -> dict:
+    waits = sorted(k[1] for k in states if isinstance(k, tuple))
+    idx = {i: i for i in range(n_markings)}
+    idx.update({("wait", w): n_markings + r for r, w in enumerate(waits)})
+    return idx
+
+
+def _brute_force(states, evaluate, maximize):
+    pols = reference.policies(states)
+    if pols is None:
+        return None
+    results = [evaluate(states, p) for p in pols]
+    return pols, results
+
+
+def test_hand_derived_average():
+    # always work: the robot is in W all the time (A takes no time): 2 per time unit
+    sol = solve_average(build_mdp(explore(work_or_rest())))
+    assert sol.values[0] == pytest.approx(2.0, abs=1e-9)
+    sol = solve_average(build_mdp(explore(work_or_rest())), maximize=False)
+    assert sol.values[0] == pytest.approx(1.0, abs=1e-9)
+
+
+def test_cleaning_average_hand_derived(root):
+    # each robot earns 10 per 30 time units vacuuming or 15 per 45 mopping: 1/3 per robot;
+    # travelling costs, so staying in L1 is optimal: 2/3 for the team
+    net = load_net(str(root / "models/cleaning.yaml"))
+    sol = solve_average(build_mdp(explore(net)))
+    assert sol.values[0] == pytest.approx(2 / 3, abs=1e-9)
+    assert sol.bound < 1e-6
+
+
+def test_total_hand_derived():
+    # A -(go, reward 5)-> B -(timed rate 2, place reward 1 on B)-> C dead: 5 + 1/2
+    net = net_of([("A", 1), ("B", 0), ("C", 0)],
+                 [("go", "action"), ("skip", "action"), TransitionDef("t", "timed", rate=2.0)],
+                 [("A", "go", "in"), ("B", "go", "out"), ("A", "skip", "in"), ("C", "skip", "out"),
+                  ("B", "t", "in"), ("C", "t", "out")],
+                 place_rewards={"B": 1.0}, transition_rewards={"go": 5.0, "skip": 1.0})
+    mdp = build_mdp(explore(net))
+    sol = solve_total(mdp)
+    assert sol.values[0] == pytest.approx(5.5, abs=1e-12)
+    assert net.transitions[mdp.code[sol.choice[0]]] == "go"
+    assert solve_total(mdp, maximize=False).values[0] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_total_unbounded_is_refused(root):
+    mdp = build_mdp(explore(load_net(str(root / "models/navigation.yaml"))))
+    with pytest.raises(GspnrError, match="total reward is unbounded.*--objective discounted"):
+        solve_total(mdp)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_nets(), st.booleans(), st.booleans())
+def test_random_nets_average_and_total_match_brute_force(net, wait, maximize):
+    try:
+        markings, kinds, states, eta = reference.mdp(net, allow_wait=wait)
+    except reference.TooBig:
+        return
+    if len(markings) > 40:
+        return
+    bf_avg = _brute_force(states, reference.average_of_policy, maximize)
+    if bf_avg is None:
+        return
+    mdp = build_mdp(explore(net, allow_wait=wait, check_traps=False))
+    idx = _our_index(states, mdp.n_markings)
+    pick = max if maximize else min
+    pols, results = bf_avg
+    if all(r is not None for r in results):
+        sol = solve_average(mdp, maximize=maximize)
+        for k in states:
+            assert sol.values[idx[k]] == pytest.approx(pick(r[k] for r in results), abs=1e-6)
+        assert sol.bound <= 1e-6
+    totals = [reference.total_of_policy(states, p) for p in pols]
+    try:
+        sol = solve_total(mdp, maximize=maximize)
+    except GspnrError as e:
+        assert "unbounded" in str(e)
+        assert any(t is None for t in totals)  # some policy cycles through reward forever
+        return
+    assert all(t is not None for t in totals)
+    for k in states:
+        assert sol.values[idx[k]] == pytest.approx(pick(t[k] for t in totals), abs=1e-8)
