@@ -24,19 +24,59 @@ def class_balance(net: Net) -> tuple[list[str], np.ndarray]:
     return classes, delta.reshape(len(classes), net.n_transitions)
 
 
+def _count(n: int) -> str:
+    return f"{n} robot token{'s' if n != 1 else ''}"
+
+
 def warnings(net: Net) -> list[str]:
+    """Modelling warnings, in net order: per transition, then per place.
+
+    - a transition that changes the number of robot tokens of a class: it creates or destroys
+      robots, or (when one class loses what another gains) turns robots of one class into
+      another;
+    - a robot place that no transition consumes from: a robot that gets there is stuck.
+    """
     out: list[str] = []
     classes, delta = class_balance(net)
-    for c, cls in enumerate(classes):
-        for t in np.flatnonzero(delta[c]).tolist():
-            d = int(delta[c, t])
-            verb = "creates" if d > 0 else "destroys"
-            out.append(f"transition '{net.transitions[t]}' {verb} {abs(d)} robot token(s) of class "
-                       f"'{cls}': class '{cls}' is not conserved")
+    for t in range(net.n_transitions):
+        lost = [(classes[c], -int(delta[c, t])) for c in range(len(classes)) if delta[c, t] < 0]
+        gained = [(classes[c], int(delta[c, t])) for c in range(len(classes)) if delta[c, t] > 0]
+        name = net.transitions[t]
+        if lost and gained:
+            frm = " and ".join(f"{_count(n)} of class '{c}'" for c, n in lost)
+            to = " and ".join(f"{_count(n)} of class '{c}'" for c, n in gained)
+            out.append(f"transition '{name}' turns {frm} into {to}: a robot cannot change class "
+                       f"(classes are not conserved)")
+            continue
+        for c, n in gained:
+            out.append(f"transition '{name}' creates {_count(n)} of class '{c}': "
+                       f"class '{c}' is not conserved")
+        for c, n in lost:
+            out.append(f"transition '{name}' destroys {_count(n)} of class '{c}': "
+                       f"class '{c}' is not conserved")
     leaves = np.asarray((net.pre > 0).sum(axis=0)).ravel() if net.n_transitions else np.zeros(net.n_places)
     for p in np.flatnonzero((leaves == 0) & (net.role == ROBOT)).tolist():
         out.append(f"robot place '{net.places[p]}' has no output transition: a robot there is stuck")
     return out
+
+
+def reward_groups(rewards: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rewards (as in :func:`summary`) grouped by target kind, value and ``per_token``.
+
+    Each group: ``{"target": "place"|"transition", "value", "per_token" (places only),
+    "names": [...]}``, groups in order of their first member.
+    """
+    groups: dict[tuple, dict[str, Any]] = {}
+    for r in rewards:
+        target = "place" if "place" in r else "transition"
+        key = (target, r["value"], r.get("per_token"))
+        g = groups.get(key)
+        if g is None:
+            g = groups[key] = {"target": target, "value": r["value"], "names": []}
+            if target == "place":
+                g["per_token"] = r["per_token"]
+        g["names"].append(r[target])
+    return list(groups.values())
 
 
 def summary(net: Net) -> dict[str, Any]:
@@ -72,4 +112,4 @@ def summary(net: Net) -> dict[str, Any]:
     }
 
 
-__all__ = ["class_balance", "warnings", "summary", "ACTION", "RANDOM", "TIMED"]
+__all__ = ["class_balance", "warnings", "reward_groups", "summary", "ACTION", "RANDOM", "TIMED"]

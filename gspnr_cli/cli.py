@@ -156,61 +156,115 @@ def compose(source: str = typer.Argument(..., help="Mission, hand-written net or
                   f"net_id {net.net_id[:19]}…", markup=False)
 
 
+SHOW_NAMES = 3  # names listed per reward group in `gspnr info` (all of them with --json)
+SHOW_MARKED = 8  # places listed in the initial marking / resources rows
+
+
+def _some(items: list[str], n: int) -> str:
+    """The first ``n`` items, then how many more (all of them when only one more)."""
+    if len(items) <= n + 1:
+        return ", ".join(items)
+    return ", ".join(items[:n]) + f", … (+{len(items) - n} more)"
+
+
+def _reward_text(g: dict[str, Any]) -> str:
+    """One reward group of `gspnr info`: '28 places, -1 per time unit per token: A, B, C, … (+25 more)'."""
+    names = g["names"]
+    if g["target"] == "place":
+        what = f"{g['value']:g} per time unit" + (" per token" if g["per_token"] else " while marked")
+    else:
+        what = f"{g['value']:g} per firing"
+    if len(names) == 1:
+        return f"{g['target']} {names[0]}: {what}"
+    return f"{len(names)} {g['target']}s, {what}: {_some(names, SHOW_NAMES)}"
+
+
 @app.command()
 @command
 def info(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
-         map_path: Optional[str] = MapOpt, json_out: bool = JsonOpt) -> None:
-    """Counts by kind, robot classes, resources, rewards and structural warnings."""
-    from gspnr_cli.analysis import summary
+         map_path: Optional[str] = MapOpt,
+         json_out: bool = typer.Option(False, "--json", help="Machine-readable output on stdout "
+                                                             "(every reward, listed one by one).")) -> None:
+    """Counts by kind, robot classes, resources, rewards and structural warnings (on stderr)."""
+    from gspnr_cli.analysis import reward_groups, summary
 
     s = summary(_load(source, map_path))
     if json_out:
         _emit_json(s)
-        return
-    out = Console(highlight=False)
-    t = Table(title=f"{s['name']}  {s['net_id'][:23]}…", show_header=False, title_justify="left")
-    t.add_column("what", style="bold")
-    t.add_column("value")
-    k = s["transitions_by_kind"]
-    t.add_row("places", f"{s['places']} ({s['robot_places']} robot, {s['resource_places']} resource)")
-    t.add_row("transitions", f"{s['transitions']} ({k['action']} action, {k['random']} random, "
-                             f"{k['timed']} timed)")
-    a = s["arcs"]
-    t.add_row("arcs", f"{a['input'] + a['output'] + a['inhibitor']} ({a['input']} input, {a['output']} output, "
-                      f"{a['inhibitor']} inhibitor)")
-    for c, v in s["classes"].items():
-        t.add_row(f"class {c}", f"{v['tokens']} robot(s), {v['places']} places")
-    if s["resources"]:
-        t.add_row("resources", ", ".join(f"{n}={v}" for n, v in s["resources"].items()))
-    t.add_row("initial marking", ", ".join(f"{n}={v}" for n, v in s["initial_marking"].items()) or "(empty)")
-    for r in s["rewards"]:
-        if "place" in r:
-            t.add_row("reward", f"place {r['place']}: {r['value']:g} per time unit"
-                                + (" per token" if r["per_token"] else " while marked"))
-        else:
-            t.add_row("reward", f"transition {r['transition']}: {r['value']:g} per firing")
-    out.print(t, markup=False)
+    else:
+        out = Console(highlight=False)
+        t = Table(title=f"{s['name']}  {s['net_id'][:23]}…", show_header=False, title_justify="left")
+        t.add_column("what", style="bold", no_wrap=True)
+        t.add_column("value")
+        k = s["transitions_by_kind"]
+        t.add_row("places", f"{s['places']} ({s['robot_places']} robot, {s['resource_places']} resource)")
+        t.add_row("transitions", f"{s['transitions']} ({k['action']} action, {k['random']} random, "
+                                 f"{k['timed']} timed)")
+        a = s["arcs"]
+        t.add_row("arcs", f"{a['input'] + a['output'] + a['inhibitor']} ({a['input']} input, "
+                          f"{a['output']} output, {a['inhibitor']} inhibitor)")
+        if s["immediate_priorities"] and s["immediate_priorities"] != [1]:
+            t.add_row("priorities", ", ".join(map(str, s["immediate_priorities"])) + " (immediate)")
+        for c, v in s["classes"].items():
+            t.add_row(f"class {c}", f"{v['tokens']} robot(s), {v['places']} places")
+        if s["resources"]:
+            t.add_row("resources", _some([f"{n}={v}" for n, v in s["resources"].items()], SHOW_MARKED))
+        t.add_row("initial marking", _some([f"{n}={v}" for n, v in s["initial_marking"].items()],
+                                           SHOW_MARKED) or "(empty)")
+        groups = reward_groups(s["rewards"])
+        for i, g in enumerate(groups):
+            t.add_row("rewards" if i == 0 else "", _reward_text(g))
+        if not groups:
+            t.add_row("rewards", "(none)")
+        out.print(t, markup=False)
     for w in s["warnings"]:
         err.print(f"warning: {w}", markup=False)
+
+
+def _map_locations(source: str, map_path: Optional[str]):
+    """The net of ``source`` and the node names of its map (``--map``, or a mission's own map)."""
+    from gspnr_cli.io import load_document, net_from_documents
+
+    doc = load_document(source)
+    map_doc = load_document(map_path, expect="map") if map_path else None
+    net = net_from_documents(doc, map_doc)
+    if map_doc is None and doc.kind == "mission" and doc.model.map:
+        # the map the mission names, as net_from_documents found it (it loaded fine just now)
+        map_doc = load_document(os.path.normpath(str(doc.source.directory / doc.model.map)), expect="map")
+    return net, [n.name for n in map_doc.model.nodes] if map_doc is not None else None
 
 
 @app.command()
 @command
 def render(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
-           map_path: Optional[str] = MapOpt,
+           map_path: Optional[str] = typer.Option(
+               None, "--map", "-m", help="Map file for a mission (overrides the mission's 'map:'); "
+                                         "with a net.json, only used to box elements by map node."),
            output: str = typer.Option("-", "--output", "-o", help="Output .dot/.svg/.png/.pdf ('-': stdout)."),
            fmt: Optional[str] = typer.Option(None, "--format", "-f",
-                                             help="dot, svg, png or pdf (default: from -o's suffix, else dot).")
-           ) -> None:
+                                             help="dot, svg, png or pdf (default: from -o's suffix, else dot)."),
+           clusters: bool = typer.Option(True, "--clusters/--no-clusters",
+                                         help="Box the elements of each map node (when a map is known)."),
+           legend: bool = typer.Option(True, "--legend/--no-legend", help="Draw the legend.")) -> None:
     """Draw the net with Graphviz (DOT always; SVG/PNG/PDF need the 'dot' program)."""
     from gspnr_cli.io.files import write_bytes
+    from gspnr_cli.render import FORMATS, TEXT_FORMATS, check_format, dot_program
     from gspnr_cli.render import render as draw
 
     if fmt is None:
-        suffix = Path(output).suffix.lower().lstrip(".") if output != "-" else ""
-        fmt = suffix or "dot"
-    net = _load(source, map_path)
-    write_bytes(output, draw(net, fmt.lower()))
+        fmt = Path(output).suffix.lstrip(".").lower() if output != "-" else ""
+        fmt = fmt or "dot"
+        if fmt not in FORMATS:
+            raise GspnrError(f"cannot tell the drawing format from '{output}': use a .dot, .svg, .png or "
+                             f".pdf file name, or --format")
+    fmt = check_format(fmt)
+    if fmt not in TEXT_FORMATS:
+        if output == "-" and sys.stdout.isatty():
+            raise GspnrError(f"not writing {fmt.upper()} data to a terminal: give -o FILE.{fmt} "
+                             f"(or redirect standard output)")
+        dot_program(fmt)  # before any work: say now that Graphviz is missing
+    net, locations = _map_locations(source, map_path)
+    write_bytes(output, draw(net, fmt, locations if clusters else None, legend=legend))
     if output != "-":
         err.print(f"wrote {output}", markup=False)
 
@@ -234,6 +288,8 @@ def schema(output: str = typer.Option("schemas", "--output", "-o", help="Directo
             err.print(f"wrote {path}", markup=False)
     if stale:
         raise GspnrError(f"stale schemas: {', '.join(stale)} (run: gspnr schema -o {output})")
+    if check:
+        err.print(f"ok: the schemas in {output} are up to date", markup=False)
 
 
 def main() -> None:

@@ -1,22 +1,46 @@
 """Drawing a net as Graphviz DOT, and as SVG/PNG/PDF through the ``dot`` binary.
 
-Visual conventions (GreatSPN-like): places are circles with their token count (resource
-places dashed, robot classes coloured); ``action`` transitions are filled black bars,
-``random`` transitions hollow bars labelled with their weight, ``timed`` transitions white
-boxes labelled with their rate (and servers when finite); inhibitor arcs end in a circle; arc
-weights above 1 are written on the arc; rewards are shown as ``r=`` labels.
+Visual conventions (every label sits inside its node, so Graphviz lays the names out without
+overlaps even on nets of a hundred elements and more):
+
+- places are ellipses with their name, their tokens (``●`` up to three, else ``5 ●``) and
+  their rewards (``r=1/t`` while marked, ``r=-1/t/token`` per token); robot places are
+  outlined in their robot class's colour, resource places in dashed grey; marked places are
+  shaded;
+- transitions are boxes told apart by their fill: ``action`` black (white text), ``random``
+  grey with its weight (``w=``), ``timed`` white with its rate (``λ=0.1``, or ``λ=1/90`` when
+  that is exact and shorter; ``servers=k`` when finite); immediate priorities other than 1
+  are written ``π=``, transition rewards ``r=``;
+- an arc's weight, when above 1, is written in bold beside the arc's transition end;
+  inhibitor arcs are dashed and end in a circle;
+- when the net's map is known, the elements whose names mention exactly one map node are
+  boxed per node (the moves between nodes stay outside): the picture follows the map;
+- a legend at the bottom names the robot classes by colour and the transition kinds.
 """
 
 from __future__ import annotations
 
 import shutil
 import subprocess
+from typing import Collection, Iterable
 
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.net import ACTION, INFINITE, RANDOM, RESOURCE, TIMED, Net
 
 PALETTE = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
+RESOURCE_COLOUR = "#7f7f7f"
 BINARY_FORMATS = ("svg", "png", "pdf")
+TEXT_FORMATS = ("dot", "gv")
+FORMATS = TEXT_FORMATS + BINARY_FORMATS
+
+# drawing attributes of each transition kind: the fill tells them apart
+TRANSITION_STYLE = {
+    ACTION: {"shape": "box", "style": "filled", "fillcolor": "black", "color": "black", "fontcolor": "white"},
+    RANDOM: {"shape": "box", "style": "filled", "fillcolor": "#c8c8c8", "color": "black", "fontcolor": "black"},
+    TIMED: {"shape": "box", "style": "filled", "fillcolor": "white", "color": "black", "fontcolor": "black",
+            "penwidth": "1.4"},
+}
+KIND_LEGEND = {ACTION: "action", RANDOM: "random (w=weight)", TIMED: "timed (λ=rate)"}
 
 
 def _q(s: str) -> str:
@@ -24,82 +48,204 @@ def _q(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
 
 
+def _html(s: str) -> str:
+    return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
+
+
 def _num(x: float) -> str:
     return f"{x:.6g}"
 
 
-def to_dot(net: Net) -> str:
-    """The DOT text of ``net`` (deterministic: same net, same text)."""
-    colours = {c: PALETTE[i % len(PALETTE)] for i, c in enumerate(net.robot_classes)}
+def _rate(rate: float) -> str:
+    """A rate as written by a modeller: ``0.1``, or ``1/90`` when that is the shorter exact form."""
+    plain = _num(rate)
+    mean = _num(1.0 / rate)
+    if abs(1.0 / float(mean) - rate) <= 1e-9 * rate and len(mean) + 2 < len(plain):
+        return "1/" + mean
+    return plain
+
+
+def _attrs(d: dict[str, str]) -> str:
+    return ", ".join(f"{k}={_q(v)}" for k, v in d.items())
+
+
+def class_colours(net: Net) -> dict[str, str]:
+    """Robot class -> outline colour (classes in name order, palette order)."""
+    return {c: PALETTE[i % len(PALETTE)] for i, c in enumerate(net.robot_classes)}
+
+
+def _char_class(ch: str) -> int:
+    return 0 if ch.isdigit() else 1 if ch.islower() else 2 if ch.isupper() else 3
+
+
+def _boundary(a: str, b: str) -> bool:
+    """Whether a word of a name may end between characters ``a`` and ``b`` (and the next begin).
+
+    Words are separated by non-alphanumerics, by a change to upper case (``GoL1``), and by
+    letter/digit changes other than digit-then-lower-case: ``P1`` is not a word of ``P10``
+    nor of ``P1a``, nor ``Hall`` of ``Hallway``.
+    """
+    if not (a.isalnum() and b.isalnum()):
+        return True
+    ca, cb = _char_class(a), _char_class(b)
+    return not (ca == cb or (ca in (0, 2) and cb == 1))
+
+
+def location_of(name: str, locations: Collection[str]) -> str | None:
+    """The one map location an element's name mentions as a word, or None (none, or several:
+    an element of a move between locations). Longer locations win (``L10`` over ``L1``)."""
+    cuts = [0] + [i for i in range(1, len(name)) if _boundary(name[i - 1], name[i])] + [len(name)]
+    hits = [(i, j) for a, i in enumerate(cuts) for j in cuts[a + 1:] if name[i:j] in locations]
+    if not hits:
+        return None
+    found: set[str] = set()
+    taken: list[tuple[int, int]] = []
+    for i, j in sorted(hits, key=lambda h: (h[0] - h[1], name[h[0]:h[1]], h[0])):  # longest first
+        if not any(a < j and i < b for a, b in taken):
+            found.add(name[i:j])
+            taken.append((i, j))
+    return found.pop() if len(found) == 1 else None
+
+
+def _tokens(tokens: int) -> str:
+    return "●" * tokens if tokens <= 3 else f"{tokens} ●"
+
+
+def _legend(net: Net, colours: dict[str, str]) -> str:
+    """An HTML-like graph label: robot classes by colour, resources, transition kinds."""
+    cells = []
+    for c, colour in colours.items():
+        cells.append(f'<td border="2" color="{colour}" style="rounded">{_html(c)}</td>')
+    if (net.role == RESOURCE).any():
+        cells.append(f'<td border="1" color="{RESOURCE_COLOUR}" style="rounded,dashed">resource</td>')
+    kinds = set(net.kind.tolist())
+    for k, text in KIND_LEGEND.items():
+        if k in kinds:
+            st = TRANSITION_STYLE[k]
+            cells.append(f'<td border="1" bgcolor="{st["fillcolor"]}"><font color="{st["fontcolor"]}">'
+                         f'{_html(text)}</font></td>')
+    if net.inhibit.nnz:
+        cells.append("<td>--o inhibitor</td>")
+    if net.place_reward.any() or net.place_reward_per_token.any() or net.transition_reward.any():
+        cells.append("<td>r= reward</td>")
+    return ('<<table border="0" cellborder="0" cellspacing="6" cellpadding="3"><tr>' + "".join(cells)
+            + "</tr></table>>")
+
+
+def to_dot(net: Net, locations: Iterable[str] | None = None, legend: bool = True) -> str:
+    """The DOT text of ``net`` (deterministic: same net and locations, same text).
+
+    ``locations``: the map's node names; elements whose names mention exactly one of them
+    are drawn in a box per location.
+    """
+    colours = class_colours(net)
+    locs = sorted(set(locations or ()))
+    loc_set = frozenset(locs)
     lines = [f"digraph {_q(net.name or 'net')} {{",
-             "  rankdir=LR;",
-             '  graph [fontname="Helvetica", nodesep=0.3, ranksep=0.5];',
-             '  node [fontname="Helvetica", fontsize=10];',
-             '  edge [fontname="Helvetica", fontsize=9, arrowsize=0.7];']
-    if len(colours) > 1:
-        legend = ", ".join(f"{c}" for c in colours)
-        lines.append(f"  label={_q('robot classes: ' + legend)}; labelloc=b;")
+             '  graph [rankdir=LR, fontname="Helvetica", fontsize=11, nodesep=0.2, ranksep=0.35,',
+             '         outputorder=edgesfirst, pad=0.2];',
+             '  node [fontname="Helvetica", fontsize=9, height=0.3, margin="0.06,0.03"];',
+             '  edge [fontname="Helvetica", fontsize=9, arrowsize=0.6, penwidth=0.8];']
+    if legend and (net.n_places or net.n_transitions):
+        lines.append(f"  label={_legend(net, colours)}; labelloc=b; labeljust=c;")
+
+    nodes: list[tuple[str | None, str]] = []  # (location, node statement)
+    initial, role = net.initial.tolist(), net.role.tolist()
+    pr, prt = net.place_reward.tolist(), net.place_reward_per_token.tolist()
     for i, name in enumerate(net.places):
-        tokens = int(net.initial[i])
-        label = name + ("\n" + ("●" * tokens if tokens <= 3 else str(tokens)) if tokens else "")
-        rewards = []
-        if net.place_reward[i]:
-            rewards.append(f"r={_num(net.place_reward[i])}/t")
-        if net.place_reward_per_token[i]:
-            rewards.append(f"r={_num(net.place_reward_per_token[i])}/t/token")
-        attrs = ["shape=circle", "fixedsize=false", f"label={_q(label)}"]
-        if rewards:
-            attrs.append(f"xlabel={_q(' '.join(rewards))}")
-        if net.role[i] == RESOURCE:
-            attrs.append('style=dashed')
-        else:
-            attrs.append(f'color={_q(colours[net.place_class[i]])}')
-            attrs.append("penwidth=1.6")
+        tokens = initial[i]
+        text = [name]
         if tokens:
-            attrs.append('style="filled' + (',dashed' if net.role[i] == RESOURCE else '') + '"')
-            attrs.append('fillcolor="#f3f3f3"')
-        lines.append(f"  {_q('p:' + name)} [{', '.join(attrs)}];")
+            text.append(_tokens(tokens))
+        if pr[i]:
+            text.append(f"r={_num(pr[i])}/t")
+        if prt[i]:
+            text.append(f"r={_num(prt[i])}/t/token")
+        attrs = {"shape": "ellipse", "label": "\n".join(text)}
+        if role[i] == RESOURCE:
+            attrs.update(color=RESOURCE_COLOUR, style="dashed", penwidth="1.2")
+        else:
+            attrs.update(color=colours[net.place_class[i]], penwidth="2")
+        if tokens:
+            attrs["style"] = "filled,dashed" if role[i] == RESOURCE else "filled"
+            attrs["fillcolor"] = "#eeeeee"
+        nodes.append((location_of(name, loc_set) if loc_set else None,
+                      f"{_q('p:' + name)} [{_attrs(attrs)}];"))
+    kind, rate, weight = net.kind.tolist(), net.rate.tolist(), net.weight.tolist()
+    servers, priority, tr = net.servers.tolist(), net.priority.tolist(), net.transition_reward.tolist()
     for j, name in enumerate(net.transitions):
-        k = int(net.kind[j])
+        k = kind[j]
         notes = []
         if k == RANDOM:
-            notes.append(f"w={_num(net.weight[j])}")
-        if k != TIMED and net.priority[j] != 1:
-            notes.append(f"π={int(net.priority[j])}")
-        if net.transition_reward[j]:
-            notes.append(f"r={_num(net.transition_reward[j])}")
+            notes.append(f"w={_num(weight[j])}")
         if k == TIMED:
-            rate = f"λ={_num(net.rate[j])}" + (f" ×{int(net.servers[j])}" if net.servers[j] != INFINITE else "")
-            attrs = ["shape=box", f"label={_q(chr(10).join([name, rate] + notes[-1:]))}"]
-        else:  # immediate: a bar, filled for actions, hollow for random switches
-            fill = "black" if k == ACTION else "white"
-            attrs = ["shape=box", "style=filled", f"fillcolor={fill}", "width=0.12", "height=0.45",
-                     'label=""', f"xlabel={_q(chr(10).join([name] + ([' '.join(notes)] if notes else [])))}"]
-        lines.append(f"  {_q('t:' + name)} [{', '.join(attrs)}];")
+            notes.append(f"λ={_rate(rate[j])}" + (f" servers={servers[j]}" if servers[j] != INFINITE else ""))
+        elif priority[j] != 1:
+            notes.append(f"π={priority[j]}")
+        if tr[j]:
+            notes.append(f"r={_num(tr[j])}")
+        attrs = dict(TRANSITION_STYLE[k])
+        attrs["label"] = "\n".join([name] + ([" ".join(notes)] if notes else []))
+        nodes.append((location_of(name, loc_set) if loc_set else None,
+                      f"{_q('t:' + name)} [{_attrs(attrs)}];"))
+
+    groups: dict[str | None, list[str]] = {}
+    for loc, stmt in nodes:
+        groups.setdefault(loc, []).append(stmt)
+    for stmt in (s for loc, s in nodes if loc is None or len(groups[loc]) < 2):
+        lines.append("  " + stmt)
+    for n, loc in enumerate(locs):
+        if len(groups.get(loc, ())) < 2:  # a box around a lone place says nothing
+            continue
+        lines.append(f"  subgraph {_q(f'cluster_{n}')} {{")
+        lines.append(f'    label={_q(loc)}; labeljust=l; fontsize=12; style="rounded,filled"; '
+                     'color="#bbbbbb"; fillcolor="#f6f6f6";')
+        lines.extend("    " + s for s in groups[loc])
+        lines.append("  }")
+
     for a in net.arcs():
         p, t = _q("p:" + a.place), _q("t:" + a.transition)
-        label = f", label={_q(str(a.weight))}" if a.weight > 1 else ""
+        attrs = {}
+        end = "taillabel" if a.direction == "out" else "headlabel"  # the transition's end
+        if a.weight > 1:  # in bold, beside the arc's transition end
+            attrs.update({end: str(a.weight), "labelfontname": "Helvetica-Bold", "labelfontsize": "10",
+                          "labeldistance": "1.6", "labelangle": "-35"})
         if a.direction == "in":
-            lines.append(f"  {p} -> {t} [{label[2:]}];" if label else f"  {p} -> {t};")
+            stmt = f"{p} -> {t}"
         elif a.direction == "out":
-            lines.append(f"  {t} -> {p} [{label[2:]}];" if label else f"  {t} -> {p};")
+            stmt = f"{t} -> {p}"
         else:
-            lines.append(f"  {p} -> {t} [arrowhead=odot, style=dashed{label}];")
+            stmt = f"{p} -> {t}"
+            attrs.update(arrowhead="odot", arrowsize="1", style="dashed")
+        lines.append(f"  {stmt} [{_attrs(attrs)}];" if attrs else f"  {stmt};")
     lines.append("}")
     return "\n".join(lines) + "\n"
 
 
-def render(net: Net, fmt: str) -> bytes:
-    """The drawing of ``net`` in ``fmt`` ('dot', 'svg', 'png' or 'pdf')."""
-    dot_text = to_dot(net)
-    if fmt in ("dot", "gv"):
-        return dot_text.encode("utf-8")
-    if fmt not in BINARY_FORMATS:
+def check_format(fmt: str) -> str:
+    """``fmt`` lower-cased, or a :class:`GspnrError` naming the formats."""
+    f = fmt.lower().lstrip(".")
+    if f not in FORMATS:
         raise GspnrError(f"unknown render format '{fmt}' (use dot, svg, png or pdf)")
+    return f
+
+
+def dot_program(fmt: str) -> str:
+    """The path of Graphviz's ``dot``, or a :class:`GspnrError` saying how to get it."""
     exe = shutil.which("dot")
     if exe is None:
         raise GspnrError(f"rendering .{fmt} needs Graphviz's 'dot' program, which is not installed "
                          f"(Debian/Ubuntu: apt-get install graphviz); write a .dot file instead")
+    return exe
+
+
+def render(net: Net, fmt: str, locations: Iterable[str] | None = None, legend: bool = True) -> bytes:
+    """The drawing of ``net`` in ``fmt`` ('dot', 'svg', 'png' or 'pdf')."""
+    fmt = check_format(fmt)
+    exe = None if fmt in TEXT_FORMATS else dot_program(fmt)  # fail before the work
+    dot_text = to_dot(net, locations, legend)
+    if exe is None:
+        return dot_text.encode("utf-8")
     proc = subprocess.run([exe, f"-T{fmt}"], input=dot_text.encode("utf-8"), capture_output=True,
                           timeout=600)
     if proc.returncode != 0:

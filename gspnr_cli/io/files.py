@@ -23,6 +23,11 @@ def write_bytes(path: str, data: bytes) -> None:
     target = Path(path)
     if target.is_dir():
         raise GspnrError("is a directory, expected an output file name", path)
+    for parent in target.parents:  # 'out.json/x' when out.json is a file: say so plainly
+        if parent.exists():
+            if not parent.is_dir():
+                raise GspnrError(f"cannot write: '{parent}' is a file, not a directory", path)
+            break
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
