@@ -41,7 +41,9 @@ class Origin:
 
     def describe(self) -> str:
         line, col = self.source.where(self.loc)
-        return f"{self.source.name}:{line}" if line else self.source.name
+        if not line:
+            return self.source.name
+        return f"{self.source.name}:{line}:{col}" if col else f"{self.source.name}:{line}"
 
 
 class _OutOfRange(Exception):
@@ -85,8 +87,16 @@ class NetBuilder:
         self.pending_arcs: list[tuple[str, str, int, bool, Origin]] = []  # from, to, weight, inhibitor
         self.extra_tokens: dict[str, int] = {}
         self.errors: list[GspnrError] = []
+        self._seen: set[str] = set()
+        # names whose definition was already reported as wrong: arcs and robots naming them
+        # are not reported again (one mistake, one error line)
+        self.failed: set[str] = set()
 
     def fail(self, err: GspnrError) -> None:
+        text = str(err)
+        if text in self._seen:  # the same mistake in a template, once per instance
+            return
+        self._seen.add(text)
         self.errors.append(err)
         if len(self.errors) >= MAX_ERRORS:
             raise GspnrErrors(self.errors)
@@ -95,6 +105,7 @@ class NetBuilder:
         m = _UNRESOLVED.search(name)
         if m:
             self.fail(origin.error(f"placeholder '{m.group(0)}' left unresolved in {what} name '{name}'"))
+            self.failed.add(name)
             return False
         return True
 
@@ -106,11 +117,13 @@ class NetBuilder:
             if p.name in self.transitions:
                 self.fail(origin.error(f"place '{p.name}' has the name of a transition "
                                        f"(defined at {self.transitions[p.name][1].describe()})"))
+                self.failed.add(p.name)
                 return
             self.places[p.name] = (p, origin)
         elif old[0] != p:
             self.fail(origin.error(f"place '{p.name}' defined twice with different definitions: "
                                    f"{_diff(old[0], p)} (first at {old[1].describe()})"))
+            self.failed.add(p.name)
 
     def add_transition(self, t: TransitionDef, origin: Origin) -> None:
         if not self.check_name(t.name, "transition", origin):
@@ -120,11 +133,13 @@ class NetBuilder:
             if t.name in self.places:
                 self.fail(origin.error(f"transition '{t.name}' has the name of a place "
                                        f"(defined at {self.places[t.name][1].describe()})"))
+                self.failed.add(t.name)
                 return
             self.transitions[t.name] = (t, origin)
         elif old[0] != t:
             self.fail(origin.error(f"transition '{t.name}' defined twice with different definitions: "
                                    f"{_diff(old[0], t)} (first at {old[1].describe()})"))
+            self.failed.add(t.name)
 
     def add_arc(self, place: str, transition: str, direction: str, weight: int, origin: Origin) -> None:
         if not self.check_name(place, "place", origin):
@@ -152,6 +167,14 @@ class NetBuilder:
                     self.add_arc(dst, src, "out", weight, origin)
             else:
                 bad = src if src not in self.places and src not in self.transitions else dst
+                if bad in self.failed:
+                    continue
+                if (src in self.places and dst in self.places) or (src in self.transitions
+                                                                   and dst in self.transitions):
+                    kind = "places" if src in self.places else "transitions"
+                    self.fail(origin.error(f"arc {src} -> {dst}: both ends are {kind} (an arc joins "
+                                           f"a place and a transition)"))
+                    continue
                 self.fail(origin.error(f"arc {src} -> {dst}: unknown place or transition '{bad}'"))
 
     def finish(self, rewards: Iterable[tuple[RewardSpec, Origin]], name: str,
@@ -161,6 +184,10 @@ class NetBuilder:
         touched: set[str] = set()
         has_input: set[str] = set()
         for (place, transition, direction), (_, origin) in self.arcs.items():
+            if place in self.failed or transition in self.failed:
+                touched.add(place)
+                has_input.add(transition)
+                continue
             if place not in self.places:
                 self.fail(origin.error(f"transition '{transition}': unknown place '{place}'"))
                 continue
@@ -170,6 +197,10 @@ class NetBuilder:
             touched.add(place)
             if direction == "in":
                 has_input.add(transition)
+        if self.errors:
+            # places no arc touches, transitions without input and rewards matching nothing are
+            # often consequences of the errors above (an element left out): checked once those are fixed
+            raise GspnrErrors(self.errors)
         for pname, (_, origin) in self.places.items():
             if pname not in touched:
                 self.fail(origin.error(f"place '{pname}' is touched by no arc"))
@@ -221,17 +252,25 @@ def _match(pattern: str, names: list[str], table: dict) -> list[str]:
 
 
 def _diff(a, b) -> str:
+    if getattr(a, "kind", None) != getattr(b, "kind", None):
+        fields = ["kind"]  # the other fields follow from the kind
+    else:
+        fields = list(a.__dataclass_fields__)
     parts = []
-    for f in a.__dataclass_fields__:
+    for f in fields:
         va, vb = getattr(a, f), getattr(b, f)
         if va != vb:
-            parts.append(f"{f} {_show(va)} vs {_show(vb)}")
+            parts.append(f"{f} {_show(f, va)} vs {_show(f, vb)}")
     return ", ".join(parts)
 
 
-def _show(v) -> str:
-    if v == INFINITE and isinstance(v, int) and not isinstance(v, bool):
-        return "infinite" if v == 0 else str(v)
+def _show(field: str, v) -> str:
+    if field == "servers" and v == INFINITE:
+        return "infinite"
+    if v is None:
+        return "unset"
+    if isinstance(v, float) and v.is_integer():
+        return str(int(v)) if abs(v) < 1e15 else str(v)
     return repr(v) if isinstance(v, str) else str(v)
 
 
@@ -295,14 +334,18 @@ def add_body(builder: NetBuilder, body: NetBody, ctx: _Context, template_class: 
             name = sub(p.name)
         except _OutOfRange:
             continue
+        if "<" in name and not builder.check_name(name, "place", origin):
+            continue
         d = _place_def(p, name, ctx, origin, builder, template_class)
         if d is not None:
             builder.add_place(d, origin)
+        else:
+            builder.failed.add(name)
     for j, t in enumerate(body.transitions):
         origin = Origin(src, loc + ("transitions", j))
         try:
             name = sub(t.name)
-            arcs = [(sub(pl), w, direction, key)
+            arcs = [(sub(pl), w, direction, key, pl)
                     for direction, key, arcmap in (("in", "in", t.inputs), ("out", "out", t.outputs),
                                                    ("inhibitor", "inhibit", t.inhibitors))
                     for pl, w in arcmap.items()]
@@ -310,12 +353,13 @@ def add_body(builder: NetBuilder, body: NetBody, ctx: _Context, template_class: 
             continue
         d = _transition_def(t, name, ctx, origin, builder)
         if d is None:
+            builder.failed.add(name)
             continue
         builder.add_transition(d, origin)
         if d.kind == "timed":
             timed.append(name)
-        for pl, w, direction, key in arcs:
-            builder.add_arc(pl, name, direction, w, Origin(src, origin.loc + (key,)))
+        for pl, w, direction, key, written in arcs:
+            builder.add_arc(pl, name, direction, w, Origin(src, origin.loc + (key, written)))
     for k, a in enumerate(body.arcs):
         origin = Origin(src, loc + ("arcs", k))
         try:
@@ -387,7 +431,10 @@ def compose_mission(spec: MissionFile, source: Source, map_spec: MapFile | None,
     edges: dict[tuple[str, str], _Edge] = {}
     if map_spec is not None and map_source is not None:
         nodes, edges = map_edges(map_spec, map_source)
-    classes = tuple(sorted(set(spec.classes) | {r.robot_class for r in spec.robots})) or ("robot",)
+    # declared classes, else the robots' (an undeclared robot class is an error below, and
+    # does not make the mission multi-class)
+    classes = tuple(sorted(spec.classes) if spec.classes else sorted({r.robot_class for r in spec.robots})) \
+        or ("robot",)
     if not spec.classes and not spec.robots:
         classes = ("robot",)
     for i, r in enumerate(spec.robots):
@@ -425,6 +472,7 @@ def compose_mission(spec: MissionFile, source: Source, map_spec: MapFile | None,
                                       f"(templates: {', '.join(spec.templates) or 'none'})"))
             continue
         tloc = ("templates", rule.template)
+        bad_edges: list[tuple[str, list[str]]] = []  # edges with a duration but not one timed transition
         for values, rate, target_loc in _targets(rule, template, rloc, nodes, edges, node_tags, source, builder):
             for combo in itertools.product(*(spec.sets[s] for s in template.over)):
                 v = dict(values)
@@ -432,10 +480,14 @@ def compose_mission(spec: MissionFile, source: Source, map_spec: MapFile | None,
                 c = ctx(tloc, v, rate)
                 timed = add_body(builder, template, c, template.robot_class)
                 if rate is not None and len(timed) != 1:
-                    where = f"{v['from']}->{v['to']}"
-                    builder.fail(source.error(rloc, f"edge {where} has a duration, but template "
-                                              f"'{rule.template}' makes {len(timed)} timed transitions "
-                                              f"({', '.join(timed) or 'none'}); it needs exactly one"))
+                    bad_edges.append((f"{v['from']}->{v['to']}", timed))
+        if bad_edges:
+            where, timed = bad_edges[0]
+            more = f" (and {len(bad_edges) - 1} more)" if len(bad_edges) > 1 else ""
+            builder.fail(source.error(rloc, f"template '{rule.template}' makes {len(timed)} timed "
+                                      f"transitions ({', '.join(timed) or 'none'}) at edge {where}{more}, "
+                                      f"but the edge has a duration: an edge template needs exactly one "
+                                      f"timed transition to take the rate 1/duration"))
     for i, action in enumerate(spec.actions):
         _add_action(builder, action, ("actions", i), spec, source, nodes, classes, default_class)
     add_body(builder, spec.net, ctx(("net",), {}))
@@ -451,7 +503,8 @@ def _targets(rule: ApplySpec, template: TemplateSpec, rloc: Loc, nodes: dict[str
     """Placeholder values (and edge rate) of each place an apply rule instantiates at."""
     if template.per == "once":
         if rule.nodes is not None or rule.edges is not None or rule.tags is not None:
-            builder.fail(source.error(rloc, f"template '{rule.template}' is 'per: once': "
+            key = "nodes" if rule.nodes is not None else "edges" if rule.edges is not None else "tags"
+            builder.fail(source.error(rloc + (key,), f"template '{rule.template}' is 'per: once': "
                                       f"it takes no nodes, edges or tags"))
             return
         yield {}, None, rloc
@@ -480,8 +533,9 @@ def _targets(rule: ApplySpec, template: TemplateSpec, rloc: Loc, nodes: dict[str
         return
     # edge template
     if rule.nodes is not None or rule.tags is not None:
-        builder.fail(source.error(rloc, f"template '{rule.template}' is an edge template (per: edge): "
-                                  f"apply it to edges, not nodes"))
+        key = "nodes" if rule.nodes is not None else "tags"
+        builder.fail(source.error(rloc + (key,), f"template '{rule.template}' is an edge template "
+                                  f"(per: edge): apply it to edges, not {key}"))
         return
     if rule.edges is None or rule.edges == "all":
         chosen_edges = list(edges.values())
@@ -490,7 +544,8 @@ def _targets(rule: ApplySpec, template: TemplateSpec, rloc: Loc, nodes: dict[str
         for k, e in enumerate(rule.edges):
             pair = _edge_pair(e)
             if pair is None:
-                builder.fail(source.error(rloc + ("edges", k), f"edge '{e}': write 'A->B' or [A, B]"))
+                shown = "[" + ", ".join(map(str, e)) + "]" if isinstance(e, list) else f"'{e}'"
+                builder.fail(source.error(rloc + ("edges", k), f"edge {shown}: write 'A->B' or [A, B]"))
             elif pair not in edges:
                 builder.fail(source.error(rloc + ("edges", k), f"unknown edge {pair[0]}->{pair[1]} "
                                           f"(not in the map)"))
@@ -552,6 +607,8 @@ def _add_robots(builder: NetBuilder, spec: MissionFile, source: Source, nodes: d
                 classes: tuple[str, ...]) -> None:
     for i, r in enumerate(spec.robots):
         origin = Origin(source, ("robots", i))
+        if r.robot_class not in classes:
+            continue  # reported: not declared under classes
         if nodes and r.at not in nodes:
             builder.fail(source.error(("robots", i, "at"), f"robot of class '{r.robot_class}' starts at "
                                       f"unknown node '{r.at}'"))
@@ -565,6 +622,8 @@ def _add_robots(builder: NetBuilder, spec: MissionFile, source: Source, nodes: d
         if not builder.check_name(place, "robot location place", origin):
             continue
         found = builder.places.get(place)
+        if found is None and place in builder.failed:
+            continue
         if found is None:
             builder.fail(source.error(("robots", i, "at"), f"robot of class '{r.robot_class}' starts at node "
                                       f"'{r.at}', but no place '{place}' exists there"))

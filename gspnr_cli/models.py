@@ -11,25 +11,78 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+from pydantic_core import PydanticCustomError
+
+MAX_INT = 2**31 - 1  # token counts, weights, priorities: far beyond any real net, safe for int64 sums
+
+
+def _number(value: Any) -> Any:
+    """A real number as written: not a boolean, not a quoted string, finite."""
+    if isinstance(value, bool):
+        raise ValueError(f"must be a number, not {str(value).lower()}")
+    if isinstance(value, str):
+        raise ValueError(f"must be a number, not a string (got {value!r})")
+    if isinstance(value, (int, float)):
+        try:
+            finite = math.isfinite(value)
+        except OverflowError:
+            finite = False
+        if not finite:
+            raise ValueError(f"must be a finite number (got {value})")
+    return value
+
+
+def _integer(value: Any) -> Any:
+    """A whole number as written: not a boolean, not a quoted string, not too large."""
+    if isinstance(value, bool):
+        raise ValueError(f"must be an integer, not {str(value).lower()}")
+    if isinstance(value, str):
+        raise ValueError(f"must be an integer, not a string (got {value!r})")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"must be an integer (got {value})")
+    if isinstance(value, (int, float)) and value > MAX_INT:
+        raise ValueError(f"must be at most {MAX_INT} (got {value})")
+    return value
+
+
+def _a(kind: str) -> str:
+    return f"an {kind}" if kind[:1] in "aeiou" else f"a {kind}"
+
+
+def _boolean(value: Any) -> Any:
+    """true or false as written (not 1, 0 or a quoted string)."""
+    if not isinstance(value, bool):
+        raise ValueError(f"must be true or false (got {value!r})")
+    return value
+
 
 Name = Annotated[str, Field(min_length=1, description="An element name (may hold <placeholders> in templates).")]
-Weight = Annotated[int, Field(ge=1, description="Arc multiplicity, an integer >= 1.")]
+Weight = Annotated[int, Field(ge=1, description="Arc multiplicity, an integer >= 1."), BeforeValidator(_integer)]
 
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", populate_by_name=True, frozen=True)
 
 
+_ARCS_EXPECTED = "a place name, a list of place names or a mapping {place: weight}"
+
+
 def _arc_map(value: Any) -> Any:
     """Arcs on a transition: ``{place: weight}``, or a list of place names (weight 1 each)."""
     if isinstance(value, str):
         return {value: 1}
-    if isinstance(value, list) and all(isinstance(v, str) for v in value):
+    if isinstance(value, list):
         out: dict[str, int] = {}
-        for v in value:
+        for i, v in enumerate(value):
+            if not isinstance(v, str) or not v:
+                raise PydanticCustomError(
+                    "arc_list", "must be " + _ARCS_EXPECTED + " (item {item} is {got})",
+                    {"at": (i,), "item": i + 1, "got": repr(v)})
             out[v] = out.get(v, 0) + 1
         return out
+    if not isinstance(value, dict):
+        raise ValueError(f"must be {_ARCS_EXPECTED} (got {value!r})")
     return value
 
 
@@ -49,6 +102,11 @@ class PlaceSpec(_Model):
     @classmethod
     def _shorthand(cls, value: Any) -> Any:
         return {"name": value} if isinstance(value, str) else value
+
+    @field_validator("tokens", mode="before")
+    @classmethod
+    def _whole(cls, v: Any) -> Any:
+        return _integer(v)
 
 
 ArcsField = Annotated[dict[str, Weight], Field(default_factory=dict)]
@@ -81,41 +139,73 @@ class TransitionSpec(_Model):
     def _arcs(cls, v: Any) -> Any:
         return _arc_map(v)
 
-    @field_validator("servers")
+    # Checks that depend on the kind are field validators, so an error points at the key that
+    # is wrong (``rate:`` on an action transition), not at the whole transition. ``kind`` is
+    # declared first: it is in ``info.data`` when it is valid. A missing rate is reported by
+    # compose (an edge template's timed transition gets its rate from the edge duration).
+
+    @field_validator("rate", "mean", "weight", mode="before")
+    @classmethod
+    def _real(cls, v: Any) -> Any:
+        return v if v is None else _number(v)
+
+    @field_validator("priority", mode="before")
+    @classmethod
+    def _whole(cls, v: Any) -> Any:
+        return v if v is None else _integer(v)
+
+    @field_validator("servers", mode="before")
     @classmethod
     def _servers(cls, v: Any) -> Any:
-        if isinstance(v, int) and v < 1:
-            raise ValueError("servers must be >= 1 or 'infinite'")
+        if v == "infinite" and isinstance(v, str):
+            return v
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v) or v < 1 or v > MAX_INT:
+            raise ValueError(f"must be an integer >= 1 or 'infinite' (got {v!r})")
+        return int(v)
+
+    @field_validator("rate", "mean")
+    @classmethod
+    def _timed_only(cls, v: Any, info: ValidationInfo) -> Any:
+        kind = info.data.get("kind")
+        if v is not None and kind in ("action", "random"):
+            raise ValueError(f"{_a(kind)} transition is immediate: it takes no {info.field_name} "
+                             f"(only timed ones do)")
+        if info.field_name == "mean" and v is not None and info.data.get("rate") is not None:
+            raise ValueError("give rate or mean, not both")
         return v
 
-    @model_validator(mode="after")
-    def _by_kind(self) -> "TransitionSpec":
-        if self.kind == "timed":
-            # a missing rate is reported by compose: an edge template's comes from the edge duration
-            if self.rate is not None and self.mean is not None:
-                raise ValueError(f"timed transition '{self.name}': give rate or mean, not both")
-            for v in (self.rate, self.mean):
-                if v is not None and not math.isfinite(v):
-                    raise ValueError(f"timed transition '{self.name}': rate must be finite")
-            if self.weight is not None:
-                raise ValueError(f"timed transition '{self.name}' takes a rate, not a weight")
-            if self.priority is not None:
-                raise ValueError(f"timed transition '{self.name}' has no priority (only immediate ones do)")
-        else:
-            if self.rate is not None or self.mean is not None:
-                raise ValueError(f"{self.kind} transition '{self.name}' is immediate: it takes no rate")
-            if self.servers != "infinite":
-                raise ValueError(f"{self.kind} transition '{self.name}' is immediate: it takes no servers")
-            if self.kind == "action" and self.weight is not None:
-                raise ValueError(f"action transition '{self.name}' is chosen by the policy: it takes no weight")
-            if self.weight is not None and not math.isfinite(self.weight):
-                raise ValueError(f"random transition '{self.name}': weight must be finite")
-        return self
+    @field_validator("servers")
+    @classmethod
+    def _servers_timed(cls, v: Any, info: ValidationInfo) -> Any:
+        kind = info.data.get("kind")
+        if v != "infinite" and kind in ("action", "random"):
+            raise ValueError(f"{_a(kind)} transition is immediate: it takes no servers (only timed ones do)")
+        return v
+
+    @field_validator("weight")
+    @classmethod
+    def _weight_random(cls, v: Any, info: ValidationInfo) -> Any:
+        kind = info.data.get("kind")
+        if v is not None and kind == "timed":
+            raise ValueError("a timed transition takes a rate, not a weight (weights are for random ones)")
+        if v is not None and kind == "action":
+            raise ValueError("an action transition is chosen by the policy: it takes no weight "
+                             "(weights are for random ones)")
+        return v
+
+    @field_validator("priority")
+    @classmethod
+    def _priority_immediate(cls, v: Any, info: ValidationInfo) -> Any:
+        if v is not None and info.data.get("kind") == "timed":
+            raise ValueError("a timed transition has no priority (only action and random ones do)")
+        return v
 
     def effective_rate(self) -> float | None:
         if self.kind != "timed":
             return None
-        return self.rate if self.rate is not None else 1.0 / self.mean  # type: ignore[operator]
+        if self.rate is not None:
+            return self.rate
+        return 1.0 / self.mean if self.mean is not None else None  # neither: compose reports it
 
 
 class ArcSpec(_Model):
@@ -125,6 +215,11 @@ class ArcSpec(_Model):
     target: Name = Field(alias="to", description="A transition (input/inhibitor arc) or a place (output arc).")
     weight: Weight = 1
     inhibitor: bool = Field(False, description="An inhibitor arc from a place to a transition.")
+
+    @field_validator("inhibitor", mode="before")
+    @classmethod
+    def _flag(cls, v: Any) -> Any:
+        return _boolean(v)
 
 
 class RewardSpec(_Model):
@@ -140,14 +235,28 @@ class RewardSpec(_Model):
     value: float
     per_token: bool = Field(False, description="Place rewards: multiply by the number of tokens.")
 
+    @field_validator("value", mode="before")
+    @classmethod
+    def _real(cls, v: Any) -> Any:
+        return _number(v)
+
+    @field_validator("per_token", mode="before")
+    @classmethod
+    def _flag(cls, v: Any) -> Any:
+        return _boolean(v)
+
+    @field_validator("per_token")
+    @classmethod
+    def _place_only(cls, v: bool, info: ValidationInfo) -> bool:
+        if v and info.data.get("transition") is not None:
+            raise ValueError("applies to place rewards only")
+        return v
+
     @model_validator(mode="after")
     def _one_target(self) -> "RewardSpec":
         if (self.place is None) == (self.transition is None):
-            raise ValueError("a reward names exactly one of 'place' or 'transition'")
-        if self.transition is not None and self.per_token:
-            raise ValueError("per_token applies to place rewards only")
-        if not math.isfinite(self.value):
-            raise ValueError("reward value must be finite")
+            given = "both" if self.place is not None else "neither"
+            raise ValueError(f"a reward names exactly one of 'place' or 'transition' (this one names {given})")
         return self
 
 
@@ -183,6 +292,11 @@ class NodeSpec(_Model):
     def _shorthand(cls, value: Any) -> Any:
         return {"name": value} if isinstance(value, str) else value
 
+    @field_validator("x", "y", mode="before")
+    @classmethod
+    def _real(cls, v: Any) -> Any:
+        return v if v is None else _number(v)
+
 
 class EdgeSpec(_Model):
     """A directed edge; ``two_way: true`` adds the reverse edge with the same duration."""
@@ -193,13 +307,22 @@ class EdgeSpec(_Model):
                                                            "transition gets rate 1/duration.")
     two_way: bool = Field(False, description="Also the edge back, with the same duration.")
 
-    @model_validator(mode="after")
-    def _no_loop(self) -> "EdgeSpec":
-        if self.source == self.target:
-            raise ValueError(f"edge {self.source}->{self.target} is a self-loop")
-        if self.duration is not None and not math.isfinite(self.duration):
-            raise ValueError("duration must be finite")
-        return self
+    @field_validator("duration", mode="before")
+    @classmethod
+    def _real(cls, v: Any) -> Any:
+        return v if v is None else _number(v)
+
+    @field_validator("two_way", mode="before")
+    @classmethod
+    def _flag(cls, v: Any) -> Any:
+        return _boolean(v)
+
+    @field_validator("target")
+    @classmethod
+    def _no_loop(cls, v: str, info: ValidationInfo) -> str:
+        if v == info.data.get("source"):
+            raise ValueError(f"an edge cannot go from '{v}' to itself (self-loops are not allowed)")
+        return v
 
 
 class MapFile(_Model):
@@ -266,11 +389,17 @@ class ActionSpec(_Model):
     def _shorthand(cls, value: Any) -> Any:
         return {"name": value} if isinstance(value, str) else value
 
-    @model_validator(mode="after")
-    def _one_rate(self) -> "ActionSpec":
-        if self.rate is not None and self.mean is not None:
-            raise ValueError(f"action '{self.name}': give rate or mean, not both")
-        return self
+    @field_validator("rate", "mean", mode="before")
+    @classmethod
+    def _real(cls, v: Any) -> Any:
+        return v if v is None else _number(v)
+
+    @field_validator("mean")
+    @classmethod
+    def _one_rate(cls, v: Any, info: ValidationInfo) -> Any:
+        if v is not None and info.data.get("rate") is not None:
+            raise ValueError("give rate or mean, not both")
+        return v
 
 
 class ClassSpec(_Model):
@@ -288,6 +417,11 @@ class RobotSpec(_Model):
     count: int = Field(1, ge=1)
     state: dict[str, str] = Field(default_factory=dict,
                                   description="Set values for the location pattern, e.g. {battery: High}.")
+
+    @field_validator("count", mode="before")
+    @classmethod
+    def _whole(cls, v: Any) -> Any:
+        return _integer(v)
 
 
 class MissionFile(_Model):
@@ -309,13 +443,19 @@ class MissionFile(_Model):
     @field_validator("sets")
     @classmethod
     def _sets(cls, v: dict[str, list[str]]) -> dict[str, list[str]]:
+        # the "at" context locates the error inside the sets mapping (see gspnr_cli.io)
         for key, values in v.items():
-            if not values:
-                raise ValueError(f"set '{key}' is empty")
-            if len(set(values)) != len(values):
-                raise ValueError(f"set '{key}' repeats a value")
             if key in ("node", "from", "to", "1", "2"):
-                raise ValueError(f"set name '{key}' is reserved for placeholders")
+                raise PydanticCustomError("set_error", "the name '{key}' is reserved for placeholders",
+                                          {"at": (key,), "key": key})
+            if not values:
+                raise PydanticCustomError("set_error", "must not be empty", {"at": (key,)})
+            seen: set[str] = set()
+            for i, value in enumerate(values):
+                if value in seen:
+                    raise PydanticCustomError("set_error", "repeats the value '{value}'",
+                                              {"at": (key, i), "value": value})
+                seen.add(value)
         return v
 
 
