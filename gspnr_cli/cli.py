@@ -292,6 +292,153 @@ def schema(output: str = typer.Option("schemas", "--output", "-o", help="Directo
         err.print(f"ok: the schemas in {output} are up to date", markup=False)
 
 
+# --- solve and policies ---------------------------------------------------------------------------
+
+def _progress():
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                    TimeElapsedColumn(), console=err, transient=True, disable=not err.is_terminal)
+
+
+@app.command()
+@command
+def solve(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
+          map_path: Optional[str] = MapOpt,
+          output: Optional[str] = typer.Option(None, "--output", "-o", help="Write the policy.npz here ('-': stdout)."),
+          objective: str = typer.Option("discounted", "--objective", help="discounted, total or average."),
+          gamma: float = typer.Option(0.99, "--gamma", help="Discount per MDP step (discounted)."),
+          epsilon: float = typer.Option(1e-6, "--epsilon", help="Bound on the distance of the values from the optimum."),
+          minimize: bool = typer.Option(False, "--minimize", help="Minimize instead of maximize."),
+          method: str = typer.Option("value-iteration", "--method", help="value-iteration or policy-iteration (discounted)."),
+          allow_wait: bool = typer.Option(False, "--allow-wait", help="Offer a wait action where an action and a timed transition are both enabled."),
+          eta: Optional[float] = typer.Option(None, "--eta", help="Uniformization constant (default: max exit rate + 1)."),
+          max_states: int = typer.Option(5_000_000, "--max-states", help="Stop past this many reachable markings."),
+          token_bound: int = typer.Option(65535, "--token-bound", help="Stop when a place exceeds this many tokens."),
+          json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
+          ) -> None:
+    """Explore the reachable markings, build the equivalent MDP, and compute an optimal policy."""
+    from gspnr_cli.io.files import write_bytes
+    from gspnr_cli.io.policyfile import to_bytes
+    from gspnr_cli.planner import solve as plan
+
+    if json_out and output == "-":
+        raise GspnrError("--json prints the summary on stdout: write the policy to a file with -o FILE")
+    if max_states < 1 or token_bound < 1:
+        raise GspnrError("--max-states and --token-bound must be >= 1")
+    net = _load(source, map_path)
+    with _progress() as bar:
+        explore_task = bar.add_task("exploring markings", total=None, info="")
+        solve_task = bar.add_task("solving", total=None, info="", visible=False)
+
+        def on_explore(n: int, levels: int) -> None:
+            bar.update(explore_task, info=f"{n:,} markings, {levels} levels")
+
+        def on_iterate(it: int, residual: float) -> None:
+            bar.update(solve_task, visible=True, info=f"iteration {it:,}, residual {residual:.2e}")
+
+        result = plan(net, objective, gamma=gamma, epsilon=epsilon, maximize=not minimize, method=method,
+                      allow_wait=allow_wait, eta=eta, max_states=max_states, token_bound=token_bound,
+                      on_explore=on_explore, on_iterate=on_iterate)
+    if output is not None:
+        write_bytes(output, to_bytes(result.policy))
+    s = dict(result.summary)
+    if output is not None:
+        s["output"] = output
+    if json_out:
+        _emit_json(s)
+        return
+    t = Table(title=f"solve {net.name or ''}  {net.net_id[:23]}…", show_header=False, title_justify="left")
+    t.add_column("what", style="bold")
+    t.add_column("value")
+    t.add_row("markings", f"{s['markings']:,} ({s['vanishing']:,} vanishing, {s['tangible']:,} tangible, "
+                          f"{s['dead']:,} dead)")
+    t.add_row("MDP", f"{s['states']:,} states, {s['choices']:,} choices, {s['nonzeros']:,} non-zeros, "
+                     f"{s['decision_states']:,} decision states")
+    t.add_row("eta", f"{s['eta']:g}")
+    obj = s["objective"] + (f" (gamma {s['gamma']:g})" if "gamma" in s else "")
+    t.add_row("objective", f"{'maximize' if s['maximize'] else 'minimize'} {obj}, {s['method']}")
+    t.add_row("value at initial marking", f"{s['value']:.10g}")
+    t.add_row("iterations, bound", f"{s['iterations']:,}, {s['bound']:.3g}")
+    sec = s["seconds"]
+    t.add_row("seconds", f"explore {sec['explore']:.3f}, build {sec['build']:.3f}, solve {sec['solve']:.3f}")
+    if output is not None and output != "-":
+        t.add_row("policy", output)
+    err.print(t, markup=False)
+
+
+policy_app = typer.Typer(help="Show or query a policy.npz.", no_args_is_help=True)
+app.add_typer(policy_app, name="policy")
+
+
+def _load_policy(path: str, net_path: Optional[str], map_path: Optional[str]):
+    from gspnr_cli.io.policyfile import load
+
+    pol = load(path)
+    if net_path is not None:
+        pol.check_net(_load(net_path, map_path), path)
+    return pol
+
+
+@policy_app.command("show")
+@command
+def policy_show(policy: str = typer.Argument(..., help="A policy.npz."),
+                net: Optional[str] = typer.Option(None, "--net", help="Check the policy against this net."),
+                map_path: Optional[str] = MapOpt,
+                limit: int = typer.Option(50, "--limit", help="Show at most this many states (0: all)."),
+                every: bool = typer.Option(False, "--all", help="Every state, not only those with a choice."),
+                json_out: bool = JsonOpt) -> None:
+    """Print marking -> action (and value) for the states where the team decides."""
+    pol = _load_policy(policy, net, map_path)
+    states = list(range(pol.n_states)) if every else pol.decisions().tolist()
+    shown = states if limit <= 0 else states[:limit]
+    rows = [{"state": s, "marking": pol.marking_str(s), "kind": _kind_name(pol, s),
+             "action": pol.action_name(s), "value": float(pol.values[s])} for s in shown]
+    if json_out:
+        _emit_json({"net_id": pol.net_id, "objective": pol.objective, "params": pol.params,
+                    "states": pol.n_states, "decision_states": int(len(pol.decisions())),
+                    "shown": len(rows), "rows": rows})
+        return
+    out = Console(highlight=False)
+    t = Table(title=f"policy for {pol.net_id[:23]}…  {pol.objective}", title_justify="left")
+    for col in ("state", "marking", "action", "value"):
+        t.add_column(col, justify="right" if col in ("state", "value") else "left")
+    for r in rows:
+        marking = r["marking"] + (" (wait copy)" if r["kind"] == "wait copy" else "")
+        t.add_row(str(r["state"]), marking, r["action"], f"{r['value']:.6g}")
+    out.print(t, markup=False)
+    if len(shown) < len(states):
+        err.print(f"({len(states) - len(shown)} more; --limit 0 shows all)", markup=False)
+
+
+def _kind_name(pol, s: int) -> str:
+    from gspnr_cli.policy import KIND_NAMES
+    return KIND_NAMES[int(pol.kind[s])]
+
+
+@policy_app.command("query")
+@command
+def policy_query(policy: str = typer.Argument(..., help="A policy.npz."),
+                 marking: str = typer.Option(..., "--marking", help="e.g. 'L1=1,NavigatingL1-L2=1' (others 0)."),
+                 net: Optional[str] = typer.Option(None, "--net", help="Check the policy against this net."),
+                 map_path: Optional[str] = MapOpt,
+                 json_out: bool = JsonOpt) -> None:
+    """The action the policy takes in one marking."""
+    from gspnr_cli.policy import parse_marking
+
+    pol = _load_policy(policy, net, map_path)
+    m = parse_marking(marking, pol.places)
+    s = pol.find(m)
+    if s < 0:
+        raise GspnrError(f"marking [{marking}] is not reachable in this policy's net")
+    r = {"state": s, "marking": pol.marking_str(s), "kind": _kind_name(pol, s), "action": pol.action_name(s),
+         "value": float(pol.values[s]), "choices": int(pol.n_choices[s])}
+    if json_out:
+        _emit_json(r)
+    else:
+        typer.echo(f"{r['marking']} ({r['kind']}) -> {r['action']}  value {r['value']:.6g}")
+
+
 def main() -> None:
     try:
         app()

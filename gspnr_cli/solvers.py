@@ -244,10 +244,7 @@ def solve_total(mdp: MDP, maximize: bool = True, epsilon: float = 1e-6) -> Solut
         raise GspnrError(_unbounded_message(mdp, c))
     k = int(mec.max()) + 1 if (mec >= 0).any() else 0
     Q, row_start, reward, origin, node = _quotient(mdp, mec, internal, mdp.reward, np.zeros(k))
-    start = np.minimum.reduceat(np.where(origin < 0, np.arange(len(origin)), row_start[1:][
-        np.repeat(np.arange(len(row_start) - 1), np.diff(row_start))]), row_start[:-1]) \
-        if len(origin) else np.zeros(0, dtype=np.int64)
-    start = np.minimum(start, row_start[1:] - 1)
+    start = _stay_or_first(origin, row_start)
     v, qchoice, it, residual = _pi_transient(Q, row_start, reward, maximize, start)
     choice = _expand(mdp, mec, internal, node, origin, qchoice, None)
     values = v[node]
@@ -260,76 +257,92 @@ def _unbounded_message(mdp: MDP, c: int) -> str:
             f"{int(mdp.choice_state[c])}); use --objective discounted or --objective average")
 
 
-def _mec_gain_lp(mdp: MDP, states: np.ndarray, choices: np.ndarray, maximize: bool):
-    """Optimal long-run reward per unit of time inside one MEC, by linear programming.
-
-    Variables: frequency x_c of each internal choice per unit of time. Balance: for every
-    state, outflow = inflow; normalization: sum tau_c x_c = 1. Returns (gain, inner policy
-    on the support: state -> choice).
-    """
-    from scipy.optimize import linprog
-
-    pos = np.full(mdp.n_states, -1, dtype=np.int64)
-    pos[states] = np.arange(len(states))
-    cs = mdp.choice_state[choices]
-    sub = mdp.P[choices].tocoo()
-    m = len(states)
-    rows = np.concatenate([pos[cs], pos[sub.col], np.full(len(choices), m)])
-    cols = np.concatenate([np.arange(len(choices)), sub.row, np.arange(len(choices))])
-    vals = np.concatenate([np.ones(len(choices)), -sub.data, mdp.duration[choices]])
-    A = sp.csr_matrix((vals, (rows, cols)), shape=(m + 1, len(choices)))
-    b = np.zeros(m + 1)
-    b[m] = 1.0
-    c = -mdp.reward[choices] if maximize else mdp.reward[choices]
-    if not (mdp.duration[choices] > 0).any():
-        raise GspnrError("long-run average is undefined: the robots can loop through immediate "
-                         "choices forever without time passing (a zeno end component)")
-    res = linprog(c, A_eq=A, b_eq=b, bounds=(0, None), method="highs",
-                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
-    if res.status == 3:
-        raise GspnrError("long-run average is unbounded: a loop of immediate choices earns reward "
-                         "without time passing (zeno behaviour); give those transitions a duration")
-    if res.status != 0:
-        raise RuntimeError(f"LP for an end component failed: {res.message}")
-    x = res.x
-    gain = float(-res.fun if maximize else res.fun)
-    inner = np.full(mdp.n_states, -1, dtype=np.int64)
-    big = x > 1e-12 * max(1.0, float(x.max()))
-    # per support state, its most frequent choice
-    order = np.lexsort((-x, cs))
-    sel = order[big[order]]
-    first = np.unique(cs[sel], return_index=True)[1]
-    inner[cs[sel[first]]] = choices[sel[first]]
-    return gain, inner
+def _time_attractor(mdp: MDP) -> np.ndarray:
+    """A starting policy whose every recurrent class lets time pass: states with a timed
+    choice take it; the others move towards them."""
+    n = mdp.n_states
+    timed = mdp.duration > 0
+    first_timed = np.minimum.reduceat(np.where(timed, np.arange(mdp.n_choices), mdp.n_choices),
+                                      mdp.row_start[:-1])
+    target = first_timed < mdp.n_choices
+    choice = np.where(target, first_timed, -1).astype(np.int64)
+    _attractor(mdp, np.ones(mdp.n_choices, dtype=bool), target, choice)
+    if (choice < 0).any():
+        s = int(np.flatnonzero(choice < 0)[0])
+        raise GspnrError(f"long-run average is undefined: from MDP state {s} time can never pass "
+                         f"(a timeless trap)")
+    return choice
 
 
-def solve_average(mdp: MDP, maximize: bool = True, epsilon: float = 1e-6) -> Solution:
+def evaluate_average_bias(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gain and bias of a fixed policy: g = P g and tau*g + (I - P) h = r, with h = 0 at the
+    first state of each recurrent class (Puterman's multichain evaluation, semi-Markov form)."""
+    g, label, recurrent = _gain(mdp, choice)
+    Ppi = mdp.P[choice].tocsr()
+    r, tau = mdp.reward[choice], mdp.duration[choice]
+    n = mdp.n_states
+    h = np.zeros(n)
+    R = np.flatnonzero(recurrent)
+    if len(R):
+        lab = label[R]
+        _, first = np.unique(lab, return_index=True)
+        A = (sp.identity(len(R), format="csr") - Ppi[R][:, R]).tolil()
+        for row in first:
+            A.rows[row] = [int(row)]
+            A.data[row] = [1.0]
+        rhs = r[R] - tau[R] * g[R]
+        rhs[first] = 0.0
+        h[R] = np.atleast_1d(spla.spsolve(A.tocsc(), rhs))
+    T = np.flatnonzero(~recurrent)
+    if len(T):
+        A = sp.identity(len(T), format="csc") - Ppi[T][:, T].tocsc()
+        rhs = r[T] - tau[T] * g[T] + (Ppi[T][:, R] @ h[R] if len(R) else 0.0)
+        h[T] = np.atleast_1d(spla.spsolve(A, rhs))
+    return g, h
+
+
+def solve_average(mdp: MDP, maximize: bool = True, epsilon: float = 1e-6,
+                  max_iterations: int = 10_000) -> Solution:
     """Optimal long-run average reward per unit of time, multichain MDPs included.
 
-    Each maximal end component's optimal gain is found by an LP; the quotient (MECs
-    collapsed, staying in MEC k earns its gain once) is then a terminating total-reward
-    problem solved exactly by policy iteration. ``bound`` is the difference between the
-    values and an exact evaluation of the returned policy (:func:`evaluate_average`).
+    Howard's multichain policy iteration in semi-Markov form (choices take ``duration`` model
+    time; immediate ones take none): evaluate the policy exactly (gain and bias by sparse LU),
+    improve the gain (``P g``) first, then the bias (``r - tau g + P h``) among the
+    gain-optimal choices, keeping the current choice unless another is strictly better. It
+    stops at an optimal policy; ``bound`` is the largest residual of the two optimality equations.
     """
-    mec, internal = maximal_end_components(mdp)
-    k = int(mec.max()) + 1 if (mec >= 0).any() else 0
-    gains = np.zeros(k)
-    inner = np.full(mdp.n_states, -1, dtype=np.int64)
+    f = np.maximum if maximize else np.minimum
+    sign = 1.0 if maximize else -1.0
+    choice = _time_attractor(mdp)
     cs = mdp.choice_state
-    for j in range(k):
-        states = np.flatnonzero(mec == j)
-        choices = np.flatnonzero(internal & (mec[cs] == j))
-        gains[j], pol = _mec_gain_lp(mdp, states, choices, maximize)
-        inner[states] = pol[states]
-    Q, row_start, reward, origin, node = _quotient(mdp, mec, internal, np.zeros(mdp.n_choices), gains)
-    start = _stay_or_first(origin, row_start)
-    v, qchoice, it, residual = _pi_transient(Q, row_start, reward, maximize, start)
-    choice = _expand(mdp, mec, internal, node, origin, qchoice, inner)
-    optimum = v[node]  # from the LPs: optimal up to the LP tolerance
-    values = evaluate_average(mdp, choice)  # exact for the returned policy
-    bound = float(np.max(np.abs(values - optimum))) + 1e-9 * (1.0 + float(np.max(np.abs(optimum), initial=0)))
-    return Solution(values, choice, it, bound, "average", "lp+policy-iteration", maximize,
-                    {"epsilon": epsilon, "end_components": k})
+    starts = mdp.row_start[:-1]
+    idx = np.arange(mdp.n_choices)
+    it = 0
+    while True:
+        it += 1
+        g, h = evaluate_average_bias(mdp, choice)
+        scale = 1e-10 * (1.0 + float(np.max(np.abs(g), initial=0.0)))
+        pg = mdp.P @ g
+        best = f.reduceat(pg, starts)
+        gain_up = sign * (best - pg[choice]) > scale
+        if gain_up.any() and it < max_iterations:
+            good = sign * (pg - best[cs]) >= -scale
+            first = np.minimum.reduceat(np.where(good, idx, mdp.n_choices), starts)
+            choice = np.where(gain_up, first, choice)
+            continue
+        gain_ok = sign * (pg - best[cs]) >= -scale
+        val = mdp.reward - mdp.duration * g[cs] + mdp.P @ h
+        masked = np.where(gain_ok, val, -np.inf if maximize else np.inf)
+        vbest = f.reduceat(masked, starts)
+        hscale = 1e-10 * (1.0 + np.abs(val[choice]))
+        bias_up = sign * (vbest - val[choice]) > hscale
+        if not bias_up.any() or it >= max_iterations:
+            break
+        good = gain_ok & (sign * (val - vbest[cs]) >= -hscale[cs])
+        first = np.minimum.reduceat(np.where(good, idx, mdp.n_choices), starts)
+        choice = np.where(bias_up, first, choice)
+    residual = max(float(np.max(np.abs(best - g), initial=0.0)), float(np.max(np.abs(vbest - h), initial=0.0)))
+    return Solution(g, choice, it, residual, "average", "policy-iteration", maximize, {"epsilon": epsilon})
 
 
 def _stay_or_first(origin: np.ndarray, row_start: np.ndarray) -> np.ndarray:
@@ -347,6 +360,11 @@ def evaluate_average(mdp: MDP, choice: np.ndarray) -> np.ndarray:
     (pi . r) / (pi . tau) with pi its stationary distribution; a transient state's gain is the
     absorption-weighted mix, from one sparse solve.
     """
+    return _gain(mdp, choice)[0]
+
+
+def _gain(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(gain per state, SCC label per state, recurrent mask) of a fixed policy."""
     from scipy.sparse.csgraph import connected_components
 
     Ppi = mdp.P[choice].tocsr()
@@ -364,18 +382,12 @@ def evaluate_average(mdp: MDP, choice: np.ndarray) -> np.ndarray:
         M = (PRR - sp.identity(len(R), format="csr")).T.tolil()
         lab = label[R]
         _, first = np.unique(lab, return_index=True)
-        pos_in_R = np.empty(label.max() + 1, dtype=np.int64)
-        for row in first:  # one normalization row per recurrent class
-            M.rows[row] = []
-            M.data[row] = []
-        M = M.tocsr()
-        norm = sp.csr_matrix((np.ones(len(R)), (first[np.searchsorted(np.unique(lab), lab)], np.arange(len(R)))),
-                             shape=(len(R), len(R)))
-        M = M + norm
+        for row in first:  # pin pi = 1 at one state per class (sparse); ratios need no normalization
+            M.rows[row] = [int(row)]
+            M.data[row] = [1.0]
         rhs = np.zeros(len(R))
         rhs[first] = 1.0
-        pi = spla.spsolve(M.tocsc(), rhs)
-        pi = np.atleast_1d(pi)
+        pi = np.atleast_1d(spla.spsolve(M.tocsc(), rhs))
         classes, inv = np.unique(lab, return_inverse=True)
         num = np.bincount(inv, weights=pi * r[R])
         den = np.bincount(inv, weights=pi * tau[R])
@@ -383,10 +395,9 @@ def evaluate_average(mdp: MDP, choice: np.ndarray) -> np.ndarray:
             raise GspnrError("long-run average is undefined: the policy loops through immediate "
                              "choices forever without time passing")
         g[R] = (num / den)[inv]
-        del pos_in_R
     T = np.flatnonzero(~recurrent)
     if len(T):
         A = sp.identity(len(T), format="csc") - Ppi[T][:, T].tocsc()
         b = Ppi[T][:, R] @ g[R] if len(R) else np.zeros(len(T))
         g[T] = np.atleast_1d(spla.spsolve(A, b))
-    return g
+    return g, label, recurrent

@@ -21,7 +21,7 @@ from gspnr_cli.io.schemas import schema_texts
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = sorted((ROOT / "models").glob("*.yaml"))
 MAPS = sorted((ROOT / "maps").glob("*.yaml"))
-COMMANDS = ["validate", "compose", "info", "render", "schema"]
+COMMANDS = ["validate", "compose", "info", "render", "schema", "solve", "policy"]
 runner = CliRunner()
 
 
@@ -283,3 +283,10 @@ def test_successful_write_replaces_the_file(tmp_path):
     assert runner.invoke(app, ["compose", NAV, "-o", str(out)]).exit_code == 0
     assert json.loads(out.read_text(encoding="utf-8"))["format"] == "gspnr-net/1"
     assert [p.name for p in tmp_path.iterdir()] == ["net.json"]
+
+
+@pytest.mark.parametrize("sub", ["show", "query"])
+def test_policy_subcommand_help(sub):
+    r = runner.invoke(app, ["policy", sub, "--help"])
+    assert r.exit_code == 0, r.output
+    assert f"policy {sub}" in r.stdout.splitlines()[0]

@@ -1,0 +1,104 @@
+"""Policies: which action the team takes in each decision marking, as plain arrays.
+
+A :class:`Policy` covers every state of the MDP it was solved on (markings, then wait
+copies). ``action[s]`` is a transition index (an ``action`` transition fired), or one of the
+codes ``RANDOM_SWITCH`` (let chance pick among the enabled random transitions), ``WAIT``
+(let time pass: tangible markings, wait copies, and the wait action of a vanishing marking),
+``STAY`` (dead marking).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gspnr_cli import __version__
+from gspnr_cli.errors import GspnrError
+from gspnr_cli.mdp import CODE_NAMES, MDP, RANDOM_SWITCH, STAY, WAIT, WAIT_COPY
+from gspnr_cli.net import Net
+from gspnr_cli.reachability import STATE_KIND_NAMES, StateSpace
+from gspnr_cli.solvers import Solution
+
+FORMAT = "gspnr-policy/1"
+KIND_NAMES = STATE_KIND_NAMES + ("wait copy",)
+
+__all__ = ["Policy", "from_solution", "parse_marking", "FORMAT", "RANDOM_SWITCH", "WAIT", "STAY"]
+
+
+@dataclass(frozen=True, eq=False)
+class Policy:
+    markings: np.ndarray  # (states, places), smallest unsigned dtype
+    kind: np.ndarray  # (states,) uint8: tangible, vanishing, dead, wait copy
+    action: np.ndarray  # (states,) int32: transition index or a code
+    values: np.ndarray  # (states,) float64
+    n_choices: np.ndarray  # (states,) how many choices the state had
+    places: tuple[str, ...]
+    transitions: tuple[str, ...]
+    net_id: str
+    objective: str
+    params: dict[str, Any] = field(default_factory=dict)
+    eta: float = 1.0
+    iterations: int = 0
+    bound: float = 0.0
+    solver: str = f"gspnr {__version__}"
+
+    @property
+    def n_states(self) -> int:
+        return int(len(self.kind))
+
+    def action_name(self, s: int) -> str:
+        a = int(self.action[s])
+        return self.transitions[a] if a >= 0 else CODE_NAMES[a]
+
+    def marking_str(self, s: int) -> str:
+        return ", ".join(f"{p}={int(v)}" for p, v in zip(self.places, self.markings[s]) if v)
+
+    def check_net(self, net: Net, policy_name: str = "policy") -> None:
+        """Refuse a policy solved from another net."""
+        if net.net_id != self.net_id:
+            raise GspnrError(f"{policy_name} was solved for net {self.net_id} but the net given is "
+                             f"{net.net_id}; re-run 'gspnr solve' on this net")
+
+    def find(self, marking: np.ndarray) -> int:
+        """The (non-copy) state of a marking, or -1 when the marking is not reachable."""
+        m = np.asarray(marking)
+        hits = np.flatnonzero((self.kind != WAIT_COPY) & (self.markings == m[None, :]).all(axis=1))
+        return int(hits[0]) if len(hits) else -1
+
+    def decisions(self) -> np.ndarray:
+        """States where the policy chooses among several choices."""
+        return np.flatnonzero(self.n_choices > 1)
+
+
+def from_solution(net: Net, ss: StateSpace, mdp: MDP, sol: Solution, params: dict[str, Any]) -> Policy:
+    markings = ss.markings[mdp.marking]
+    return Policy(
+        markings=np.ascontiguousarray(markings),
+        kind=mdp.state_kind.astype(np.uint8),
+        action=mdp.code[sol.choice].astype(np.int32),
+        values=np.asarray(sol.values, dtype=np.float64),
+        n_choices=np.diff(mdp.row_start).astype(np.int32),
+        places=net.places, transitions=net.transitions, net_id=net.net_id,
+        objective=sol.objective, params=dict(params), eta=float(mdp.eta),
+        iterations=int(sol.iterations), bound=float(sol.bound))
+
+
+def parse_marking(text: str, places: tuple[str, ...], what: str = "--marking") -> np.ndarray:
+    """``'L1=1, NavigatingL1-L2=1'`` -> a marking vector (unnamed places hold 0; ``P`` alone = 1)."""
+    index = {p: i for i, p in enumerate(places)}
+    m = np.zeros(len(places), dtype=np.int64)
+    for part in [x.strip() for x in text.split(",") if x.strip()]:
+        name, eq, value = part.partition("=")
+        name = name.strip()
+        if name not in index:
+            raise GspnrError(f"{what}: unknown place '{name}'")
+        try:
+            count = int(value) if eq else 1
+        except ValueError:
+            raise GspnrError(f"{what}: '{part}': token count must be an integer") from None
+        if count < 0:
+            raise GspnrError(f"{what}: '{part}': token count must be >= 0")
+        m[index[name]] = count
+    return m
