@@ -101,19 +101,29 @@ class _Arcs:
         self.action = net.kind == ACTION
         self.random = net.kind == RANDOM
         self.priority = np.where(self.immediate, net.priority, 0).astype(np.int64)
-        self.delta = np.asarray(net.incidence.toarray(), dtype=np.int64) if T * net.n_places <= 50_000_000 else None
+        self.heavy = self.in_w > 1
+        self.single_input = bool((counts == 1).all())
+        self.single_priority = len(np.unique(self.priority[self.immediate])) <= 1
+        self.delta = np.asarray(net.incidence.toarray(), dtype=np.int32) if T * net.n_places <= 50_000_000 else None
         self.incidence = net.incidence
 
     def degree(self, F: np.ndarray) -> np.ndarray:
         """Enabling degree (n x T): min over input arcs of floor(m[p]/w); 0 when disabled."""
         n, T = F.shape[0], len(self.has_input)
+        big = np.iinfo(F.dtype).max
         if len(self.in_p) == 0:
-            deg = np.full((n, T), np.iinfo(np.int64).max, dtype=np.int64)
+            deg = np.full((n, T), big, dtype=F.dtype)
+        elif self.single_input:
+            deg = F[:, self.in_p]
+            if self.heavy.any():
+                deg[:, self.heavy] //= self.in_w[self.heavy].astype(F.dtype)
         else:
-            per_arc = F[:, self.in_p] // self.in_w
+            per_arc = F[:, self.in_p]
+            if self.heavy.any():
+                per_arc[:, self.heavy] //= self.in_w[self.heavy].astype(F.dtype)
             deg = np.minimum.reduceat(per_arc, self.in_start, axis=1)
-            if not self.has_input.all():
-                deg[:, ~self.has_input] = np.iinfo(np.int64).max
+        if not self.has_input.all():
+            deg[:, ~self.has_input] = big
         if len(self.inh_p):
             blocked = F[:, self.inh_p] >= self.inh_w
             if blocked.any():
@@ -124,7 +134,7 @@ class _Arcs:
     def fire(self, F: np.ndarray, rows: np.ndarray, ts: np.ndarray) -> np.ndarray:
         if self.delta is not None:
             return F[rows] + self.delta[ts]
-        return F[rows] + np.asarray(self.incidence[ts].toarray(), dtype=np.int64)
+        return F[rows] + np.asarray(self.incidence[ts].toarray(), dtype=F.dtype)
 
 
 class _Visited:
@@ -156,18 +166,30 @@ class _HashCollision(Exception):
     pass
 
 
-def _hasher(n_places: int, seed: int) -> Callable[[np.ndarray], np.ndarray]:
-    rng = np.random.default_rng(seed)
-    mult = rng.integers(1, 2**63, size=n_places, dtype=np.uint64) * np.uint64(2) + np.uint64(1)
+class _Hasher:
+    """Two independent linear 64-bit hashes of markings, so successor hashes are parent hash
+    plus transition hash (no pass over the places per successor). ``h1`` (mixed) is the
+    lookup key; ``h2`` tells apart markings whose ``h1`` collide (a collision of both, below
+    1e-20 for a billion markings, is the only way two markings could be merged)."""
 
-    def h(M: np.ndarray) -> np.ndarray:
+    def __init__(self, n_places: int, seed: int):
+        rng = np.random.default_rng(seed)
+        self.m1 = rng.integers(1, 2**63, size=n_places, dtype=np.uint64) * np.uint64(2) + np.uint64(1)
+        self.m2 = rng.integers(1, 2**63, size=n_places, dtype=np.uint64) * np.uint64(2) + np.uint64(1)
+
+    def linear(self, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Linear hashes of rows of M (wrapping uint64 arithmetic; negative entries allowed)."""
         with np.errstate(over="ignore"):
-            x = (M.astype(np.uint64) * mult).sum(axis=1, dtype=np.uint64)
-            x ^= x >> np.uint64(31)
+            X = M.astype(np.int64).view(np.uint64)
+            return (X * self.m1).sum(axis=1, dtype=np.uint64), (X * self.m2).sum(axis=1, dtype=np.uint64)
+
+    @staticmethod
+    def mix(x: np.ndarray) -> np.ndarray:
+        with np.errstate(over="ignore"):
+            x = x ^ (x >> np.uint64(31))
             x *= np.uint64(0x9E3779B97F4A7C15)
             x ^= x >> np.uint64(29)
         return x
-    return h
 
 
 def explore(net: Net, *, allow_wait: bool = False, max_states: int = DEFAULT_MAX_STATES,
@@ -193,13 +215,18 @@ def explore(net: Net, *, allow_wait: bool = False, max_states: int = DEFAULT_MAX
 def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
              progress: Callable[[int, int], None] | None, seed: int) -> StateSpace:
     arcs = _Arcs(net)
-    P = net.n_places
-    hash_rows = _hasher(P, seed)
-    init = net.initial.astype(np.int64)[None, :]
+    P, T = net.n_places, net.n_transitions
+    hasher = _Hasher(P, seed)
+    work = np.int32 if token_bound < 2**31 - 2**20 else np.int64  # frontier arithmetic
+    init = net.initial.astype(work)[None, :]
     if init.size and init.max() > token_bound:
         raise GspnrError(f"initial marking exceeds --token-bound {token_bound}")
+    delta_h1, delta_h2 = hasher.linear(arcs.delta if arcs.delta is not None else net.incidence.toarray())
     visited = _Visited()
-    visited.add(hash_rows(init), np.array([0], dtype=np.int64))
+    f1, f2 = hasher.linear(init)
+    visited.add(hasher.mix(f1), np.array([0], dtype=np.int64))
+    store = _Store(np.uint16 if token_bound <= 65535 else np.uint32, P)
+    store.append(init)
     kinds: list[np.ndarray] = []
     e_src: list[np.ndarray] = []
     e_trans: list[np.ndarray] = []
@@ -207,32 +234,33 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
     e_mult: list[np.ndarray] = []
     e_flag: list[np.ndarray] = []
     parent = [np.array([-1], dtype=np.int64)]
-    n_states = 1
-    n_edges = 0
-    frontier = init
-    first = 0  # global index of frontier[0]
-    levels = 0
-    # frontiers are processed in chunks to bound memory
-    chunk = max(1, 4_000_000 // max(1, len(arcs.in_p) + net.n_transitions))
-    all_store = _Store(np.uint16 if token_bound <= 65535 else np.uint32, P)
-    all_store.append(init)
+    n_states, n_edges, levels = 1, 0, 0
+    frontier, first = init, 0  # first: global index of frontier[0]
+    chunk = max(1, 8_000_000 // max(1, len(arcs.in_p) + T))
     while len(frontier):
         levels += 1
-        next_parts: list[np.ndarray] = []
-        level_start_new = n_states
+        next_rows: list[np.ndarray] = []
+        next_h1: list[np.ndarray] = []
+        next_h2: list[np.ndarray] = []
+        level_start = n_states
         for c0 in range(0, len(frontier), chunk):
             F = frontier[c0:c0 + chunk]
+            F1, F2 = f1[c0:c0 + chunk], f2[c0:c0 + chunk]
             base = first + c0
             deg = arcs.degree(F)
             enabled = deg > 0
             imm = enabled & arcs.immediate
-            top = np.where(imm, arcs.priority, 0).max(axis=1) if net.n_transitions else np.zeros(len(F), np.int64)
-            vanishing = top > 0
-            fire_imm = imm & (arcs.priority == top[:, None])
+            if arcs.single_priority:
+                vanishing = imm.any(axis=1)
+                fire_imm = imm
+            else:
+                top = np.where(imm, arcs.priority, 0).max(axis=1) if T else np.zeros(len(F), np.int64)
+                vanishing = top > 0
+                fire_imm = imm & (arcs.priority == top[:, None])
             timed_en = enabled & arcs.timed
             fire = np.where(vanishing[:, None], fire_imm, timed_en)
-            kind = np.where(vanishing, VANISHING, np.where(timed_en.any(axis=1), TANGIBLE, DEAD)).astype(np.uint8)
-            kinds.append(kind)
+            kinds.append(np.where(vanishing, VANISHING,
+                                  np.where(timed_en.any(axis=1), TANGIBLE, DEAD)).astype(np.uint8))
             rows, ts = np.nonzero(fire)
             flags = np.zeros(len(rows), dtype=np.uint8)
             if allow_wait:
@@ -246,54 +274,60 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
                     rows, ts, flags = rows[order], ts[order], flags[order]
             if len(rows) == 0:
                 continue
-            mult = np.where(arcs.timed[ts],
-                            np.where(arcs.servers[ts] == INFINITE, deg[rows, ts],
-                                     np.minimum(deg[rows, ts], arcs.servers[ts])), 1)
-            succ = arcs.fire(F, rows, ts)
-            top_tokens = succ.max()
-            if top_tokens > token_bound:
-                r, p = np.argwhere(succ > token_bound)[0]
+            d = deg[rows, ts].astype(np.int64)
+            srv = arcs.servers[ts]
+            mult = np.where(arcs.timed[ts], np.where(srv == INFINITE, d, np.minimum(d, srv)), 1)
+            with np.errstate(over="ignore"):
+                h1 = hasher.mix(F1[rows] + delta_h1[ts])
+                h2 = F2[rows] + delta_h2[ts]
+            uniq, first_idx, inverse = np.unique(h1, return_index=True, return_inverse=True)
+            if not np.array_equal(h2, h2[first_idx[inverse]]):
+                raise _HashCollision
+            cand = arcs.fire(F, rows[first_idx], ts[first_idx])  # one row per distinct successor
+            if cand.size and cand.max() > token_bound:
+                r, p = np.argwhere(cand > token_bound)[0]
+                at = int(first_idx[r])
                 raise GspnrError(f"place '{net.places[p]}' exceeds --token-bound {token_bound} "
                                  f"(the net looks unbounded); reached after "
-                                 f"{_path_text(net, e_src, e_trans, parent, base + int(rows[r]))} -> "
-                                 f"{net.transitions[int(ts[r])]}")
-            h = hash_rows(succ)
-            uniq, first_idx, inverse = np.unique(h, return_index=True, return_inverse=True)
-            if not np.array_equal(succ, succ[first_idx[inverse]]):
-                raise _HashCollision
+                                 f"{_path_text(net, e_src, e_trans, parent, base + int(rows[at]))} -> "
+                                 f"{net.transitions[int(ts[at])]}")
             found = visited.lookup(uniq)
             old = found >= 0
-            if old.any():
-                stored = all_store.rows(found[old])
-                if not np.array_equal(stored, succ[first_idx[old]]):
-                    raise _HashCollision
+            if old.any() and not np.array_equal(store.rows(found[old]), cand[old]):
+                raise _HashCollision
             new = np.flatnonzero(~old)
-            # number new markings in order of first appearance (BFS order, hash-independent)
-            new = new[np.argsort(first_idx[new], kind="stable")]
-            ids = found
-            ids[new] = np.arange(n_states, n_states + len(new))
+            new = new[np.argsort(first_idx[new], kind="stable")]  # BFS order, hash-independent
             if n_states + len(new) > max_states:
                 raise GspnrError(f"more than --max-states {max_states} reachable markings "
                                  f"(explored {n_states} so far, {levels} levels); raise --max-states "
                                  f"or simplify the model")
+            ids = found
+            ids[new] = np.arange(n_states, n_states + len(new))
             visited.add(uniq[new], ids[new])
-            new_rows = succ[first_idx[new]]
-            all_store.append(new_rows)
-            next_parts.append(new_rows)
-            dst = ids[inverse]
+            new_rows = cand[new]
+            store.append(new_rows)
+            next_rows.append(new_rows)
+            nh2 = h2[first_idx[new]]
+            with np.errstate(over="ignore"):
+                next_h1.append(F1[rows[first_idx[new]]] + delta_h1[ts[first_idx[new]]])
+            next_h2.append(nh2)
             parent.append(n_edges + first_idx[new].astype(np.int64))
             n_states += len(new)
             e_src.append(base + rows.astype(np.int64))
             e_trans.append(ts.astype(np.int32))
-            e_dst.append(dst.astype(np.int64))
-            e_mult.append(mult.astype(np.int64))
+            e_dst.append(ids[inverse])
+            e_mult.append(mult)
             e_flag.append(flags)
             n_edges += len(rows)
         if progress is not None:
             progress(n_states, levels)
-        first = level_start_new
-        frontier = np.concatenate(next_parts) if next_parts else np.zeros((0, P), dtype=np.int64)
-    markings = all_store.finish()
+        first = level_start
+        if next_rows:
+            frontier = np.concatenate(next_rows)
+            f1, f2 = np.concatenate(next_h1), np.concatenate(next_h2)
+        else:
+            frontier = np.zeros((0, P), dtype=work)
+    markings = store.finish()
     idx_dtype = np.int32 if n_states < 2**31 else np.int64
 
     def cat(parts: list[np.ndarray], dtype) -> np.ndarray:
@@ -324,7 +358,7 @@ class _Store:
         self.n = need
 
     def rows(self, idx: np.ndarray) -> np.ndarray:
-        return self.buf[idx].astype(np.int64)
+        return self.buf[idx]
 
     def finish(self) -> np.ndarray:
         m = self.buf[:self.n]
