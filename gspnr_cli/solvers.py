@@ -34,6 +34,13 @@ class Solution:
     params: dict = field(default_factory=dict)
 
 
+def _lu_solve(A: sp.spmatrix, b: np.ndarray) -> np.ndarray:
+    """Solve a sparse system by LU (SuperLU, COLAMD ordering): exact up to rounding."""
+    if A.shape[0] == 0:
+        return np.zeros(0)
+    return spla.splu(sp.csc_matrix(A)).solve(np.asarray(b, dtype=np.float64))
+
+
 def _q(mdp: MDP, v: np.ndarray, gamma: float) -> np.ndarray:
     return mdp.reward + gamma * (mdp.P @ v)
 
@@ -62,7 +69,7 @@ def evaluate_discounted(mdp: MDP, choice: np.ndarray, gamma: float) -> np.ndarra
     """Exact discounted values of a fixed policy: solve (I - gamma P_pi) v = r_pi."""
     Ppi, rpi = policy_matrix(mdp, choice)
     A = sp.identity(mdp.n_states, format="csc") - gamma * Ppi.tocsc()
-    return spla.spsolve(A, rpi)
+    return _lu_solve(A, rpi)
 
 
 def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maximize: bool = True,
@@ -187,7 +194,7 @@ def _pi_transient(Q: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, m
     while True:
         it += 1
         A = sp.identity(n, format="csc") - Q[choice].tocsc()
-        v = spla.spsolve(A, reward[choice]) if n else np.zeros(0)
+        v = _lu_solve(A, reward[choice]) if n else np.zeros(0)
         v = np.atleast_1d(v)
         q = reward + Q @ v
         best = f.reduceat(q, row_start[:-1]) if n else q
@@ -292,12 +299,12 @@ def evaluate_average_bias(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.
             A.data[row] = [1.0]
         rhs = r[R] - tau[R] * g[R]
         rhs[first] = 0.0
-        h[R] = np.atleast_1d(spla.spsolve(A.tocsc(), rhs))
+        h[R] = np.atleast_1d(_lu_solve(A.tocsc(), rhs))
     T = np.flatnonzero(~recurrent)
     if len(T):
         A = sp.identity(len(T), format="csc") - Ppi[T][:, T].tocsc()
         rhs = r[T] - tau[T] * g[T] + (Ppi[T][:, R] @ h[R] if len(R) else 0.0)
-        h[T] = np.atleast_1d(spla.spsolve(A, rhs))
+        h[T] = np.atleast_1d(_lu_solve(A, rhs))
     return g, h
 
 
@@ -387,7 +394,7 @@ def _gain(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
             M.data[row] = [1.0]
         rhs = np.zeros(len(R))
         rhs[first] = 1.0
-        pi = np.atleast_1d(spla.spsolve(M.tocsc(), rhs))
+        pi = np.atleast_1d(_lu_solve(M.tocsc(), rhs))
         classes, inv = np.unique(lab, return_inverse=True)
         num = np.bincount(inv, weights=pi * r[R])
         den = np.bincount(inv, weights=pi * tau[R])
@@ -399,5 +406,5 @@ def _gain(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     if len(T):
         A = sp.identity(len(T), format="csc") - Ppi[T][:, T].tocsc()
         b = Ppi[T][:, R] @ g[R] if len(R) else np.zeros(len(T))
-        g[T] = np.atleast_1d(spla.spsolve(A, b))
+        g[T] = np.atleast_1d(_lu_solve(A, b))
     return g, label, recurrent
