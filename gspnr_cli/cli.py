@@ -156,6 +156,47 @@ def compose(source: str = typer.Argument(..., help="Mission, hand-written net or
                   f"net_id {net.net_id[:19]}…", markup=False)
 
 
+def _parse_consts(items: list[str]) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in items:
+        name, eq, value = item.partition("=")
+        name, value = name.strip(), value.strip()
+        if not eq or not name or not value:
+            raise GspnrError(f"--const {item}: expected NAME=VALUE (e.g. --const N=4)")
+        if name in out:
+            raise GspnrError(f"--const {name}: given twice")
+        out[name] = value
+    return out
+
+
+@app.command("import")
+@command
+def import_(source: str = typer.Argument(..., help="GreatSPN project (.PNPRO) or PNML file (PIPE, Storm) "
+                                                   "('-': stdin)."),
+            output: str = typer.Option("-", "--output", "-o", help="Output net.json ('-': stdout)."),
+            page: Optional[str] = typer.Option(None, "--page", help="The GSPN page of a project (PNPRO) or "
+                                                                    "the net id (PNML) when the file has several."),
+            const: list[str] = typer.Option([], "--const", help="Set a constant: --const N=4 (repeatable; "
+                                                                "overrides the file's value)."),
+            json_out: bool = typer.Option(False, "--json", help="Print a summary as JSON on stdout "
+                                                                "(needs -o FILE).")) -> None:
+    """Import a GreatSPN or PNML net and write the canonical net.json (IMM weight 0 -> action)."""
+    from gspnr_cli.io import netjson
+    from gspnr_cli.io.files import write_text
+    from gspnr_cli.io.pnpro import import_net
+
+    if json_out and output == "-":
+        raise GspnrError("--json prints a summary on stdout: write the net to a file with -o FILE")
+    net = import_net(source, page, _parse_consts(const))
+    write_text(output, netjson.dumps(net))
+    if json_out:
+        _emit_json({"output": output, "net_id": net.net_id, "places": net.n_places,
+                    "transitions": net.n_transitions, "name": net.name})
+    elif output != "-":
+        err.print(f"wrote {output}: {net.n_places} places, {net.n_transitions} transitions, "
+                  f"net_id {net.net_id[:19]}…", markup=False)
+
+
 SHOW_NAMES = 3  # names listed per reward group in `gspnr info` (all of them with --json)
 SHOW_MARKED = 8  # places listed in the initial marking / resources rows
 

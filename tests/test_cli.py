@@ -21,7 +21,7 @@ from gspnr_cli.io.schemas import schema_texts
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = sorted((ROOT / "models").glob("*.yaml"))
 MAPS = sorted((ROOT / "maps").glob("*.yaml"))
-COMMANDS = ["validate", "compose", "info", "render", "schema", "solve", "policy"]
+COMMANDS = ["validate", "compose", "import", "info", "render", "schema", "solve", "policy"]
 runner = CliRunner()
 
 
