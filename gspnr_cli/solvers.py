@@ -77,9 +77,29 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
                      progress: Callable[[int, float], None] | None = None) -> Solution:
     """Optimal discounted values; ``bound`` <= ``epsilon`` is guaranteed on return.
 
-    Value iteration stops when the residual ``r = ||V_k+1 - V_k||`` satisfies
-    ``gamma r / (1 - gamma) <= epsilon``, which bounds both ``V_k+1`` and the greedy policy's
-    value away from the optimum by ``epsilon`` (for the policy: 2 gamma r/(1-gamma) is used).
+    Value iteration ``V_k+1 = T V_k`` (``T`` the Bellman operator, ``(T v)_s = opt_c r_c +
+    gamma P_c v``) stops on two-sided (McQueen) bounds rather than on the plain residual. Let
+    ``D = V_k+1 - V_k`` with ``m = min D`` and ``M = max D``, and let ``b_lo <= gamma sum_j P_cj
+    <= b_hi`` for every choice ``c`` (``b_lo = b_hi = gamma`` when, as built, every row of ``P``
+    sums to 1; the row sums are measured, so rounding and substochastic rows are covered).
+    ``T`` and every fixed-policy ``T_pi`` are monotone and satisfy ``T(v + D) - T(v) =
+    gamma P_c D`` row-wise, which lies between ``b m`` and ``b M`` with ``b`` the factor of the
+    right sign (``b_lo`` for ``m >= 0``, ``b_hi`` for ``m < 0``; the reverse for ``M``).
+    Induction on ``T^(i+1) V_k - T^i V_k`` gives, for the optimum ``V*`` and for the policy
+    ``pi`` greedy in the last step (``T_pi V_k = T V_k``; for ``pi``, only the bound on its own
+    side is needed), with ``f(b) = b / (1 - b)``:
+
+        L = V_k+1 + m f(b_m)  <=  V*, V_pi  <=  U = V_k+1 + M f(b_M)     (maximizing: V_pi >= L)
+
+    (minimizing: ``V_pi <= U``). Iteration stops when ``width = max(U - L) <= epsilon``; the
+    returned values are the midpoint ``(L + U) / 2``, within ``width / 2`` of ``V*``, and the
+    greedy policy's value is within ``width`` of ``V*`` (both ``V*`` and ``V_pi`` lie in
+    ``[L, U]``). ``bound = width``. The plain rule ``2 gamma r / (1 - gamma) <= epsilon``
+    (``r = max |D|``) implies ``width <= epsilon``, so this never takes more iterations, and
+    usually far fewer: the span of ``D`` contracts faster than its norm.
+
+    Each iteration is one in-place CSR product into a preallocated ``Q = r + gamma P v`` (the
+    matrix ``gamma P`` is scaled once) and one ``reduceat`` over the row groups.
     Policy iteration evaluates each policy exactly (sparse LU) until it is stable.
     """
     if not 0.0 < gamma < 1.0:
@@ -88,23 +108,74 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
         return _pi_discounted(mdp, gamma, epsilon, maximize, max_iterations, progress)
     if method != "value-iteration":
         raise GspnrError(f"unknown method '{method}' (use {', '.join(METHODS)})")
-    v = np.zeros(mdp.n_states)
-    threshold = epsilon * (1.0 - gamma) / (2.0 * gamma)
+    params = {"gamma": gamma, "epsilon": epsilon}
+    n = mdp.n_states
+    if n == 0:
+        return Solution(np.zeros(0), np.zeros(0, dtype=np.int64), 0, 0.0, "discounted", "value-iteration",
+                        maximize, params)
+    values, q, it, width = _vi_discounted(mdp, gamma, epsilon, maximize, max_iterations, progress)
+    choice = greedy(mdp, q, maximize)
+    return Solution(values, choice, it, width, "discounted", "value-iteration", maximize, params)
+
+
+def _matvec_into():
+    """``f(A, x, y)``: ``y += A @ x`` in place (scipy's CSR kernel; a fallback otherwise)."""
+    try:
+        from scipy.sparse import _sparsetools
+
+        kernel = _sparsetools.csr_matvec
+
+        def f(A, x, y):
+            kernel(A.shape[0], A.shape[1], A.indptr, A.indices, A.data, x, y)
+    except (ImportError, AttributeError):  # pragma: no cover - private scipy API moved
+        def f(A, x, y):
+            y += A @ x
+    return f
+
+
+def _vi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
+                   progress) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """Value iteration with McQueen bounds (see :func:`solve_discounted`):
+    ``(values, Q of the last iterate, iterations, width)``."""
+    P = mdp.P
+    A = sp.csr_matrix((gamma * np.asarray(P.data, dtype=np.float64), P.indices, P.indptr), shape=P.shape)
+    rowsum = abs(A) @ np.ones(A.shape[1])  # gamma * (row sums of P): the per-choice factors
+    b_lo, b_hi = float(rowsum.min()), float(rowsum.max())
+    if b_hi >= 1.0:
+        raise GspnrError(f"internal: discounted rows sum to {b_hi:g} >= 1")
+    f_lo, f_hi = b_lo / (1.0 - b_lo), b_hi / (1.0 - b_hi)
+    # a safety margin for the rounding of the bounds themselves
+    f_lo *= 1.0 - 1e-12
+    f_hi *= 1.0 + 1e-12
+    r = np.ascontiguousarray(mdp.reward, dtype=np.float64)
+    starts = mdp.row_start[:-1]
+    best = np.maximum if maximize else np.minimum
+    matvec = _matvec_into()
+    n = mdp.n_states
+    v = np.zeros(n)
+    new = np.empty(n)
+    d = np.empty(n)
+    q = np.empty(len(r))
     it = 0
-    residual = np.inf
+    width = np.inf
+    lo_off = hi_off = 0.0
     while it < max_iterations:
         it += 1
-        new = _best(mdp, _q(mdp, v, gamma), maximize)
-        residual = float(np.max(np.abs(new - v))) if len(v) else 0.0
-        v = new
+        np.copyto(q, r)
+        matvec(A, v, q)
+        best.reduceat(q, starts, out=new)
+        np.subtract(new, v, out=d)
+        m, M = float(d.min()), float(d.max())
+        lo_off = m * (f_lo if m >= 0 else f_hi)
+        hi_off = M * (f_hi if M >= 0 else f_lo)
+        width = hi_off - lo_off
+        v, new = new, v
         if progress is not None and it % 50 == 0:
-            progress(it, residual)
-        if residual <= threshold:
+            progress(it, width)
+        if width <= epsilon:
             break
-    choice = greedy(mdp, _q(mdp, v, gamma), maximize)
-    bound = 2.0 * gamma * residual / (1.0 - gamma)
-    return Solution(v, choice, it, bound, "discounted", "value-iteration", maximize,
-                    {"gamma": gamma, "epsilon": epsilon})
+    v += 0.5 * (lo_off + hi_off)
+    return v, q, it, float(width)
 
 
 def _pi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
