@@ -22,7 +22,7 @@ from gspnr_cli.errors import GspnrError, GspnrErrors
 from gspnr_cli.io.source import Loc, Source
 from gspnr_cli.models import (ActionSpec, ApplySpec, MapFile, MissionFile, NetBody, NetFile, RewardSpec,
                               TemplateSpec, TransitionSpec)
-from gspnr_cli.net import INFINITE, ArcDef, Net, PlaceDef, TransitionDef, build_net
+from gspnr_cli.net import INFINITE, ArcDef, Net, PlaceDef, TransitionDef, build_net, gc_paused
 
 MAX_ERRORS = 20
 _PLACEHOLDER = re.compile(r"<([A-Za-z0-9_]+)([+-]\d+)?>")
@@ -312,7 +312,9 @@ def _transition_def(spec: TransitionSpec, name: str, ctx: _Context, origin: Orig
     if spec.kind != "timed":
         return TransitionDef(name, spec.kind, weight=spec.weight if spec.kind == "random" else None,
                              priority=spec.priority or 1)
-    rate = ctx.rate_override if ctx.rate_override is not None else spec.effective_rate()
+    rate = ctx.rate_override
+    if rate is None and (spec.rate is not None or spec.mean is not None):  # neither: reported below
+        rate = spec.effective_rate()
     if rate is None:
         builder.fail(origin.error(f"timed transition '{name}' needs a rate (or a mean delay)"))
         return None
@@ -373,6 +375,7 @@ def add_body(builder: NetBuilder, body: NetBody, ctx: _Context, template_class: 
 
 # --- public entry points ------------------------------------------------------------------------
 
+@gc_paused
 def compose_net_file(spec: NetFile, source: Source) -> Net:
     """Normalize a hand-written net."""
     builder = NetBuilder()
@@ -423,6 +426,7 @@ def map_edges(spec: MapFile, source: Source) -> tuple[dict[str, int], dict[tuple
     return nodes, edges
 
 
+@gc_paused
 def compose_mission(spec: MissionFile, source: Source, map_spec: MapFile | None,
                     map_source: Source | None) -> Net:
     """Compose a mission over a map (Algorithm 1 with dictionary merges)."""

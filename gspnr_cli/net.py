@@ -7,6 +7,8 @@ every field: ``docs/semantics.md``.
 
 from __future__ import annotations
 
+import functools
+import gc
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -51,6 +53,25 @@ class ArcDef:
     transition: str
     direction: str  # "in" | "out" | "inhibitor"
     weight: int = 1
+
+
+def gc_paused(fn):
+    """Run ``fn`` with the cyclic garbage collector paused (and restored after, also on errors).
+
+    Composing and writing a large net allocates hundreds of thousands of small acyclic objects
+    (definitions, name tuples, records); the collector's repeated passes over them cost 20-30%
+    of the time and grow faster than the net. Reference counting still frees everything.
+    """
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        if not gc.isenabled():
+            return fn(*args, **kwargs)
+        gc.disable()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            gc.enable()
+    return wrapper
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -125,75 +146,108 @@ class Net:
     def robot_classes(self) -> dict[str, list[int]]:
         """Robot class -> indices of its places, classes sorted by name."""
         out: dict[str, list[int]] = {}
+        role = self.role.tolist()
         for i, c in enumerate(self.place_class):
-            if self.role[i] == ROBOT:
+            if role[i] == ROBOT:
                 out.setdefault(c, []).append(i)
         return dict(sorted(out.items()))
 
-    def arcs(self) -> list[ArcDef]:
-        """All arcs, sorted by transition, direction (in, out, inhibitor), place."""
-        out: list[ArcDef] = []
+    def _arc_rows(self) -> list[tuple[str, str, str, int]]:
+        """``(place, transition, direction, weight)`` of all arcs, in :meth:`arcs` order."""
+        mats = (("in", self.pre), ("out", self.post), ("inhibitor", self.inhibit))
+        shape = (self.n_transitions, self.n_places)
+        if not all(m.format == "csr" and m.shape == shape and m.has_canonical_format for _, m in mats):
+            return self._arc_rows_sorted()
+        # canonical CSR (what build_net makes): rows are transitions in order, columns sorted
+        # places without duplicates, so walking row by row and in, out, inhibitor is the order
+        places, out = self.places, []
+        rows = [(d, m.indptr.tolist(), m.indices.tolist(), m.data.tolist()) for d, m in mats]
+        for t, tname in enumerate(self.transitions):
+            for d, ptr, idx, val in rows:
+                for k in range(ptr[t], ptr[t + 1]):
+                    out.append((places[idx[k]], tname, d, int(val[k])))
+        return out
+
+    def _arc_rows_sorted(self) -> list[tuple[str, str, str, int]]:
+        out: list[tuple[str, str, str, int]] = []
         for direction, m in (("in", self.pre), ("out", self.post), ("inhibitor", self.inhibit)):
             coo = m.tocoo()
             for t, p, w in zip(coo.row.tolist(), coo.col.tolist(), coo.data.tolist()):
-                out.append(ArcDef(self.places[p], self.transitions[t], direction, int(w)))
+                out.append((self.places[p], self.transitions[t], direction, int(w)))
         order = {"in": 0, "out": 1, "inhibitor": 2}
-        out.sort(key=lambda a: (self.transition_index[a.transition], order[a.direction],
-                                self.place_index[a.place]))
+        out.sort(key=lambda a: (self.transition_index[a[1]], order[a[2]], self.place_index[a[0]]))
         return out
+
+    def arcs(self) -> list[ArcDef]:
+        """All arcs, sorted by transition, direction (in, out, inhibitor), place."""
+        return [ArcDef(p, t, d, w) for p, t, d, w in self._arc_rows()]
 
     def canonical(self) -> dict[str, Any]:
         """The net as plain data, without name or provenance: what :attr:`net_id` hashes."""
+        # plain Python lists: indexing numpy arrays element by element is slow on large nets
+        role, initial, place_class = self.role.tolist(), self.initial.tolist(), self.place_class
         places = []
         for i, n in enumerate(self.places):
-            d: dict[str, Any] = {"name": n, "role": ROLE_NAMES[self.role[i]], "tokens": int(self.initial[i])}
-            if self.role[i] == ROBOT:
-                d["class"] = self.place_class[i]
+            d: dict[str, Any] = {"name": n, "role": ROLE_NAMES[role[i]], "tokens": int(initial[i])}
+            if role[i] == ROBOT:
+                d["class"] = place_class[i]
             places.append(d)
+        kind, rate, servers = self.kind.tolist(), self.rate.tolist(), self.servers.tolist()
+        priority, weight = self.priority.tolist(), self.weight.tolist()
         transitions = []
         for j, n in enumerate(self.transitions):
-            k = int(self.kind[j])
+            k = kind[j]
             d = {"name": n, "kind": KIND_NAMES[k]}
             if k == TIMED:
-                d["rate"] = float(self.rate[j])
-                d["servers"] = "infinite" if self.servers[j] == INFINITE else int(self.servers[j])
+                d["rate"] = float(rate[j])
+                d["servers"] = "infinite" if servers[j] == INFINITE else int(servers[j])
             else:
-                d["priority"] = int(self.priority[j])
+                d["priority"] = int(priority[j])
                 if k == RANDOM:
-                    d["weight"] = float(self.weight[j])
+                    d["weight"] = float(weight[j])
             transitions.append(d)
-        arcs = [{"place": a.place, "transition": a.transition, "direction": a.direction,
-                 "weight": a.weight} for a in self.arcs()]
+        arcs = [{"place": p, "transition": t, "direction": d, "weight": w} for p, t, d, w in self._arc_rows()]
         place_rewards = []
+        pr, prt = self.place_reward.tolist(), self.place_reward_per_token.tolist()
         for i, n in enumerate(self.places):
-            if self.place_reward[i] != 0:
-                place_rewards.append({"place": n, "value": float(self.place_reward[i]), "per_token": False})
-            if self.place_reward_per_token[i] != 0:
-                place_rewards.append({"place": n, "value": float(self.place_reward_per_token[i]),
-                                      "per_token": True})
-        transition_rewards = [{"transition": n, "value": float(self.transition_reward[j])}
-                              for j, n in enumerate(self.transitions) if self.transition_reward[j] != 0]
+            if pr[i] != 0:
+                place_rewards.append({"place": n, "value": float(pr[i]), "per_token": False})
+            if prt[i] != 0:
+                place_rewards.append({"place": n, "value": float(prt[i]), "per_token": True})
+        tr = self.transition_reward.tolist()
+        transition_rewards = [{"transition": n, "value": float(tr[j])}
+                              for j, n in enumerate(self.transitions) if tr[j] != 0]
         return {
             "places": places,
             "transitions": transitions,
             "arcs": arcs,
             "rewards": {"places": place_rewards, "transitions": transition_rewards},
-            "initial_marking": {n: int(self.initial[i]) for i, n in enumerate(self.places)
-                                if self.initial[i] != 0},
+            "initial_marking": {n: int(initial[i]) for i, n in enumerate(self.places) if initial[i] != 0},
             "classes": {c: {"places": [self.places[i] for i in idx],
-                            "tokens": int(self.initial[idx].sum())}
+                            "tokens": int(sum(initial[i] for i in idx))}
                         for c, idx in self.robot_classes.items()},
         }
 
     @cached_property
     def net_id(self) -> str:
         """sha256 of the canonical net (names, kinds, rates, arcs, rewards, initial marking)."""
-        blob = json.dumps(self.canonical(), sort_keys=True, separators=(",", ":"), ensure_ascii=False)
-        return "sha256:" + hashlib.sha256(blob.encode("utf-8")).hexdigest()
+        return _canonical_id(self.canonical())
+
+    def canonical_with_id(self) -> tuple[dict[str, Any], str]:
+        """:meth:`canonical` and :attr:`net_id`, building the canonical data only once."""
+        data = self.canonical()
+        if "net_id" not in self.__dict__:  # fill the cached_property from the same data
+            self.__dict__["net_id"] = _canonical_id(data)
+        return data, self.net_id
 
     def marking_str(self, marking: Iterable[int]) -> str:
         """``L1=1, NavigatingL1-L2=1``: the marked places of a marking, in net order."""
         return ", ".join(f"{self.places[i]}={int(v)}" for i, v in enumerate(marking) if v)
+
+
+def _canonical_id(data: dict[str, Any]) -> str:
+    blob = json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return "sha256:" + hashlib.sha256(blob.encode("utf-8")).hexdigest()
 
 
 def build_net(places: Iterable[PlaceDef], transitions: Iterable[TransitionDef], arcs: Iterable[ArcDef],

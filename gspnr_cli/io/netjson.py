@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.io.source import Source, parse
-from gspnr_cli.net import FORMAT, ArcDef, Net, PlaceDef, TransitionDef, build_net, INFINITE
+from gspnr_cli.net import FORMAT, ArcDef, Net, PlaceDef, TransitionDef, build_net, gc_paused, INFINITE
 
 
 class _Strict(BaseModel):
@@ -81,36 +81,47 @@ class NetJson(_Strict):
 
 
 def to_dict(net: Net) -> dict[str, Any]:
-    d = net.canonical()
+    d, net_id = net.canonical_with_id()
     d["format"] = FORMAT
     d["name"] = net.name
-    d["net_id"] = net.net_id
+    d["net_id"] = net_id
     d["provenance"] = dict(net.provenance)
     return d
 
 
+@gc_paused
 def dumps(net: Net) -> str:
     """The net.json text of ``net``: sorted keys, two-space indent, one element per line."""
     return _pretty(to_dict(net), "") + "\n"
 
 
+# one encoder for every record: json.dumps(x, sort_keys=True, ensure_ascii=False) builds a new
+# JSONEncoder per call, which dominated dumps() on large nets; the output is the same
+_encode = json.JSONEncoder(sort_keys=True, ensure_ascii=False).encode
+
+
 def _flat(obj: Any) -> bool:
-    return isinstance(obj, dict) and all(not isinstance(v, (dict, list)) for v in obj.values())
+    if not isinstance(obj, dict):
+        return False
+    for v in obj.values():  # a plain loop: this runs once per record
+        if isinstance(v, (dict, list)):
+            return False
+    return True
 
 
 def _pretty(obj: Any, pad: str) -> str:
     """Pretty JSON whose innermost records (places, arcs, ...) stay on one line each."""
     inner = pad + "  "
     if isinstance(obj, dict) and obj and not (_flat(obj) and pad.count(" ") >= 4):
-        items = [f"{inner}{json.dumps(k, ensure_ascii=False)}: {_pretty(obj[k], inner)}" for k in sorted(obj)]
+        items = [f"{inner}{_encode(k)}: {_pretty(obj[k], inner)}" for k in sorted(obj)]
         return "{\n" + ",\n".join(items) + "\n" + pad + "}"
     if isinstance(obj, list) and obj:
         if all(_flat(x) or not isinstance(x, (dict, list)) for x in obj):
-            items = [inner + json.dumps(x, sort_keys=True, ensure_ascii=False) for x in obj]
+            items = [inner + _encode(x) for x in obj]
         else:
             items = [inner + _pretty(x, inner) for x in obj]
         return "[\n" + ",\n".join(items) + "\n" + pad + "]"
-    return json.dumps(obj, sort_keys=True, ensure_ascii=False)
+    return _encode(obj)
 
 
 def is_netjson(data: Any) -> bool:
