@@ -77,29 +77,45 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
                      progress: Callable[[int, float], None] | None = None) -> Solution:
     """Optimal discounted values; ``bound`` <= ``epsilon`` is guaranteed on return.
 
-    Value iteration ``V_k+1 = T V_k`` (``T`` the Bellman operator, ``(T v)_s = opt_c r_c +
-    gamma P_c v``) stops on two-sided (McQueen) bounds rather than on the plain residual. Let
-    ``D = V_k+1 - V_k`` with ``m = min D`` and ``M = max D``, and let ``b_lo <= gamma sum_j P_cj
-    <= b_hi`` for every choice ``c`` (``b_lo = b_hi = gamma`` when, as built, every row of ``P``
-    sums to 1; the row sums are measured, so rounding and substochastic rows are covered).
-    ``T`` and every fixed-policy ``T_pi`` are monotone and satisfy ``T(v + D) - T(v) =
-    gamma P_c D`` row-wise, which lies between ``b m`` and ``b M`` with ``b`` the factor of the
-    right sign (``b_lo`` for ``m >= 0``, ``b_hi`` for ``m < 0``; the reverse for ``M``).
-    Induction on ``T^(i+1) V_k - T^i V_k`` gives, for the optimum ``V*`` and for the policy
-    ``pi`` greedy in the last step (``T_pi V_k = T V_k``; for ``pi``, only the bound on its own
-    side is needed), with ``f(b) = b / (1 - b)``:
+    Value iteration runs on two operators with the same fixed point ``V*``:
 
-        L = V_k+1 + m f(b_m)  <=  V*, V_pi  <=  U = V_k+1 + M f(b_M)     (maximizing: V_pi >= L)
+    - ``T``, the Bellman operator: ``(T v)_s = opt_c Q_c``, ``Q_c = r_c + gamma P_c v``;
+    - ``T'``, the same with self-loops solved out (uniformization gives tangible states a large
+      self-loop probability ``d_c = P_cs``): ``Q'_c = (r_c + gamma sum_{j != s} P_cj v_j) /
+      (1 - gamma d_c)``. ``V*`` is a fixed point of ``T'``: for the optimal ``c``, ``V*_s = r_c
+      + gamma d_c V*_s + ...`` rearranges to ``V*_s = Q'_c(V*)``, and for every other ``c``,
+      ``V*_s >= Q_c(V*)`` rearranges (``1 - gamma d_c > 0``) to ``V*_s >= Q'_c(V*)``; so for a
+      fixed policy ``pi``, ``V_pi`` is the fixed point of ``T'_pi``. ``T'`` contracts by the
+      largest row sum of its matrix, ``gamma (1 - d_c) / (1 - gamma d_c) <= gamma``.
 
-    (minimizing: ``V_pi <= U``). Iteration stops when ``width = max(U - L) <= epsilon``; the
-    returned values are the midpoint ``(L + U) / 2``, within ``width / 2`` of ``V*``, and the
-    greedy policy's value is within ``width`` of ``V*`` (both ``V*`` and ``V_pi`` lie in
-    ``[L, U]``). ``bound = width``. The plain rule ``2 gamma r / (1 - gamma) <= epsilon``
-    (``r = max |D|``) implies ``width <= epsilon``, so this never takes more iterations, and
-    usually far fewer: the span of ``D`` contracts faster than its norm.
+    Both are monotone, and each choice's row ``A_c`` of the iteration matrix (``gamma P`` or
+    the scaled self-loop-free one) is non-negative with row sum in ``[b_lo, b_hi]``, measured
+    (``b_hi < 1``). Stopping uses two-sided (McQueen) bounds: with ``D = W - v`` for one step
+    ``W = S v`` (``S`` = ``T`` or ``T'``), ``m = min D``, ``M = max D``, the next difference is
+    ``A_c D`` for some choice ``c`` per state, which lies in ``[b m, b M]`` with ``b`` chosen
+    by sign (``m f(b_lo)`` if ``m >= 0`` else ``m f(b_hi)``; ``M f(b_hi)`` if ``M >= 0`` else
+    ``M f(b_lo)``); summing the geometric series (``f(b) = b / (1 - b)``) gives, for ``V*`` and
+    for the policy ``pi`` greedy in that step (``S_pi v = S v``, so the same induction holds
+    for ``S_pi``, whose fixed point is ``V_pi``):
 
-    Each iteration is one in-place CSR product into a preallocated ``Q = r + gamma P v`` (the
-    matrix ``gamma P`` is scaled once) and one ``reduceat`` over the row groups.
+        L = W + m f(b_m)  <=  V*, V_pi  <=  U = W + M f(b_M)
+
+    (for ``V_pi`` only the side towards the optimum, ``V_pi >= L`` when maximizing, ``V_pi
+    <= U`` when minimizing, is needed). Iteration stops when ``width = max(U - L) <=
+    epsilon``; the returned values are ``(L + U) / 2``, within ``width / 2`` of ``V*``, and the
+    greedy policy's value is within ``width`` of ``V*``; ``bound = width``. (For ``T``, rows of
+    ``P`` sum to 1, so ``b_lo = b_hi = gamma`` and this is McQueen's bound; the plain rule
+    ``2 gamma r / (1 - gamma) <= epsilon``, ``r = max |D|``, implies ``width <= epsilon``.)
+    A relative margin of 1e-12 on ``f`` covers the rounding of the bounds.
+
+    Which operator converges faster depends on the model (``T`` when the span of ``D``
+    contracts fast, ``T'`` when self-loops dominate), so both iterate side by side for a short
+    warm-up, after which only the one with the faster measured rate of ``width`` continues
+    (either way the bound above is what stops it: the choice affects speed only).
+    ``iterations`` counts all Bellman sweeps of both. Each sweep is one in-place CSR product
+    into a preallocated ``Q`` (the matrices are scaled once) and one ``reduceat`` over the row
+    groups.
+
     Policy iteration evaluates each policy exactly (sparse LU) until it is stable.
     """
     if not 0.0 < gamma < 1.0:
@@ -113,7 +129,7 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
     if n == 0:
         return Solution(np.zeros(0), np.zeros(0, dtype=np.int64), 0, 0.0, "discounted", "value-iteration",
                         maximize, params)
-    values, q, it, width = _vi_discounted(mdp, gamma, epsilon, maximize, max_iterations, progress)
+    values, q, width, it = _vi_discounted(mdp, gamma, epsilon, maximize, max_iterations, progress)
     choice = greedy(mdp, q, maximize)
     return Solution(values, choice, it, width, "discounted", "value-iteration", maximize, params)
 
@@ -133,49 +149,97 @@ def _matvec_into():
     return f
 
 
+class _Chain:
+    """Value iteration ``v <- S v`` for one operator (``S`` = ``T`` or ``T'``, see
+    :func:`solve_discounted`), with its McQueen width after each step."""
+
+    WARMUP = 32  # sweeps of each operator before keeping only the faster one
+
+    def __init__(self, A: sp.csr_matrix, r: np.ndarray, starts: np.ndarray, maximize: bool, matvec):
+        self.A, self.r, self.starts, self.matvec = A, r, starts, matvec
+        self.best = np.maximum if maximize else np.minimum
+        rowsum = abs(A) @ np.ones(A.shape[1])  # the per-choice contraction factors
+        b_lo, b_hi = float(rowsum.min()), float(rowsum.max())
+        if not b_hi < 1.0:
+            raise GspnrError(f"internal: discounted rows sum to {b_hi:g} >= 1")
+        # f(b) = b / (1 - b), with a relative margin for the rounding of the bounds themselves
+        self.f_lo = b_lo / (1.0 - b_lo) * (1.0 - 1e-12)
+        self.f_hi = b_hi / (1.0 - b_hi) * (1.0 + 1e-12)
+        n = A.shape[1]
+        self.v, self.new, self.d = np.zeros(n), np.empty(n), np.empty(n)
+        self.q = np.empty(len(r))
+        self.width, self.lo_off, self.hi_off = np.inf, 0.0, 0.0
+        self.widths: list[float] = []
+
+    def step(self) -> float:
+        np.copyto(self.q, self.r)
+        self.matvec(self.A, self.v, self.q)
+        self.best.reduceat(self.q, self.starts, out=self.new)
+        np.subtract(self.new, self.v, out=self.d)
+        m, M = float(self.d.min()), float(self.d.max())
+        self.lo_off = m * (self.f_lo if m >= 0 else self.f_hi)
+        self.hi_off = M * (self.f_hi if M >= 0 else self.f_lo)
+        self.width = self.hi_off - self.lo_off
+        self.v, self.new = self.new, self.v
+        self.widths.append(self.width)
+        return self.width
+
+    def remaining(self, epsilon: float) -> float:
+        """Sweeps still needed at the rate of ``width`` over the second half of the warm-up."""
+        w = self.widths
+        h = len(w) // 2
+        if not (w[-1] > 0 and w[h] > 0 and np.isfinite(w[h])):
+            return 0.0
+        rate = (w[-1] / w[h]) ** (1.0 / (len(w) - 1 - h))
+        if rate >= 1.0:
+            return np.inf
+        return max(0.0, np.log(epsilon / w[-1]) / np.log(rate))
+
+    def result(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """Midpoint values, Q of the last step (its greedy policy is covered), width."""
+        return self.v + 0.5 * (self.lo_off + self.hi_off), self.q, float(self.width)
+
+
+def _selfloop_free(mdp: MDP, gamma: float) -> tuple[sp.csr_matrix, np.ndarray]:
+    """The matrix and rewards of ``T'``: self-loops solved out, rows scaled by ``1/(1 - gamma d_c)``."""
+    P = mdp.P
+    nc = P.shape[0]
+    rows = np.repeat(np.arange(nc), np.diff(P.indptr))
+    data = np.asarray(P.data, dtype=np.float64)
+    loop = P.indices == mdp.choice_state[rows]
+    d = np.bincount(rows[loop], weights=data[loop], minlength=nc)
+    scale = gamma / (1.0 - gamma * d)
+    keep = ~loop
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows[keep], minlength=nc))]).astype(P.indptr.dtype)
+    A = sp.csr_matrix((data[keep] * scale[rows[keep]], P.indices[keep], indptr), shape=P.shape)
+    return A, np.asarray(mdp.reward, dtype=np.float64) / (1.0 - gamma * d)
+
+
 def _vi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
                    progress) -> tuple[np.ndarray, np.ndarray, int, float]:
-    """Value iteration with McQueen bounds (see :func:`solve_discounted`):
-    ``(values, Q of the last iterate, iterations, width)``."""
+    """Value iteration with McQueen bounds on ``T`` and ``T'`` (see :func:`solve_discounted`):
+    ``(values, Q of the last step, sweeps, width)``."""
     P = mdp.P
-    A = sp.csr_matrix((gamma * np.asarray(P.data, dtype=np.float64), P.indices, P.indptr), shape=P.shape)
-    rowsum = abs(A) @ np.ones(A.shape[1])  # gamma * (row sums of P): the per-choice factors
-    b_lo, b_hi = float(rowsum.min()), float(rowsum.max())
-    if b_hi >= 1.0:
-        raise GspnrError(f"internal: discounted rows sum to {b_hi:g} >= 1")
-    f_lo, f_hi = b_lo / (1.0 - b_lo), b_hi / (1.0 - b_hi)
-    # a safety margin for the rounding of the bounds themselves
-    f_lo *= 1.0 - 1e-12
-    f_hi *= 1.0 + 1e-12
-    r = np.ascontiguousarray(mdp.reward, dtype=np.float64)
     starts = mdp.row_start[:-1]
-    best = np.maximum if maximize else np.minimum
     matvec = _matvec_into()
-    n = mdp.n_states
-    v = np.zeros(n)
-    new = np.empty(n)
-    d = np.empty(n)
-    q = np.empty(len(r))
+    plain = _Chain(sp.csr_matrix((gamma * np.asarray(P.data, dtype=np.float64), P.indices, P.indptr),
+                                 shape=P.shape), np.ascontiguousarray(mdp.reward, dtype=np.float64),
+                   starts, maximize, matvec)
+    chains = [plain]
+    A, r = _selfloop_free(mdp, gamma)
+    if A.nnz < P.nnz:  # there are self-loops: T' differs from T
+        chains.append(_Chain(A, r, starts, maximize, matvec))
     it = 0
-    width = np.inf
-    lo_off = hi_off = 0.0
     while it < max_iterations:
-        it += 1
-        np.copyto(q, r)
-        matvec(A, v, q)
-        best.reduceat(q, starts, out=new)
-        np.subtract(new, v, out=d)
-        m, M = float(d.min()), float(d.max())
-        lo_off = m * (f_lo if m >= 0 else f_hi)
-        hi_off = M * (f_hi if M >= 0 else f_lo)
-        width = hi_off - lo_off
-        v, new = new, v
-        if progress is not None and it % 50 == 0:
-            progress(it, width)
-        if width <= epsilon:
-            break
-    v += 0.5 * (lo_off + hi_off)
-    return v, q, it, float(width)
+        for c in chains:
+            it += 1
+            if c.step() <= epsilon:
+                return (*c.result(), it)
+        if len(chains) > 1 and len(chains[0].widths) >= _Chain.WARMUP:
+            chains = [min(chains, key=lambda c: c.remaining(epsilon))]
+        if progress is not None and it % 50 < len(chains):
+            progress(it, min(c.width for c in chains))
+    return (*min(chains, key=lambda c: c.width).result(), it)
 
 
 def _pi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
