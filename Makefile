@@ -32,6 +32,7 @@ test: install system-deps
 
 bench: install
 	$(BIN)/python bench/compose_scaling.py
+	$(BIN)/python bench/solve_scaling.py
 
 schemas: install
 	$(BIN)/gspnr schema -o schemas

@@ -113,8 +113,9 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
     warm-up, after which only the one with the faster measured rate of ``width`` continues
     (either way the bound above is what stops it: the choice affects speed only).
     ``iterations`` counts all Bellman sweeps of both. Each sweep is one in-place CSR product
-    into a preallocated ``Q`` (the matrices are scaled once) and one ``reduceat`` over the row
-    groups.
+    into a preallocated ``Q`` (the matrices are scaled once) and the per-state optimum over
+    strided views (states renumbered internally by their number of choices, see
+    :class:`_Grouped`; values and ``Q`` are mapped back on return).
 
     Policy iteration evaluates each policy exactly (sparse LU) until it is stable.
     """
@@ -149,14 +150,64 @@ def _matvec_into():
     return f
 
 
+class _Grouped:
+    """States renumbered by their number of choices, so that the choices of all states with
+    ``c`` choices form one contiguous block of ``c``-strided rows: the per-state optimum is then
+    ``c - 1`` vectorized ``maximum``s over strided views (``reduceat`` loops per state, and
+    was the most expensive part of a sweep)."""
+
+    def __init__(self, row_start: np.ndarray):
+        cnt = np.diff(row_start)
+        n, nc = len(cnt), int(row_start[-1])
+        self.order = np.argsort(cnt, kind="stable")  # new state i is old state order[i]
+        self.pos = np.empty(n, dtype=np.int64)
+        self.pos[self.order] = np.arange(n)
+        cs = cnt[self.order]
+        start = np.concatenate([[0], np.cumsum(cs)]).astype(np.int64)
+        self.row_perm = (np.arange(nc, dtype=np.int64) - np.repeat(start[:-1], cs)
+                         + np.repeat(np.asarray(row_start[:-1], dtype=np.int64)[self.order], cs))
+        self.blocks = []
+        for c in np.unique(cs):
+            a, b = int(np.searchsorted(cs, c, "left")), int(np.searchsorted(cs, c, "right"))
+            self.blocks.append((int(c), a, b, int(start[a]), int(start[b])))
+
+    def matrix(self, A: sp.csr_matrix) -> sp.csr_matrix:
+        B = A[self.row_perm]
+        return sp.csr_matrix((B.data, self.pos[B.indices].astype(B.indices.dtype), B.indptr), shape=B.shape)
+
+    def reduce(self, f, q: np.ndarray, out: np.ndarray) -> None:
+        for c, a, b, ra, rb in self.blocks:
+            o = out[a:b]
+            if c == 0:  # no choices (never built): value 0
+                o.fill(0.0)
+                continue
+            blk = q[ra:rb].reshape(b - a, c)
+            if c == 1:
+                np.copyto(o, blk[:, 0])
+                continue
+            f(blk[:, 0], blk[:, 1], out=o)
+            for j in range(2, c):
+                f(o, blk[:, j], out=o)
+
+    def values(self, v: np.ndarray) -> np.ndarray:
+        return v[self.pos]
+
+    def choices(self, q: np.ndarray) -> np.ndarray:
+        out = np.empty_like(q)
+        out[self.row_perm] = q
+        return out
+
+
 class _Chain:
     """Value iteration ``v <- S v`` for one operator (``S`` = ``T`` or ``T'``, see
     :func:`solve_discounted`), with its McQueen width after each step."""
 
     WARMUP = 32  # sweeps of each operator before keeping only the faster one
 
-    def __init__(self, A: sp.csr_matrix, r: np.ndarray, starts: np.ndarray, maximize: bool, matvec):
-        self.A, self.r, self.starts, self.matvec = A, r, starts, matvec
+    def __init__(self, A: sp.csr_matrix, r: np.ndarray, groups: _Grouped, maximize: bool, matvec):
+        self.groups, self.matvec = groups, matvec
+        self.A, self.r = groups.matrix(A), np.ascontiguousarray(r[groups.row_perm])
+        A = self.A
         self.best = np.maximum if maximize else np.minimum
         rowsum = abs(A) @ np.ones(A.shape[1])  # the per-choice contraction factors
         b_lo, b_hi = float(rowsum.min()), float(rowsum.max())
@@ -174,7 +225,7 @@ class _Chain:
     def step(self) -> float:
         np.copyto(self.q, self.r)
         self.matvec(self.A, self.v, self.q)
-        self.best.reduceat(self.q, self.starts, out=self.new)
+        self.groups.reduce(self.best, self.q, self.new)
         np.subtract(self.new, self.v, out=self.d)
         m, M = float(self.d.min()), float(self.d.max())
         self.lo_off = m * (self.f_lo if m >= 0 else self.f_hi)
@@ -197,38 +248,39 @@ class _Chain:
 
     def result(self) -> tuple[np.ndarray, np.ndarray, float]:
         """Midpoint values, Q of the last step (its greedy policy is covered), width."""
-        return self.v + 0.5 * (self.lo_off + self.hi_off), self.q, float(self.width)
+        g = self.groups
+        return g.values(self.v) + 0.5 * (self.lo_off + self.hi_off), g.choices(self.q), float(self.width)
 
 
-def _selfloop_free(mdp: MDP, gamma: float) -> tuple[sp.csr_matrix, np.ndarray]:
+def _selfloop_free(P: sp.csr_matrix, choice_state: np.ndarray, reward: np.ndarray,
+                   gamma: float) -> tuple[sp.csr_matrix, np.ndarray]:
     """The matrix and rewards of ``T'``: self-loops solved out, rows scaled by ``1/(1 - gamma d_c)``."""
-    P = mdp.P
     nc = P.shape[0]
     rows = np.repeat(np.arange(nc), np.diff(P.indptr))
     data = np.asarray(P.data, dtype=np.float64)
-    loop = P.indices == mdp.choice_state[rows]
+    loop = P.indices == choice_state[rows]
     d = np.bincount(rows[loop], weights=data[loop], minlength=nc)
     scale = gamma / (1.0 - gamma * d)
     keep = ~loop
     indptr = np.concatenate([[0], np.cumsum(np.bincount(rows[keep], minlength=nc))]).astype(P.indptr.dtype)
     A = sp.csr_matrix((data[keep] * scale[rows[keep]], P.indices[keep], indptr), shape=P.shape)
-    return A, np.asarray(mdp.reward, dtype=np.float64) / (1.0 - gamma * d)
+    return A, np.asarray(reward, dtype=np.float64) / (1.0 - gamma * d)
 
 
 def _vi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
-                   progress) -> tuple[np.ndarray, np.ndarray, int, float]:
+                   progress) -> tuple[np.ndarray, np.ndarray, float, int]:
     """Value iteration with McQueen bounds on ``T`` and ``T'`` (see :func:`solve_discounted`):
-    ``(values, Q of the last step, sweeps, width)``."""
-    P = mdp.P
-    starts = mdp.row_start[:-1]
+    ``(values, Q of the last step, width, sweeps)``."""
+    P = sp.csr_matrix(mdp.P)
+    groups = _Grouped(mdp.row_start)
     matvec = _matvec_into()
-    plain = _Chain(sp.csr_matrix((gamma * np.asarray(P.data, dtype=np.float64), P.indices, P.indptr),
-                                 shape=P.shape), np.ascontiguousarray(mdp.reward, dtype=np.float64),
-                   starts, maximize, matvec)
-    chains = [plain]
-    A, r = _selfloop_free(mdp, gamma)
+    chains = [_Chain(sp.csr_matrix((gamma * np.asarray(P.data, dtype=np.float64), P.indices, P.indptr),
+                                   shape=P.shape), np.asarray(mdp.reward, dtype=np.float64),
+                     groups, maximize, matvec)]
+    A, r = _selfloop_free(P, mdp.choice_state, mdp.reward, gamma)
     if A.nnz < P.nnz:  # there are self-loops: T' differs from T
-        chains.append(_Chain(A, r, starts, maximize, matvec))
+        chains.append(_Chain(A, r, groups, maximize, matvec))
+    del A, r
     it = 0
     while it < max_iterations:
         for c in chains:
