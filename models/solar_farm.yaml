@@ -4,8 +4,9 @@
 #
 # Durations (means, time units): travel = the map's edge durations (11-29); inspection 90;
 # recharge 180. After every move or inspection an inspector's battery drops High -> Low with
-# probability 0.25 (a random switch). A Low inspector is recharged by the charger at the same
-# node (a cooperative action). Each panel's `r.Required_<panel>` token allows one inspection
+# probability 0.25 (a random switch). A Low inspector can call the charger and wait at its
+# node; the charger, when there (or idling there), recharges it (a cooperative action). The
+# charger may idle where it is (mean 15 before it decides again). Each panel's `r.Required_<panel>` token allows one inspection
 # per round; when all four are done, `InspectedAll` refills them.
 # Rewards: +200 per finished inspection; -1 per time unit per Low-battery inspector.
 kind: mission
@@ -61,16 +62,25 @@ templates:
     transitions:
       - {name: "ChargerGo_<from>_<to>", kind: action, in: ["<from>_Charger"], out: ["ChargerNav_<from>_<to>"]}
       - {name: "ChargerArrived_<from>_<to>", kind: timed, in: ["ChargerNav_<from>_<to>"], out: ["<to>_Charger"]}
-  recharge:                     # cooperative: a Low inspector and the charger at the same node
+  recharge:                     # cooperative: a Low inspector waits for the charger at its node
     per: node
     places:
       - {name: "<node>_InspectorLow", class: inspector}
       - {name: "<node>_InspectorHigh", class: inspector}
+      - {name: "WaitingCharge_<node>_Low", class: inspector}
       - {name: "<node>_Charger", class: charger}
+      - {name: "ChargerIdle_<node>", class: charger}
       - {name: "Recharging_<node>_InspectorLow", class: inspector}
       - {name: "Recharging_<node>_Charger", class: charger}
     transitions:
-      - {name: "Recharge_<node>", kind: action, in: ["<node>_InspectorLow", "<node>_Charger"],
+      # a Low inspector stops and calls the charger; it waits (time passes) until the charger comes
+      - {name: "CallCharger_<node>", kind: action, in: ["<node>_InspectorLow"], out: ["WaitingCharge_<node>_Low"]}
+      # the charger may idle where it is (it decides again after a while, or when called)
+      - {name: "ChargerRest_<node>", kind: action, in: ["<node>_Charger"], out: ["ChargerIdle_<node>"]}
+      - {name: "ChargerIdleEnd_<node>", kind: timed, mean: 15, in: ["ChargerIdle_<node>"], out: ["<node>_Charger"]}
+      - {name: "Recharge_<node>", kind: action, in: ["WaitingCharge_<node>_Low", "<node>_Charger"],
+         out: ["Recharging_<node>_InspectorLow", "Recharging_<node>_Charger"]}
+      - {name: "RechargeIdle_<node>", kind: action, in: ["WaitingCharge_<node>_Low", "ChargerIdle_<node>"],
          out: ["Recharging_<node>_InspectorLow", "Recharging_<node>_Charger"]}
       - {name: "FinishedRecharge_<node>", kind: timed, mean: 180, servers: 1,
          in: ["Recharging_<node>_InspectorLow", "Recharging_<node>_Charger"],

@@ -80,7 +80,7 @@ def test_validate_all_examples_json():
         assert entry["net_id"].startswith("sha256:") and entry["places"] > 0 and entry["transitions"] > 0
     for m in MAPS:
         assert by_file[str(m)] == {"file": str(m), "kind": "map", "ok": True}
-    assert by_file[str(ROOT / "models/solar_farm.yaml")]["places"] == 72
+    assert by_file[str(ROOT / "models/solar_farm.yaml")]["places"] == 82  # counted in test_compose.py
 
 
 def test_validate_bad_file_json(tmp_path):

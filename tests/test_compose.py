@@ -160,20 +160,22 @@ def test_solar_places_by_class(solar):
     #   InspectorNav_<from>_<to>_<battery>: 8 edges x 2 = 16
     #   BatteryCheck_<node>_<battery>: 5 x 2 = 10
     #   Inspecting_<node>_<battery>: 4 panels x 2 = 8
-    #   Recharging_<node>_InspectorLow: 5
-    #   -> 10 + 16 + 10 + 8 + 5 = 49
+    #   Recharging_<node>_InspectorLow: 5, WaitingCharge_<node>_Low: 5
+    #   -> 10 + 16 + 10 + 8 + 5 + 5 = 54
     inspector = ({f"{n}_Inspector{b}" for n in NODES for b in LEVELS}
                  | {f"InspectorNav_{a}_{c}_{b}" for a, c in EDGES for b in LEVELS}
                  | {f"BatteryCheck_{n}_{b}" for n in NODES for b in LEVELS}
                  | {f"Inspecting_{p}_{b}" for p in PANELS for b in LEVELS}
-                 | {f"Recharging_{n}_InspectorLow" for n in NODES})
-    # charger places: <node>_Charger 5 + ChargerNav_<from>_<to> 8 + Recharging_<node>_Charger 5 = 18
+                 | {f"Recharging_{n}_InspectorLow" for n in NODES}
+                 | {f"WaitingCharge_{n}_Low" for n in NODES})
+    # charger places: <node>_Charger 5 + ChargerNav_<from>_<to> 8 + Recharging_<node>_Charger 5
+    #   + ChargerIdle_<node> 5 = 23
     charger = ({f"{n}_Charger" for n in NODES} | {f"ChargerNav_{a}_{c}" for a, c in EDGES}
-               | {f"Recharging_{n}_Charger" for n in NODES})
+               | {f"Recharging_{n}_Charger" for n in NODES} | {f"ChargerIdle_{n}" for n in NODES})
     # resources: r.Required_<panel> (4) + r.Inspected (1) = 5
     resources = {f"r.Required_{p}" for p in PANELS} | {"r.Inspected"}
-    assert (len(inspector), len(charger), len(resources)) == (49, 18, 5)
-    assert solar.n_places == 72
+    assert (len(inspector), len(charger), len(resources)) == (54, 23, 5)
+    assert solar.n_places == 82
     assert {p for p in solar.places if role[p] == ROBOT and cls[p] == "inspector"} == inspector
     assert {p for p in solar.places if role[p] == ROBOT and cls[p] == "charger"} == charger
     assert {p for p in solar.places if role[p] == RESOURCE} == resources
@@ -183,20 +185,24 @@ def test_solar_places_by_class(solar):
 
 def test_solar_transitions_by_kind(solar):
     kind = dict(zip(solar.transitions, solar.kind.tolist()))
-    # action: InspectorGo 8 edges x 2 = 16, Inspect 4 x 2 = 8, ChargerGo 8, Recharge 5 -> 37
+    # action: InspectorGo 8 edges x 2 = 16, Inspect 4 x 2 = 8, ChargerGo 8, and per node (5):
+    #   Recharge, RechargeIdle, CallCharger, ChargerRest -> 16 + 8 + 8 + 20 = 52
     action = ({f"InspectorGo_{a}_{c}_{b}" for a, c in EDGES for b in LEVELS}
               | {f"Inspect_{p}_{b}" for p in PANELS for b in LEVELS}
-              | {f"ChargerGo_{a}_{c}" for a, c in EDGES} | {f"Recharge_{n}" for n in NODES})
+              | {f"ChargerGo_{a}_{c}" for a, c in EDGES}
+              | {f"{t}_{n}" for t in ("Recharge", "RechargeIdle", "CallCharger", "ChargerRest") for n in NODES})
     # random: BatteryKeep 5 x 2 = 10, BatteryDrop only for High (Low+1 is past the end) 5,
     #         InspectedAll once (its 8 instances are identical and merge) -> 16
     rnd = ({f"BatteryKeep_{n}_{b}" for n in NODES for b in LEVELS}
            | {f"BatteryDrop_{n}_High" for n in NODES} | {"InspectedAll"})
-    # timed: InspectorArrived 16, FinishedInspect 8, ChargerArrived 8, FinishedRecharge 5 -> 37
+    # timed: InspectorArrived 16, FinishedInspect 8, ChargerArrived 8, FinishedRecharge 5,
+    #   ChargerIdleEnd 5 -> 42
     timed = ({f"InspectorArrived_{a}_{c}_{b}" for a, c in EDGES for b in LEVELS}
              | {f"FinishedInspect_{p}_{b}" for p in PANELS for b in LEVELS}
-             | {f"ChargerArrived_{a}_{c}" for a, c in EDGES} | {f"FinishedRecharge_{n}" for n in NODES})
-    assert (len(action), len(rnd), len(timed)) == (37, 16, 37)
-    assert _kinds(solar) == {"action": 37, "random": 16, "timed": 37}
+             | {f"ChargerArrived_{a}_{c}" for a, c in EDGES} | {f"FinishedRecharge_{n}" for n in NODES}
+             | {f"ChargerIdleEnd_{n}" for n in NODES})
+    assert (len(action), len(rnd), len(timed)) == (52, 16, 42)
+    assert _kinds(solar) == {"action": 52, "random": 16, "timed": 42}
     assert {t for t, k in kind.items() if k == ACTION} == action
     assert {t for t, k in kind.items() if k == RANDOM} == rnd
     assert {t for t, k in kind.items() if k == TIMED} == timed
@@ -220,18 +226,19 @@ def test_solar_arcs(solar):
     # input arcs: InspectorGo 16 + InspectorArrived 16 + BatteryKeep 10 + BatteryDrop 5
     #   + Inspect 2 x 8 + FinishedInspect 8 + InspectedAll 1 + ChargerGo 8 + ChargerArrived 8
     #   + Recharge 2 x 5 + FinishedRecharge 2 x 5 = 108
+    #   + per node (5): CallCharger 1, ChargerRest 1, ChargerIdleEnd 1, RechargeIdle 2 -> + 25 = 133
     # output arcs: 16 + 16 + 10 + 5 + Inspect 8 + FinishedInspect 2 x 8 + InspectedAll 4
-    #   + 8 + 8 + 10 + 10 = 111
-    assert (solar.pre.nnz, solar.post.nnz, solar.inhibit.nnz) == (108, 111, 0)
+    #   + 8 + 8 + 10 + 10 = 111, + per node: 1 + 1 + 1 + 2 -> + 25 = 136
+    assert (solar.pre.nnz, solar.post.nnz, solar.inhibit.nnz) == (133, 136, 0)
     arcs = _arcs(solar)
-    assert len(arcs) == 219
+    assert len(arcs) == 269
     # InspectedAll: input weight 4 from r.Inspected (the mission's net: section), one output arc
     # to each panel's r.Required_<panel> (one per panel instance of the inspection template)
     assert {a for a in arcs if a[1] == "InspectedAll"} == \
         {("r.Inspected", "InspectedAll", "in", 4)} | {(f"r.Required_{p}", "InspectedAll", "out", 1) for p in PANELS}
-    # a cooperative recharge takes a Low inspector and the charger
+    # a cooperative recharge takes a Low inspector waiting for the charger, and the charger
     assert {a for a in arcs if a[1] == "Recharge_P2"} == {
-        ("P2_InspectorLow", "Recharge_P2", "in", 1), ("P2_Charger", "Recharge_P2", "in", 1),
+        ("WaitingCharge_P2_Low", "Recharge_P2", "in", 1), ("P2_Charger", "Recharge_P2", "in", 1),
         ("Recharging_P2_InspectorLow", "Recharge_P2", "out", 1), ("Recharging_P2_Charger", "Recharge_P2", "out", 1)}
     # inspecting needs the panel's Required token; finishing goes to the battery check
     assert {a for a in arcs if a[1] == "FinishedInspect_P3_Low"} == {
@@ -272,11 +279,11 @@ def test_solar_rewards(solar):
         f"FinishedInspect_{p}_{b}": 200.0 for p in PANELS for b in LEVELS}
     # -1 per token on every place whose name contains 'Low':
     #   <node>_InspectorLow 5, InspectorNav_*_Low 8, BatteryCheck_*_Low 5, Inspecting_*_Low 4,
-    #   Recharging_*_InspectorLow 5 -> 27
+    #   Recharging_*_InspectorLow 5, WaitingCharge_*_Low 5 -> 32
     low = ({f"{n}_InspectorLow" for n in NODES} | {f"InspectorNav_{a}_{c}_Low" for a, c in EDGES}
            | {f"BatteryCheck_{n}_Low" for n in NODES} | {f"Inspecting_{p}_Low" for p in PANELS}
-           | {f"Recharging_{n}_InspectorLow" for n in NODES})
-    assert len(low) == 27
+           | {f"Recharging_{n}_InspectorLow" for n in NODES} | {f"WaitingCharge_{n}_Low" for n in NODES})
+    assert len(low) == 32
     assert _nonzero(solar.places, solar.place_reward_per_token) == {p: -1.0 for p in low}
     assert _nonzero(solar.places, solar.place_reward) == {}
 
@@ -739,14 +746,14 @@ def test_compose_is_byte_identical_across_runs_and_round_trip(tmp_path):
 def test_netjson_lists_are_sorted(tmp_path):
     data = json.loads(netjson.dumps(load_net(str(ROOT / "models/solar_farm.yaml"))))
     names = [p["name"] for p in data["places"]]
-    assert names == sorted(names) and len(names) == 72
+    assert names == sorted(names) and len(names) == 82
     tnames = [t["name"] for t in data["transitions"]]
-    assert tnames == sorted(tnames) and len(tnames) == 90
+    assert tnames == sorted(tnames) and len(tnames) == 110
     order = {"in": 0, "out": 1, "inhibitor": 2}
     keys = [(tnames.index(a["transition"]), order[a["direction"]], names.index(a["place"])) for a in data["arcs"]]
-    assert keys == sorted(keys) and len(keys) == 219
+    assert keys == sorted(keys) and len(keys) == 269
     assert data["initial_marking"]["Center_InspectorHigh"] == 2
-    assert data["classes"]["inspector"]["tokens"] == 2 and len(data["classes"]["charger"]["places"]) == 18
+    assert data["classes"]["inspector"]["tokens"] == 2 and len(data["classes"]["charger"]["places"]) == 23
 
 
 def _shuffled_manual(seed: int, name: str) -> str:

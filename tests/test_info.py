@@ -85,8 +85,8 @@ def test_single_and_small_groups_are_listed_in_full(root):
 
 def test_info_table_counts(root):
     text = flat(runner.invoke(app, ["info", str(root / "models/solar_farm.yaml")]).stdout)
-    assert "places 72 (67 robot, 5 resource)" in text
-    assert "transitions 90 (37 action, 16 random, 37 timed)" in text
+    assert "places 82 (77 robot, 5 resource)" in text
+    assert "transitions 110 (52 action, 16 random, 42 timed)" in text
     assert "class inspector 2 robot(s)" in text and "class charger 1 robot(s)" in text
     assert "priorities 1, 2, 3 (immediate)" in text
 
