@@ -122,7 +122,36 @@ def _sniff(text: str) -> str:
 
 # --- YAML -------------------------------------------------------------------------------
 
+_CLoader = getattr(yaml, "CSafeLoader", None)
+_NOT_YAML_PRINTABLE = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x84\x86-\x9f\ufffe\uffff]")
+
+
 def _parse_yaml(name: str, text: str) -> Source:
+    """Parse with libyaml when available (5x faster); any problem is re-parsed by the pure
+    Python loader, whose messages and positions the error reports use."""
+    if _CLoader is not None and not _NOT_YAML_PRINTABLE.search(text):
+        try:
+            loader = _CLoader(text)
+            try:
+                node = loader.get_single_node()
+                data = loader.construct_document(node) if node is not None else None
+            finally:
+                loader.dispose()
+            return _yaml_source(name, text, node, data)
+        except (yaml.YAMLError, GspnrError):
+            pass
+    return _parse_yaml_python(name, text)
+
+
+def _yaml_source(name: str, text: str, node: Any, data: Any) -> Source:
+    positions: dict[Loc, tuple[int, int]] = {(): (1, 1)}  # an empty document: its first line
+    if node is not None:
+        positions[()] = (node.start_mark.line + 1, node.start_mark.column + 1)
+        _walk_yaml(name, node, (), positions)
+    return Source(name, text, data, positions, "yaml")
+
+
+def _parse_yaml_python(name: str, text: str) -> Source:
     try:
         loader = yaml.SafeLoader(text)
     except yaml.reader.ReaderError as exc:  # a control character: checked before parsing starts
@@ -139,11 +168,7 @@ def _parse_yaml(name: str, text: str) -> Source:
         raise GspnrError(f"invalid YAML: {exc}", name) from None
     finally:
         loader.dispose()
-    positions: dict[Loc, tuple[int, int]] = {(): (1, 1)}  # an empty document: its first line
-    if node is not None:
-        positions[()] = (node.start_mark.line + 1, node.start_mark.column + 1)
-        _walk_yaml(name, node, (), positions)
-    return Source(name, text, data, positions, "yaml")
+    return _yaml_source(name, text, node, data)
 
 
 def _yaml_error(name: str, exc: yaml.MarkedYAMLError) -> GspnrError:
