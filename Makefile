@@ -25,6 +25,8 @@ demo: install system-deps
 	$(BIN)/gspnr render $(OUT)/net.json -o $(OUT)/net.dot
 	@if command -v dot >/dev/null; then $(BIN)/gspnr render $(OUT)/net.json -o $(OUT)/net.svg; \
 	  else echo "(Graphviz 'dot' not found: skipped $(OUT)/net.svg)"; fi
+	$(BIN)/gspnr solve $(OUT)/net.json -o $(OUT)/policy.npz
+	$(BIN)/gspnr policy show $(OUT)/policy.npz --net $(OUT)/net.json --limit 10
 	@echo "demo artifacts in $(OUT)/"
 
 test: install system-deps
