@@ -31,7 +31,6 @@ from __future__ import annotations
 import hashlib
 import math
 import re
-import sys
 import xml.etree.ElementTree as ET
 import xml.parsers.expat as expat
 from dataclasses import dataclass, field
@@ -103,20 +102,9 @@ def starts_like_xml(path: str) -> bool:
 
 def read_xml(path: str) -> XmlFile:
     """Read and parse an XML file (``-``: standard input)."""
-    if path == "-":
-        stream = getattr(sys.stdin, "buffer", None)
-        data = stream.read() if stream is not None else sys.stdin.read().encode("utf-8")
-        return parse_xml("<stdin>", data)
-    p = Path(path)
-    if not p.exists():
-        raise GspnrError("no such file", path)
-    if p.is_dir():
-        raise GspnrError("is a directory, expected a file", path)
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise GspnrError(f"cannot read: {exc.strerror}", path) from None
-    return parse_xml(path, data)
+    from gspnr_cli.io.source import read_bytes
+
+    return parse_xml(*read_bytes(path))
 
 
 def parse_xml(name: str, data: bytes | str) -> XmlFile:

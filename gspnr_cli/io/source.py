@@ -69,17 +69,29 @@ class Source:
         return GspnrError(message, self.name, line, col)
 
 
-def read_text(path: str) -> tuple[str, str]:
-    """Return ``(display name, text)`` of a file, ``-`` meaning standard input."""
+def read_bytes(path: str) -> tuple[str, bytes]:
+    """Return ``(display name, bytes)`` of a file, ``-`` meaning standard input."""
     if path == "-":
-        return "<stdin>", sys.stdin.read()
+        stream = getattr(sys.stdin, "buffer", None)
+        return "<stdin>", stream.read() if stream is not None else sys.stdin.read().encode("utf-8")
     p = Path(path)
     if not p.exists():
         raise GspnrError("no such file", path)
     if p.is_dir():
         raise GspnrError("is a directory, expected a file", path)
     try:
-        return path, p.read_text(encoding="utf-8")
+        return path, p.read_bytes()
+    except OSError as exc:
+        raise GspnrError(f"cannot read: {exc.strerror}", path) from None
+
+
+def read_text(path: str) -> tuple[str, str]:
+    """Return ``(display name, text)`` of a file, ``-`` meaning standard input."""
+    if path == "-":
+        return "<stdin>", sys.stdin.read()
+    name, data = read_bytes(path)
+    try:
+        return name, data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise GspnrError(f"not UTF-8 text (byte {exc.start})", path) from None
     except OSError as exc:
