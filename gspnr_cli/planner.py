@@ -10,7 +10,6 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
-import numpy as np
 
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.mdp import MDP, build_mdp

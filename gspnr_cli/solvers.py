@@ -454,7 +454,6 @@ def _unbounded_message(mdp: MDP, c: int) -> str:
 def _time_attractor(mdp: MDP) -> np.ndarray:
     """A starting policy whose every recurrent class lets time pass: states with a timed
     choice take it; the others move towards them."""
-    n = mdp.n_states
     timed = mdp.duration > 0
     first_timed = np.minimum.reduceat(np.where(timed, np.arange(mdp.n_choices), mdp.n_choices),
                                       mdp.row_start[:-1])
@@ -541,7 +540,6 @@ def solve_average(mdp: MDP, maximize: bool = True, epsilon: float = 1e-6,
 
 def _stay_or_first(origin: np.ndarray, row_start: np.ndarray) -> np.ndarray:
     n = len(row_start) - 1
-    node_of_row = np.repeat(np.arange(n), np.diff(row_start))
     stay = np.where(origin < 0, np.arange(len(origin)), len(origin))
     s = np.minimum.reduceat(stay, row_start[:-1]) if n else np.zeros(0, dtype=np.int64)
     return np.where(s < len(origin), s, row_start[:-1]).astype(np.int64)
