@@ -480,6 +480,10 @@ def policy_query(policy: str = typer.Argument(..., help="A policy.npz."),
         typer.echo(f"{r['marking']} ({r['kind']}) -> {r['action']}  value {r['value']:.6g}")
 
 
+# commands kept in their own modules (same CLI layer); importing them registers them on `app`
+from gspnr_cli import cli_evaluate, cli_simulate  # noqa: E402,F401
+
+
 def main() -> None:
     try:
         app()

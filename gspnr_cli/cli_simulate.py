@@ -1,0 +1,3 @@
+"""The ``gspnr simulate`` command (part of the CLI layer: registered on :data:`gspnr_cli.cli.app`)."""
+
+from __future__ import annotations
