@@ -356,6 +356,8 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
           eta: Optional[float] = typer.Option(None, "--eta", help="Uniformization constant (default: max exit rate + 1)."),
           max_states: int = typer.Option(5_000_000, "--max-states", help="Stop past this many reachable markings."),
           token_bound: int = typer.Option(65535, "--token-bound", help="Stop when a place exceeds this many tokens."),
+          untimed: bool = typer.Option(False, "--untimed", help="The MOPN baseline: solve with timed transitions "
+                                       "as random ones (weight = rate, no place rewards), project onto this net."),
           json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
           ) -> None:
     """Explore the reachable markings, build the equivalent MDP, and compute an optimal policy."""
@@ -380,7 +382,7 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
 
         result = plan(net, objective, gamma=gamma, epsilon=epsilon, maximize=not minimize, method=method,
                       allow_wait=allow_wait, eta=eta, max_states=max_states, token_bound=token_bound,
-                      on_explore=on_explore, on_iterate=on_iterate)
+                      on_explore=on_explore, on_iterate=on_iterate, untimed=untimed)
     if output is not None:
         write_bytes(output, to_bytes(result.policy))
     s = dict(result.summary)
@@ -399,6 +401,8 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
     t.add_row("eta", f"{s['eta']:g}")
     obj = s["objective"] + (f" (gamma {s['gamma']:g})" if "gamma" in s else "")
     t.add_row("objective", f"{'maximize' if s['maximize'] else 'minimize'} {obj}, {s['method']}")
+    if s.get("untimed"):
+        t.add_row("untimed", "solved on the untimed net (MOPN), projected; values are the untimed MDP's")
     t.add_row("value at initial marking", f"{s['value']:.10g}")
     t.add_row("iterations, bound", f"{s['iterations']:,}, {s['bound']:.3g}")
     sec = s["seconds"]

@@ -35,8 +35,15 @@ def solve(net: Net, objective: str = "discounted", *, gamma: float = 0.99, epsil
           eta: float | None = None, max_states: int = DEFAULT_MAX_STATES,
           token_bound: int = DEFAULT_TOKEN_BOUND,
           on_explore: Callable[[int, int], None] | None = None,
-          on_iterate: Callable[[int, float], None] | None = None) -> Result:
-    """Optimal policy of ``net`` for ``objective`` (see docs/semantics.md section 5)."""
+          on_iterate: Callable[[int, float], None] | None = None, untimed: bool = False) -> Result:
+    """Optimal policy of ``net`` for ``objective`` (see docs/semantics.md section 5).
+
+    ``untimed``: the seed paper's MOPN baseline. Solve on :func:`gspnr_cli.untimed.untimed`
+    of the net (timed transitions as random ones, no place rewards) and project the policy onto
+    this net's MDP (``docs/rules.md``): the policy carries this net's ``net_id``, the untimed
+    MDP's values and ``params["untimed"] = True``. Not with ``average`` (the untimed net has
+    no time) nor ``allow_wait`` (waiting reaches markings the untimed net does not).
+    """
     if objective not in OBJECTIVES:
         raise GspnrError(f"unknown objective '{objective}' (use {', '.join(OBJECTIVES)})")
     if method not in METHODS:
@@ -47,24 +54,34 @@ def solve(net: Net, objective: str = "discounted", *, gamma: float = 0.99, epsil
         raise GspnrError(f"--gamma must be in (0, 1), got {gamma:g}")
     if eta is not None and not eta > 0:
         raise GspnrError(f"--eta must be > 0, got {eta:g}")
+    if untimed and objective == "average":
+        raise GspnrError("--untimed: the untimed net has no time, so '--objective average' is undefined "
+                         "(use discounted or total)")
+    if untimed and allow_wait:
+        raise GspnrError("--untimed with --allow-wait: waiting reaches markings the untimed net never "
+                         "reaches, where its policy has no decision (drop one of the two)")
     t0 = time.perf_counter()
     ss = explore(net, allow_wait=allow_wait, max_states=max_states, token_bound=token_bound,
                  progress=on_explore)
     t1 = time.perf_counter()
     mdp = build_mdp(ss, eta=eta)
     t2 = time.perf_counter()
-    if objective == "discounted":
-        sol = solve_discounted(mdp, gamma=gamma, epsilon=epsilon, maximize=maximize, method=method,
-                               progress=on_iterate)
-    elif objective == "total":
-        sol = solve_total(mdp, maximize=maximize, epsilon=epsilon)
+    if untimed:
+        from gspnr_cli.untimed import project, untimed as untimed_net
+
+        # every marking of the untimed net is vanishing: its cycles are not timeless traps
+        uss = explore(untimed_net(net), max_states=max_states, token_bound=token_bound, check_traps=False)
+        umdp = build_mdp(uss)
+        sol = project(ss, mdp, uss, umdp, _optimize(umdp, objective, gamma, epsilon, maximize, method, on_iterate))
     else:
-        sol = solve_average(mdp, maximize=maximize, epsilon=epsilon)
+        sol = _optimize(mdp, objective, gamma, epsilon, maximize, method, on_iterate)
     t3 = time.perf_counter()
     params = {"objective": objective, "maximize": maximize, "epsilon": epsilon, "method": sol.method,
               "allow_wait": allow_wait, "eta": mdp.eta}
     if objective == "discounted":
         params["gamma"] = gamma
+    if untimed:
+        params["untimed"] = True
     policy = from_solution(net, ss, mdp, sol, params)
     counts = ss.counts()
     summary = {
@@ -86,7 +103,19 @@ def solve(net: Net, objective: str = "discounted", *, gamma: float = 0.99, epsil
     }
     if objective == "discounted":
         summary["gamma"] = gamma
+    if untimed:
+        summary["untimed"] = True
     return Result(policy, ss, mdp, sol, summary)
+
+
+def _optimize(mdp: MDP, objective: str, gamma: float, epsilon: float, maximize: bool, method: str,
+              on_iterate: Callable[[int, float], None] | None) -> Solution:
+    if objective == "discounted":
+        return solve_discounted(mdp, gamma=gamma, epsilon=epsilon, maximize=maximize, method=method,
+                                progress=on_iterate)
+    if objective == "total":
+        return solve_total(mdp, maximize=maximize, epsilon=epsilon)
+    return solve_average(mdp, maximize=maximize, epsilon=epsilon)
 
 
 
