@@ -115,7 +115,7 @@ def _optimize(mdp: MDP, objective: str, gamma: float, epsilon: float, maximize: 
                                 progress=on_iterate)
     if objective == "total":
         return solve_total(mdp, maximize=maximize, epsilon=epsilon)
-    return solve_average(mdp, maximize=maximize, epsilon=epsilon)
+    return solve_average(mdp, maximize=maximize, epsilon=epsilon, method=method, progress=on_iterate)
 
 
 

@@ -494,9 +494,27 @@ def evaluate_average_bias(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.
     return g, h
 
 
-def solve_average(mdp: MDP, maximize: bool = True, epsilon: float = 1e-6,
-                  max_iterations: int = 10_000) -> Solution:
+def solve_average(mdp: MDP, maximize: bool = True, epsilon: float = 1e-6, method: str = "value-iteration",
+                  max_iterations: int | None = None,
+                  progress: Callable[[int, float], None] | None = None) -> Solution:
     """Optimal long-run average reward per unit of time, multichain MDPs included.
+
+    ``value-iteration`` (default): relative value iteration per MEC with sound bounds (see
+    :func:`_lra_value_iteration`); it needs the zero-time choices inside end components to be
+    acyclic and falls back to policy iteration otherwise (``Solution.method`` says which ran).
+    ``policy-iteration``: exact, see :func:`_pi_average`.
+    """
+    if method not in METHODS:
+        raise GspnrError(f"unknown method '{method}' (use {', '.join(METHODS)})")
+    if method == "value-iteration":
+        sol = _lra_value_iteration(mdp, maximize, epsilon, max_iterations or 1_000_000, progress)
+        if sol is not None:
+            return sol
+    return _pi_average(mdp, maximize, epsilon, max_iterations or 10_000)
+
+
+def _pi_average(mdp: MDP, maximize: bool, epsilon: float, max_iterations: int) -> Solution:
+    """Optimal long-run average reward per unit of time by exact policy iteration.
 
     Howard's multichain policy iteration in semi-Markov form (choices take ``duration`` model
     time; immediate ones take none): evaluate the policy exactly (gain and bias by sparse LU),
@@ -538,6 +556,121 @@ def solve_average(mdp: MDP, maximize: bool = True, epsilon: float = 1e-6,
     return Solution(g, choice, it, residual, "average", "policy-iteration", maximize, {"epsilon": epsilon})
 
 
+# --- long-run average by value iteration (large models) -----------------------------------------
+
+AVERAGE_APERIODICITY = 0.1  # timed steps re-uniformized at (1 + this) x the largest exit rate
+
+
+def _zero_time_levels(mdp: MDP, internal: np.ndarray, zero: np.ndarray) -> list[np.ndarray] | None:
+    """Internal choice rows of the zero-time (vanishing) MEC states in backup order.
+
+    Level k holds the rows of the states whose internal choices lead only to timed states and
+    to states of earlier levels, so one sweep over the levels solves the zero-time part
+    exactly. ``None`` when the internal zero-time choices form a cycle.
+    """
+    cs = mdp.choice_state
+    rows = np.flatnonzero(internal & zero[cs])
+    sub = mdp.P[rows].tocoo()
+    e_src, e_dst = cs[rows[sub.row]], sub.col
+    keep = zero[e_dst]
+    e_src, e_dst = e_src[keep], e_dst[keep]
+    n = mdp.n_states
+    todo = np.zeros(n, dtype=bool)
+    todo[cs[rows]] = True
+    pending = np.bincount(e_src, minlength=n)
+    levels = []
+    ready = todo & (pending == 0)
+    while ready.any():
+        levels.append(rows[ready[cs[rows]]])
+        todo &= ~ready
+        hit = ready[e_dst]
+        pending -= np.bincount(e_src[hit], minlength=n)
+        e_src, e_dst = e_src[~hit], e_dst[~hit]
+        ready = todo & (pending == 0)
+    return None if todo.any() else levels
+
+
+def _group_starts(states: np.ndarray) -> np.ndarray:
+    """Start offsets of the runs of equal values in a sorted array."""
+    return np.flatnonzero(np.r_[True, states[1:] != states[:-1]]) if len(states) else np.zeros(0, dtype=np.int64)
+
+
+def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iterations: int,
+                         progress: Callable[[int, float], None] | None) -> Solution | None:
+    """Long-run average per unit of time by relative value iteration inside each MEC.
+
+    Inside a MEC the optimal gain is one number. Timed steps are re-uniformized at
+    ``eta' = (1 + AVERAGE_APERIODICITY) x`` the largest exit rate (the gain per unit of time
+    does not depend on it; a smaller rate mixes faster, the self loops left keep the chain
+    aperiodic); each sweep backs up the timed states once and solves the zero-time states
+    exactly (reverse topological order). With ``d = x_{k+1} - x_k`` over a MEC's timed states,
+    ``eta' min d <= g* <= eta' max d``, and the greedy policy's gain is at least ``eta' min d``:
+    iteration stops when ``eta' (max d - min d) <= epsilon`` in every MEC. The MEC gains are
+    then combined by an exact stochastic-shortest-path solve on the MEC quotient (stay in a
+    MEC for its gain, or leave it). Returns ``None`` when the zero-time choices inside MECs
+    form cycles (the caller falls back to policy iteration).
+    """
+    n = mdp.n_states
+    cs = mdp.choice_state
+    mec, internal = maximal_end_components(mdp)
+    zero = mdp.duration[mdp.row_start[:-1]] == 0 if n else np.zeros(0, dtype=bool)
+    levels = _zero_time_levels(mdp, internal, zero)
+    if levels is None:
+        return None
+    f = np.maximum if maximize else np.minimum
+    timed = np.flatnonzero((mec >= 0) & ~zero)
+    t_rows = mdp.row_start[timed]  # a timed state has one choice, internal when in a MEC
+    Pt = mdp.P[t_rows].tocsr()
+    stay = np.asarray(Pt[np.arange(len(timed)), timed]).ravel()
+    top = float(np.max(mdp.eta * (1.0 - stay), initial=0.0))
+    eta2 = min(mdp.eta, (1.0 + AVERAGE_APERIODICITY) * top) if top > 0 else mdp.eta
+    scale = mdp.eta / eta2
+    rt = scale * mdp.reward[t_rows]
+    lv = [(mdp.P[r].tocsr(), mdp.reward[r], cs[r], r, _group_starts(cs[r])) for r in levels]
+    order = np.argsort(mec[timed], kind="stable")
+    k = int(mec.max()) + 1 if len(timed) else 0
+    m_starts = _group_starts(mec[timed][order])
+    ref = timed[order][m_starts]
+    v = np.zeros(n)
+    inner = np.full(n, -1, dtype=np.int64)
+    inner[timed] = t_rows
+    it, span = 0, np.inf
+    while True:
+        it += 1
+        for P, r, st, rows, starts in lv:
+            q = r + P @ v
+            best = f.reduceat(q, starts)
+            v[st[starts]] = best
+        x = v[timed]
+        new = rt + scale * (Pt @ v) + (1.0 - scale) * x
+        d = (new - x)[order]
+        lo, hi = np.minimum.reduceat(d, m_starts), np.maximum.reduceat(d, m_starts)
+        span = float(np.max(hi - lo, initial=0.0)) * eta2
+        v[timed] = new
+        v[timed] -= v[ref][mec[timed]] if k else 0.0
+        if progress is not None and it % 50 == 0:
+            progress(it, span)
+        if span <= epsilon or it >= max_iterations:
+            break
+    # greedy zero-time choices for the final values (first best row)
+    for P, r, st, rows, starts in lv:
+        q = r + P @ v
+        best = f.reduceat(q, starts)
+        size = np.diff(np.r_[starts, len(q)])
+        good = np.abs(q - np.repeat(best, size)) <= np.repeat(1e-12 * (1.0 + np.abs(best)), size)
+        inner[st[starts]] = np.minimum.reduceat(np.where(good, rows, mdp.n_choices), starts)
+        v[st[starts]] = best
+    gain = np.zeros(k)
+    if k:
+        gain[mec[timed][order][m_starts]] = eta2 * (lo + hi) / 2.0
+    Q, row_start, reward, origin, node = _quotient(mdp, mec, internal, np.zeros(mdp.n_choices), gain)
+    start = _stay_or_first(origin, row_start)
+    val, qchoice, _, _ = _pi_transient(Q, row_start, reward, maximize, start)
+    choice = _expand(mdp, mec, internal, node, origin, qchoice, inner)
+    return Solution(val[node], choice, it, span, "average", "value-iteration", maximize,
+                    {"epsilon": epsilon, "eta_vi": eta2})
+
+
 def _stay_or_first(origin: np.ndarray, row_start: np.ndarray) -> np.ndarray:
     n = len(row_start) - 1
     stay = np.where(origin < 0, np.arange(len(origin)), len(origin))
@@ -553,6 +686,22 @@ def evaluate_average(mdp: MDP, choice: np.ndarray) -> np.ndarray:
     absorption-weighted mix, from one sparse solve.
     """
     return _gain(mdp, choice)[0]
+
+
+def _heavy_states(PRR: sp.csr_matrix, lab: np.ndarray, sweeps: int = 300) -> np.ndarray:
+    """Per recurrent class (labels ``lab``, any order), a state with a large stationary mass.
+
+    Pinning the stationary equations at such a state keeps the solve well conditioned: in
+    large classes the first state may carry 1e-20 of the mass (a rare marking), and pinning
+    it to 1 makes the other masses overflow. Estimated by a few lazy power-iteration sweeps.
+    """
+    x = np.full(len(lab), 1.0)
+    A = PRR.T.tocsr()
+    for _ in range(sweeps):
+        x = 0.5 * (x + A @ x)
+    order = np.lexsort((-x, lab))
+    starts = np.flatnonzero(np.r_[True, lab[order][1:] != lab[order][:-1]])
+    return order[starts]
 
 
 def _gain(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -573,7 +722,7 @@ def _gain(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
         PRR = Ppi[R][:, R]
         M = (PRR - sp.identity(len(R), format="csr")).T.tolil()
         lab = label[R]
-        _, first = np.unique(lab, return_index=True)
+        first = _heavy_states(PRR, lab)
         for row in first:  # pin pi = 1 at one state per class (sparse); ratios need no normalization
             M.rows[row] = [int(row)]
             M.data[row] = [1.0]

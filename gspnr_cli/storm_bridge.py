@@ -268,16 +268,17 @@ def storm_average(mdp: MDP, maximize: bool = True, precision: float = DEFAULT_PR
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m gspnr_cli.storm_bridge MODEL``: Storm's and our discounted solve times."""
+    """``python -m gspnr_cli.storm_bridge MODEL``: Storm's and our solve times (discounted or average)."""
     import argparse
 
     from gspnr_cli.io import load_net
     from gspnr_cli.mdp import build_mdp
     from gspnr_cli.reachability import explore
-    from gspnr_cli.solvers import METHODS, solve_discounted
+    from gspnr_cli.solvers import METHODS, solve_average, solve_discounted
 
     ap = argparse.ArgumentParser(prog="python -m gspnr_cli.storm_bridge", description=main.__doc__)
     ap.add_argument("model")
+    ap.add_argument("--objective", choices=("discounted", "average"), default="discounted")
     ap.add_argument("--gamma", type=float, default=0.99)
     ap.add_argument("--epsilon", type=float, default=1e-6, help="our value-iteration bound")
     ap.add_argument("--minimize", action="store_true")
@@ -289,11 +290,16 @@ def main(argv: list[str] | None = None) -> None:
     mdp = build_mdp(explore(load_net(a.model), allow_wait=a.allow_wait))
     print(f"{a.model}: {mdp.n_states} states, {mdp.n_choices} choices, {mdp.P.nnz} transitions")
     t0 = time.perf_counter()
-    model = to_storm(mdp)
+    average = a.objective == "average"
+    model = to_storm_ma(mdp) if average else to_storm(mdp)
     convert = time.perf_counter() - t0
-    storm = check(model, discounted_formula(a.gamma, not a.minimize), mdp.n_states)
+    formula = average_formula(not a.minimize) if average else discounted_formula(a.gamma, not a.minimize)
+    storm = check(model, formula, mdp.n_states)
     t0 = time.perf_counter()
-    ours = solve_discounted(mdp, gamma=a.gamma, epsilon=a.epsilon, maximize=not a.minimize, method=a.method)
+    if average:
+        ours = solve_average(mdp, epsilon=a.epsilon, maximize=not a.minimize, method=a.method)
+    else:
+        ours = solve_discounted(mdp, gamma=a.gamma, epsilon=a.epsilon, maximize=not a.minimize, method=a.method)
     mine = time.perf_counter() - t0
     diff = float(np.max(np.abs(ours.values - storm.values)))
     print(f"Storm (sound, rel. precision {DEFAULT_PRECISION:g}): {storm.seconds:.3f} s model checking "

@@ -141,8 +141,13 @@ def test_corrupt_policy_refused(tmp_path):
 def test_solve_average_and_minimize(root):
     r = run("solve", root / "models/cleaning.yaml", "--objective", "average", "--json")
     assert r.exit_code == 0, r.output
-    assert json.loads(r.stdout)["value"] == pytest.approx(2 / 3, abs=1e-9)
-    r = run("solve", root / "models/cleaning.yaml", "--objective", "average", "--minimize", "--json")
+    s = json.loads(r.stdout)
+    assert s["method"] == "value-iteration" and s["bound"] <= 1e-6
+    assert s["value"] == pytest.approx(2 / 3, abs=1e-6)  # within the default --epsilon
+    r = run("solve", root / "models/cleaning.yaml", "--objective", "average", "--method", "policy-iteration", "--json")
+    assert json.loads(r.stdout)["value"] == pytest.approx(2 / 3, abs=1e-9)  # exact
+    r = run("solve", root / "models/cleaning.yaml", "--objective", "average", "--minimize", "--epsilon", "1e-10",
+            "--json")
     assert r.exit_code == 0, r.output
     # the cheapest long run: both robots travel all the time (-0.1 per robot per time unit;
     # deciding at a location takes no time)

@@ -12,7 +12,8 @@ from gspnr_cli.io import load_net
 from gspnr_cli.mdp import RANDOM_SWITCH, WAIT, build_mdp
 from gspnr_cli.net import TransitionDef
 from gspnr_cli.reachability import explore
-from gspnr_cli.solvers import evaluate_discounted, solve_average, solve_discounted, solve_total
+from gspnr_cli.solvers import (METHODS, evaluate_average, evaluate_discounted, solve_average, solve_discounted,
+                               solve_total)
 
 import reference
 from test_reachability import net_of, random_nets
@@ -114,21 +115,31 @@ def _brute_force(states, evaluate, maximize):
     return pols, results
 
 
-def test_hand_derived_average():
+AVG_TOL = {"policy-iteration": 1e-9, "value-iteration": 1e-6}  # PI exact; VI within epsilon
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_hand_derived_average(method):
     # always work: the robot is in W all the time (A takes no time): 2 per time unit
-    sol = solve_average(build_mdp(explore(work_or_rest())))
-    assert sol.values[0] == pytest.approx(2.0, abs=1e-9)
-    sol = solve_average(build_mdp(explore(work_or_rest())), maximize=False)
-    assert sol.values[0] == pytest.approx(1.0, abs=1e-9)
+    sol = solve_average(build_mdp(explore(work_or_rest())), method=method)
+    assert sol.method == method
+    assert sol.values[0] == pytest.approx(2.0, abs=AVG_TOL[method])
+    sol = solve_average(build_mdp(explore(work_or_rest())), maximize=False, method=method)
+    assert sol.values[0] == pytest.approx(1.0, abs=AVG_TOL[method])
 
 
-def test_cleaning_average_hand_derived(root):
+@pytest.mark.parametrize("method", METHODS)
+def test_cleaning_average_hand_derived(root, method):
     # each robot earns 10 per 30 time units vacuuming or 15 per 45 mopping: 1/3 per robot;
     # travelling costs, so staying in L1 is optimal: 2/3 for the team
     net = load_net(str(root / "models/cleaning.yaml"))
-    sol = solve_average(build_mdp(explore(net)))
-    assert sol.values[0] == pytest.approx(2 / 3, abs=1e-9)
-    assert sol.bound < 1e-6
+    mdp = build_mdp(explore(net))
+    sol = solve_average(mdp, method=method)
+    assert sol.method == method
+    assert sol.values[0] == pytest.approx(2 / 3, abs=AVG_TOL[method])
+    assert sol.bound <= 1e-6
+    # the returned policy is as good as the values say (independent stationary evaluation)
+    assert evaluate_average(mdp, sol.choice)[0] == pytest.approx(2 / 3, abs=AVG_TOL[method])
 
 
 def test_total_hand_derived():
@@ -168,10 +179,13 @@ def test_random_nets_average_and_total_match_brute_force(net, wait, maximize):
     pick = max if maximize else min
     pols, results = bf_avg
     if all(r is not None for r in results):
-        sol = solve_average(mdp, maximize=maximize)
-        for k in states:
-            assert sol.values[idx[k]] == pytest.approx(pick(r[k] for r in results), abs=1e-6)
-        assert sol.bound <= 1e-6
+        for method in METHODS:
+            sol = solve_average(mdp, maximize=maximize, method=method)
+            for k in states:
+                assert sol.values[idx[k]] == pytest.approx(pick(r[k] for r in results), abs=1e-6)
+            assert sol.bound <= 1e-6
+            achieved = evaluate_average(mdp, sol.choice)
+            assert np.allclose(achieved, sol.values, atol=2e-6)
     totals = [reference.total_of_policy(states, p) for p in pols]
     try:
         sol = solve_total(mdp, maximize=maximize)

@@ -123,7 +123,7 @@ def test_solar_farm_discounted(root, maximize):
 
 def _check_average(mdp, maximize, what=""):
     storm = sb.check(sb.to_storm_ma(mdp), sb.average_formula(maximize), mdp.n_states, mdp.row_start)
-    sol = solve_average(mdp, maximize=maximize)
+    sol = solve_average(mdp, maximize=maximize, epsilon=1e-10)
     assert_agree(sol.values, storm.values, f"{what} average values")
     assert_agree(evaluate_average(mdp, sol.choice), storm.values, f"{what} our policy")
     assert_agree(evaluate_average(mdp, storm.choice), sol.values, f"{what} Storm's scheduler")
@@ -170,7 +170,7 @@ def test_zeno_loop_gets_no_markov_automaton():
     assert not sb.zeno_end_component(mdp)
     values, _ = sb.storm_average(mdp, True)
     assert values == pytest.approx(np.full(mdp.n_states, 2.5), rel=1e-9)
-    assert_agree(solve_average(mdp).values, values, "average")
+    assert_agree(solve_average(mdp, epsilon=1e-10).values, values, "average")
 
 
 @pytest.mark.parametrize("wait", [False, True])
@@ -224,7 +224,7 @@ def test_random_nets_match_storm(net, wait, maximize, method):
         with pytest.raises(ValueError, match="Zeno"):
             sb.to_storm_ma(mdp)
     else:
-        sol = solve_average(mdp, maximize=maximize)  # time can pass: ours must not refuse
+        sol = solve_average(mdp, maximize=maximize, epsilon=1e-10)  # time can pass: ours must not refuse
         storm = sb.check(sb.to_storm_ma(mdp), sb.average_formula(maximize), mdp.n_states, mdp.row_start)
         assert_agree(sol.values, storm.values, "average values")
         assert_agree(evaluate_average(mdp, sol.choice), storm.values, "average: our policy")
