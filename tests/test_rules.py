@@ -291,3 +291,86 @@ def test_vectorized_matches_reference(net, wait, data):
     want, missing = reference_prob(rules, ss, mdp, rules.fallback)
     assert np.allclose(ctl.prob, want)
     assert np.array_equal(ctl.missing, missing)
+
+
+# ---------------------------------------------------------------- the solar farm's handcrafted policy
+
+@pytest.fixture(scope="module")
+def solar(request):
+    from pathlib import Path
+
+    from gspnr_cli.io import load_net
+
+    root = Path(__file__).resolve().parents[1]
+    net = load_net(str(root / "models" / "solar_farm.yaml"))
+    rules = load_rules(str(root / "models" / "solar_farm_handcrafted.yaml"), net)
+    ss, mdp = setup(net)
+    return net, rules, ss, mdp, controller_from_rules(rules, ss, mdp)
+
+
+def test_solar_farm_handcrafted_covers_every_state(solar):
+    net, rules, ss, mdp, ctl = solar
+    assert rules.fallback == "error" and rules.name == "handcrafted"
+    assert not ctl.missing.any()  # not only the reachable ones: every decision state of the MDP
+    reach = reachable(ctl, mdp)
+    decision = np.diff(mdp.row_start) > 1
+    # the greedy team reaches a fraction of the markings, and decides in all it reaches
+    assert 0 < reach.sum() < mdp.n_states and (reach & decision).sum() > 0
+    # an independent breadth-first search over the choices the controller takes
+    P = mdp.P.tocsr()
+    seen = {0}
+    queue = [0]
+    while queue:
+        st_ = queue.pop()
+        for c in range(mdp.row_start[st_], mdp.row_start[st_ + 1]):
+            if ctl.prob[c] > 0:
+                for d in P.indices[P.indptr[c]:P.indptr[c + 1]].tolist():
+                    if d not in seen:
+                        seen.add(d)
+                        queue.append(d)
+    assert seen == set(np.flatnonzero(reach).tolist())
+
+
+R_ALL = "r.Required_P1, r.Required_P2, r.Required_P3, r.Required_P4"
+
+
+@pytest.mark.parametrize("marking, want", [
+    # start: both inspectors High at Center, all panels required: the closest panel first...
+    (f"Center_Charger, Center_InspectorHigh=2, {R_ALL}", {"InspectorGo_Center_P1_High": 1.0}),
+    # ...then the second inspector takes the next one (P1 is targeted)
+    (f"Center_Charger, Center_InspectorHigh, InspectorNav_Center_P1_High, {R_ALL}",
+     {"InspectorGo_Center_P2_High": 1.0}),
+    # P2 already inspected this round, P1 targeted: P3
+    ("Center_Charger, Center_InspectorHigh, InspectorNav_Center_P1_High, r.Required_P1, r.Required_P3, "
+     "r.Required_P4, r.Inspected", {"InspectorGo_Center_P3_High": 1.0}),
+    # no panel left this round: the closest one anyway
+    ("Center_Charger, Center_InspectorHigh, Inspecting_P4_High, r.Inspected=3", {"InspectorGo_Center_P1_High": 1.0}),
+    # nobody waits: the charger stays
+    (f"Center_Charger, InspectorNav_Center_P2_High, InspectorNav_Center_P1_High, {R_ALL}", {"ChargerRest_Center": 1.0}),
+    # an inspector waits at P3: the charger goes there
+    ("Center_Charger, WaitingCharge_P3_Low, InspectorNav_Center_P1_High, r.Required_P1, r.Required_P2, "
+     "r.Required_P4, r.Inspected", {"ChargerGo_Center_P3": 1.0}),
+    # ...from a panel, through Center
+    ("P1_Charger, WaitingCharge_P4_Low, Inspecting_P1_High, r.Required_P2, r.Required_P3, r.Inspected",
+     {"ChargerGo_P1_Center": 1.0}),
+    # at the waiting inspector's node: recharge (also from idling)
+    ("P2_Charger, WaitingCharge_P2_Low, InspectorNav_Center_P1_High, r.Required_P1, r.Required_P3, "
+     "r.Required_P4, r.Inspected", {"Recharge_P2": 1.0}),
+    # just recharged at P2, another inspector waits at P4: the inspector acts first (rule order)...
+    (f"P2_Charger, P2_InspectorHigh, WaitingCharge_P4_Low, {R_ALL}", {"Inspect_P2_High": 1.0}),
+    # ...then the charger sets off
+    ("P2_Charger, Inspecting_P2_High, WaitingCharge_P4_Low, r.Required_P1, r.Required_P3, r.Required_P4",
+     {"ChargerGo_P2_Center": 1.0}),
+])
+def test_solar_farm_hand_checked_decisions(solar, marking, want):
+    from gspnr_cli.policy import parse_marking
+
+    net, rules, ss, mdp, ctl = solar
+    m = parse_marking(marking, net.places)
+    hits = np.flatnonzero((ss.markings == m.astype(ss.markings.dtype)).all(axis=1))
+    assert len(hits) == 1, "the marking is reachable"
+    s = int(hits[0])
+    assert mdp.row_start[s + 1] - mdp.row_start[s] > 1, "a decision state"
+    lo, hi = mdp.row_start[s], mdp.row_start[s + 1]
+    got = {net.transitions[int(c)]: float(p) for c, p in zip(mdp.code[lo:hi], ctl.prob[lo:hi]) if p > 0}
+    assert got == want
