@@ -12,7 +12,7 @@ import re
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema
 
 from gspnr_cli.errors import GspnrError, GspnrErrors
 from gspnr_cli.io.source import Source, load
@@ -29,6 +29,10 @@ def _patterns(value: Any) -> Any:
     return [value] if isinstance(value, str) else value
 
 
+_PATTERN = {"type": "string", "minLength": 1}
+_PREFER_SCHEMA = {"anyOf": [_PATTERN, {"type": "array", "items": _PATTERN, "minItems": 1}]}
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -39,7 +43,7 @@ class RuleEntry(_Model):
     when: Optional[Annotated[str, Field(min_length=1)]] = Field(
         None, description="A marking predicate (docs/rules.md); omitted: the rule always applies.")
     prefer: Annotated[list[Annotated[str, Field(min_length=1)]], Field(min_length=1),
-                      BeforeValidator(_patterns)] = Field(
+                      BeforeValidator(_patterns), WithJsonSchema(_PREFER_SCHEMA)] = Field(
         description="Glob patterns over action transition names in order of preference, or the "
                     "special @wait, @switch (the random switch), @any.")
 

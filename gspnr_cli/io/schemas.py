@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from gspnr_cli.io.netjson import NetJson
+from gspnr_cli.io.rules import RulesFile
 from gspnr_cli.models import MapFile, MissionFile, NetFile
 
 SCHEMAS = {
@@ -12,6 +13,7 @@ SCHEMAS = {
     "map.schema.json": (MapFile, "gspnr topological map"),
     "mission.schema.json": (MissionFile, "gspnr mission model"),
     "net-json.schema.json": (NetJson, "gspnr net.json artifact (gspnr-net/1)"),
+    "rules.schema.json": (RulesFile, "gspnr handcrafted policy rules (kind: policy-rules)"),
 }
 
 

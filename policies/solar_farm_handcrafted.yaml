@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schemas/rules.schema.json
 # The seed paper's handcrafted greedy policy for the solar farm (models/solar_farm.yaml over
 # maps/solar_farm.yaml), as rules (docs/rules.md):
 #
