@@ -1,3 +1,194 @@
 """The ``gspnr simulate`` command (part of the CLI layer: registered on :data:`gspnr_cli.cli.app`)."""
 
 from __future__ import annotations
+
+import fnmatch
+import math
+import re
+from typing import Any, Optional
+
+import typer
+from rich.table import Table
+
+from gspnr_cli.cli import _emit_json, _load, _progress, app, command, err
+from gspnr_cli.errors import GspnrError
+
+FORMAT = "gspnr-simulation/1"
+
+
+def _globs(patterns: list[str], names: tuple[str, ...], what: str) -> list[int]:
+    out: list[int] = []
+    for pat in patterns:
+        rx = re.compile(fnmatch.translate(pat))
+        hits = [i for i, n in enumerate(names) if rx.match(n)]
+        if not hits:
+            raise GspnrError(f"{what} {pat}: matches no {what.lstrip('-').rstrip('s')} of the net"
+                             if what != "--track" else f"--track {pat}: matches no transition of the net")
+        out.extend(h for h in hits if h not in out)
+    return sorted(out)
+
+
+def _ci_text(c: dict[str, Any]) -> str:
+    if c.get("mean") is None:
+        return "-"
+    lo, hi = c["ci95"]
+    return f"{c['mean']:.6g} ± {(hi - lo) / 2:.2g}"
+
+
+@app.command()
+@command
+def simulate(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
+             map_path: Optional[str] = typer.Option(None, "--map", "-m", help="Map file for a mission."),
+             policy: list[str] = typer.Option(["random"], "--policy", "-p",
+                                              help="random, first, a policy.npz or a rules file (repeatable)."),
+             runs: int = typer.Option(100, "--runs", help="Independent runs per policy."),
+             horizon: Optional[float] = typer.Option(None, "--horizon", help="Model time per run."),
+             until: Optional[str] = typer.Option(None, "--until", help="Stop a run when this marking predicate "
+                                                                       "holds (e.g. 'sum(r.Required*) == 0')."),
+             seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same bytes)."),
+             jobs: int = typer.Option(1, "--jobs", "-j", help="Processes (results do not depend on it)."),
+             grid: int = typer.Option(100, "--grid", help="Time-grid points of timeseries.csv."),
+             track: list[str] = typer.Option([], "--track", help="Transitions (globs) counted over time "
+                                                                 "(default: those with a reward)."),
+             tokens: list[str] = typer.Option([], "--tokens", help="Places (globs) whose tokens go in "
+                                                                   "timeseries.csv (default: places with a reward)."),
+             durations: Optional[str] = typer.Option(None, "--durations", help="Non-exponential delays "
+                                                                               "(kind: durations file)."),
+             on_missing: Optional[str] = typer.Option(None, "--on-missing", help="error or random: states a "
+                                                      "rules file does not decide (default: the file's fallback)."),
+             allow_wait: bool = typer.Option(False, "--allow-wait", help="Explore with wait actions for random, "
+                                                                         "first and rules files."),
+             traces: bool = typer.Option(False, "--traces", help="Also write traces.jsonl (every event)."),
+             plots: bool = typer.Option(True, "--plots/--no-plots", help="Write firings.png and reward.png."),
+             max_events: Optional[int] = typer.Option(None, "--max-events", help="Stop a run after this many "
+                                                      "events (default: none; 10,000,000 without --horizon)."),
+             max_states: int = typer.Option(5_000_000, "--max-states", help="Stop past this many markings."),
+             output: Optional[str] = typer.Option(None, "--output", "-o", help="Output directory."),
+             json_out: bool = typer.Option(False, "--json", help="Print summary.json on stdout.")) -> None:
+    """Monte Carlo simulation of policies: rewards, throughputs, tokens, time series and plots."""
+    from gspnr_cli.io.policies import load_controllers, spec_kind
+    from gspnr_cli.io.simout import (check_output_dir, jsonable, plot_bytes, summary_bytes, timeseries_bytes,
+                                     traces_bytes, write_outputs)
+    from gspnr_cli.mdp import CODE_NAMES
+    from gspnr_cli.simulate import CI_METHOD, SimConfig, simulate as run_sim, summarize, timeseries
+
+    # --- checks before any work
+    if runs < 1:
+        raise GspnrError(f"--runs must be >= 1, got {runs}")
+    if horizon is not None and not (horizon > 0 and math.isfinite(horizon)):
+        raise GspnrError(f"--horizon must be a positive number, got {horizon:g}")
+    if horizon is None and until is None:
+        raise GspnrError("give --horizon (model time per run) or --until (a condition that ends each run)")
+    if jobs < 1:
+        raise GspnrError(f"--jobs must be >= 1, got {jobs}")
+    if grid < 2:
+        raise GspnrError(f"--grid must be >= 2, got {grid}")
+    if on_missing is not None and on_missing not in ("error", "random"):
+        raise GspnrError(f"--on-missing must be error or random, got '{on_missing}'")
+    if max_events is not None and max_events < 1:
+        raise GspnrError(f"--max-events must be >= 1, got {max_events}")
+    if max_states < 1:
+        raise GspnrError("--max-states must be >= 1")
+    for spec in policy:
+        spec_kind(spec)
+    if output is not None:
+        check_output_dir(output)
+    net = _load(source, map_path)
+    predicate = None
+    if until is not None:
+        from gspnr_cli.predicates import parse_predicate
+        predicate = parse_predicate(until, net.places, "--until")
+    tracked = _globs(track, net.transitions, "--track") if track else \
+        [int(i) for i in (net.transition_reward != 0).nonzero()[0]]
+    token_places = _globs(tokens, net.places, "--tokens") if tokens else \
+        [int(i) for i in ((net.place_reward != 0) | (net.place_reward_per_token != 0)).nonzero()[0]]
+    dur = None
+    if durations is not None:
+        from gspnr_cli.io.durations import load_durations
+        dur = load_durations(durations, net)
+    H = float(horizon) if horizon is not None else math.inf
+    if max_events is None and math.isinf(H):
+        max_events = 10_000_000
+
+    with _progress() as bar:
+        task = bar.add_task("exploring markings", total=None, info="")
+
+        def on_explore(n: int, levels: int) -> None:
+            bar.update(task, info=f"{n:,} markings, {levels} levels")
+
+        subjects = load_controllers(policy, net, on_missing, allow_wait=allow_wait, max_states=max_states,
+                                    progress=on_explore)
+        bar.update(task, visible=False)
+        results = []
+        for sub in subjects:
+            mode = "random"
+            if sub.kind == "rules":
+                from gspnr_cli.rules import fallback_mode
+                mode = fallback_mode(sub.rules, on_missing)
+            cfg = SimConfig(runs=runs, horizon=H, seed=seed, grid=grid if math.isfinite(H) else 0,
+                            track=tuple(tracked), on_missing="error" if mode == "error" else "random",
+                            traces=traces, max_events=max_events, label=sub.label)
+            target = predicate.holds(sub.states.markings) if predicate is not None else None
+            rt = bar.add_task(f"simulating {sub.label}", total=runs, info="")
+            data = run_sim(sub.states, sub.mdp, sub.controller, cfg, target=target, jobs=jobs, durations=dur,
+                           progress=lambda k, rt=rt: bar.advance(rt, k))
+            results.append((sub, cfg, data))
+
+    per_policy: dict[str, Any] = {}
+    series: dict[str, list[dict[str, Any]]] = {}
+    for sub, cfg, data in results:
+        s = summarize(data, net, cfg, until=until, missing_states=sub.missing_states,
+                      extra={"spec": sub.spec, "kind": sub.kind, "allow_wait": sub.allow_wait,
+                             "mdp_states": int(sub.mdp.n_states), "markings": int(sub.states.n_states)})
+        per_policy[sub.label] = s
+        series[sub.label] = timeseries(data, net, cfg, tuple(token_places), sub.states.markings)
+    summary = jsonable({
+        "format": FORMAT, "net": net.name, "net_id": net.net_id, "runs": runs,
+        "horizon": horizon, "until": until, "seed": seed, "grid": grid if math.isfinite(H) else 0,
+        "ci": CI_METHOD, "tracked": [net.transitions[i] for i in tracked],
+        "token_places": [net.places[i] for i in token_places],
+        "durations": dur.describe(net.transitions) if dur is not None else None,
+        "policies": per_policy,
+    })
+    if output is not None:
+        files = {"summary.json": summary_bytes(summary)}
+        if any(series.values()):
+            files["timeseries.csv"] = timeseries_bytes(series)
+            if plots:
+                files.update(plot_bytes(series, [net.transitions[i] for i in tracked]))
+        if traces:
+            files["traces.jsonl"] = b"".join(
+                traces_bytes(sub.label, data.traces, net.transitions, net.places, sub.states.markings, CODE_NAMES)
+                for sub, _, data in results)
+        write_outputs(output, files)
+    if json_out:
+        _emit_json(summary)
+    _table(summary, net, tracked, output)
+
+
+def _table(summary: dict[str, Any], net, tracked: list[int], output: Optional[str]) -> None:
+    h = summary["horizon"]
+    title = f"simulate {summary['net'] or ''}: {summary['runs']} runs" + (f", horizon {h:g}" if h else "") + \
+        (f", until {summary['until']}" if summary["until"] else "") + f", seed {summary['seed']}"
+    t = Table(title=title, title_justify="left")
+    t.add_column("policy")
+    t.add_column("reward / time (95% CI)", justify="right")
+    t.add_column("total reward", justify="right")
+    names = [net.transitions[i] for i in tracked]
+    t.add_column("tracked firings / time", justify="right")
+    if summary["until"]:
+        t.add_column("P(until)", justify="right")
+        t.add_column("time to until", justify="right")
+    t.add_column("events", justify="right")
+    for label, s in summary["policies"].items():
+        thr = sum((s["transitions"][n]["throughput"] or 0.0) for n in names)
+        row = [label, _ci_text(s["reward"]["per_time"]), _ci_text(s["reward"]["total"]),
+               f"{thr:.4g}" if names else "-"]
+        if summary["until"]:
+            row += [_ci_text(s["until"]["probability"]), _ci_text(s["until"]["time_to_reach"])]
+        row.append(f"{s['events']:,}")
+        if s["missing"]["visits"]:
+            row[0] += f" ({s['missing']['visits']} missing-state visits)"
+        t.add_row(*row)
+    err.print(t, markup=False)
+    err.print(f"CI: {summary['ci']}" + (f"; wrote {output}/" if output else ""), markup=False)
