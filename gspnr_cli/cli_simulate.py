@@ -148,7 +148,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
         "ci": CI_METHOD, "tracked": [net.transitions[i] for i in tracked],
         "token_places": [net.places[i] for i in token_places],
         "durations": dur.describe(net.transitions) if dur is not None else None,
-        "policies": per_policy,
+        "policies": per_policy, "policy_order": list(per_policy),
     })
     if output is not None:
         files = {"summary.json": summary_bytes(summary)}
@@ -180,7 +180,8 @@ def _table(summary: dict[str, Any], net, tracked: list[int], output: Optional[st
         t.add_column("P(until)", justify="right")
         t.add_column("time to until", justify="right")
     t.add_column("events", justify="right")
-    for label, s in summary["policies"].items():
+    for label in summary["policy_order"]:
+        s = summary["policies"][label]
         thr = sum((s["transitions"][n]["throughput"] or 0.0) for n in names)
         row = [label, _ci_text(s["reward"]["per_time"]), _ci_text(s["reward"]["total"]),
                f"{thr:.4g}" if names else "-"]
