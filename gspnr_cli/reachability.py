@@ -1,11 +1,13 @@
 """Reachable markings: breadth-first exploration vectorized over whole frontiers.
 
-Each BFS level computes, for all frontier markings at once, the enabling degree of every
-transition (numpy over arcs), keeps the transitions allowed by the GSPN rules (immediate
-transitions of the highest enabled priority pre-empt timed ones), fires them, and
-deduplicates the successors against all markings seen so far with 64-bit hashes kept in
-sorted chunks (``searchsorted``), verified against the stored markings. State numbering is
-breadth-first and does not depend on the hash: same net, same numbering.
+Each BFS level computes, for all frontier markings at once, the enabling degrees of the
+transitions that can be enabled (each is anchored at one input place, so the work is per
+marked place rather than per transition), keeps the transitions allowed by the GSPN rules (immediate
+transitions of the highest enabled priority pre-empt timed ones), and deduplicates the
+successors against all markings seen so far in a vectorized open-addressing hash table keyed
+by a 64-bit linear hash (successor hash = parent hash + transition hash, no pass over the
+places), checked by a second independent 64-bit hash; only new successors are materialized.
+State numbering is breadth-first and does not depend on the hash: same net, same numbering.
 
 See ``docs/semantics.md`` section 4.
 """
@@ -89,8 +91,6 @@ class _Arcs:
         self.in_w = pre.data.astype(np.int64)
         counts = np.diff(pre.indptr)
         self.has_input = counts > 0
-        # reduceat needs a start index per transition; transitions without inputs are fixed after
-        self.in_start = np.minimum(pre.indptr[:-1], max(len(self.in_p) - 1, 0)).astype(np.intp)
         inh = net.inhibit.tocsr()
         self.inh_rows = np.repeat(np.arange(T), np.diff(inh.indptr))
         self.inh_p = inh.indices.astype(np.intp)
@@ -101,65 +101,181 @@ class _Arcs:
         self.action = net.kind == ACTION
         self.random = net.kind == RANDOM
         self.priority = np.where(self.immediate, net.priority, 0).astype(np.int64)
-        self.heavy = self.in_w > 1
-        self.single_input = bool((counts == 1).all())
         self.single_priority = len(np.unique(self.priority[self.immediate])) <= 1
-        self.delta = np.asarray(net.incidence.toarray(), dtype=np.int32) if T * net.n_places <= 50_000_000 else None
-        self.incidence = net.incidence
+        inc = sp.csr_matrix(net.incidence, copy=True)
+        inc.eliminate_zeros()
+        inc.sort_indices()
+        self.inc_ptr = inc.indptr[:-1].astype(np.intp)
+        self.inc_count = np.diff(inc.indptr).astype(np.intp)
+        self.inc_place = inc.indices.astype(np.intp)
+        self.inc_value = inc.data.astype(np.int64)
+        self.incidence = inc
+        self._sparse_tables(net, pre, inh, counts)
 
-    def degree(self, F: np.ndarray) -> np.ndarray:
-        """Enabling degree (n x T): min over input arcs of floor(m[p]/w); 0 when disabled."""
-        n, T = F.shape[0], len(self.has_input)
-        big = np.iinfo(F.dtype).max
-        if len(self.in_p) == 0:
-            deg = np.full((n, T), big, dtype=F.dtype)
-        elif self.single_input:
-            deg = F[:, self.in_p]
-            if self.heavy.any():
-                deg[:, self.heavy] //= self.in_w[self.heavy].astype(F.dtype)
-        else:
-            per_arc = F[:, self.in_p]
-            if self.heavy.any():
-                per_arc[:, self.heavy] //= self.in_w[self.heavy].astype(F.dtype)
-            deg = np.minimum.reduceat(per_arc, self.in_start, axis=1)
-        if not self.has_input.all():
-            deg[:, ~self.has_input] = big
-        if len(self.inh_p):
-            blocked = F[:, self.inh_p] >= self.inh_w
-            if blocked.any():
-                rows, arcs = np.nonzero(blocked)
-                deg[rows, self.inh_rows[arcs]] = 0
-        return deg
+    def _sparse_tables(self, net: Net, pre: sp.csr_matrix, inh: sp.csr_matrix, counts: np.ndarray) -> None:
+        """Tables for :meth:`enabled`: each transition with inputs is *anchored* at its first
+        input place (it can only be enabled where that place is marked); input and inhibitor
+        arcs padded to a fixed number per transition (pad columns: P holds 'infinitely many'
+        tokens, P + 1 none)."""
+        P, T = net.n_places, net.n_transitions
+        anchor = np.where(counts > 0, self.in_p[np.minimum(pre.indptr[:-1], max(len(self.in_p) - 1, 0))]
+                          if len(self.in_p) else 0, -1)
+        with_in = np.flatnonzero(counts > 0)
+        order = np.argsort(anchor[with_in], kind="stable")
+        self.anchor_t = with_in[order]
+        self.anchor_ptr = np.concatenate([[0], np.cumsum(np.bincount(anchor[with_in], minlength=P))]).astype(np.intp)
+        self.no_input = np.flatnonzero(counts == 0)
+        k_in = int(counts.max(initial=0))
+        self.pad_in_p = np.full((k_in, T), P, dtype=np.intp)
+        self.pad_in_w = np.ones((k_in, T), dtype=np.int64)
+        slot = np.arange(len(self.in_p)) - np.repeat(pre.indptr[:-1], counts)
+        rows_of_arc = np.repeat(np.arange(T), counts)
+        self.pad_in_p[slot, rows_of_arc] = self.in_p
+        self.pad_in_w[slot, rows_of_arc] = self.in_w
+        n_inh = np.diff(inh.indptr)
+        k_inh = int(n_inh.max(initial=0))
+        self.pad_inh_p = np.full((k_inh, T), P + 1, dtype=np.intp)
+        self.pad_inh_w = np.ones((k_inh, T), dtype=np.int64)
+        islot = np.arange(len(self.inh_p)) - np.repeat(inh.indptr[:-1], n_inh)
+        self.pad_inh_p[islot, self.inh_rows] = self.inh_p
+        self.pad_inh_w[islot, self.inh_rows] = self.inh_w
+        self.unit_weights = bool((self.in_w == 1).all())
 
-    def fire(self, F: np.ndarray, rows: np.ndarray, ts: np.ndarray) -> np.ndarray:
-        if self.delta is not None:
-            return F[rows] + self.delta[ts]
-        return F[rows] + np.asarray(self.incidence[ts].toarray(), dtype=F.dtype)
-
-
-class _Visited:
-    """Hash -> state index, as sorted chunks merged like a binary counter."""
-
-    def __init__(self) -> None:
-        self.chunks: list[tuple[np.ndarray, np.ndarray]] = []
-
-    def lookup(self, h: np.ndarray) -> np.ndarray:
-        out = np.full(len(h), -1, dtype=np.int64)
-        for keys, idx in self.chunks:
-            pos = np.searchsorted(keys, h)
-            pos[pos == len(keys)] = 0
-            hit = (keys[pos] == h) & (out < 0)
-            out[hit] = idx[pos[hit]]
+    def pad(self, M: np.ndarray) -> np.ndarray:
+        """Markings with the two pad columns :meth:`enabled` reads (P: 'infinitely many'
+        tokens, P + 1: none). Frontiers are kept padded; firing leaves the pads unchanged."""
+        n, P = M.shape
+        out = np.empty((n, P + 2), dtype=M.dtype)
+        out[:, :P] = M
+        out[:, P] = np.iinfo(M.dtype).max
+        out[:, P + 1] = 0
         return out
 
-    def add(self, h: np.ndarray, idx: np.ndarray) -> None:
-        order = np.argsort(h, kind="stable")
-        self.chunks.append((h[order], idx[order]))
-        while len(self.chunks) > 1 and len(self.chunks[-2][0]) <= 2 * len(self.chunks[-1][0]):
-            (k1, i1), (k2, i2) = self.chunks[-2], self.chunks[-1]
-            keys = np.concatenate([k1, k2])
-            order = np.argsort(keys, kind="stable")
-            self.chunks[-2:] = [(keys[order], np.concatenate([i1, i2])[order])]
+    def enabled(self, Fp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Enabled (row, transition) pairs of the padded markings ``Fp`` with their enabling
+        degrees, sorted by row then transition. Work is per marked place, not per transition."""
+        n, P = Fp.shape[0], Fp.shape[1] - 2
+        T = len(self.has_input)
+        big = np.iinfo(Fp.dtype).max
+        flat_nz = np.flatnonzero(Fp[:, :P] != 0)  # 1-D nonzero of a bool array: fast
+        nzr = flat_nz // P
+        nzp = flat_nz - nzr * P
+        cnt = np.diff(self.anchor_ptr)[nzp]
+        total = int(cnt.sum())
+        ends = np.cumsum(cnt)
+        offs = np.repeat(self.anchor_ptr[nzp] - (ends - cnt), cnt) + np.arange(total)
+        rows = np.repeat(nzr, cnt)
+        ts = self.anchor_t[offs]
+        if len(self.no_input):
+            rows = np.concatenate([rows, np.repeat(np.arange(n), len(self.no_input))])
+            ts = np.concatenate([ts, np.tile(self.no_input, n)])
+        flat = Fp.ravel()
+        base = rows.astype(np.intp) * (P + 2)
+        deg = np.full(len(rows), big, dtype=Fp.dtype)
+        for k in range(self.pad_in_p.shape[0]):
+            tokens = flat[base + self.pad_in_p[k, ts]]
+            deg = np.minimum(deg, tokens if self.unit_weights else tokens // self.pad_in_w[k, ts].astype(Fp.dtype))
+        for k in range(self.pad_inh_p.shape[0]):
+            deg[flat[base + self.pad_inh_p[k, ts]] >= self.pad_inh_w[k, ts]] = 0
+        keep = deg > 0
+        rows, ts, deg = rows[keep], ts[keep], deg[keep]
+        order = np.argsort(rows.astype(np.int64) * T + ts, kind="stable")
+        return rows[order], ts[order], deg[order]
+
+    def fire(self, F: np.ndarray, rows: np.ndarray, ts: np.ndarray) -> np.ndarray:
+        """Successor markings (padded like ``F``: the pads are unchanged). Only the places a
+        transition changes are touched (its row of the incidence matrix)."""
+        out = F[rows]
+        W = out.shape[1]
+        cnt = self.inc_count[ts]
+        ends = np.cumsum(cnt)
+        offs = np.repeat(self.inc_ptr[ts] - (ends - cnt), cnt) + np.arange(int(ends[-1]) if len(ends) else 0)
+        flat = out.ravel()
+        flat[np.repeat(np.arange(len(ts), dtype=np.intp) * W, cnt) + self.inc_place[offs]] += \
+            self.inc_value[offs].astype(out.dtype)
+        return out
+
+
+class _Table:
+    """Open-addressing hash table (linear probing, load <= 1/2): 64-bit key -> state index.
+
+    ``resolve`` handles a whole batch of keys at once, duplicates included, in a few
+    vectorized probing rounds: each round reads the probed slots, claims empty ones (when
+    several keys race for one slot the lowest batch index wins, so every group of equal keys
+    is represented by its first occurrence) and moves the losers to the next slot.
+    Key 0 marks an empty slot (a key that is 0 is stored as 1; the second hash catches it).
+    """
+
+    def __init__(self, bits: int = 16) -> None:
+        self._alloc(bits)
+        self.n = 0
+        self.all_keys = np.zeros(1024, dtype=np.uint64)
+
+    def _alloc(self, bits: int) -> None:
+        self.bits = bits
+        self.keys = np.zeros(1 << bits, dtype=np.uint64)
+        self.vals = np.full(1 << bits, -1, dtype=np.int64 if bits > 30 else np.int32)
+
+    def _home(self, keys: np.ndarray) -> np.ndarray:
+        return (keys >> np.uint64(64 - self.bits)).astype(np.int64)
+
+    def _grow(self, need: int) -> None:
+        if 4 * need <= len(self.keys):
+            return
+        bits = self.bits
+        while (1 << bits) < 4 * need:
+            bits += 1
+        self._alloc(bits)
+        keys = self.all_keys[:self.n]
+        slot, idx = self._home(keys), np.arange(self.n)
+        mask = (1 << bits) - 1
+        while len(idx):  # distinct keys: only empty slots matter
+            s = slot
+            free = self.keys[s] == 0
+            self.keys[s[free][::-1]] = keys[free][::-1]
+            self.vals[s[free][::-1]] = idx[free][::-1]
+            won = free & (self.vals[s] == idx)
+            idx, slot = idx[~won], (s[~won] + 1) & mask
+            keys = keys[~won]
+
+    def resolve(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For each key: ``(state, rep)``; ``state >= 0`` for keys already in the table, else
+        ``rep`` is the batch index of the key's first occurrence (``rep == i`` for new keys)."""
+        keys = np.where(keys == 0, np.uint64(1), keys)
+        n = len(keys)
+        self._grow(self.n + n)
+        mask = len(self.keys) - 1
+        state = np.full(n, -1, dtype=np.int64)
+        rep = np.full(n, -1, dtype=np.int64)
+        final = np.zeros(n, dtype=np.int64)
+        idx = np.arange(n)
+        slot = self._home(keys)
+        k = keys
+        while len(idx):
+            tk = self.keys[slot]
+            free = tk == 0
+            if free.any():  # claim: reversed scatter, so the lowest index writes last and wins
+                fs, fi = slot[free][::-1], idx[free][::-1]
+                self.keys[fs] = k[free][::-1]
+                self.vals[fs] = -2 - fi
+                tk = self.keys[slot]
+            hit = tk == k
+            v = self.vals[slot[hit]]
+            hi = idx[hit]
+            state[hi] = np.where(v >= 0, v, -1)
+            rep[hi] = np.where(v < 0, -2 - v, -1)
+            final[hi] = slot[hit]
+            idx, slot, k = idx[~hit], (slot[~hit] + 1) & mask, k[~hit]
+        new = np.flatnonzero(rep == np.arange(n))
+        ids = self.n + np.arange(len(new))
+        self.vals[final[new]] = ids
+        if self.n + len(new) > len(self.all_keys):
+            grown = np.zeros(max(2 * len(self.all_keys), self.n + len(new)), dtype=np.uint64)
+            grown[:self.n] = self.all_keys[:self.n]
+            self.all_keys = grown
+        self.all_keys[self.n:self.n + len(new)] = keys[new]
+        self.n += len(new)
+        return state, rep
 
 
 class _HashCollision(Exception):
@@ -182,6 +298,18 @@ class _Hasher:
         with np.errstate(over="ignore"):
             X = M.astype(np.int64).view(np.uint64)
             return (X * self.m1).sum(axis=1, dtype=np.uint64), (X * self.m2).sum(axis=1, dtype=np.uint64)
+
+    def linear_rows(self, A: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`linear` of the rows of a sparse integer matrix (e.g. the incidence matrix)."""
+        rows = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
+        X = A.data.astype(np.int64).view(np.uint64)
+        out = []
+        with np.errstate(over="ignore"):
+            for m in (self.m1, self.m2):
+                h = np.zeros(A.shape[0], dtype=np.uint64)
+                np.add.at(h, rows, X * m[A.indices])
+                out.append(h)
+        return out[0], out[1]
 
     @staticmethod
     def mix(x: np.ndarray) -> np.ndarray:
@@ -221,10 +349,12 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
     init = net.initial.astype(work)[None, :]
     if init.size and init.max() > token_bound:
         raise GspnrError(f"initial marking exceeds --token-bound {token_bound}")
-    delta_h1, delta_h2 = hasher.linear(arcs.delta if arcs.delta is not None else net.incidence.toarray())
-    visited = _Visited()
+    delta_h1, delta_h2 = hasher.linear_rows(arcs.incidence)
+    table = _Table()
     f1, f2 = hasher.linear(init)
-    visited.add(hasher.mix(f1), np.array([0], dtype=np.int64))
+    table.resolve(hasher.mix(f1))
+    seen_h2 = _Column(np.uint64)
+    seen_h2.append(f2)
     store = _Store(np.uint16 if token_bound <= 65535 else np.uint32, P)
     store.append(init)
     kinds: list[np.ndarray] = []
@@ -235,7 +365,7 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
     e_flag: list[np.ndarray] = []
     parent = [np.array([-1], dtype=np.int64)]
     n_states, n_edges, levels = 1, 0, 0
-    frontier, first = init, 0  # first: global index of frontier[0]
+    frontier, first = arcs.pad(init), 0  # first: global index of frontier[0]
     chunk = max(1, 8_000_000 // max(1, len(arcs.in_p) + T))
     while len(frontier):
         levels += 1
@@ -247,75 +377,76 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
             F = frontier[c0:c0 + chunk]
             F1, F2 = f1[c0:c0 + chunk], f2[c0:c0 + chunk]
             base = first + c0
-            deg = arcs.degree(F)
-            enabled = deg > 0
-            imm = enabled & arcs.immediate
+            rows, ts, deg = arcs.enabled(F)
+            n = len(F)
+            imm = arcs.immediate[ts]
+            prio = np.where(imm, arcs.priority[ts], 0)
+            top = np.zeros(n, dtype=np.int64)
             if arcs.single_priority:
-                vanishing = imm.any(axis=1)
-                fire_imm = imm
+                prio = imm.astype(np.int64)
+                top[rows[imm]] = 1
             else:
-                top = np.where(imm, arcs.priority, 0).max(axis=1) if T else np.zeros(len(F), np.int64)
-                vanishing = top > 0
-                fire_imm = imm & (arcs.priority == top[:, None])
-            timed_en = enabled & arcs.timed
-            fire = np.where(vanishing[:, None], fire_imm, timed_en)
-            kinds.append(np.where(vanishing, VANISHING,
-                                  np.where(timed_en.any(axis=1), TANGIBLE, DEAD)).astype(np.uint8))
-            rows, ts = np.nonzero(fire)
-            flags = np.zeros(len(rows), dtype=np.uint8)
+                np.maximum.at(top, rows, prio)
+            vanishing = top > 0
+            has_timed = np.zeros(n, dtype=bool)
+            has_timed[rows[~imm]] = True
+            kinds.append(np.where(vanishing, VANISHING, np.where(has_timed, TANGIBLE, DEAD)).astype(np.uint8))
+            v_row = vanishing[rows]
+            fire = np.where(v_row, imm & (prio == top[rows]), ~imm)
+            flags = np.zeros(int(fire.sum()), dtype=np.uint8)
             if allow_wait:
-                wait_rows = vanishing & (fire_imm & arcs.action).any(axis=1) & timed_en.any(axis=1)
-                if wait_rows.any():
-                    wr, wt = np.nonzero(timed_en & wait_rows[:, None])
-                    rows = np.concatenate([rows, wr])
-                    ts = np.concatenate([ts, wt])
-                    flags = np.concatenate([flags, np.ones(len(wr), dtype=np.uint8)])
-                    order = np.lexsort((ts, flags, rows))
-                    rows, ts, flags = rows[order], ts[order], flags[order]
+                has_act = np.zeros(n, dtype=bool)
+                has_act[rows[fire & arcs.action[ts]]] = True
+                wait = v_row & ~imm & has_act[rows] & has_timed[rows]
+                if wait.any():
+                    sel = fire | wait
+                    flags = (wait & ~fire)[sel].astype(np.uint8)  # a timed pair is never in `fire` here
+                    r2, t2, d2 = rows[sel], ts[sel], deg[sel]
+                    order = np.lexsort((t2, flags, r2))
+                    rows, ts, deg, flags = r2[order], t2[order], d2[order], flags[order]
+                    fire = None
+            if fire is not None:
+                rows, ts, deg = rows[fire], ts[fire], deg[fire]
             if len(rows) == 0:
                 continue
-            d = deg[rows, ts].astype(np.int64)
+            d = deg.astype(np.int64)
             srv = arcs.servers[ts]
             mult = np.where(arcs.timed[ts], np.where(srv == INFINITE, d, np.minimum(d, srv)), 1)
             with np.errstate(over="ignore"):
-                h1 = hasher.mix(F1[rows] + delta_h1[ts])
+                h1 = F1[rows] + delta_h1[ts]
                 h2 = F2[rows] + delta_h2[ts]
-            uniq, first_idx, inverse = np.unique(h1, return_index=True, return_inverse=True)
-            if not np.array_equal(h2, h2[first_idx[inverse]]):
+            state, rep = table.resolve(hasher.mix(h1))
+            old = state >= 0
+            if old.any() and not np.array_equal(seen_h2.take(state[old]), h2[old]):
                 raise _HashCollision
-            cand = arcs.fire(F, rows[first_idx], ts[first_idx])  # one row per distinct successor
-            if cand.size and cand.max() > token_bound:
-                r, p = np.argwhere(cand > token_bound)[0]
-                at = int(first_idx[r])
+            if not np.array_equal(h2[~old], h2[rep[~old]]):
+                raise _HashCollision
+            new = np.flatnonzero(rep == np.arange(len(rep)))  # first occurrences: BFS order
+            cand = arcs.fire(F, rows[new], ts[new])  # one row per new successor
+            if cand.size and cand[:, :P].max() > token_bound:
+                r, p = np.argwhere(cand[:, :P] > token_bound)[0]
+                at = int(new[r])
                 raise GspnrError(f"place '{net.places[p]}' exceeds --token-bound {token_bound} "
                                  f"(the net looks unbounded); reached after "
                                  f"{_path_text(net, e_src, e_trans, parent, base + int(rows[at]))} -> "
                                  f"{net.transitions[int(ts[at])]}")
-            found = visited.lookup(uniq)
-            old = found >= 0
-            if old.any() and not np.array_equal(store.rows(found[old]), cand[old]):
-                raise _HashCollision
-            new = np.flatnonzero(~old)
-            new = new[np.argsort(first_idx[new], kind="stable")]  # BFS order, hash-independent
             if n_states + len(new) > max_states:
                 raise GspnrError(f"more than --max-states {max_states} reachable markings "
                                  f"(explored {n_states} so far, {levels} levels); raise --max-states "
                                  f"or simplify the model")
-            ids = found
-            ids[new] = np.arange(n_states, n_states + len(new))
-            visited.add(uniq[new], ids[new])
-            new_rows = cand[new]
-            store.append(new_rows)
-            next_rows.append(new_rows)
-            nh2 = h2[first_idx[new]]
-            with np.errstate(over="ignore"):
-                next_h1.append(F1[rows[first_idx[new]]] + delta_h1[ts[first_idx[new]]])
-            next_h2.append(nh2)
-            parent.append(n_edges + first_idx[new].astype(np.int64))
+            id_of = np.empty(len(rep), dtype=np.int64)
+            id_of[new] = np.arange(n_states, n_states + len(new))
+            ids = np.where(old, state, id_of[np.maximum(rep, 0)])
+            store.append(cand)
+            seen_h2.append(h2[new])
+            next_rows.append(cand)
+            next_h1.append(h1[new])
+            next_h2.append(h2[new])
+            parent.append(n_edges + new.astype(np.int64))
             n_states += len(new)
             e_src.append(base + rows.astype(np.int64))
             e_trans.append(ts.astype(np.int32))
-            e_dst.append(ids[inverse])
+            e_dst.append(ids)
             e_mult.append(mult)
             e_flag.append(flags)
             n_edges += len(rows)
@@ -326,7 +457,7 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
             frontier = np.concatenate(next_rows)
             f1, f2 = np.concatenate(next_h1), np.concatenate(next_h2)
         else:
-            frontier = np.zeros((0, P), dtype=work)
+            frontier = np.zeros((0, P + 2), dtype=work)
     markings = store.finish()
     idx_dtype = np.int32 if n_states < 2**31 else np.int64
 
@@ -341,32 +472,49 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
         flag=cat(e_flag, np.uint8), parent=cat(parent, np.int64), allow_wait=allow_wait, levels=levels)
 
 
-class _Store:
-    """All explored markings in one growable buffer (capacity doubling)."""
+class _Column:
+    """A growable 1-D array (capacity doubling)."""
 
-    def __init__(self, dtype, n_places: int) -> None:
-        self.buf = np.zeros((1024, n_places), dtype=dtype)
+    def __init__(self, dtype) -> None:
+        self.buf = np.zeros(1024, dtype=dtype)
         self.n = 0
 
-    def append(self, rows: np.ndarray) -> None:
-        need = self.n + len(rows)
+    def append(self, x: np.ndarray) -> None:
+        need = self.n + len(x)
         if need > len(self.buf):
-            grown = np.zeros((max(need, 2 * len(self.buf)), self.buf.shape[1]), dtype=self.buf.dtype)
+            grown = np.zeros(max(need, 2 * len(self.buf)), dtype=self.buf.dtype)
             grown[:self.n] = self.buf[:self.n]
             self.buf = grown
-        self.buf[self.n:need] = rows
+        self.buf[self.n:need] = x
         self.n = need
 
-    def rows(self, idx: np.ndarray) -> np.ndarray:
+    def take(self, idx: np.ndarray) -> np.ndarray:
         return self.buf[idx]
 
+
+class _Store:
+    """All explored markings, kept as the per-level blocks and joined once at the end."""
+
+    def __init__(self, dtype, n_places: int) -> None:
+        self.dtype, self.P = dtype, n_places
+        self.blocks: list[np.ndarray] = []
+
+    def append(self, rows: np.ndarray) -> None:
+        self.blocks.append(rows[:, :self.P].astype(self.dtype))
+
     def finish(self) -> np.ndarray:
-        m = self.buf[:self.n]
-        top = int(m.max()) if m.size else 0
+        top = max((int(b.max()) for b in self.blocks if b.size), default=0)
         for dt in (np.uint8, np.uint16, np.uint32):
             if top <= np.iinfo(dt).max:
-                return np.ascontiguousarray(m, dtype=dt)
-        return m.copy()  # pragma: no cover
+                break
+        else:  # pragma: no cover
+            dt = self.dtype
+        out = np.empty((sum(len(b) for b in self.blocks), self.P), dtype=dt)
+        at = 0
+        for b in self.blocks:
+            out[at:at + len(b)] = b
+            at += len(b)
+        return out
 
 
 def _path_text(net: Net, e_src, e_trans, parent, state: int) -> str:
@@ -400,7 +548,9 @@ def _check_traps(ss: StateSpace) -> None:
     # the wait action leaves too (to a wait copy that lets time pass)
     if ss.allow_wait:
         leaves[label[ss.src[ss.flag == WAIT_FIRE]]] = True
-    van_labels = np.unique(label[van])
+    present = np.zeros(int(label.max()) + 1, dtype=bool)
+    present[label[van]] = True
+    van_labels = np.flatnonzero(present)
     trapped = van_labels[~leaves[van_labels]]
     if len(trapped):
         members = np.flatnonzero(van & np.isin(label, trapped[:1]))

@@ -19,7 +19,8 @@ from gspnr_cli.io import files as files_mod
 from gspnr_cli.io.schemas import schema_texts
 
 ROOT = Path(__file__).resolve().parents[1]
-MODELS = sorted((ROOT / "models").glob("*.yaml"))
+MODELS = sorted(p for p in (ROOT / "models").glob("*.yaml")  # nets and missions, not policy rules
+                if "\nkind: policy-rules" not in p.read_text(encoding="utf-8"))
 MAPS = sorted((ROOT / "maps").glob("*.yaml"))
 COMMANDS = ["validate", "compose", "import", "info", "render", "schema", "solve", "policy"]
 runner = CliRunner()

@@ -18,7 +18,8 @@ from gspnr_cli.net import ArcDef, PlaceDef, TransitionDef, build_net
 from gspnr_cli.render import location_of, to_dot
 
 ROOT = Path(__file__).resolve().parents[1]
-MODELS = sorted((ROOT / "models").glob("*.yaml"))
+MODELS = sorted(p for p in (ROOT / "models").glob("*.yaml")  # nets and missions, not policy rules
+                if "\nkind: policy-rules" not in p.read_text(encoding="utf-8"))
 HAVE_DOT = shutil.which("dot") is not None
 needs_dot = pytest.mark.skipif(not HAVE_DOT, reason="Graphviz 'dot' is not installed "
                                                     "(scripts/system-deps.sh installs it)")
