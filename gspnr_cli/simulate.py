@@ -41,6 +41,7 @@ __all__ = ["Tables", "build_tables", "SimConfig", "RunData", "simulate", "summar
 
 BATCH = 64  # runs per random stream
 BLOCK = 64  # events per block of random numbers (and per flush of the firing buffer)
+GUIDE = 8  # guide-table buckets per state (a power of two: state + j/GUIDE is exact)
 F_DEAD, F_TARGET, F_HOPELESS, F_MISSING = 1, 2, 4, 8
 CI_METHOD = "Student t, 95%, across runs"
 
@@ -69,6 +70,7 @@ class Tables:
     markings: np.ndarray  # (markings, places) of the state space
     n_transitions: int
     outcome_state: np.ndarray
+    guide: np.ndarray  # (S * GUIDE,) first outcome with key > state + j / GUIDE (Chen-Asau guide table)
 
     @property
     def n_states(self) -> int:
@@ -162,7 +164,9 @@ def build_tables(ss: StateSpace, mdp: MDP, controller: Controller, target: np.nd
         if stop_hopeless:
             flags[~_can_reach(state, dst, tgt, S)] |= F_HOPELESS
     rew = net.transition_reward[np.maximum(trans, 0)] * (trans >= 0)
-    return Tables(key=key, dst=dst, trans=trans.astype(np.int32), reward=rew, code=code.astype(np.int32),
+    marks = (np.arange(S, dtype=np.float64)[:, None] + np.arange(GUIDE) / GUIDE).ravel()
+    guide = np.minimum(np.searchsorted(key, marks, side="right"), max(len(key) - 1, 0))
+    return Tables(guide=guide.astype(np.int64), key=key, dst=dst, trans=trans.astype(np.int32), reward=rew, code=code.astype(np.int32),
                   inv_rate=inv_rate, rho=rho, flags=flags, marking=mdp.marking.astype(np.int64),
                   markings=ss.markings, n_transitions=T, outcome_state=state)
 
@@ -275,7 +279,7 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
     U = np.zeros((BLOCK, n)); E = np.zeros((BLOCK, n))
     buf_g: list[np.ndarray] = []; buf_k: list[np.ndarray] = []; buf_t: list[np.ndarray] = []
     trace_parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    key, odst, otr, orew = tab.key, tab.dst, tab.trans, tab.reward
+    key, odst, otr, orew, guide = tab.key, tab.dst, tab.trans, tab.reward, tab.guide
     inv_rate, rho, flags = tab.inv_rate, tab.rho, tab.flags
     last_k = len(key) - 1
     done_runs = 0
@@ -302,26 +306,36 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
                 b = np.searchsorted(grid, fti[sel], side="left")
                 np.add.at(hist, (fg[sel] * K + m[sel]) * (G + 1) + b, 1)
 
+    grid_ext = np.concatenate([grid, [np.inf]])
+    g_state_f, g_reward_f = g_state.reshape(-1), g_reward.reshape(-1)  # flat views: 1-d scatters
+
     def fill_grid(rows: np.ndarray, upto: np.ndarray, st: np.ndarray, r0: np.ndarray, t0: np.ndarray,
                   accrue: bool) -> None:
         """Grid points j >= gi[rows] with grid[j] < upto: state st, reward r0 (+ rho since t0)."""
         hi = np.searchsorted(grid, upto, side="left")
         lo = gi[rows]
         cnt = hi - lo
+        if cnt.min(initial=2) == 1 and cnt.max(initial=0) == 1:  # the usual case: one point each
+            flat = gid[rows] * G + lo
+            g_state_f[flat] = tab.marking[st]
+            g_reward_f[flat] = r0 + rho[st] * (grid[lo] - t0) if accrue else r0
+            gi[rows] = hi
+            gnext[rows] = grid_ext[hi]
+            return
         pos = cnt > 0
-        if not pos.any():
+        if not np.count_nonzero(pos):
             return
         rows, lo, cnt, st, r0, t0 = rows[pos], lo[pos], cnt[pos], st[pos], r0[pos], t0[pos]
         rr = np.repeat(rows, cnt)
         j = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
-        g = gid[rr]
-        g_state[g, j] = tab.marking[np.repeat(st, cnt)]
+        flat = gid[rr] * G + j
+        g_state_f[flat] = tab.marking[np.repeat(st, cnt)]
         val = np.repeat(r0, cnt)
         if accrue:
             val = val + rho[np.repeat(st, cnt)] * (grid[j] - np.repeat(t0, cnt))
-        g_reward[g, j] = val
+        g_reward_f[flat] = val
         gi[rows] = lo + cnt
-        gnext[rows] = np.where(lo + cnt < G, grid[np.minimum(lo + cnt, G - 1)], np.inf)
+        gnext[rows] = grid_ext[lo + cnt]
 
     def finish(mask: np.ndarray) -> None:
         nonlocal gid, s, t, rew, ev, gi, gnext, U, E, batch_of, row_in_batch, done_runs
@@ -338,12 +352,11 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
         if progress is not None:
             progress(len(rows))
 
-    def check_entered(st: np.ndarray, entered: np.ndarray) -> np.ndarray:
-        """Handle flags of the states runs just entered; the mask of runs that stop."""
+    def check_entered(st: np.ndarray, entered: np.ndarray) -> np.ndarray | None:
+        """Handle flags of the states runs just entered; the mask of runs that stop (None: none)."""
         f = flags[st]
-        stop = np.zeros(len(st), bool)
-        if not f.any():
-            return stop
+        if not np.count_nonzero(f):
+            return None
         f = np.where(entered, f, 0)
         miss = (f & F_MISSING) > 0
         if miss.any():
@@ -363,7 +376,7 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
         return stop
 
     stop0 = check_entered(s, np.ones(n, bool))
-    if stop0.any():
+    if stop0 is not None and stop0.any():
         finish(stop0)
     step = 0
     while len(gid):
@@ -376,18 +389,25 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
                 cols = np.flatnonzero(batch_of == j)
                 U[:, cols] = draw_u[row_in_batch[cols]].T
                 E[:, cols] = draw_e[row_in_batch[cols]].T
-        kk = np.searchsorted(key, s + U[k], side="right")
-        np.minimum(kk, last_k, out=kk)
+        # guide table: the bucket of u gives the first candidate; step forward past keys <= s + u
+        # (usually zero or one step: a bucket rarely holds more than one outcome boundary)
+        q = s + U[k]
+        kk = guide[s * GUIDE + (U[k] * GUIDE).astype(np.int64)]
+        adv = key[kk] <= q
+        while np.count_nonzero(adv):
+            kk += adv
+            np.minimum(kk, last_k, out=kk)
+            adv = key[kk] <= q
         tau = E[k] * inv_rate[s]
         t1 = t + tau
         over = t1 > H
         if G:
             cross = gnext < t1
-            if cross.any():
+            if np.count_nonzero(cross):
                 rows = np.flatnonzero(cross)
                 fill_grid(rows, t1[rows], s[rows], rew[rows], t[rows], accrue=True)
         r = rho[s]
-        if over.any():
+        if np.count_nonzero(over):
             dt = np.where(over, H - t, tau)
             rew += r * dt + np.where(over, 0.0, orew[kk])
             kk = np.where(over, -1, kk)
@@ -401,12 +421,13 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
             ev += 1
         buf_g.append(gid); buf_k.append(kk); buf_t.append(t1)
         step += 1
-        stop = check_entered(s, ~over) | over
-        if ev.max() >= max_events:
+        stop = check_entered(s, ~over)
+        stop = over if stop is None else stop | over
+        if cfg.max_events is not None and ev.max() >= max_events:
             cap = ev >= max_events
             o_trunc[gid[cap & ~stop]] = True
-            stop |= cap
-        if stop.any():
+            stop = stop | cap
+        if np.count_nonzero(stop):
             finish(stop)
     flush()
 
@@ -481,12 +502,14 @@ def run_batches(engine: Callable, tables: Any, cfg: SimConfig, jobs: int = 1,
 
 def simulate(ss: StateSpace, mdp: MDP, controller: Controller, cfg: SimConfig, *,
              target: np.ndarray | None = None, jobs: int = 1, durations: Any = None,
-             progress: Callable[[int], None] | None = None) -> RunData:
+             progress: Callable[[int], None] | None = None, tables: Tables | None = None) -> RunData:
     """Simulate ``cfg.runs`` runs of the net of ``ss`` under ``controller``.
 
     ``target[m]`` per marking: the ``--until`` predicate (runs stop when it holds).
     ``durations``: a :class:`gspnr_cli.durations.Durations` for non-exponential delays
-    (the marking-level simulator of :mod:`gspnr_cli.durations`).
+    (the marking-level simulator of :mod:`gspnr_cli.durations`). ``tables``: prebuilt by
+    :func:`build_tables` with the same controller and target (to simulate again without
+    rebuilding them).
     """
     if cfg.runs < 1:
         raise GspnrError(f"--runs must be >= 1, got {cfg.runs}")
@@ -495,7 +518,8 @@ def simulate(ss: StateSpace, mdp: MDP, controller: Controller, cfg: SimConfig, *
     if math.isinf(cfg.horizon) and target is None:
         raise GspnrError("give --horizon (or --until to stop each run when a condition holds)")
     stop_hopeless = math.isinf(cfg.horizon)
-    tab = build_tables(ss, mdp, controller, target, stop_hopeless=stop_hopeless)
+    tab = tables if tables is not None else build_tables(ss, mdp, controller, target,
+                                                         stop_hopeless=stop_hopeless)
     places = ss.net.places
     if durations is not None and durations.active:
         from gspnr_cli.durations import build_duration_tables, run_group_durations
