@@ -232,8 +232,8 @@ class _Table:
         while len(idx):  # distinct keys: only empty slots matter
             s = slot
             free = self.keys[s] == 0
-            self.keys[s[free][::-1]] = keys[free][::-1]
-            self.vals[s[free][::-1]] = idx[free][::-1]
+            self.keys[s[free]] = keys[free]
+            self.vals[s[free]] = idx[free]
             won = free & (self.vals[s] == idx)
             idx, slot = idx[~won], (s[~won] + 1) & mask
             keys = keys[~won]
@@ -367,16 +367,14 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
     n_states, n_edges, levels = 1, 0, 0
     frontier, first = arcs.pad(init), 0  # first: global index of frontier[0]
     chunk = max(1, 8_000_000 // max(1, len(arcs.in_p) + T))
-    while len(frontier):
+    idx_dtype = np.int32 if max_states < 2**31 - 1 else np.int64
+    blocks = [(frontier, f1, f2)]  # the frontier, as the blocks the previous level produced
+    while blocks:
         levels += 1
-        next_rows: list[np.ndarray] = []
-        next_h1: list[np.ndarray] = []
-        next_h2: list[np.ndarray] = []
+        next_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         level_start = n_states
-        for c0 in range(0, len(frontier), chunk):
-            F = frontier[c0:c0 + chunk]
-            F1, F2 = f1[c0:c0 + chunk], f2[c0:c0 + chunk]
-            base = first + c0
+        base = first
+        for F, F1, F2 in _split(blocks, chunk):
             rows, ts, deg = arcs.enabled(F)
             n = len(F)
             imm = arcs.immediate[ts]
@@ -408,6 +406,7 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
             if fire is not None:
                 rows, ts, deg = rows[fire], ts[fire], deg[fire]
             if len(rows) == 0:
+                base += len(F)
                 continue
             d = deg.astype(np.int64)
             srv = arcs.servers[ts]
@@ -439,37 +438,39 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
             ids = np.where(old, state, id_of[np.maximum(rep, 0)])
             store.append(cand)
             seen_h2.append(h2[new])
-            next_rows.append(cand)
-            next_h1.append(h1[new])
-            next_h2.append(h2[new])
+            if len(new):
+                next_blocks.append((cand, h1[new], h2[new]))
             parent.append(n_edges + new.astype(np.int64))
             n_states += len(new)
-            e_src.append(base + rows.astype(np.int64))
+            e_src.append((base + rows).astype(idx_dtype))
             e_trans.append(ts.astype(np.int32))
-            e_dst.append(ids)
-            e_mult.append(mult)
+            e_dst.append(ids.astype(idx_dtype))
+            e_mult.append(mult.astype(work))
             e_flag.append(flags)
             n_edges += len(rows)
+            base += len(F)
         if progress is not None:
             progress(n_states, levels)
         first = level_start
-        if next_rows:
-            frontier = np.concatenate(next_rows)
-            f1, f2 = np.concatenate(next_h1), np.concatenate(next_h2)
-        else:
-            frontier = np.zeros((0, P + 2), dtype=work)
+        blocks = next_blocks
     markings = store.finish()
-    idx_dtype = np.int32 if n_states < 2**31 else np.int64
 
     def cat(parts: list[np.ndarray], dtype) -> np.ndarray:
         return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(0, dtype=dtype)
 
-    mult_all = cat(e_mult, np.int64)
+    mult_all = cat(e_mult, work)
     return StateSpace(
         net=net, markings=markings, kind=cat(kinds, np.uint8),
         src=cat(e_src, idx_dtype), trans=cat(e_trans, np.int32), dst=cat(e_dst, idx_dtype),
-        mult=mult_all.astype(np.int32 if (mult_all.max(initial=0) < 2**31) else np.int64),
+        mult=mult_all.astype(np.int32 if (mult_all.max(initial=0) < 2**31) else np.int64, copy=False),
         flag=cat(e_flag, np.uint8), parent=cat(parent, np.int64), allow_wait=allow_wait, levels=levels)
+
+
+def _split(blocks: list, chunk: int):
+    """The frontier blocks ``(markings, h1, h2)`` in order, cut to at most ``chunk`` rows."""
+    for F, a, b in blocks:
+        for c0 in range(0, len(F), chunk):
+            yield F[c0:c0 + chunk], a[c0:c0 + chunk], b[c0:c0 + chunk]
 
 
 class _Column:
