@@ -163,8 +163,8 @@ def build_duration_tables(tab: Any, ss: StateSpace, mdp: MDP, durations: Duratio
 def run_group_durations(dt: DurationTables, cfg: Any, batches: list[int], places: tuple[str, ...] | None = None,
                         progress: Callable[[int], None] | None = None):
     """The runs of ``batches``, one at a time; same outputs as the vectorized simulator."""
-    from gspnr_cli.simulate import (BATCH, F_DEAD, F_HOPELESS, F_MISSING, F_TARGET, RunData,
-                                    _missing_error)
+    from gspnr_cli.simulate import (BATCH, F_DEAD, F_HOPELESS, F_MISSING, F_TARGET, F_ZENO, RunData,
+                                    _missing_error, _zeno_error)
 
     tab = dt.tab
     R, H = cfg.runs, float(cfg.horizon)
@@ -223,6 +223,8 @@ def run_group_durations(dt: DurationTables, cfg: Any, batches: list[int], places
             f = flags[state]
             if not f:
                 return False
+            if f & F_ZENO:
+                raise _zeno_error(cfg, tab, state, places)
             if f & F_MISSING:
                 if cfg.on_missing == "error":
                     raise _missing_error(cfg, tab, state, places)

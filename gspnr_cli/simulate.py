@@ -42,7 +42,7 @@ __all__ = ["Tables", "build_tables", "SimConfig", "RunData", "simulate", "summar
 BATCH = 64  # runs per random stream
 BLOCK = 64  # events per block of random numbers (and per flush of the firing buffer)
 GUIDE = 8  # guide-table buckets per state (a power of two: state + j/GUIDE is exact)
-F_DEAD, F_TARGET, F_HOPELESS, F_MISSING = 1, 2, 4, 8
+F_DEAD, F_TARGET, F_HOPELESS, F_MISSING, F_ZENO = 1, 2, 4, 8, 16
 CI_METHOD = "Student t, 95%, across runs"
 
 
@@ -163,12 +163,28 @@ def build_tables(ss: StateSpace, mdp: MDP, controller: Controller, target: np.nd
         flags[tgt] |= F_TARGET
         if stop_hopeless:
             flags[~_can_reach(state, dst, tgt, S)] |= F_HOPELESS
+    flags[_zeno(state, dst, inv_rate == 0, S)] |= F_ZENO
     rew = net.transition_reward[np.maximum(trans, 0)] * (trans >= 0)
     marks = (np.arange(S, dtype=np.float64)[:, None] + np.arange(GUIDE) / GUIDE).ravel()
     guide = np.minimum(np.searchsorted(key, marks, side="right"), max(len(key) - 1, 0))
     return Tables(guide=guide.astype(np.int64), key=key, dst=dst, trans=trans.astype(np.int32), reward=rew, code=code.astype(np.int32),
                   inv_rate=inv_rate, rho=rho, flags=flags, marking=mdp.marking.astype(np.int64),
                   markings=ss.markings, n_transitions=T, outcome_state=state)
+
+
+def _zeno(src: np.ndarray, dst: np.ndarray, vanishing: np.ndarray, S: int) -> np.ndarray:
+    """Vanishing states the controller can never leave for a timed one: closed classes of
+    immediate choices, where time would stop."""
+    from scipy.sparse.csgraph import connected_components
+
+    inner = vanishing[src] & vanishing[dst]
+    g = sp.csr_matrix((np.ones(int(inner.sum()), dtype=np.int8), (src[inner], dst[inner])), shape=(S, S))
+    _, label = connected_components(g, directed=True, connection="strong")
+    from_v = vanishing[src]
+    leaves = from_v & (~vanishing[dst] | (label[dst] != label[src]))
+    exits = np.zeros(int(label.max()) + 1 if S else 0, dtype=bool)
+    exits[label[src[leaves]]] = True
+    return vanishing & ~exits[label]
 
 
 def _can_reach(src: np.ndarray, dst: np.ndarray, target: np.ndarray, S: int) -> np.ndarray:
@@ -238,10 +254,20 @@ class MissingStateError(GspnrError):
     pass
 
 
-def _missing_error(cfg: SimConfig, tab: Tables, state: int, net_places: tuple[str, ...] | None) -> GspnrError:
+def _marking_text(tab: Tables, state: int, places: tuple[str, ...] | None) -> str:
     m = tab.markings[tab.marking[state]]
-    text = ", ".join(f"{p}={int(v)}" for p, v in zip(net_places or (), m) if v) if net_places else str(state)
-    return MissingStateError(f"policy '{cfg.label}' has no decision for the marking [{text or 'empty'}] "
+    text = ", ".join(f"{p}={int(v)}" for p, v in zip(places or (), m) if v) if places else f"state {state}"
+    return text or "empty"
+
+
+def _zeno_error(cfg: SimConfig, tab: Tables, state: int, places: tuple[str, ...] | None) -> GspnrError:
+    return GspnrError(f"policy '{cfg.label}' loops through immediate choices forever (time stops) from the "
+                      f"marking [{_marking_text(tab, state, places)}] reached in a run")
+
+
+def _missing_error(cfg: SimConfig, tab: Tables, state: int, net_places: tuple[str, ...] | None) -> GspnrError:
+    text = _marking_text(tab, state, net_places)
+    return MissingStateError(f"policy '{cfg.label}' has no decision for the marking [{text}] "
                              f"reached in a run (use --on-missing random to fall back to a uniform choice)")
 
 
@@ -358,6 +384,9 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
         if not np.count_nonzero(f):
             return None
         f = np.where(entered, f, 0)
+        zeno = (f & F_ZENO) > 0
+        if zeno.any():
+            raise _zeno_error(cfg, tab, int(st[np.flatnonzero(zeno)[0]]), places)
         miss = (f & F_MISSING) > 0
         if miss.any():
             if cfg.on_missing == "error":

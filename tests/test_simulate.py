@@ -412,3 +412,37 @@ def test_bad_durations_files(tmp_path, text, message):
     net = net_of(tmp_path, LEGS)
     with pytest.raises(GspnrError, match=message):
         _durations(tmp_path, net, text)
+
+
+def test_zeno_loop_under_a_controller_is_refused(tmp_path):
+    # A <-> B by action transitions; AC leaves to the timed part. A controller that always
+    # takes AB in A loops forever in zero time: refused, naming the marking
+    net = net_of(tmp_path, """
+places: [{name: A, tokens: 1}, B, C]
+transitions:
+  - {name: AB, kind: action}
+  - {name: BA, kind: action}
+  - {name: AC, kind: action}
+  - {name: CA, kind: timed, rate: 1}
+arcs:
+  - {from: A, to: AB}
+  - {from: AB, to: B}
+  - {from: B, to: BA}
+  - {from: BA, to: A}
+  - {from: A, to: AC}
+  - {from: AC, to: C}
+  - {from: C, to: CA}
+  - {from: CA, to: A}
+""")
+    ss, mdp = space(net)
+    ab = net.transitions.index("AB")
+    choice = mdp.row_start[:-1].copy()
+    for s in mdp.decision_states:
+        rows = np.arange(mdp.row_start[s], mdp.row_start[s + 1])
+        choice[s] = rows[mdp.code[rows] == ab][0]
+    ctl = deterministic("loop", mdp, choice)
+    with pytest.raises(GspnrError, match=r"policy 'loop' loops through immediate choices forever .* \[A=1\]"):
+        simulate(ss, mdp, ctl, SimConfig(runs=3, horizon=10.0, seed=1, label="loop"))
+    # the random controller leaves the loop with probability 1: fine
+    d = simulate(ss, mdp, uniform(mdp), SimConfig(runs=3, horizon=10.0, seed=1))
+    assert (d.end_time == 10.0).all()
