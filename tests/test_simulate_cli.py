@@ -76,6 +76,11 @@ def test_byte_identical_seeds_and_jobs(nav, tmp_path):
         outs[name] = files(tmp_path / name)
     assert outs["a"] == outs["b"] == outs["j2"]
     assert outs["a"]["summary.json"] != outs["other"]["summary.json"]
+    # rerun into the same directory without --traces and plots: the old ones go, others stay
+    (tmp_path / "a" / "notes.txt").write_text("mine")
+    r = gspnr(*args[:-1], "--seed", "3", "--no-plots", "-o", str(tmp_path / "a"))
+    assert r.exit_code == 0
+    assert set(files(tmp_path / "a")) == {"summary.json", "timeseries.csv", "notes.txt"}
 
 
 def test_until(nav, tmp_path):

@@ -139,9 +139,14 @@ def check_output_dir(path: str) -> None:
             break
 
 
-def write_outputs(path: str, files: dict[str, bytes]) -> list[str]:
+ARTIFACTS = ("summary.json", "timeseries.csv", "traces.jsonl", "firings.png", "reward.png")
+
+
+def write_outputs(path: str, files: dict[str, bytes], owned: tuple[str, ...] = ARTIFACTS) -> list[str]:
     """Write ``files`` (name -> bytes) into directory ``path``: all into a temporary directory
-    first, then moved into place; returns the paths written."""
+    first, then moved into place; returns the paths written. Files named in ``owned`` that
+    this run did not produce (e.g. an old ``traces.jsonl``) are removed, so the directory
+    describes one simulation; other files are left alone."""
     check_output_dir(path)
     target = Path(path)
     parent = target.parent if str(target.parent) else Path(".")
@@ -163,6 +168,9 @@ def write_outputs(path: str, files: dict[str, bytes]) -> list[str]:
         else:
             for name in files:
                 os.replace(tmp / name, target / name)
+            for name in owned:
+                if name not in files and (target / name).is_file():
+                    os.unlink(target / name)
     except OSError as exc:
         raise GspnrError(f"cannot write: {exc.strerror}", path) from None
     finally:
