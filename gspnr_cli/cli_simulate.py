@@ -171,15 +171,15 @@ def _table(summary: dict[str, Any], net, tracked: list[int], output: Optional[st
     title = f"simulate {summary['net'] or ''}: {summary['runs']} runs" + (f", horizon {h:g}" if h else "") + \
         (f", until {summary['until']}" if summary["until"] else "") + f", seed {summary['seed']}"
     t = Table(title=title, title_justify="left")
-    t.add_column("policy")
-    t.add_column("reward / time (95% CI)", justify="right")
-    t.add_column("total reward", justify="right")
+    t.add_column("policy", overflow="fold")
+    t.add_column("reward / time (95% CI)", justify="right", no_wrap=True)
+    t.add_column("total reward", justify="right", no_wrap=True)
     names = [net.transitions[i] for i in tracked]
     t.add_column("tracked firings / time", justify="right")
     if summary["until"]:
-        t.add_column("P(until)", justify="right")
-        t.add_column("time to until", justify="right")
-    t.add_column("events", justify="right")
+        t.add_column("P(until)", justify="right", no_wrap=True)
+        t.add_column("time to until", justify="right", no_wrap=True)
+    t.add_column("events", justify="right", no_wrap=True)
     for label in summary["policy_order"]:
         s = summary["policies"][label]
         thr = sum((s["transitions"][n]["throughput"] or 0.0) for n in names)
