@@ -67,6 +67,19 @@ def max_exit_rate(ss: StateSpace) -> float:
     return float(np.bincount(inv, weights=rates).max())
 
 
+def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: np.ndarray) -> np.ndarray:
+    """Reward per unit of time earned by place rewards in each marking (only rewarded columns
+    are read: no float copy of the whole marking matrix)."""
+    rate = np.zeros(markings.shape[0])
+    for j in np.flatnonzero((per_marked != 0) | (per_token != 0)):
+        col = markings[:, j]
+        if per_marked[j]:
+            rate += (col > 0) * per_marked[j]
+        if per_token[j]:
+            rate += col * per_token[j]
+    return rate
+
+
 def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
     """The uniformized MDP of a state space (eta default: max exit rate + 1)."""
     net = ss.net
@@ -81,8 +94,7 @@ def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
     src_kind = kind[src]
     rate = net.rate[trans] * ss.mult  # nan for immediate edges
     treward = net.transition_reward[trans]
-    m = ss.markings.astype(np.float64)
-    place_rate = (m > 0) @ net.place_reward + m @ net.place_reward_per_token  # per unit of time
+    place_rate = _place_reward_rate(ss.markings, net.place_reward, net.place_reward_per_token)
 
     # wait copies
     wait_e = flag == WAIT_FIRE
