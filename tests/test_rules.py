@@ -303,7 +303,7 @@ def solar(request):
 
     root = Path(__file__).resolve().parents[1]
     net = load_net(str(root / "models" / "solar_farm.yaml"))
-    rules = load_rules(str(root / "policies" / "solar_farm_handcrafted.yaml"), net)
+    rules = load_rules(str(root / "models" / "solar_farm_handcrafted.yaml"), net)
     ss, mdp = setup(net)
     return net, rules, ss, mdp, controller_from_rules(rules, ss, mdp)
 
