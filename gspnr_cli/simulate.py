@@ -426,7 +426,7 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
         while np.count_nonzero(adv):
             kk += adv
             np.minimum(kk, last_k, out=kk)
-            adv = key[kk] <= q
+            adv = (key[kk] <= q) & (kk < last_k)
         tau = E[k] * inv_rate[s]
         t1 = t + tau
         over = t1 > H
