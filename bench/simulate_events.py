@@ -56,6 +56,24 @@ def naive(tab, horizon: float, max_events: int, seed: int) -> tuple[int, float, 
     return events, reward, covered
 
 
+def _busy(_: int) -> float:
+    t = time.perf_counter()
+    x = 0
+    for i in range(5_000_000):
+        x += i
+    return time.perf_counter() - t
+
+
+def parallelism() -> float:
+    """How many cores two CPU-bound processes actually get (2.0 on an idle 2-core machine)."""
+    import multiprocessing as mp
+
+    alone = _busy(0)
+    with mp.get_context("fork").Pool(2) as pool:
+        both = pool.map(_busy, [0, 1])
+    return 2 * alone / max(both)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=1024)
@@ -98,6 +116,10 @@ def main() -> None:
           f"--jobs 2 / --jobs 1: {rates[2] / rates[1]:.2f}")
     out["naive"] = {"events": ev, "seconds": wall, "events_per_s": ev / wall}
     out["speedup"] = ratio
+    cores = parallelism()
+    print(f"control: two CPU-bound Python processes ran at {cores:.2f} cores' worth (2.00 on an idle "
+          f"2-core machine); --jobs 2 can gain at most that")
+    out["control_cores"] = cores
     if a.json:
         print(json.dumps(out, indent=2))
     if not math.isfinite(ratio):  # pragma: no cover

@@ -187,7 +187,7 @@ def run_group_durations(dt: DurationTables, cfg: Any, batches: list[int], places
     o_state = np.zeros(n, np.int64); o_hit = np.full(n, np.nan); o_missing = np.zeros(n, np.int64)
     o_trunc = np.zeros(n, bool)
     firings = np.zeros((n, T), np.int64); ftime = np.zeros((n, T))
-    g_state = np.zeros((n, G), np.int64); g_reward = np.zeros((n, G)); tracked = np.zeros((n, K, G), np.int64)
+    g_state = np.zeros((n, G), np.int32); g_reward = np.zeros((n, G)); tracked = np.zeros((n, K, G), np.int32)
     traces: dict[str, list] = {k: [] for k in ("run", "time", "trans", "marking", "state", "code")}
     rng = None
     cur_batch = -1

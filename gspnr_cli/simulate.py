@@ -167,7 +167,7 @@ def build_tables(ss: StateSpace, mdp: MDP, controller: Controller, target: np.nd
     rew = net.transition_reward[np.maximum(trans, 0)] * (trans >= 0)
     marks = (np.arange(S, dtype=np.float64)[:, None] + np.arange(GUIDE) / GUIDE).ravel()
     guide = np.minimum(np.searchsorted(key, marks, side="right"), max(len(key) - 1, 0))
-    return Tables(guide=guide.astype(np.int64), key=key, dst=dst, trans=trans.astype(np.int32), reward=rew, code=code.astype(np.int32),
+    return Tables(guide=guide.astype(np.int32), key=key, dst=dst.astype(np.int32), trans=trans.astype(np.int32), reward=rew, code=code.astype(np.int32),
                   inv_rate=inv_rate, rho=rho, flags=flags, marking=mdp.marking.astype(np.int64),
                   markings=ss.markings, n_transitions=T, outcome_state=state)
 
@@ -294,7 +294,7 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
     o_state = np.zeros(n, np.int64); o_hit = np.full(n, np.nan); o_missing = np.zeros(n, np.int64)
     o_trunc = np.zeros(n, bool)
     firings = np.zeros(n * T, np.int64); ftime = np.zeros(n * T)
-    g_state = np.zeros((n, G), np.int64); g_reward = np.zeros((n, G))
+    g_state = np.zeros((n, G), np.int32); g_reward = np.zeros((n, G))
     hist = np.zeros(n * K * (G + 1), np.int64) if K and G else np.zeros(0, np.int64)
 
     # active runs (compacted arrays)
@@ -461,9 +461,9 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
     flush()
 
     firings = firings.reshape(n, T)
-    tracked = np.zeros((n, K, G), np.int64)
+    tracked = np.zeros((n, K, G), np.int32)
     if len(hist):
-        tracked = np.cumsum(hist.reshape(n, K, G + 1)[:, :, :G], axis=2)
+        tracked = np.cumsum(hist.reshape(n, K, G + 1)[:, :, :G], axis=2).astype(np.int32)
     traces = None
     if cfg.traces:
         if trace_parts:
