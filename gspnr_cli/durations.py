@@ -318,3 +318,264 @@ def run_group_durations(dt: DurationTables, cfg: Any, batches: list[int], places
     return RunData(end_time=o_time, reward=o_reward, events=o_events, firings=firings, firing_time=ftime,
                    final_marking=final, hit_time=o_hit, missing_visits=o_missing, truncated=o_trunc,
                    grid_state=g_state, grid_reward=g_reward, grid_tracked=tracked, traces=tr_out)
+
+
+# ------------------------------------------------------------------ vectorized over runs
+
+_DET, _UNI, _LOGN, _GAMMA, _EMP = range(5)
+_CODES = {"deterministic": _DET, "uniform": _UNI, "lognormal": _LOGN, "gamma": _GAMMA, "empirical": _EMP}
+
+
+@dataclass
+class ClockTables:
+    """What :class:`Clocks` needs: the extended outcome tables and per-transition clock data.
+
+    ``tab`` is the exponential simulator's table with outcomes appended: first the exponential
+    timed outcomes of timed states (``exp_base + i``, keys ``exp_key``), then one outcome per
+    timed edge of a non-exponential transition (``ne_base + i``, looked up by ``ne_keys =
+    state * NE + j``).
+    """
+
+    tab: Any
+    ne: np.ndarray  # (NE,) transition indices
+    code: np.ndarray  # (NE,) distribution codes
+    mean: np.ndarray  # (NE,)
+    par: np.ndarray  # (NE,) spread | lognormal sigma | gamma shape
+    emp: np.ndarray  # (NE, L) empirical values (padded)
+    emp_n: np.ndarray  # (NE,)
+    busy: np.ndarray  # (markings, NE) int32: busy servers by the arcs
+    C: int  # clock slots per transition (max busy)
+    W: int  # max clocks started by one event
+    timed: np.ndarray  # (S,) bool: time passes (tangible, wait copy)
+    inv_exp: np.ndarray  # (S,) 1 / sum of exponential effective rates (inf: none)
+    exp_key: np.ndarray
+    exp_guide: np.ndarray
+    exp_base: int
+    ne_keys: np.ndarray
+    ne_base: int
+
+
+def build_clock_tables(tab: Any, ss: StateSpace, mdp: MDP, durations: Durations) -> ClockTables:
+    from dataclasses import replace
+
+    from gspnr_cli.simulate import sampling_keys
+
+    net = ss.net
+    ne = np.array(sorted(i for i, d in durations.dists.items() if d.name != "exponential" and net.kind[i] == TIMED),
+                  dtype=np.int64)
+    NE = len(ne)
+    N, S = ss.n_states, mdp.n_states
+    copy_of = np.full(N, -1, dtype=np.int64)
+    copy_of[mdp.marking[N:]] = np.arange(N, S)
+    src, trans, dst = ss.src.astype(np.int64), ss.trans.astype(np.int64), ss.dst.astype(np.int64)
+    flag = ss.flag
+    timed_edge = (flag == WAIT_FIRE) | (ss.kind[src] == TANGIBLE)
+    state = np.where(flag == WAIT_FIRE, copy_of[src], src)[timed_edge]
+    tr, ds = trans[timed_edge], dst[timed_edge]
+    rate = net.rate[tr] * ss.mult[timed_edge]
+    jpos = np.full(net.n_transitions, -1, dtype=np.int64)
+    jpos[ne] = np.arange(NE)
+    is_ne = jpos[tr] >= 0
+    # exponential outcomes of timed states
+    e_state, e_tr, e_dst, e_rate = state[~is_ne], tr[~is_ne], ds[~is_ne], rate[~is_ne]
+    order = np.argsort(e_state, kind="stable")
+    e_state, e_tr, e_dst, e_rate = e_state[order], e_tr[order], e_dst[order], e_rate[order]
+    exp_total = np.bincount(e_state, weights=e_rate, minlength=S)
+    exp_key, exp_guide = sampling_keys(e_state, e_rate, S)
+    # non-exponential edges
+    n_state, n_j, n_dst = state[is_ne], jpos[tr[is_ne]], ds[is_ne]
+    nk = n_state * max(NE, 1) + n_j
+    order = np.argsort(nk, kind="stable")
+    nk, n_j, n_dst = nk[order], n_j[order], n_dst[order]
+    K = len(tab.key)
+    ext = replace(tab,
+                  dst=np.concatenate([tab.dst, e_dst, n_dst]).astype(np.int32),
+                  trans=np.concatenate([tab.trans, e_tr, ne[n_j]]).astype(np.int32),
+                  reward=np.concatenate([tab.reward, net.transition_reward[e_tr], net.transition_reward[ne[n_j]]]),
+                  code=np.concatenate([tab.code, np.full(len(e_tr) + len(n_j), -2)]).astype(np.int32))
+    busy = _busy(net, ss.markings, list(ne.tolist())).astype(np.int32)
+    C = int(busy.max()) if busy.size else 0
+    W = _max_new_clocks(ss, busy, jpos)
+    dists = [durations.dists[int(j)] for j in ne]
+    L = max([len(d.values) for d in dists] + [1])
+    emp = np.zeros((NE, L))
+    for k, d in enumerate(dists):
+        emp[k, :len(d.values)] = d.values
+    par = np.array([{"uniform": d.spread, "lognormal": math.sqrt(math.log1p(d.cv ** 2)),
+                     "gamma": d.shape}.get(d.name, 0.0) for d in dists])
+    kinds = mdp.state_kind
+    timed = (kinds == TANGIBLE) | (kinds == WAIT_COPY)
+    with np.errstate(divide="ignore"):
+        inv_exp = np.where(exp_total > 0, 1.0 / np.where(exp_total > 0, exp_total, 1.0), np.inf)
+    return ClockTables(tab=ext, ne=ne, code=np.array([_CODES[d.name] for d in dists], dtype=np.int64),
+                       mean=1.0 / net.rate[ne], par=par, emp=emp,
+                       emp_n=np.array([len(d.values) for d in dists], dtype=np.int64), busy=busy, C=max(C, 1),
+                       W=max(W, 1), timed=timed, inv_exp=inv_exp, exp_key=exp_key, exp_guide=exp_guide,
+                       exp_base=K, ne_keys=nk, ne_base=K + len(e_tr))
+
+
+def _max_new_clocks(ss: StateSpace, busy: np.ndarray, jpos: np.ndarray) -> int:
+    """Most clocks one firing can start: sum_j max(0, busy' - (busy - [j fired])) over edges."""
+    if busy.shape[1] == 0 or len(ss.src) == 0:
+        return 0
+    top = 0
+    step = max(1, 2_000_000 // busy.shape[1])
+    for a in range(0, len(ss.src), step):
+        b0 = busy[ss.src[a:a + step]].astype(np.int64)
+        j = jpos[ss.trans[a:a + step]]
+        rows = np.flatnonzero(j >= 0)
+        b0[rows, j[rows]] -= 1
+        new = np.maximum(busy[ss.dst[a:a + step]] - b0, 0).sum(axis=1)
+        top = max(top, int(new.max()))
+    return top
+
+
+class Clocks:
+    """Per-server clocks of all active runs: absolute expiry times ``X`` and start order ``A``
+    (runs x NE x C; empty slots inf / -inf). Hooks called by :func:`gspnr_cli.simulate._run_group`."""
+
+    def __init__(self, ct: ClockTables):
+        self.ct = ct
+        self.NE, self.C, self.W = len(ct.ne), ct.C, ct.W
+
+    # random numbers: W uniforms per run per event, from the run's batch stream
+    def start(self, n: int, batches: list, s: np.ndarray) -> None:
+        from gspnr_cli.simulate import BLOCK
+
+        ct = self.ct
+        self.X = np.full((n, self.NE, self.C), np.inf)
+        self.A = np.full((n, self.NE, self.C), -np.inf)
+        self.cnt = np.zeros((n, self.NE), dtype=np.int32)
+        self.Wb = np.zeros((BLOCK, n, self.W))
+        winit = int(ct.busy[ct.tab.marking[0]].sum()) if self.NE else 0
+        u0 = np.zeros((n, max(winit, 1)))
+        for rng, size, rows in batches:
+            u0[rows] = rng.random((size, max(winit, 1)))
+        self.base = max(self.W, winit) + 1
+        self._sync(np.arange(n), s, np.zeros(n), u0, np.zeros(n, dtype=np.int64))
+
+    def refill(self, rng: np.random.Generator, size: int, cols: np.ndarray, rows_in_batch: np.ndarray) -> None:
+        from gspnr_cli.simulate import BLOCK
+
+        draw = rng.random((size, BLOCK, self.W))
+        self.Wb[:, cols, :] = draw[rows_in_batch].transpose(1, 0, 2)
+
+    def compact(self, keep: np.ndarray) -> None:
+        self.X, self.A, self.cnt, self.Wb = self.X[keep], self.A[keep], self.cnt[keep], self.Wb[:, keep]
+
+    def choose(self, s: np.ndarray, t: np.ndarray, u: np.ndarray, e: np.ndarray, kk: np.ndarray):
+        """The next event of runs in timed states: the earliest clock or the exponential race."""
+        from gspnr_cli.simulate import sample_outcomes
+
+        ct = self.ct
+        tau = np.zeros(len(s))
+        self._fired = None
+        rows = np.flatnonzero(ct.timed[s])
+        if not len(rows):
+            return kk, tau
+        st = s[rows]
+        with np.errstate(invalid="ignore"):
+            tau_e = e[rows] * ct.inv_exp[st]  # inf without exponential transitions
+        kk = kk.copy()
+        if self.NE:
+            flat = self.X[rows].reshape(len(rows), -1)
+            am = flat.argmin(axis=1)
+            tau_c = flat[np.arange(len(rows)), am] - t[rows]
+        else:
+            am = np.zeros(len(rows), dtype=np.int64)
+            tau_c = np.full(len(rows), np.inf)
+        exp_w = ~(tau_c < tau_e)
+        tau[rows] = np.where(exp_w, tau_e, tau_c)
+        ke = ct.exp_base + sample_outcomes(ct.exp_key, ct.exp_guide, st, u[rows]) if exp_w.any() else 0
+        kc = 0
+        if (~exp_w).any():
+            j = am // self.C
+            pos = np.searchsorted(ct.ne_keys, st * max(self.NE, 1) + j)
+            kc = ct.ne_base + np.minimum(pos, max(len(ct.ne_keys) - 1, 0))
+            cr = np.flatnonzero(~exp_w)
+            self._fired = (rows[cr], j[cr], (am % self.C)[cr])
+        kk[rows] = np.where(exp_w, ke, kc)
+        return kk, tau
+
+    def after(self, s: np.ndarray, over: np.ndarray, t: np.ndarray, k: int, ev: np.ndarray) -> None:
+        """Remove the clock that fired, then match the clocks to the new marking."""
+        if self._fired is not None:
+            r, j, slot = self._fired
+            ok = ~over[r]
+            r, j, slot = r[ok], j[ok], slot[ok]
+            self.X[r, j, slot] = np.inf
+            self.A[r, j, slot] = -np.inf
+            self.cnt[r, j] -= 1
+        if not self.NE:
+            return
+        rows = np.flatnonzero(~over)
+        self._sync(rows, s[rows], t[rows], self.Wb[k, rows], ev[rows])
+
+    def _sync(self, rows: np.ndarray, st: np.ndarray, now: np.ndarray, w: np.ndarray, ev: np.ndarray) -> None:
+        ct = self.ct
+        if not self.NE or not len(rows):
+            return
+        diff = ct.busy[ct.tab.marking[st]] - self.cnt[rows]
+        pr, pj = np.nonzero(diff)
+        if not len(pr):
+            return
+        d = diff[pr, pj]
+        r = rows[pr]
+        C = self.C
+        drop = d < 0
+        if drop.any():  # the youngest clocks go
+            dr, dj, dn = r[drop], pj[drop], -d[drop]
+            order = np.argsort(-self.A[dr, dj], axis=1, kind="stable")
+            sel = np.arange(C)[None, :] < dn[:, None]
+            rr, cc = np.nonzero(sel)
+            slots = order[rr, cc]
+            self.X[dr[rr], dj[rr], slots] = np.inf
+            self.A[dr[rr], dj[rr], slots] = -np.inf
+            self.cnt[dr, dj] += d[drop]
+        add = d > 0
+        if add.any():  # new clocks in empty slots, one uniform each (in (run, transition, slot) order)
+            ar, aj, an, ap = r[add], pj[add], d[add], pr[add]
+            empty = ~np.isfinite(self.X[ar, aj])
+            sel = empty & (np.cumsum(empty, axis=1) <= an[:, None])
+            rr, slots = np.nonzero(sel)
+            runs = ap[rr]  # position within `rows`
+            first = np.searchsorted(runs, runs, side="left")
+            idx = np.arange(len(runs)) - first
+            jj = aj[rr]
+            sample = self._sample(jj, w[runs, idx])
+            self.X[ar[rr], jj, slots] = now[runs] + sample
+            self.A[ar[rr], jj, slots] = ev[runs] * self.base + idx
+            self.cnt[ar, aj] += an
+
+    def _sample(self, j: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Inverse-CDF samples of the delays of transitions ``j`` (NE positions) from uniforms ``u``."""
+        ct = self.ct
+        code, mean, par = ct.code[j], ct.mean[j], ct.par[j]
+        out = mean.copy()  # deterministic
+        m = code == _UNI
+        if m.any():
+            out[m] = mean[m] * (1.0 + par[m] * (2.0 * u[m] - 1.0))
+        m = code == _LOGN
+        if m.any():
+            from scipy.special import ndtri
+
+            sig = par[m]
+            out[m] = np.exp(np.log(mean[m]) - sig * sig / 2.0 + sig * ndtri(u[m]))
+        m = code == _GAMMA
+        if m.any():
+            from scipy.special import gammaincinv
+
+            out[m] = gammaincinv(par[m], u[m]) * mean[m] / par[m]
+        m = code == _EMP
+        if m.any():
+            i = np.minimum((u[m] * ct.emp_n[j[m]]).astype(np.int64), ct.emp_n[j[m]] - 1)
+            out[m] = ct.emp[j[m], i]
+        return out
+
+
+def run_group_clocks(ct: ClockTables, cfg: Any, batches: list[int], places: tuple[str, ...] | None = None,
+                     progress: Callable[[int], None] | None = None):
+    """The vectorized simulator with per-server clocks (all runs of ``batches`` together)."""
+    from gspnr_cli.simulate import _run_group
+
+    return _run_group(ct.tab, cfg, batches, places, progress, clock=Clocks(ct))

@@ -119,6 +119,40 @@ def _choice_index(mdp: MDP, state: np.ndarray, code: np.ndarray, T: int) -> np.n
     return c
 
 
+def sampling_keys(state: np.ndarray, prob: np.ndarray, S: int) -> tuple[np.ndarray, np.ndarray]:
+    """Keys ``state + cumulative probability`` (normalized per state, the last exactly
+    ``state + 1``) of outcomes sorted by state, and the guide table (``S * GUIDE`` int32)."""
+    if len(state) == 0:
+        return np.zeros(0), np.zeros(S * GUIDE, dtype=np.int32)
+    counts = np.bincount(state, minlength=S)
+    start = np.concatenate([[0], np.cumsum(counts)])
+    csum = np.cumsum(prob)
+    before = np.where(start[:-1] > 0, csum[np.maximum(start[:-1] - 1, 0)], 0.0)
+    within_cum = csum - before[state]
+    total = np.zeros(S)
+    has = counts > 0
+    total[has] = within_cum[start[1:][has] - 1]
+    within_cum = np.minimum(within_cum / total[state], 1.0)
+    within_cum[start[1:][has] - 1] = 1.0
+    key = state + within_cum
+    marks = (np.arange(S, dtype=np.float64)[:, None] + np.arange(GUIDE) / GUIDE).ravel()
+    guide = np.minimum(np.searchsorted(key, marks, side="right"), max(len(key) - 1, 0))
+    return key, guide.astype(np.int32)
+
+
+def sample_outcomes(key: np.ndarray, guide: np.ndarray, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The outcome index of state ``s[i]`` for uniform ``u[i]``: the first key > s + u."""
+    last = len(key) - 1
+    q = s + u
+    kk = guide[s * GUIDE + (u * GUIDE).astype(np.int64)].astype(np.int64)
+    adv = key[kk] <= q
+    while np.count_nonzero(adv):
+        kk += adv
+        np.minimum(kk, last, out=kk)
+        adv = (key[kk] <= q) & (kk < last)
+    return kk
+
+
 def build_tables(ss: StateSpace, mdp: MDP, controller: Controller, target: np.ndarray | None = None,
                  stop_hopeless: bool = False) -> Tables:
     """The sampling tables of ``controller`` (see :class:`Tables`).
@@ -135,17 +169,7 @@ def build_tables(ss: StateSpace, mdp: MDP, controller: Controller, target: np.nd
     state, code, prob, dst, trans = state[keep], code[keep], prob[keep], dst[keep], trans[keep]
     order = np.argsort(state, kind="stable")
     state, code, prob, dst, trans = state[order], code[order], prob[order], dst[order], trans[order]
-    counts = np.bincount(state, minlength=S)
-    start = np.concatenate([[0], np.cumsum(counts)])
-    csum = np.cumsum(prob)
-    before = np.where(start[:-1] > 0, csum[np.maximum(start[:-1] - 1, 0)], 0.0)
-    within_cum = csum - before[state]
-    total = np.zeros(S)
-    has = counts > 0
-    total[has] = within_cum[start[1:][has] - 1]
-    within_cum = np.minimum(within_cum / total[state], 1.0)
-    within_cum[start[1:][has] - 1] = 1.0
-    key = state + within_cum
+    key, guide = sampling_keys(state, prob, S)
 
     kind = mdp.state_kind
     timed = (kind == TANGIBLE) | (kind == WAIT_COPY)
@@ -165,9 +189,8 @@ def build_tables(ss: StateSpace, mdp: MDP, controller: Controller, target: np.nd
             flags[~_can_reach(state, dst, tgt, S)] |= F_HOPELESS
     flags[_zeno(state, dst, inv_rate == 0, S)] |= F_ZENO
     rew = net.transition_reward[np.maximum(trans, 0)] * (trans >= 0)
-    marks = (np.arange(S, dtype=np.float64)[:, None] + np.arange(GUIDE) / GUIDE).ravel()
-    guide = np.minimum(np.searchsorted(key, marks, side="right"), max(len(key) - 1, 0))
-    return Tables(guide=guide.astype(np.int32), key=key, dst=dst.astype(np.int32), trans=trans.astype(np.int32), reward=rew, code=code.astype(np.int32),
+    return Tables(guide=guide, key=key, dst=dst.astype(np.int32), trans=trans.astype(np.int32), reward=rew,
+                  code=code.astype(np.int32),
                   inv_rate=inv_rate, rho=rho, flags=flags, marking=mdp.marking.astype(np.int64),
                   markings=ss.markings, n_transitions=T, outcome_state=state)
 
@@ -272,8 +295,12 @@ def _missing_error(cfg: SimConfig, tab: Tables, state: int, net_places: tuple[st
 
 
 def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[str, ...] | None = None,
-               progress: Callable[[int], None] | None = None) -> RunData:
-    """Simulate the runs of ``batches`` together (one numpy step per event of all active runs)."""
+               progress: Callable[[int], None] | None = None, clock: Any = None) -> RunData:
+    """Simulate the runs of ``batches`` together (one numpy step per event of all active runs).
+
+    ``clock``: the per-server clocks of non-exponential delays
+    (:class:`gspnr_cli.durations.Clocks`), which then decide the timed events.
+    """
     R, H = cfg.runs, float(cfg.horizon)
     sizes = [min(BATCH, R - b * BATCH) for b in batches]
     n = int(sum(sizes))
@@ -373,6 +400,8 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
         keep = ~mask
         gid, s, t, rew, ev, gi, gnext = gid[keep], s[keep], t[keep], rew[keep], ev[keep], gi[keep], gnext[keep]
         U, E = U[:, keep], E[:, keep]
+        if clock is not None:
+            clock.compact(keep)
         batch_of, row_in_batch = batch_of[keep], row_in_batch[keep]
         done_runs += len(rows)
         if progress is not None:
@@ -380,6 +409,7 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
 
     def check_entered(st: np.ndarray, entered: np.ndarray) -> np.ndarray | None:
         """Handle flags of the states runs just entered; the mask of runs that stop (None: none)."""
+        nonlocal t
         f = flags[st]
         if not np.count_nonzero(f):
             return None
@@ -400,10 +430,12 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
             if G:
                 rows = np.flatnonzero(dead & ~tgt)
                 fill_grid(rows, np.full(len(rows), np.inf), st[rows], rew[rows], t[rows], accrue=False)
-            t[dead & ~tgt] = H
+            t = np.where(dead & ~tgt, H, t)  # a new array: the buffered firing times stay
         stop = tgt | dead | ((f & F_HOPELESS) > 0)
         return stop
 
+    if clock is not None:
+        clock.start(n, [(rngs[j], sizes[j], np.flatnonzero(batch_of == j)) for j in range(len(batches))], s)
     stop0 = check_entered(s, np.ones(n, bool))
     if stop0 is not None and stop0.any():
         finish(stop0)
@@ -418,6 +450,8 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
                 cols = np.flatnonzero(batch_of == j)
                 U[:, cols] = draw_u[row_in_batch[cols]].T
                 E[:, cols] = draw_e[row_in_batch[cols]].T
+                if clock is not None:
+                    clock.refill(rngs[j], sizes[j], cols, row_in_batch[cols])
         # guide table: the bucket of u gives the first candidate; step forward past keys <= s + u
         # (usually zero or one step: a bucket rarely holds more than one outcome boundary)
         q = s + U[k]
@@ -427,7 +461,10 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
             kk += adv
             np.minimum(kk, last_k, out=kk)
             adv = (key[kk] <= q) & (kk < last_k)
-        tau = E[k] * inv_rate[s]
+        if clock is None:
+            tau = E[k] * inv_rate[s]
+        else:
+            kk, tau = clock.choose(s, t, U[k], E[k], kk)
         t1 = t + tau
         over = t1 > H
         if G:
@@ -450,6 +487,8 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
             ev += 1
         buf_g.append(gid); buf_k.append(kk); buf_t.append(t1)
         step += 1
+        if clock is not None:
+            clock.after(s, over, t, k, ev)
         stop = check_entered(s, ~over)
         stop = over if stop is None else stop | over
         if cfg.max_events is not None and ev.max() >= max_events:
@@ -531,7 +570,8 @@ def run_batches(engine: Callable, tables: Any, cfg: SimConfig, jobs: int = 1,
 
 def simulate(ss: StateSpace, mdp: MDP, controller: Controller, cfg: SimConfig, *,
              target: np.ndarray | None = None, jobs: int = 1, durations: Any = None,
-             progress: Callable[[int], None] | None = None, tables: Tables | None = None) -> RunData:
+             progress: Callable[[int], None] | None = None, tables: Tables | None = None,
+             durations_engine: str = "vector") -> RunData:
     """Simulate ``cfg.runs`` runs of the net of ``ss`` under ``controller``.
 
     ``target[m]`` per marking: the ``--until`` predicate (runs stop when it holds).
@@ -551,10 +591,13 @@ def simulate(ss: StateSpace, mdp: MDP, controller: Controller, cfg: SimConfig, *
                                                          stop_hopeless=stop_hopeless)
     places = ss.net.places
     if durations is not None and durations.active:
-        from gspnr_cli.durations import build_duration_tables, run_group_durations
+        from gspnr_cli import durations as dmod
 
-        dt = build_duration_tables(tab, ss, mdp, durations)
-        return run_batches(run_group_durations, dt, cfg, jobs, places, progress)
+        if durations_engine == "loop":  # the marking-level reference loop (tests)
+            dt = dmod.build_duration_tables(tab, ss, mdp, durations)
+            return run_batches(dmod.run_group_durations, dt, cfg, jobs, places, progress)
+        ct = dmod.build_clock_tables(tab, ss, mdp, durations)
+        return run_batches(dmod.run_group_clocks, ct, cfg, jobs, places, progress)
     return run_batches(_run_group, tab, cfg, jobs, places, progress)
 
 

@@ -270,6 +270,13 @@ def test_timeseries_quantiles(tmp_path):
 
 
 # ----------------------------------------------------------------- durations
+# every durations test runs both simulators: the vectorized one (per-server clocks advanced for
+# all runs at once) and the marking-level reference loop
+
+
+@pytest.fixture(params=["vector", "loop"])
+def engine(request):
+    return request.param
 
 LEGS = """
 places: [{name: Here, tokens: 1}, There]
@@ -287,32 +294,33 @@ def _durations(tmp_path, net, text):
     return load_durations(str(f), net)
 
 
-def test_deterministic_legs_are_exact(tmp_path):
+def test_deterministic_legs_are_exact(tmp_path, engine):
     # one robot: Go takes exactly 1, Back exactly 2: in 10.5 time units Go fires at 1, 4, 7, 10
     net = net_of(tmp_path, LEGS)
     dur = _durations(tmp_path, net, "kind: durations\ndurations:\n  '*': {dist: deterministic}\n")
     cfg = SimConfig(runs=5, horizon=10.5, seed=1, track=(0, 1))
-    _, _, d = run(net, cfg, durations=dur)
+    _, _, d = run(net, cfg, durations=dur, durations_engine=engine)
     ix = {n: i for i, n in enumerate(net.transitions)}
     assert (d.firings[:, ix["Go"]] == 4).all() and (d.firings[:, ix["Back"]] == 3).all()
     # time in There: [1,3] [4,6] [7,9] [10,10.5] = 6.5
     assert np.allclose(d.reward, 6.5)
     # a long horizon: throughput 1/3 exactly (up to the last partial cycle)
-    _, _, d2 = run(net, SimConfig(runs=3, horizon=3000.0, seed=1), durations=dur)
+    _, _, d2 = run(net, SimConfig(runs=3, horizon=3000.0, seed=1), durations=dur, durations_engine=engine)
     assert np.all(d2.firings[:, ix["Go"]] == 1000)
 
 
-def test_distributions_keep_the_mean(tmp_path):
+def test_distributions_keep_the_mean(tmp_path, engine):
     # a single-robot cycle's throughput is 1/(sum of mean leg times) whatever the distributions
+    # (long runs: the finite-horizon count has an O(1/T) renewal bias)
     net = net_of(tmp_path, LEGS)
     ix = net.transitions.index("Go")
     for spec in ("{dist: uniform, spread: 0.5}", "{dist: lognormal, cv: 0.5}", "{dist: gamma, shape: 4}"):
         dur = _durations(tmp_path, net, f"kind: durations\nGo: {spec}\nBack: {spec}\n")
-        _, _, d = run(net, SimConfig(runs=40, horizon=300.0, seed=2), durations=dur)
+        _, _, d = run(net, SimConfig(runs=10, horizon=3000.0, seed=2), durations=dur, durations_engine=engine)
         assert inside(1 / 3, confidence(d.firings[:, ix] / d.end_time)), spec
     dur = _durations(tmp_path, net, "kind: durations\nGo: {dist: empirical, values: [1, 3]}\n"
                                     "Back: {dist: deterministic}\n")
-    _, _, d = run(net, SimConfig(runs=40, horizon=300.0, seed=2), durations=dur)
+    _, _, d = run(net, SimConfig(runs=10, horizon=3000.0, seed=2), durations=dur, durations_engine=engine)
     assert inside(1 / 4, confidence(d.firings[:, ix] / d.end_time))  # mean 2 + 2
 
 
@@ -335,21 +343,21 @@ arcs:
 """
 
 
-def test_deterministic_race_and_mixed_exponential(tmp_path):
+def test_deterministic_race_and_mixed_exponential(tmp_path, engine):
     net = net_of(tmp_path, RACE)
     ix = {n: i for i, n in enumerate(net.transitions)}
     det = _durations(tmp_path, net, "kind: durations\ndurations:\n  '*': {dist: deterministic}\n")
-    _, _, d = run(net, SimConfig(runs=4, horizon=100.5, seed=1), durations=det)
+    _, _, d = run(net, SimConfig(runs=4, horizon=100.5, seed=1), durations=det, durations_engine=engine)
     assert (d.firings[:, ix["AC"]] == 0).all() and (d.firings[:, ix["AB"]] == 50).all()
     # AB deterministic (1), AC exponential (rate 0.5): P(AC first) = 1 - exp(-0.5)
     mix = _durations(tmp_path, net, "kind: durations\nAB: {dist: deterministic}\n")
-    _, _, d = run(net, SimConfig(runs=60, horizon=300.0, seed=3), durations=mix)
+    _, _, d = run(net, SimConfig(runs=60, horizon=300.0, seed=3), durations=mix, durations_engine=engine)
     n_ab, n_ac = d.firings[:, ix["AB"]].sum(), d.firings[:, ix["AC"]].sum()
     p = n_ac / (n_ab + n_ac)
     assert abs(p - (1 - math.exp(-0.5))) < 2.5 * math.sqrt(p * (1 - p) / (n_ab + n_ac))
 
 
-def test_clock_restarts_when_disabled(tmp_path):
+def test_clock_restarts_when_disabled(tmp_path, engine):
     # Work (2) starts at 0; Block (1) puts a token in I, inhibiting Work at t=1 (clock dropped);
     # Unblock (0.5) removes it at t=1.5, Work restarts and fires at 3.5
     net = net_of(tmp_path, """
@@ -368,14 +376,14 @@ arcs:
   - {from: Unblock, to: Z}
 """)
     det = _durations(tmp_path, net, "kind: durations\ndurations:\n  '*': {dist: deterministic}\n")
-    _, _, d = run(net, SimConfig(runs=2, horizon=10.0, seed=1, traces=True), durations=det)
+    _, _, d = run(net, SimConfig(runs=2, horizon=10.0, seed=1, traces=True), durations=det, durations_engine=engine)
     w = net.transitions.index("Work")
     times = d.traces["time"][d.traces["trans"] == w]
     assert np.allclose(times, 3.5)
     assert np.allclose(d.end_time, 10.0)  # dead afterwards: stays until the horizon
 
 
-def test_youngest_clock_dropped(tmp_path):
+def test_youngest_clock_dropped(tmp_path, engine):
     # Work (deterministic 2, infinite servers): a clock starts at 0 (one token in A), a second
     # at 0.5 when Refill brings a token; Take removes a token at 1, so the degree drops to 1 and
     # the younger clock goes: Work fires once, at 2 (not at 2.5)
@@ -395,7 +403,7 @@ arcs:
   - {from: Take, to: J}
 """)
     det = _durations(tmp_path, net, "kind: durations\ndurations:\n  '*': {dist: deterministic}\n")
-    _, _, d = run(net, SimConfig(runs=1, horizon=10.0, seed=1, traces=True), durations=det)
+    _, _, d = run(net, SimConfig(runs=1, horizon=10.0, seed=1, traces=True), durations=det, durations_engine=engine)
     w = net.transitions.index("Work")
     assert np.allclose(d.traces["time"][d.traces["trans"] == w], [2.0])
 
@@ -446,3 +454,50 @@ arcs:
     # the random controller leaves the loop with probability 1: fine
     d = simulate(ss, mdp, uniform(mdp), SimConfig(runs=3, horizon=10.0, seed=1))
     assert (d.end_time == 10.0).all()
+
+
+def test_dead_marking_stays_until_the_horizon(tmp_path):
+    # A -> B once (rate 1), then dead: B holds from the firing time to the horizon
+    net = net_of(tmp_path, """
+places: [{name: A, tokens: 1}, B]
+transitions: [{name: AB, kind: timed, rate: 1}]
+arcs: [{from: A, to: AB}, {from: AB, to: B}]
+rewards: [{place: B, value: 1}, {place: A, value: 10}]
+""")
+    ss, mdp = space(net)
+    d = simulate(ss, mdp, uniform(mdp), SimConfig(runs=200, horizon=3.0, seed=4, traces=True))
+    fired = np.full(200, np.nan)
+    fired[d.traces["run"]] = d.traces["time"]
+    hit = np.isfinite(fired)
+    assert np.all(fired[hit] < 3.0) and np.allclose(d.end_time, 3.0)
+    assert np.allclose(d.firing_time[:, 0], np.where(hit, fired, 0.0))
+    tok = time_averaged_tokens(d, np.asarray(net.incidence.toarray(), float), net.initial)
+    assert np.allclose(tok[:, 1], np.where(hit, (3.0 - fired) / 3.0, 0.0))
+    # place rewards accrue in the tangible marking only: A earns 10 per unit of time until the
+    # firing, the dead marking (B) earns nothing, as in the MDP
+    assert np.allclose(d.reward, 10 * np.where(hit, fired, 3.0))
+    assert inside(1 - math.exp(-3.0), confidence(hit.astype(float)))
+
+
+def test_vector_and_loop_clock_simulators_agree(root):
+    # the same model under two independent implementations of the clock semantics
+    net = load_net(str(root / "models" / "navigation.yaml"))
+    sub = load_controllers(["random"], net)[0]
+    dur = load_durations_text(net, "kind: durations\n'Arrived*': {dist: lognormal, cv: 0.3}\n")
+    cfg = SimConfig(runs=128, horizon=500.0, seed=21)
+    args = (sub.states, sub.mdp, sub.controller, cfg)
+    vec = simulate(*args, durations=dur)
+    loop = simulate(*args, durations=dur, durations_engine="loop")
+    a, b = confidence(vec.reward / vec.end_time), confidence(loop.reward / loop.end_time)
+    half = (a["ci95"][1] - a["mean"]) + (b["ci95"][1] - b["mean"])
+    assert abs(a["mean"] - b["mean"]) < half
+    # and --jobs does not change the vectorized clock simulator's results
+    two = simulate(*args, durations=dur, jobs=2)
+    assert np.array_equal(vec.reward, two.reward) and np.array_equal(vec.firings, two.firings)
+
+
+def load_durations_text(net, text):
+    from gspnr_cli.io.durations import durations_from_source
+    from gspnr_cli.io.source import parse
+
+    return durations_from_source(parse("durations.yaml", text), net)
