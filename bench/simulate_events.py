@@ -106,6 +106,18 @@ def main() -> None:
         print(f"vectorized --jobs {jobs}: {ev:,} events in {wall:.2f} s wall = {ev / wall:,.0f} events/s{extra}; "
               f"reward/time {rr['mean']:.5g} ± {(rr['ci95'][1] - rr['ci95'][0]) / 2:.2g}", flush=True)
         out[f"jobs{jobs}"] = {"events": ev, "seconds": wall, "events_per_s": ev / wall, "cpu_seconds": cpu}
+    # non-exponential delays: every timed transition deterministic (per-server clocks)
+    from gspnr_cli.io.durations import durations_from_source
+    from gspnr_cli.io.source import parse
+
+    dur = durations_from_source(parse("bench.yaml", "kind: durations\n'*': {dist: deterministic}\n"), net)
+    w0 = time.perf_counter()
+    d = simulate(sub.states, sub.mdp, sub.controller, cfg, tables=tab, durations=dur)
+    wall = time.perf_counter() - w0
+    ev = int(d.events.sum())
+    print(f"vectorized with --durations (all timed deterministic), --jobs 1: {ev:,} events in {wall:.2f} s "
+          f"(clock tables included) = {ev / wall:,.0f} events/s", flush=True)
+    out["durations_jobs1"] = {"events": ev, "seconds": wall, "events_per_s": ev / wall}
     w0 = time.perf_counter()
     ev, reward, covered = naive(tab, a.horizon, a.naive_events, 1)
     wall = time.perf_counter() - w0
