@@ -17,9 +17,13 @@ remaining time through them). When the marking changes:
 - when a clock expires its transition fires and that clock is removed.
 
 Exponential transitions in the same run keep their memoryless race (exit rate = sum of their
-effective rates). This simulator is a marking-level event loop (one Python step per event),
-slower than the vectorized exponential one; runs still use the per-batch random streams, so
-``--jobs`` does not change results.
+effective rates).
+
+Two implementations of these semantics: :class:`Clocks` plugs into the vectorized simulator
+of :mod:`gspnr_cli.simulate` (all active runs advance together; new clocks are sampled by
+inverse CDF from ``W`` uniforms per run per event of the run's batch stream), and
+:func:`run_group_durations` is a marking-level reference loop (one Python step per event).
+Both use only the per-batch random streams, so ``--jobs`` does not change results.
 """
 
 from __future__ import annotations
