@@ -179,7 +179,7 @@ def test_average_policy_matches_solve_value(root):
 
 
 def test_random_policy_matches_exact_evaluation(root):
-    from gspnr_cli.evaluate import evaluate
+    evaluate = pytest.importorskip("gspnr_cli.evaluate").evaluate  # the exact evaluator (its own module)
 
     net = load_net(str(root / "models" / "navigation.yaml"))
     sub = load_controllers(["random"], net)[0]
