@@ -24,7 +24,7 @@ runs are grouped into processes: ``jobs=2`` gives the same bytes as ``jobs=1``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
@@ -33,8 +33,8 @@ import scipy.sparse as sp
 from gspnr_cli.controllers import Controller
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
-from gspnr_cli.net import RANDOM, TIMED
-from gspnr_cli.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace
+from gspnr_cli.net import RANDOM
+from gspnr_cli.reachability import DEAD, TANGIBLE, WAIT_FIRE, StateSpace
 
 __all__ = ["Tables", "build_tables", "SimConfig", "RunData", "simulate", "summarize", "timeseries",
            "confidence", "BATCH", "BLOCK", "CI_METHOD"]
@@ -161,7 +161,7 @@ def build_tables(ss: StateSpace, mdp: MDP, controller: Controller, target: np.nd
     from which the controller can never reach a target are flagged so runs stop there.
     """
     net = ss.net
-    T, S, N = net.n_transitions, mdp.n_states, ss.n_states
+    T, S = net.n_transitions, mdp.n_states
     state, code, within, dst, trans, exit_rate = _outcomes(ss, mdp)
     c = _choice_index(mdp, state, code, T)
     prob = controller.prob[c] * within
@@ -274,7 +274,7 @@ class RunData:
 
 
 class MissingStateError(GspnrError):
-    pass
+    """A run reached a state its controller has no decision for (``on_missing='error'``)."""
 
 
 def _marking_text(tab: Tables, state: int, places: tuple[str, ...] | None) -> str:
@@ -335,7 +335,6 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
     key, odst, otr, orew, guide = tab.key, tab.dst, tab.trans, tab.reward, tab.guide
     inv_rate, rho, flags = tab.inv_rate, tab.rho, tab.flags
     last_k = len(key) - 1
-    done_runs = 0
 
     def flush() -> None:
         if not buf_g:
@@ -391,7 +390,7 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
         gnext[rows] = grid_ext[lo + cnt]
 
     def finish(mask: np.ndarray) -> None:
-        nonlocal gid, s, t, rew, ev, gi, gnext, U, E, batch_of, row_in_batch, done_runs
+        nonlocal gid, s, t, rew, ev, gi, gnext, U, E, batch_of, row_in_batch
         rows = np.flatnonzero(mask)
         if G:
             fill_grid(rows, np.full(len(rows), np.inf), s[rows], rew[rows], t[rows], accrue=False)
@@ -403,7 +402,6 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
         if clock is not None:
             clock.compact(keep)
         batch_of, row_in_batch = batch_of[keep], row_in_batch[keep]
-        done_runs += len(rows)
         if progress is not None:
             progress(len(rows))
 

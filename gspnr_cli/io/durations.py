@@ -25,7 +25,6 @@ import re
 from typing import Any
 
 from gspnr_cli.durations import DISTRIBUTIONS, Dist, Durations
-from gspnr_cli.errors import GspnrError
 from gspnr_cli.io.source import Source, load
 from gspnr_cli.net import TIMED, Net
 
