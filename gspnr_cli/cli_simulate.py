@@ -81,6 +81,8 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
         raise GspnrError("give --horizon (model time per run) or --until (a condition that ends each run)")
     if jobs < 1:
         raise GspnrError(f"--jobs must be >= 1, got {jobs}")
+    if seed < 0:
+        raise GspnrError(f"--seed must be >= 0, got {seed}")
     if grid < 2:
         raise GspnrError(f"--grid must be >= 2, got {grid}")
     if on_missing is not None and on_missing not in ("error", "random"):

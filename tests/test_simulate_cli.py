@@ -140,6 +140,8 @@ def test_missing_state_error(nav, tmp_path):
     (["--horizon", "5", "-p", "missing.npz"], "missing.npz: no such file"),
     (["--horizon", "5", "--track", "Nope*"], "--track Nope*: matches no transition"),
     (["--horizon", "5", "--jobs", "0"], "--jobs must be >= 1"),
+    (["--horizon", "5", "--seed", "-1"], "--seed must be >= 0"),
+    (["--horizon", "5", "--durations", "nowhere.yaml"], "nowhere.yaml: no such file"),
     (["--horizon", "5", "--grid", "1"], "--grid must be >= 2"),
     (["--horizon", "5", "--on-missing", "maybe"], "--on-missing must be error or random"),
 ])
