@@ -62,8 +62,10 @@ def test_one_timed_transition_throughput_and_reward_rate(tmp_path, servers, rate
     # the place reward alone is exact: total reward - 3 x firings = horizon
     assert np.allclose(d.reward - 3.0 * d.firings[:, 0], 50.0)
     assert np.allclose(d.end_time, 50.0)
-    # timeseries: cumulative firings at the horizon are the run totals
+    # timeseries: cumulative firings at the horizon are the run totals, and at every grid
+    # time the cumulative reward is time (A always marked) + 3 x firings so far
     assert np.array_equal(d.grid_tracked[:, 0, -1], d.firings[:, 0])
+    assert np.allclose(d.grid_reward - 3.0 * d.grid_tracked[:, 0, :], cfg.grid_times[None, :])
 
 
 TWO_STATE = """
@@ -257,8 +259,13 @@ def test_missing_states_counted_or_refused(tmp_path):
 
 def test_timeseries_quantiles(tmp_path):
     net = net_of(tmp_path, TWO_STATE)
-    cfg = SimConfig(runs=50, horizon=10.0, seed=9, grid=11, track=(0,))
+    cfg = SimConfig(runs=50, horizon=10.0, seed=9, grid=11, track=(0, 1))
     ss, _, d = run(net, cfg)
+    # tokens in B at each grid time = firings of AB - firings of BA so far (B starts empty)
+    b = ss.markings[d.grid_state, 1].astype(np.int64)
+    assert np.array_equal(b, d.grid_tracked[:, 0, :] - d.grid_tracked[:, 1, :])
+    # and the reward (2 per unit of time in B) grows exactly when B is marked
+    assert np.all(np.diff(d.grid_reward, axis=1) >= 0)
     rows = timeseries(d, net, cfg, (1,), ss.markings)
     at_end = {r["quantity"]: r for r in rows if r["time"] == 10.0}
     assert at_end["firings:AB"]["mean"] == pytest.approx(d.firings[:, 0].mean())
