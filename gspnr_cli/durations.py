@@ -358,6 +358,14 @@ class ClockTables:
     ne_keys: np.ndarray
     ne_base: int
 
+    @property
+    def max_group_runs(self) -> int:
+        """Runs simulated together: clock arrays and uniform blocks within about 256 MB."""
+        from gspnr_cli.simulate import BATCH, BLOCK
+
+        per_run = 8 * (2 * len(self.ne) * self.C + BLOCK * self.W) + 4 * len(self.ne) + 1
+        return max(BATCH, (256_000_000 // per_run) // BATCH * BATCH)
+
 
 def build_clock_tables(tab: Any, ss: StateSpace, mdp: MDP, durations: Durations) -> ClockTables:
     from dataclasses import replace

@@ -527,7 +527,19 @@ _WORK: dict[str, Any] = {}
 
 def _worker(batches: list[int]) -> RunData:
     w = _WORK
-    return w["engine"](w["tables"], w["cfg"], batches, w["places"], None)
+    return _run_chunk(w["engine"], w["tables"], w["cfg"], batches, w["places"], None)
+
+
+def _run_chunk(engine: Callable, tables: Any, cfg: SimConfig, batches: list[int],
+               places: tuple[str, ...] | None, progress: Callable[[int], None] | None) -> RunData:
+    """The batches of one process, in groups of at most ``tables.max_group_runs`` runs (to bound
+    memory; results do not depend on the grouping)."""
+    limit = getattr(tables, "max_group_runs", None)
+    per = len(batches) if not limit else max(1, limit // BATCH)
+    if len(batches) <= per:
+        return engine(tables, cfg, batches, places, progress)
+    return RunData.concat([engine(tables, cfg, batches[i:i + per], places, progress)
+                           for i in range(0, len(batches), per)])
 
 
 def _chunks(n_batches: int, jobs: int) -> list[list[int]]:
@@ -547,7 +559,7 @@ def run_batches(engine: Callable, tables: Any, cfg: SimConfig, jobs: int = 1,
     n_batches = -(-cfg.runs // BATCH)
     chunks = _chunks(n_batches, jobs)
     if len(chunks) <= 1:
-        return engine(tables, cfg, chunks[0] if chunks else [], places, progress)
+        return _run_chunk(engine, tables, cfg, chunks[0] if chunks else [], places, progress)
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 

@@ -508,3 +508,24 @@ def load_durations_text(net, text):
     from gspnr_cli.io.source import parse
 
     return durations_from_source(parse("durations.yaml", text), net)
+
+
+def test_grouping_of_runs_does_not_change_results(root):
+    # runs simulated 64 at a time give the same arrays as all 200 together (random numbers are
+    # tied to (seed, batch), never to which runs share a vectorized step)
+    from gspnr_cli.simulate import _run_group, build_tables, run_batches
+
+    class Limited:
+        max_group_runs = 64
+
+        def __init__(self, tab):
+            self._tab = tab
+
+        def __getattr__(self, name):
+            return getattr(self._tab, name)
+
+    net = load_net(str(root / "models" / "navigation.yaml"))
+    sub = load_controllers(["random"], net)[0]
+    tab = build_tables(sub.states, sub.mdp, sub.controller)
+    cfg = SimConfig(runs=200, horizon=200.0, seed=13, track=(0,), traces=True)
+    assert _same(run_batches(_run_group, tab, cfg), run_batches(_run_group, Limited(tab), cfg))
