@@ -123,12 +123,8 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
         bar.update(task, visible=False)
         results = []
         for sub in subjects:
-            mode = "random"
-            if sub.kind == "rules":
-                from gspnr_cli.rules import fallback_mode
-                mode = fallback_mode(sub.rules, on_missing)
             cfg = SimConfig(runs=runs, horizon=H, seed=seed, grid=grid if math.isfinite(H) else 0,
-                            track=tuple(tracked), on_missing="error" if mode == "error" else "random",
+                            track=tuple(tracked), on_missing="error" if sub.missing_mode == "error" else "random",
                             traces=traces, max_events=max_events, label=sub.label)
             target = predicate.holds(sub.states.markings) if predicate is not None else None
             rt = bar.add_task(f"simulating {sub.label}", total=runs, info="")

@@ -46,6 +46,7 @@ class Subject:
     allow_wait: bool
     policy: Policy | None = None  # the solved policy (kind 'policy')
     rules: Any = None  # the RuleSet (kind 'rules')
+    missing_mode: str = "random"  # how missing states were filled: random | first | error (callers refuse)
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -132,12 +133,16 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
         elif kind == "policy":
             ctl = from_policy(obj, ss, mdp, spec)
             ctl = Controller(label, ctl.prob, ctl.missing)
-        else:
+        mode = "random"
+        if kind == "rules":
+            from gspnr_cli.rules import fallback_mode
+
             _, controller_from_rules = _rules_api()
             ctl = controller_from_rules(obj, ss, mdp, on_missing=on_missing)
             if ctl.name != label:
                 ctl = Controller(label, ctl.prob, ctl.missing)
+            mode = fallback_mode(obj, on_missing)
         out.append(Subject(label=label, spec=spec, kind=kind, states=ss, mdp=mdp, controller=ctl,
                            allow_wait=wait, policy=obj if kind == "policy" else None,
-                           rules=obj if kind == "rules" else None))
+                           rules=obj if kind == "rules" else None, missing_mode=mode))
     return out
