@@ -529,3 +529,25 @@ def test_grouping_of_runs_does_not_change_results(root):
     tab = build_tables(sub.states, sub.mdp, sub.controller)
     cfg = SimConfig(runs=200, horizon=200.0, seed=13, track=(0,), traces=True)
     assert _same(run_batches(_run_group, tab, cfg), run_batches(_run_group, Limited(tab), cfg))
+
+
+def test_policy_specs_labels_and_shared_explorations(root, tmp_path):
+    from gspnr_cli.io.policyfile import to_bytes
+    from gspnr_cli.planner import solve
+
+    net = load_net(str(root / "models" / "navigation.yaml"))
+    wait = tmp_path / "a" / "policy.npz"
+    wait.parent.mkdir()
+    wait.write_bytes(to_bytes(solve(net, "average", allow_wait=True).policy))
+    plain = tmp_path / "policy.npz"
+    plain.write_bytes(to_bytes(solve(net, "average").policy))
+    subs = load_controllers(["random", str(wait), "first", str(plain)], net)
+    assert [s.label for s in subs] == ["random", "policy", "first", "policy-2"]
+    assert [s.allow_wait for s in subs] == [False, True, False, False]
+    # one exploration per allow_wait value, shared
+    assert subs[0].states is subs[2].states is subs[3].states and subs[1].states is not subs[0].states
+    assert subs[1].mdp.n_states > subs[0].mdp.n_states  # wait copies
+    with pytest.raises(GspnrError, match="unknown policy type"):
+        load_controllers(["policy.json"], net)
+    with pytest.raises(GspnrError, match="no such file"):
+        load_controllers([str(tmp_path / "none.npz")], net)
