@@ -662,6 +662,13 @@ def summarize(data: RunData, net, cfg: SimConfig, *, until: str | None = None, m
         "missing": {"states": int(missing_states), "visits": int(data.missing_visits.sum()),
                     "runs_with_visits": int((data.missing_visits > 0).sum())},
     }
+    if len(cfg.track):
+        # all tracked transitions together, per run (e.g. every FinishedInspect_*: inspections)
+        k = data.firings[:, list(cfg.track)].sum(axis=1).astype(np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            k_rate = np.where(T > 0, k / np.where(T > 0, T, 1.0), np.nan)
+        out["tracked"] = {"transitions": [net.transitions[i] for i in cfg.track],
+                          "firings": confidence(k), "per_time": confidence(k_rate)}
     if data.truncated.any():
         out["truncated_runs"] = int(data.truncated.sum())
     if until is not None:

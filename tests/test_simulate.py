@@ -66,6 +66,11 @@ def test_one_timed_transition_throughput_and_reward_rate(tmp_path, servers, rate
     # time the cumulative reward is time (A always marked) + 3 x firings so far
     assert np.array_equal(d.grid_tracked[:, 0, -1], d.firings[:, 0])
     assert np.allclose(d.grid_reward - 3.0 * d.grid_tracked[:, 0, :], cfg.grid_times[None, :])
+    # the summary's tracked block: firings per run and per unit of time, with their CI
+    s = summarize(d, net, cfg)["tracked"]
+    assert s["transitions"] == ["T"]
+    assert s["firings"]["mean"] == pytest.approx(d.firings[:, 0].mean())
+    assert inside(rate, s["per_time"])
 
 
 TWO_STATE = """
