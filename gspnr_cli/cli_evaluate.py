@@ -1,3 +1,117 @@
 """The ``gspnr evaluate`` command (part of the CLI layer: registered on :data:`gspnr_cli.cli.app`)."""
 
 from __future__ import annotations
+
+from typing import Any, Optional
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from gspnr_cli.cli import MapOpt, _emit_json, _load, _progress, app, command, err
+from gspnr_cli.errors import GspnrError
+
+TOP_THROUGHPUTS = 5  # transitions listed per policy in the table
+
+
+@app.command()
+@command
+def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
+             map_path: Optional[str] = MapOpt,
+             policy: list[str] = typer.Option(..., "--policy", "-p",
+                                              help="random, first, a policy.npz from 'gspnr solve', or a rules "
+                                                   "file (repeatable)."),
+             objective: str = typer.Option(..., "--objective", help="discounted, total or average."),
+             gamma: float = typer.Option(0.99, "--gamma", help="Discount per MDP step (discounted)."),
+             allow_wait: bool = typer.Option(False, "--allow-wait",
+                                             help="Explore with the wait action for random/first/rules (a "
+                                                  "policy.npz uses its own setting)."),
+             on_missing: Optional[str] = typer.Option(None, "--on-missing",
+                                                      help="Rules files: random, first or error for markings "
+                                                           "no rule decides (default: the file's)."),
+             solver: str = typer.Option("auto", "--solver",
+                                        help="auto, direct (sparse LU) or iterative (BiCGSTAB, checked)."),
+             max_states: int = typer.Option(5_000_000, "--max-states", help="Stop past this many markings."),
+             values: bool = typer.Option(False, "--values", help="With --json: also every state's value."),
+             json_out: bool = typer.Option(False, "--json", help="Machine-readable output on stdout.")) -> None:
+    """Exact value of fixed policies (no sampling): discounted, total or long-run average."""
+    from gspnr_cli.evaluate import OBJECTIVES, SOLVERS
+    from gspnr_cli.evaluate import evaluate as run
+    from gspnr_cli.io.policies import load_controllers
+
+    if objective not in OBJECTIVES:
+        raise GspnrError(f"unknown objective '{objective}' (use {', '.join(OBJECTIVES)})")
+    if solver not in SOLVERS:
+        raise GspnrError(f"unknown solver '{solver}' (use {', '.join(SOLVERS)})")
+    if objective == "discounted" and not 0.0 < gamma < 1.0:
+        raise GspnrError(f"--gamma must be in (0, 1), got {gamma:g}")
+    if on_missing is not None and on_missing not in ("random", "first", "error"):
+        raise GspnrError(f"--on-missing must be random, first or error, got '{on_missing}'")
+    if max_states < 1:
+        raise GspnrError("--max-states must be >= 1")
+    net = _load(source, map_path)
+    results: dict[str, dict[str, Any]] = {}
+    evals = []
+    with _progress() as bar:
+        task = bar.add_task("exploring markings", total=None, info="")
+
+        def on_explore(n: int, levels: int) -> None:
+            bar.update(task, info=f"{n:,} markings, {levels} levels")
+
+        subjects = load_controllers(policy, net, on_missing, allow_wait=allow_wait, max_states=max_states,
+                                    progress=on_explore)
+        for sub in subjects:
+            bar.update(task, description=f"evaluating {sub.label}", info="")
+            _refuse_missing(sub)
+            try:
+                ev = run(sub.states, sub.mdp, sub.controller, objective, gamma=gamma, solver=solver)
+            except GspnrError as e:
+                raise GspnrError(f"--policy {sub.spec}: {e.message}", e.file, e.line, e.col) from None
+            evals.append((sub, ev))
+            results[sub.label] = ev.to_dict(values=values)
+    if json_out:
+        _emit_json({"net_id": net.net_id, "objective": objective, "policies": results})
+    else:
+        _print_table(net, objective, gamma, evals)
+
+
+def _refuse_missing(sub) -> None:
+    """A rules file whose fallback is 'error' must decide every state the controller reaches."""
+    if sub.missing_mode != "error" or not sub.controller.missing.any():
+        return
+    from gspnr_cli.rules import missing_error, reachable
+
+    hit = np.flatnonzero(reachable(sub.controller, sub.mdp) & sub.controller.missing)
+    if len(hit):
+        raise missing_error(sub.rules, sub.states, sub.mdp, int(hit[0]))
+
+
+def _print_table(net, objective: str, gamma: float, evals) -> None:
+    title = f"evaluate {net.name or ''}  {objective}" + (f" (gamma {gamma:g})" if objective == "discounted" else "")
+    t = Table(title=title, title_justify="left")
+    t.add_column("policy", style="bold")
+    t.add_column("reward per unit of time" if objective == "average" else "value at initial marking",
+                 justify="right")
+    if objective == "average":
+        t.add_column("time tangible/wait/dead", justify="right")
+    t.add_column("classes", justify="right")
+    t.add_column("seconds", justify="right")
+    for sub, ev in evals:
+        label = sub.label + (f" ({sub.missing_states:,} missing)" if sub.missing_states else "")
+        row = [label, f"{ev.value:.10g}"]
+        if objective == "average":
+            f = ev.time_fraction
+            row.append(f"{f['tangible']:.3f}/{f['wait']:.3f}/{f['dead']:.3f}")
+        row += [f"{ev.recurrent_classes:,}", f"{ev.seconds:.3f}"]
+        t.add_row(*row)
+    err.print(t, markup=False)
+    if objective != "average":
+        return
+    t = Table(title=f"top {TOP_THROUGHPUTS} throughputs (firings per unit of time)", title_justify="left")
+    for col in ("policy", "transition", "throughput"):
+        t.add_column(col, justify="right" if col == "throughput" else "left")
+    for sub, ev in evals:
+        order = np.argsort(-ev.throughput, kind="stable")[:TOP_THROUGHPUTS]
+        for k, i in enumerate(i for i in order if ev.throughput[i] > 0):
+            t.add_row(sub.label if k == 0 else "", ev.transitions[i], f"{ev.throughput[i]:.6g}")
+    err.print(t, markup=False)

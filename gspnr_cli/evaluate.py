@@ -1,0 +1,462 @@
+"""Exact evaluation of a fixed (possibly randomized) controller: no sampling, no optimization.
+
+A :class:`~gspnr_cli.controllers.Controller` turns the MDP into a Markov chain:
+``P_pi = sum_c prob[c] P[c, :]``, per-step reward ``r_pi`` and per-step model time ``tau_pi``
+(``1/eta`` for a uniformized timed step, 0 for an immediate one), over the MDP's states
+(markings, then wait copies). Everything below is sparse linear algebra (SuperLU), with no
+loop over states:
+
+- ``discounted``: ``v = (I - gamma P_pi)^-1 r_pi``; ``gamma`` discounts every MDP step, timed
+  or immediate, exactly as ``gspnr solve`` does.
+- ``total``: the expected reward until a dead marking (or forever in a recurrent class that
+  earns nothing). The recurrent classes are the bottom strongly connected components of
+  ``P_pi``; a class that earns non-zero reward in any of its states makes the total infinite
+  or undefined. Refused (:class:`GspnrError`, naming a marking of the class) when such a class
+  is reachable from the initial marking; otherwise ``v = 0`` on recurrent states,
+  ``v_T = (I - P_TT)^-1 r_T`` on the transient ones, and ``nan`` on states (unreachable from
+  the initial marking) that can reach a bad class.
+- ``average``: the long-run reward per unit of model time. A recurrent class ``C`` with
+  stationary distribution ``pi_C`` (of the embedded step chain) has gain
+  ``g_C = (pi_C . r) / (pi_C . tau)``: reward per step over time per step (renewal-reward).
+  A transient state's gain is the mix of the class gains weighted by its absorption
+  probabilities, ``g_T = (I - P_TT)^-1 P_TR g_R``. A class with ``pi_C . tau = 0`` takes no
+  time (a loop of immediate choices, "zeno"): refused when reachable from the initial
+  marking, ``nan`` on the states that can reach it otherwise.
+
+For ``average`` the evaluation also gives, from the initial marking, the long-run time
+fractions and firing rates. With ``a_C`` the probability of ending in class ``C``, a state's
+long-run *steps per unit of time* is ``x(s) = sum_C a_C pi_C(s) / (pi_C . tau)``; then:
+
+- time fraction of state ``s``: ``x(s) tau_pi(s)``; summed by state kind (tangible marking,
+  wait copy, dead marking; they add up to 1);
+- time-averaged tokens of place ``p``: ``sum_s x(s) tau_pi(s) m_s[p]``;
+- throughput of transition ``t`` (firings per unit of time): ``sum_s x(s) f(s, t)`` with
+  ``f(s, t)`` the expected number of firings of ``t`` in one step of ``s`` under the
+  controller. For a timed transition this is ``rate x mult / eta`` per uniformized step,
+  i.e. ``rate x mult x`` the time fraction of the marking; for an immediate one, the
+  probability that the controller's choice fires it (a random switch fires each outcome in
+  proportion to its weight), i.e. visits per unit of time times that probability. Which
+  transition a choice fires comes from the state space's edges, not from the MDP matrix.
+- the reward rate ``sum_s x(s) r_pi(s)`` equals the gain at the initial marking.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import breadth_first_order, connected_components
+
+from gspnr_cli.controllers import Controller
+from gspnr_cli.errors import GspnrError
+from gspnr_cli.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
+from gspnr_cli.net import RANDOM, TIMED
+from gspnr_cli.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace
+
+OBJECTIVES = ("discounted", "total", "average")
+
+__all__ = ["Evaluation", "evaluate", "OBJECTIVES", "markov_chain", "firing_matrix"]
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """The exact value of one controller on one MDP (plain data).
+
+    ``values[s]`` per MDP state (``nan`` where undefined, see the module docstring);
+    ``value`` at the initial marking (state 0). For ``average`` only (else ``None``):
+    ``throughput[t]`` firings per unit of time, ``tokens[p]`` time-averaged tokens,
+    ``time_fraction`` by state kind, all from the initial marking.
+    """
+
+    objective: str
+    controller: str
+    values: np.ndarray
+    value: float
+    transitions: tuple[str, ...]
+    places: tuple[str, ...]
+    n_states: int
+    recurrent_classes: int
+    missing: int  # states the controller decided by its fallback
+    eta: float
+    gamma: float | None = None
+    throughput: np.ndarray | None = None
+    tokens: np.ndarray | None = None
+    time_fraction: dict[str, float] | None = None
+    reward_rate: float | None = None  # sum_s x(s) r_pi(s): equals ``value`` (a consistency figure)
+    seconds: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self, values: bool = False) -> dict[str, Any]:
+        """JSON-ready data (``nan`` as ``None``); per-state values only when asked."""
+        d: dict[str, Any] = {"objective": self.objective, "controller": self.controller,
+                             "value": _num(self.value), "states": self.n_states,
+                             "recurrent_classes": self.recurrent_classes, "missing_states": self.missing,
+                             "eta": self.eta, "seconds": round(self.seconds, 6)}
+        if self.gamma is not None:
+            d["gamma"] = self.gamma
+        if self.throughput is not None:
+            d["throughput"] = {t: _num(x) for t, x in zip(self.transitions, self.throughput.tolist())}
+            d["tokens"] = {p: _num(x) for p, x in zip(self.places, self.tokens.tolist())}
+            d["time_fraction"] = {k: _num(x) for k, x in self.time_fraction.items()}
+            d["reward_rate"] = _num(self.reward_rate)
+        if values:
+            d["values"] = [_num(x) for x in self.values.tolist()]
+        return d
+
+
+def _num(x: float | None) -> float | None:
+    return None if x is None or not np.isfinite(x) else float(x)
+
+
+# --- the chain of a controller -------------------------------------------------------------------
+
+def markov_chain(mdp: MDP, controller: Controller) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
+    """``(P_pi, r_pi, tau_pi)``: transition matrix (states x states), reward and model time per step."""
+    prob = np.asarray(controller.prob, dtype=np.float64)
+    if prob.shape != (mdp.n_choices,) or len(controller.missing) != mdp.n_states:
+        raise GspnrError(f"{controller.name}: the controller does not match this MDP "
+                         f"({len(prob)} choices given, the MDP has {mdp.n_choices})")
+    cs = mdp.choice_state
+    sums = np.bincount(cs, weights=prob, minlength=mdp.n_states)
+    if np.any(prob < 0) or np.max(np.abs(sums - 1.0), initial=0.0) > 1e-9:
+        raise GspnrError(f"{controller.name}: choice probabilities must be >= 0 and sum to 1 in every state")
+    keep = np.flatnonzero(prob > 0)
+    W = sp.csr_matrix((prob[keep], (cs[keep], keep)), shape=(mdp.n_states, mdp.n_choices))
+    P = (W @ sp.csr_matrix(mdp.P)).tocsr()
+    P.eliminate_zeros()
+    P.sort_indices()
+    r = np.bincount(cs, weights=prob * mdp.reward, minlength=mdp.n_states)
+    tau = np.bincount(cs, weights=prob * mdp.duration, minlength=mdp.n_states)
+    return P, r, tau
+
+
+def firing_matrix(ss: StateSpace, mdp: MDP) -> sp.csr_matrix:
+    """``F[c, t]``: expected firings of transition ``t`` in one step of MDP choice ``c``.
+
+    Built from the state space's edges: an action transition of a vanishing marking is fired
+    by the choice with its code; random transitions by the random switch (``weight / sum``);
+    the timed firings of a tangible marking (edges ``FIRE``) and of a wait copy (edges
+    ``WAIT_FIRE`` of its marking) by the wait choice, ``rate x mult / eta`` each. The wait
+    action of a vanishing marking and a dead marking's stay fire nothing.
+    """
+    net = ss.net
+    T = net.n_transitions
+    src, trans = ss.src.astype(np.int64), ss.trans.astype(np.int64)
+    wait_edge = ss.flag == WAIT_FIRE
+    copies = np.flatnonzero(mdp.state_kind == WAIT_COPY)
+    copy_of = np.full(ss.n_states, -1, dtype=np.int64)
+    copy_of[mdp.marking[copies]] = copies
+    state = np.where(wait_edge, copy_of[src], src)
+    tkind = net.kind[trans]
+    skind = ss.kind[src]
+    code = np.where(wait_edge | (skind == TANGIBLE), WAIT, np.where(tkind == RANDOM, RANDOM_SWITCH, trans))
+    timed = tkind == TIMED
+    if np.any(timed & ~wait_edge & (skind != TANGIBLE)) or np.any(~timed & (wait_edge | (skind != VANISHING))):
+        raise GspnrError("internal: state space edges inconsistent with their markings' kinds")
+    weight = np.ones(len(src))
+    weight[timed] = net.rate[trans[timed]] * ss.mult[timed] / mdp.eta
+    rnd = tkind == RANDOM
+    if rnd.any():
+        w = net.weight[trans[rnd]]
+        wsum = np.bincount(src[rnd], weights=w, minlength=ss.n_states)
+        weight[rnd] = w / wsum[src[rnd]]
+    # the choice of (state, code): sorted keys of all choices, searchsorted
+    K = T + 4
+    ckey = mdp.choice_state.astype(np.int64) * K + (mdp.code.astype(np.int64) + 3)
+    order = np.argsort(ckey, kind="stable")
+    ekey = state * K + (code + 3)
+    pos = np.searchsorted(ckey[order], ekey)
+    pos = np.minimum(pos, len(order) - 1)
+    choice = order[pos]
+    if len(ekey) and (np.any(state < 0) or np.any(ckey[choice] != ekey)):
+        raise GspnrError("internal: the state space and the MDP do not match (an edge has no choice)")
+    return sp.csr_matrix((weight, (choice, trans)), shape=(mdp.n_choices, T))
+
+
+# --- structure of the chain ----------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class _Classes:
+    label: np.ndarray  # per state: index of its recurrent class, -1 when transient
+    k: int
+    first: np.ndarray  # per class: its smallest state
+
+
+def _recurrent_classes(P: sp.csr_matrix) -> _Classes:
+    """Bottom strongly connected components of ``P`` (numbered by their smallest state)."""
+    n = P.shape[0]
+    if n == 0:
+        return _Classes(np.zeros(0, dtype=np.int64), 0, np.zeros(0, dtype=np.int64))
+    n_scc, scc = connected_components(P, directed=True, connection="strong")
+    coo = P.tocoo()
+    out = scc[coo.row] != scc[coo.col]
+    leaks = np.zeros(n_scc, dtype=bool)
+    leaks[scc[coo.row[out]]] = True
+    rec = ~leaks[scc]
+    ids = np.unique(scc[rec])
+    first = np.full(n_scc, n, dtype=np.int64)
+    np.minimum.at(first, scc, np.arange(n))
+    ids = ids[np.argsort(first[ids], kind="stable")]
+    remap = np.full(n_scc, -1, dtype=np.int64)
+    remap[ids] = np.arange(len(ids))
+    return _Classes(remap[scc], len(ids), first[ids])
+
+
+def _reaching(P: sp.csr_matrix, targets: np.ndarray) -> np.ndarray:
+    """States from which some target state is reachable (targets included)."""
+    n = P.shape[0]
+    hit = np.zeros(n, dtype=bool)
+    if not np.any(targets):
+        return hit
+    t = np.flatnonzero(targets)
+    # reverse graph plus a super source n -> every target
+    coo = P.tocoo()
+    rows = np.concatenate([coo.col, np.full(len(t), n)])
+    cols = np.concatenate([coo.row, t])
+    G = sp.csr_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n + 1, n + 1))
+    reached = breadth_first_order(G, n, directed=True, return_predecessors=False)
+    hit[reached[reached < n]] = True
+    return hit
+
+
+def _reachable_from_initial(P: sp.csr_matrix) -> np.ndarray:
+    seen = np.zeros(P.shape[0], dtype=bool)
+    if P.shape[0]:
+        seen[breadth_first_order(P, 0, directed=True, return_predecessors=False)] = True
+    return seen
+
+
+DIRECT_MAX_STATES = 20_000  # larger systems are solved iteratively (LU fill-in grows too fast)
+TARGET_ERROR = 1e-14  # normwise backward error the Krylov solver iterates to
+ACCEPT_ERROR = 1e-10  # the largest it may return
+KRYLOV_ROUND, KRYLOV_ROUNDS, KRYLOV_CHECK = 1000, 20, 10  # iterations per round, rounds, check period
+SOLVERS = ("auto", "direct", "iterative")
+
+
+class _System:
+    """One sparse linear system ``A x = b`` (or ``A^T x = b``), solved exactly by SuperLU
+    (factorized once, COLAMD ordering) or, past :data:`DIRECT_MAX_STATES` unknowns (or when
+    asked), by Jacobi-scaled BiCGSTAB (:func:`_krylov`). Every solution's normwise
+    backward error ``|A x - b|_inf / (|A|_inf |x|_inf + |b|_inf)`` is measured and kept in
+    :attr:`error` (the largest so far); an iterative solution worse than
+    :data:`ACCEPT_ERROR` is refused."""
+
+    def __init__(self, A: sp.spmatrix, solver: str, stats: dict):
+        self.A = sp.csr_matrix(A, dtype=np.float64)
+        n = self.A.shape[0]
+        self.direct = solver == "direct" or (solver == "auto" and n <= DIRECT_MAX_STATES)
+        self.stats = stats
+        self._lu = None
+        self._norm = float(abs(self.A).sum(axis=1).max()) if n else 0.0  # |A|_inf
+        self._norm_t = float(abs(self.A).sum(axis=0).max()) if n else 0.0  # |A^T|_inf
+
+    def solve(self, b: np.ndarray, trans: bool = False) -> np.ndarray:
+        b = np.asarray(b, dtype=np.float64)
+        if len(b) == 0:
+            return b.copy()
+        A = self.A.T.tocsr() if trans else self.A
+        if self.direct:
+            if self._lu is None:
+                self._lu = spla.splu(self.A.tocsc())
+            x = self._lu.solve(b, trans="T" if trans else "N")
+        else:
+            x = _krylov(A, b, self._norm if not trans else self._norm_t)
+        err = _backward_error(A, x, b, self._norm_t if trans else self._norm)
+        self.stats["backward_error"] = max(self.stats.get("backward_error", 0.0), err)
+        self.stats.setdefault("methods", [])
+        if (m := "direct" if self.direct else "iterative") not in self.stats["methods"]:
+            self.stats["methods"].append(m)
+        if not self.direct and not err <= ACCEPT_ERROR:
+            raise GspnrError(f"the iterative linear solve did not converge (backward error {err:.1e} > "
+                             f"{ACCEPT_ERROR:g} on {len(b):,} unknowns)")
+        return x
+
+
+def _krylov(A: sp.csr_matrix, b: np.ndarray, norm: float) -> np.ndarray:
+    """BiCGSTAB on the Jacobi-scaled system, in rounds of :data:`KRYLOV_ROUND` iterations until
+    the backward error reaches :data:`TARGET_ERROR` (a round that breaks down restarts from its
+    iterate, slightly perturbed; the first starts from ones: a sparse right-hand side, like that
+    of a stationary distribution, makes BiCGSTAB break down at once)."""
+    d = A.diagonal()
+    if np.any(d == 0):
+        raise GspnrError("internal: zero on the diagonal of an evaluation system")
+    As = (sp.diags(1.0 / d) @ A).tocsr()
+    bs = b / d
+    rng = np.random.default_rng(0)
+    x = np.ones(len(b))
+    best = {"x": x, "err": _backward_error(A, x, b, norm)}
+    count = [0]
+
+    def check(xk: np.ndarray) -> None:
+        count[0] += 1
+        if count[0] % KRYLOV_CHECK == 0:
+            err = _backward_error(A, xk, b, norm)
+            if err < best["err"]:
+                best.update(x=xk.copy(), err=err)
+            if err <= TARGET_ERROR:
+                raise _Converged
+
+    for _ in range(KRYLOV_ROUNDS):
+        try:
+            x, info = spla.bicgstab(As, bs, x0=x, rtol=0.0, atol=0.0, maxiter=KRYLOV_ROUND, callback=check)
+        except _Converged:
+            break
+        if np.all(np.isfinite(x)):
+            err = _backward_error(A, x, b, norm)
+            if err < best["err"]:
+                best.update(x=x.copy(), err=err)
+            if err <= TARGET_ERROR:
+                break
+        # breakdown or stagnation: restart from the best iterate, slightly perturbed
+        x = best["x"] * (1.0 + 1e-9 * rng.standard_normal(len(b)))
+    return best["x"]
+
+
+class _Converged(Exception):
+    pass
+
+
+def _backward_error(A: sp.csr_matrix, x: np.ndarray, b: np.ndarray, norm: float) -> float:
+    """Normwise backward error ``|A x - b|_inf / (|A|_inf |x|_inf + |b|_inf)``."""
+    return float(np.max(np.abs(A @ x - b))) / (norm * float(np.max(np.abs(x))) + float(np.max(np.abs(b))) + 1e-300)
+
+
+def _marking_text(ss: StateSpace, mdp: MDP, s: int) -> str:
+    m = ss.net.marking_str(ss.markings[int(mdp.marking[s])]) or "(empty)"
+    return f"[{m}]" + (" (wait copy)" if mdp.state_kind[s] == WAIT_COPY else "")
+
+
+# --- objectives -----------------------------------------------------------------------------------
+
+def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *,
+             gamma: float = 0.99, solver: str = "auto") -> Evaluation:
+    """The exact value of ``controller`` for ``objective`` (see the module docstring).
+
+    ``solver``: ``direct`` (sparse LU), ``iterative`` (Krylov, checked residuals) or ``auto``
+    (direct up to :data:`DIRECT_MAX_STATES` unknowns per system).
+    """
+    if objective not in OBJECTIVES:
+        raise GspnrError(f"unknown objective '{objective}' (use {', '.join(OBJECTIVES)})")
+    if solver not in SOLVERS:
+        raise GspnrError(f"unknown solver '{solver}' (use {', '.join(SOLVERS)})")
+    if objective == "discounted" and not 0.0 < gamma < 1.0:
+        raise GspnrError(f"--gamma must be in (0, 1), got {gamma:g}")
+    if mdp.n_markings != ss.n_states:
+        raise GspnrError("internal: the MDP was not built from this state space")
+    t0 = time.perf_counter()
+    P, r, tau = markov_chain(mdp, controller)
+    cls = _recurrent_classes(P)
+    stats: dict[str, Any] = {}
+    base = dict(objective=objective, controller=controller.name, transitions=ss.net.transitions,
+                places=ss.net.places, n_states=mdp.n_states, missing=int(np.count_nonzero(controller.missing)),
+                eta=float(mdp.eta), recurrent_classes=cls.k, extra=stats)
+    if objective == "discounted":
+        n = mdp.n_states
+        v = _System(sp.identity(n, format="csr") - gamma * P, solver, stats).solve(r)
+        # sound bound on the distance to the exact values, from the residual of the full chain
+        stats["bound"] = float(np.max(np.abs(r + gamma * (P @ v) - v), initial=0.0)) / (1.0 - gamma)
+        return Evaluation(values=v, value=float(v[0]), gamma=gamma, seconds=time.perf_counter() - t0, **base)
+    if objective == "total":
+        v = _total(ss, mdp, P, r, cls, solver, stats)
+        return Evaluation(values=v, value=float(v[0]), seconds=time.perf_counter() - t0, **base)
+    return _average(ss, mdp, controller, P, r, tau, cls, solver, stats, base, t0)
+
+
+def _transient_system(P: sp.csr_matrix, T: np.ndarray, solver: str, stats: dict) -> _System:
+    """``I - P_TT`` (non-singular: the chain leaves the transient states for sure)."""
+    return _System(sp.identity(len(T), format="csr") - P[T][:, T], solver, stats)
+
+
+def _total(ss: StateSpace, mdp: MDP, P: sp.csr_matrix, r: np.ndarray, cls: _Classes, solver: str,
+           stats: dict) -> np.ndarray:
+    rec = cls.label >= 0
+    bad_class = np.zeros(cls.k, dtype=bool)
+    bad_class[cls.label[rec & (r != 0)]] = True
+    bad = rec & bad_class[np.maximum(cls.label, 0)]
+    undefined = _reaching(P, bad)
+    if undefined[0]:
+        reach = _reachable_from_initial(P)
+        s = int(np.flatnonzero(bad & reach & (r != 0))[0])
+        raise GspnrError(
+            f"total reward is infinite or undefined for this policy: it reaches a recurrent class "
+            f"that earns reward forever, e.g. at marking {_marking_text(ss, mdp, s)} (reward "
+            f"{r[s]:g} per step); use --objective discounted or --objective average")
+    v = np.zeros(mdp.n_states)
+    T = np.flatnonzero(~rec & ~undefined)  # their successors are never undefined
+    if len(T):
+        v[T] = _transient_system(P, T, solver, stats).solve(r[T])
+    v[undefined] = np.nan
+    return v
+
+
+def _stationary(P: sp.csr_matrix, R: np.ndarray, label_R: np.ndarray, first_R: np.ndarray, solver: str,
+                stats: dict) -> np.ndarray:
+    """Stationary vectors of all recurrent classes at once, scaled to 1 at each class's first
+    state ``f``: the others ``U`` satisfy ``pi_U = pi_F P_FU + pi_U P_UU`` (classes are closed), i.e.
+    ``(I - P_UU)^T pi_U = P_FU^T 1``, non-singular since every class returns to ``f`` for sure
+    (``pi_U`` is the expected number of visits between two visits to ``f``)."""
+    nR = len(R)
+    pi = np.ones(nR)
+    is_first = np.zeros(nR, dtype=bool)
+    is_first[first_R] = True
+    U = np.flatnonzero(~is_first)
+    if len(U):
+        PR = P[R][:, R].tocsr()
+        rhs = np.asarray(PR[first_R][:, U].sum(axis=0)).ravel()
+        sys_ = _System(sp.identity(len(U), format="csr") - PR[U][:, U], solver, stats)
+        pi[U] = np.maximum(sys_.solve(rhs, trans=True), 0.0)  # rounding can leave tiny negatives
+    return pi
+
+
+def _average(ss: StateSpace, mdp: MDP, controller: Controller, P: sp.csr_matrix, r: np.ndarray,
+             tau: np.ndarray, cls: _Classes, solver: str, stats: dict, base: dict, t0: float) -> Evaluation:
+    n = mdp.n_states
+    rec = cls.label >= 0
+    R, T = np.flatnonzero(rec), np.flatnonzero(~rec)
+    pos_R = np.full(n, -1, dtype=np.int64)
+    pos_R[R] = np.arange(len(R))
+    lab = cls.label[R]
+    pi = _stationary(P, R, lab, pos_R[cls.first], solver, stats)
+    num = np.bincount(lab, weights=pi * r[R], minlength=cls.k)
+    den = np.bincount(lab, weights=pi * tau[R], minlength=cls.k)
+    zeno = ~(den > 0)
+    zeno_state = rec & zeno[np.maximum(cls.label, 0)]
+    undefined = _reaching(P, zeno_state)
+    if undefined[0]:
+        reach = _reachable_from_initial(P)
+        s = int(np.flatnonzero(zeno_state & reach)[0])
+        raise GspnrError(
+            f"long-run average is undefined for this policy: it reaches a loop of immediate choices "
+            f"where time never passes (zeno), e.g. at marking {_marking_text(ss, mdp, s)}")
+    gain_class = np.where(zeno, 0.0, num / np.where(zeno, 1.0, den))
+    g = np.zeros(n)
+    g[R] = gain_class[lab]
+    absorb = np.zeros(cls.k)  # probability of ending in each class, from the initial state
+    if len(T):
+        system = _transient_system(P, T, solver, stats)
+        P_TR = P[T][:, R].tocsr()
+        g[T] = system.solve(P_TR @ g[R])
+    if rec[0]:
+        absorb[cls.label[0]] = 1.0
+    else:
+        e0 = np.zeros(len(T))
+        e0[0] = 1.0  # state 0 is the first transient state (T is sorted)
+        visits = system.solve(e0, trans=True)  # expected visits to each transient state from state 0
+        absorb = np.bincount(lab, weights=P_TR.T @ visits, minlength=cls.k)
+    steps = np.zeros(n)  # x(s): long-run steps per unit of time in s, from the initial state
+    steps[R] = absorb[lab] * pi / np.where(zeno, 1.0, den)[lab]
+    F = firing_matrix(ss, mdp)
+    xc = steps[mdp.choice_state] * np.asarray(controller.prob, dtype=np.float64)  # rate of each choice
+    throughput = np.asarray(F.T @ xc).ravel()
+    occupancy = steps * tau
+    tokens = occupancy @ ss.markings[mdp.marking].astype(np.float64)
+    kinds = {"tangible": TANGIBLE, "wait": WAIT_COPY, "dead": DEAD}
+    fractions = {name: float(occupancy[mdp.state_kind == k].sum()) for name, k in kinds.items()}
+    g[undefined] = np.nan
+    return Evaluation(values=g, value=float(g[0]), throughput=throughput, tokens=tokens,
+                      time_fraction=fractions, reward_rate=float(steps @ r),
+                      seconds=time.perf_counter() - t0, **base)
