@@ -281,6 +281,8 @@ def _krylov(A: sp.csr_matrix, b: np.ndarray, norm: float) -> np.ndarray:
     the backward error reaches :data:`TARGET_ERROR` (a round that breaks down restarts from its
     iterate, slightly perturbed; the first starts from ones: a sparse right-hand side, like that
     of a stationary distribution, makes BiCGSTAB break down at once)."""
+    if not np.any(b):
+        return np.zeros(len(b))
     d = A.diagonal()
     if np.any(d == 0):
         raise GspnrError("internal: zero on the diagonal of an evaluation system")

@@ -429,6 +429,12 @@ def _check_uniform_dense(net, wait):
     assert np.allclose(ev.throughput, x @ F, atol=1e-8)
     assert np.allclose(ev.tokens, (x * tau) @ M, atol=1e-8)
     assert flow_residual(net, ev) < 1e-9
+    occ = x * tau
+    kinds = reference.explore(net, allow_wait=wait)[1]
+    is_wait = np.array([isinstance(k, tuple) for k in keys])
+    is_dead = np.array([not isinstance(k, tuple) and kinds[k] == "dead" for k in keys])
+    assert ev.time_fraction["wait"] == pytest.approx(occ[is_wait].sum(), abs=1e-9)
+    assert ev.time_fraction["dead"] == pytest.approx(occ[is_dead].sum(), abs=1e-9)
     assert sum(ev.time_fraction.values()) == pytest.approx(1.0, abs=1e-9)
 
 
@@ -489,3 +495,26 @@ def test_cli_policy_of_another_net_and_zeno(root, tmp_path):
     net_file.write_text(netjson.dumps(zeno()))
     r = run("evaluate", net_file, "--policy", "first", "--objective", "average")
     assert r.exit_code == 2 and "zeno" in r.stderr and "--policy first" in r.stderr
+
+
+def test_cli_refuses_policy_solved_with_another_eta(root, tmp_path):
+    pol = tmp_path / "eta.npz"
+    nav = root / "models/navigation.yaml"
+    assert run("solve", nav, "--eta", "5", "-o", pol).exit_code == 0
+    r = run("evaluate", nav, "--policy", pol, "--objective", "discounted")
+    assert r.exit_code == 2 and "--eta 5" in r.stderr
+
+
+def test_solar_farm_at_scale(root):
+    """The iterative path on 192,885 states: solve's discounted value, and flow conservation."""
+    net = load_net(str(root / "models/solar_farm.yaml"))
+    res = solve(net, "discounted", epsilon=1e-6)
+    ctl = controllers.from_policy(res.policy, res.states, res.mdp)
+    ev = evaluate(res.states, res.mdp, ctl, "discounted")
+    assert ev.extra["methods"] == ["iterative"] and ev.extra["bound"] < 1e-8
+    # solve's values are within width/2 of the optimum, its greedy policy within width
+    assert np.max(np.abs(ev.values - res.solution.values)) <= 1.5e-6 + ev.extra["bound"]
+    ev = evaluate(res.states, res.mdp, controllers.uniform(res.mdp), "average")
+    assert flow_residual(net, ev) < 1e-10
+    assert sum(ev.time_fraction.values()) == pytest.approx(1.0, abs=1e-9)
+    assert ev.reward_rate == pytest.approx(ev.value, abs=1e-9)
