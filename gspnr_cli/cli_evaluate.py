@@ -92,11 +92,11 @@ def _refuse_missing(sub) -> None:
 def _print_table(net, objective: str, gamma: float, evals) -> None:
     title = f"evaluate {net.name or ''}  {objective}" + (f" (gamma {gamma:g})" if objective == "discounted" else "")
     t = Table(title=title, title_justify="left")
-    t.add_column("policy", style="bold")
+    t.add_column("policy", style="bold", overflow="fold")
     t.add_column("reward per unit of time" if objective == "average" else "value at initial marking",
                  justify="right")
     if objective == "average":
-        t.add_column("time tangible/wait/dead", justify="right")
+        t.add_column("time tangible/wait/dead", justify="right", no_wrap=True)
     t.add_column("classes", justify="right")
     t.add_column("seconds", justify="right")
     for sub, ev in evals:
@@ -112,7 +112,7 @@ def _print_table(net, objective: str, gamma: float, evals) -> None:
         return
     t = Table(title=f"top {TOP_THROUGHPUTS} throughputs (firings per unit of time)", title_justify="left")
     for col in ("policy", "transition", "throughput"):
-        t.add_column(col, justify="right" if col == "throughput" else "left")
+        t.add_column(col, justify="right" if col == "throughput" else "left", overflow="fold")
     for sub, ev in evals:
         order = np.argsort(-ev.throughput, kind="stable")[:TOP_THROUGHPUTS]
         for k, i in enumerate(i for i in order if ev.throughput[i] > 0):

@@ -518,3 +518,18 @@ def test_solar_farm_at_scale(root):
     assert flow_residual(net, ev) < 1e-10
     assert sum(ev.time_fraction.values()) == pytest.approx(1.0, abs=1e-9)
     assert ev.reward_rate == pytest.approx(ev.value, abs=1e-9)
+
+
+def test_cli_rules_file_on_the_solar_farm(root):
+    """The handcrafted rules (fallback: error) evaluated exactly: tokens are conserved."""
+    model = root / "models/solar_farm.yaml"
+    r = run("evaluate", model, "--policy", root / "models/solar_farm_handcrafted.yaml", "--objective", "average",
+            "--json")
+    assert r.exit_code == 0, r.output
+    ev = r.stdout and json.loads(r.stdout)["policies"]["solar_farm_handcrafted"]
+    net = load_net(str(model))
+    thr = np.array([ev["throughput"][t] for t in net.transitions])
+    assert np.max(np.abs(thr @ (net.post - net.pre).toarray())) < 1e-10
+    assert ev["missing_states"] == 0
+    assert ev["reward_rate"] == pytest.approx(ev["value"], abs=1e-9)
+    assert sum(ev["time_fraction"].values()) == pytest.approx(1.0, abs=1e-9)
