@@ -56,6 +56,7 @@ from gspnr_cli.errors import GspnrError
 from gspnr_cli.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
 from gspnr_cli.net import RANDOM, TIMED
 from gspnr_cli.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace
+from gspnr_cli.solvers import heavy_states
 
 OBJECTIVES = ("discounted", "total", "average")
 
@@ -304,7 +305,8 @@ def _krylov(A: sp.csr_matrix, b: np.ndarray, norm: float) -> np.ndarray:
 
     for _ in range(KRYLOV_ROUNDS):
         try:
-            x, info = spla.bicgstab(As, bs, x0=x, rtol=0.0, atol=0.0, maxiter=KRYLOV_ROUND, callback=check)
+            with np.errstate(invalid="ignore", divide="ignore"):  # a breakdown is handled below
+                x, info = spla.bicgstab(As, bs, x0=x, rtol=0.0, atol=0.0, maxiter=KRYLOV_ROUND, callback=check)
         except _Converged:
             break
         if np.all(np.isfinite(x)):
@@ -315,6 +317,18 @@ def _krylov(A: sp.csr_matrix, b: np.ndarray, norm: float) -> np.ndarray:
                 break
         # breakdown or stagnation: restart from the best iterate, slightly perturbed
         x = best["x"] * (1.0 + 1e-9 * rng.standard_normal(len(b)))
+        if _ >= 1 and best["err"] > ACCEPT_ERROR:
+            break  # BiCGSTAB keeps breaking down: GMRES below (its residual never grows)
+    if best["err"] > TARGET_ERROR:
+        try:
+            x, _info = spla.gmres(As, bs, x0=best["x"], rtol=0.0, atol=0.0, restart=min(len(b), 100),
+                                  maxiter=KRYLOV_ROUNDS, callback=check, callback_type="x")
+            if np.all(np.isfinite(x)):
+                err = _backward_error(A, x, b, norm)
+                if err < best["err"]:
+                    best.update(x=x.copy(), err=err)
+        except _Converged:
+            pass
     return best["x"]
 
 
@@ -397,8 +411,8 @@ def _total(ss: StateSpace, mdp: MDP, P: sp.csr_matrix, r: np.ndarray, cls: _Clas
 
 def _stationary(P: sp.csr_matrix, R: np.ndarray, label_R: np.ndarray, first_R: np.ndarray, solver: str,
                 stats: dict) -> np.ndarray:
-    """Stationary vectors of all recurrent classes at once, scaled to 1 at each class's first
-    state ``f``: the others ``U`` satisfy ``pi_U = pi_F P_FU + pi_U P_UU`` (classes are closed), i.e.
+    """Stationary vectors of all recurrent classes at once, scaled to 1 at one state ``f`` of
+    each class (``first_R``): the others ``U`` satisfy ``pi_U = pi_F P_FU + pi_U P_UU`` (classes are closed), i.e.
     ``(I - P_UU)^T pi_U = P_FU^T 1``, non-singular since every class returns to ``f`` for sure
     (``pi_U`` is the expected number of visits between two visits to ``f``)."""
     nR = len(R)
@@ -422,7 +436,11 @@ def _average(ss: StateSpace, mdp: MDP, controller: Controller, P: sp.csr_matrix,
     pos_R = np.full(n, -1, dtype=np.int64)
     pos_R[R] = np.arange(len(R))
     lab = cls.label[R]
-    pi = _stationary(P, R, lab, pos_R[cls.first], solver, stats)
+    # pin each class at a state with a large stationary mass: pinned at a rare marking (mass
+    # 1e-20 of the class's) the system is so ill-conditioned that a small backward error
+    # says nothing about the solution
+    pins = heavy_states(P[R][:, R].tocsr(), lab)
+    pi = _stationary(P, R, lab, pins, solver, stats)
     num = np.bincount(lab, weights=pi * r[R], minlength=cls.k)
     den = np.bincount(lab, weights=pi * tau[R], minlength=cls.k)
     zeno = ~(den > 0)

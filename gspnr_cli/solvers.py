@@ -688,7 +688,7 @@ def evaluate_average(mdp: MDP, choice: np.ndarray) -> np.ndarray:
     return _gain(mdp, choice)[0]
 
 
-def _heavy_states(PRR: sp.csr_matrix, lab: np.ndarray, sweeps: int = 300) -> np.ndarray:
+def heavy_states(PRR: sp.csr_matrix, lab: np.ndarray, sweeps: int = 300) -> np.ndarray:
     """Per recurrent class (labels ``lab``, any order), a state with a large stationary mass.
 
     Pinning the stationary equations at such a state keeps the solve well conditioned: in
@@ -722,7 +722,7 @@ def _gain(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
         PRR = Ppi[R][:, R]
         M = (PRR - sp.identity(len(R), format="csr")).T.tolil()
         lab = label[R]
-        first = _heavy_states(PRR, lab)
+        first = heavy_states(PRR, lab)
         for row in first:  # pin pi = 1 at one state per class (sparse); ratios need no normalization
             M.rows[row] = [int(row)]
             M.data[row] = [1.0]

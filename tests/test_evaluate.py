@@ -533,3 +533,17 @@ def test_cli_rules_file_on_the_solar_farm(root):
     assert ev["missing_states"] == 0
     assert ev["reward_rate"] == pytest.approx(ev["value"], abs=1e-9)
     assert sum(ev["time_fraction"].values()) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_solar_farm_average_policy_at_scale(root):
+    """Exact long-run average of solve's average policy on 192,885 states equals solve's value.
+
+    Regression: with the stationary system pinned at the class's first state (a marking with
+    ~1e-21 of the mass) the iterative solve met its backward-error target and returned 2.95
+    instead of 0.963 (Storm: 0.9628793067)."""
+    net = load_net(str(root / "models/solar_farm.yaml"))
+    res = solve(net, "average", epsilon=1e-6)
+    ctl = controllers.from_policy(res.policy, res.states, res.mdp)
+    ev = evaluate(res.states, res.mdp, ctl, "average")
+    assert ev.value == pytest.approx(res.summary["value"], abs=res.summary["bound"] + 1e-9)
+    assert flow_residual(net, ev) < 1e-9
