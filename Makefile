@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    := out/demo
 
-.PHONY: install demo test bench schemas system-deps clean
+.PHONY: install demo test bench schemas system-deps clean reproduce
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -35,6 +35,26 @@ test: install system-deps
 bench: install
 	$(BIN)/python bench/compose_scaling.py
 	$(BIN)/python bench/solve_scaling.py
+	$(BIN)/python -m gspnr_cli.storm_bridge models/solar_farm.yaml --objective average
+	$(BIN)/python bench/simulate_events.py
+
+# The seed paper's solar-farm comparison (Section 3.6, Figure 15): GSPNR policies (discounted as
+# in the paper, and long-run average) against random, a handcrafted greedy policy and MOPN.
+SF   := out/solar_farm
+SEED ?= 1
+reproduce: install
+	@mkdir -p $(SF)
+	$(BIN)/gspnr compose models/solar_farm.yaml -o $(SF)/net.json
+	$(BIN)/gspnr solve $(SF)/net.json -o $(SF)/gspnr_discounted.npz --json > $(SF)/solve_discounted.json
+	$(BIN)/gspnr solve $(SF)/net.json --objective average -o $(SF)/gspnr_average.npz --json > $(SF)/solve_average.json
+	$(BIN)/gspnr solve $(SF)/net.json --untimed -o $(SF)/mopn.npz --json > $(SF)/solve_mopn.json
+	$(BIN)/gspnr simulate $(SF)/net.json -p random -p models/solar_farm_handcrafted.yaml -p $(SF)/mopn.npz \
+	  -p $(SF)/gspnr_discounted.npz -p $(SF)/gspnr_average.npz --runs 200 --horizon 3600 --seed $(SEED) \
+	  --track 'FinishedInspect_*' -o $(SF)/sim
+	$(BIN)/gspnr evaluate $(SF)/net.json -p random -p models/solar_farm_handcrafted.yaml -p $(SF)/mopn.npz \
+	  -p $(SF)/gspnr_discounted.npz -p $(SF)/gspnr_average.npz --objective average --json > $(SF)/evaluate.json
+	$(BIN)/python scripts/solar_farm_table.py $(SF) | tee $(SF)/table.md
+	@echo "solar-farm comparison in $(SF)/ (sim/summary.json, sim/firings.png, table.md)"
 
 schemas: install
 	$(BIN)/gspnr schema -o schemas
