@@ -70,7 +70,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
     from gspnr_cli.io.simout import (check_output_dir, jsonable, plot_bytes, summary_bytes, timeseries_bytes,
                                      traces_bytes, write_outputs)
     from gspnr_cli.mdp import CODE_NAMES
-    from gspnr_cli.simulate import CI_METHOD, SimConfig, simulate as run_sim, summarize, timeseries
+    from gspnr_cli.simulate import ALL_TRACKED, CI_METHOD, SimConfig, simulate as run_sim, summarize, timeseries
 
     # --- checks before any work
     if runs < 1:
@@ -153,7 +153,8 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
         if any(series.values()):
             files["timeseries.csv"] = timeseries_bytes(series)
             if plots:
-                files.update(plot_bytes(series, [net.transitions[i] for i in tracked]))
+                names = [net.transitions[i] for i in tracked]
+                files.update(plot_bytes(series, ([ALL_TRACKED] if len(names) > 1 else []) + names))
         if traces:
             files["traces.jsonl"] = b"".join(
                 traces_bytes(sub.label, data.traces, net.transitions, net.places, sub.states.markings, CODE_NAMES)

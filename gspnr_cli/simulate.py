@@ -682,20 +682,23 @@ def summarize(data: RunData, net, cfg: SimConfig, *, until: str | None = None, m
 
 
 QUANTILES = (0.05, 0.5, 0.95)
+ALL_TRACKED = "all tracked"  # the quantity 'firings:all tracked' of timeseries.csv
 
 
 def timeseries(data: RunData, net, cfg: SimConfig, places: tuple[int, ...],
                markings: np.ndarray) -> list[dict[str, Any]]:
     """Rows (time, quantity, mean, std, q05, q50, q95) on the grid, across runs.
 
-    Quantities: ``reward`` (cumulative), ``firings:T`` (cumulative firings of each tracked
-    transition), ``tokens:P`` (tokens in each chosen place); ``markings`` are the state
+    Quantities: ``reward`` (cumulative), ``firings:all tracked`` (their sum, with two or more
+    tracked transitions), ``firings:T`` (cumulative firings of each tracked transition), ``tokens:P`` (tokens in each chosen place); ``markings`` are the state
     space's markings (``grid_state`` indexes them).
     """
     grid = cfg.grid_times
     if not len(grid):
         return []
     series: list[tuple[str, np.ndarray]] = [("reward", data.grid_reward)]
+    if len(cfg.track) > 1:  # all tracked transitions together, per run (e.g. inspections)
+        series.append((f"firings:{ALL_TRACKED}", data.grid_tracked.sum(axis=1).astype(np.float64)))
     for k, t in enumerate(cfg.track):
         series.append((f"firings:{net.transitions[t]}", data.grid_tracked[:, k, :].astype(np.float64)))
     for p in places:

@@ -98,6 +98,20 @@ def test_two_state_ctmc_stationary_tokens(tmp_path):
     assert s["transitions"]["AB"]["throughput"] == pytest.approx(d.firings[:, 0].mean() / 400.0)
 
 
+def test_all_tracked_is_the_per_run_sum(tmp_path):
+    # AB and BA alternate: together they fire at 2 x 3 P(A) = 1.5 per unit of time
+    net = net_of(tmp_path, TWO_STATE)
+    cfg = SimConfig(runs=100, horizon=200.0, seed=3, track=(0, 1), grid=20)
+    ss, _, d = run(net, cfg)
+    rows = timeseries(d, net, cfg, (), ss.markings)
+    get = {q: [r for r in rows if r["quantity"] == q] for q in ("firings:all tracked", "firings:AB", "firings:BA")}
+    both = d.grid_tracked.sum(axis=1)
+    for j, r in enumerate(get["firings:all tracked"]):
+        assert r["mean"] == pytest.approx(get["firings:AB"][j]["mean"] + get["firings:BA"][j]["mean"])
+        assert r["std"] == pytest.approx(both[:, j].std(ddof=1))
+    assert inside(1.5, summarize(d, net, cfg)["tracked"]["per_time"])
+
+
 SWITCH = """
 places: [{name: S, tokens: 1}, X, Y]
 transitions:
