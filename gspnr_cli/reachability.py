@@ -245,9 +245,8 @@ class _Table:
         n = len(keys)
         self._grow(self.n + n)
         mask = len(self.keys) - 1
-        state = np.full(n, -1, dtype=np.int64)
-        rep = np.full(n, -1, dtype=np.int64)
-        final = np.zeros(n, dtype=np.int64)
+        raw = np.empty(n, dtype=np.int64)  # the slot's value: a state, or -2 - (claiming batch index)
+        final = np.empty(n, dtype=np.int64)
         idx = np.arange(n)
         slot = self._home(keys)
         k = keys
@@ -260,12 +259,17 @@ class _Table:
                 self.vals[fs] = -2 - fi
                 tk = self.keys[slot]
             hit = tk == k
-            v = self.vals[slot[hit]]
-            hi = idx[hit]
-            state[hi] = np.where(v >= 0, v, -1)
-            rep[hi] = np.where(v < 0, -2 - v, -1)
-            final[hi] = slot[hit]
-            idx, slot, k = idx[~hit], (slot[~hit] + 1) & mask, k[~hit]
+            if hit.all():
+                raw[idx] = self.vals[slot]
+                final[idx] = slot
+                break
+            sh, hi = slot[hit], idx[hit]
+            raw[hi] = self.vals[sh]
+            final[hi] = sh
+            miss = ~hit
+            idx, slot, k = idx[miss], (slot[miss] + 1) & mask, k[miss]
+        state = np.where(raw >= 0, raw, -1)
+        rep = np.where(raw < 0, -2 - raw, -1)
         new = np.flatnonzero(rep == np.arange(n))
         ids = self.n + np.arange(len(new))
         self.vals[final[new]] = ids
@@ -366,7 +370,7 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
     parent = [np.array([-1], dtype=np.int64)]
     n_states, n_edges, levels = 1, 0, 0
     frontier, first = arcs.pad(init), 0  # first: global index of frontier[0]
-    chunk = max(1, 8_000_000 // max(1, len(arcs.in_p) + T))
+    chunk = max(1, 32_000_000 // max(1, P + 2 + T))  # rows per step: bounds the per-step arrays
     idx_dtype = np.int32 if max_states < 2**31 - 1 else np.int64
     blocks = [(frontier, f1, f2)]  # the frontier, as the blocks the previous level produced
     while blocks:
