@@ -412,6 +412,20 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
     err.print(t, markup=False)
 
 
+def _subjects(bar, specs: list[str], net, on_missing: Optional[str], allow_wait: bool, max_states: int):
+    """``--policy`` specs resolved to controllers (:func:`gspnr_cli.io.policies.load_controllers`),
+    exploring with a progress line on ``bar``; returns ``(subjects, task)``."""
+    from gspnr_cli.io.policies import load_controllers
+
+    task = bar.add_task("exploring markings", total=None, info="")
+
+    def on_explore(n: int, levels: int) -> None:
+        bar.update(task, info=f"{n:,} markings, {levels} levels")
+
+    return load_controllers(specs, net, on_missing, allow_wait=allow_wait, max_states=max_states,
+                            progress=on_explore), task
+
+
 policy_app = typer.Typer(help="Show or query a policy.npz.", no_args_is_help=True)
 app.add_typer(policy_app, name="policy")
 

@@ -8,7 +8,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from gspnr_cli.cli import MapOpt, _emit_json, _load, _progress, app, command, err
+from gspnr_cli.cli import _subjects, MapOpt, _emit_json, _load, _progress, app, command, err
 from gspnr_cli.errors import GspnrError
 
 TOP_THROUGHPUTS = 5  # transitions listed per policy in the table
@@ -35,16 +35,10 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
              values: bool = typer.Option(False, "--values", help="With --json: also every state's value."),
              json_out: bool = typer.Option(False, "--json", help="Machine-readable output on stdout.")) -> None:
     """Exact value of fixed policies (no sampling): discounted, total or long-run average."""
-    from gspnr_cli.evaluate import OBJECTIVES, SOLVERS
+    from gspnr_cli.evaluate import check_options
     from gspnr_cli.evaluate import evaluate as run
-    from gspnr_cli.io.policies import load_controllers
 
-    if objective not in OBJECTIVES:
-        raise GspnrError(f"unknown objective '{objective}' (use {', '.join(OBJECTIVES)})")
-    if solver not in SOLVERS:
-        raise GspnrError(f"unknown solver '{solver}' (use {', '.join(SOLVERS)})")
-    if objective == "discounted" and not 0.0 < gamma < 1.0:
-        raise GspnrError(f"--gamma must be in (0, 1), got {gamma:g}")
+    check_options(objective, gamma, solver)  # before exploring
     if on_missing is not None and on_missing not in ("random", "first", "error"):
         raise GspnrError(f"--on-missing must be random, first or error, got '{on_missing}'")
     if max_states < 1:
@@ -53,13 +47,7 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
     results: dict[str, dict[str, Any]] = {}
     evals = []
     with _progress() as bar:
-        task = bar.add_task("exploring markings", total=None, info="")
-
-        def on_explore(n: int, levels: int) -> None:
-            bar.update(task, info=f"{n:,} markings, {levels} levels")
-
-        subjects = load_controllers(policy, net, on_missing, allow_wait=allow_wait, max_states=max_states,
-                                    progress=on_explore)
+        subjects, task = _subjects(bar, policy, net, on_missing, allow_wait, max_states)
         for sub in subjects:
             bar.update(task, description=f"evaluating {sub.label}", info="")
             _refuse_missing(sub)

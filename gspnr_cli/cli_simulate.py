@@ -10,7 +10,7 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from gspnr_cli.cli import _emit_json, _load, _progress, app, command, err
+from gspnr_cli.cli import _subjects, _emit_json, _load, _progress, app, command, err
 from gspnr_cli.errors import GspnrError
 
 FORMAT = "gspnr-simulation/1"
@@ -66,7 +66,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
              output: Optional[str] = typer.Option(None, "--output", "-o", help="Output directory."),
              json_out: bool = typer.Option(False, "--json", help="Print summary.json on stdout.")) -> None:
     """Monte Carlo simulation of policies: rewards, throughputs, tokens, time series and plots."""
-    from gspnr_cli.io.policies import load_controllers, spec_kind
+    from gspnr_cli.io.policies import spec_kind
     from gspnr_cli.io.simout import (check_output_dir, jsonable, plot_bytes, summary_bytes, timeseries_bytes,
                                      traces_bytes, write_outputs)
     from gspnr_cli.mdp import CODE_NAMES
@@ -113,13 +113,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
         max_events = 10_000_000
 
     with _progress() as bar:
-        task = bar.add_task("exploring markings", total=None, info="")
-
-        def on_explore(n: int, levels: int) -> None:
-            bar.update(task, info=f"{n:,} markings, {levels} levels")
-
-        subjects = load_controllers(policy, net, on_missing, allow_wait=allow_wait, max_states=max_states,
-                                    progress=on_explore)
+        subjects, task = _subjects(bar, policy, net, on_missing, allow_wait, max_states)
         bar.update(task, visible=False)
         results = []
         for sub in subjects:

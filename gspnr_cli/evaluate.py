@@ -348,6 +348,16 @@ def _marking_text(ss: StateSpace, mdp: MDP, s: int) -> str:
 
 # --- objectives -----------------------------------------------------------------------------------
 
+def check_options(objective: str, gamma: float, solver: str) -> None:
+    """Refuse an unknown objective or solver, or a discount outside (0, 1)."""
+    if objective not in OBJECTIVES:
+        raise GspnrError(f"unknown objective '{objective}' (use {', '.join(OBJECTIVES)})")
+    if solver not in SOLVERS:
+        raise GspnrError(f"unknown solver '{solver}' (use {', '.join(SOLVERS)})")
+    if objective == "discounted" and not 0.0 < gamma < 1.0:
+        raise GspnrError(f"--gamma must be in (0, 1), got {gamma:g}")
+
+
 def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *,
              gamma: float = 0.99, solver: str = "auto") -> Evaluation:
     """The exact value of ``controller`` for ``objective`` (see the module docstring).
@@ -355,12 +365,7 @@ def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *
     ``solver``: ``direct`` (sparse LU), ``iterative`` (Krylov, checked residuals) or ``auto``
     (direct up to :data:`DIRECT_MAX_STATES` unknowns per system).
     """
-    if objective not in OBJECTIVES:
-        raise GspnrError(f"unknown objective '{objective}' (use {', '.join(OBJECTIVES)})")
-    if solver not in SOLVERS:
-        raise GspnrError(f"unknown solver '{solver}' (use {', '.join(SOLVERS)})")
-    if objective == "discounted" and not 0.0 < gamma < 1.0:
-        raise GspnrError(f"--gamma must be in (0, 1), got {gamma:g}")
+    check_options(objective, gamma, solver)
     if mdp.n_markings != ss.n_states:
         raise GspnrError("internal: the MDP was not built from this state space")
     t0 = time.perf_counter()

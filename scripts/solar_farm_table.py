@@ -2,7 +2,7 @@
 
 Reads ``DIR/sim/summary.json`` (``gspnr simulate``: 200 runs of 3600 time units, inspections
 tracked) and, when present, ``DIR/evaluate.json`` (``gspnr evaluate --objective average``:
-the exact long-run reward per unit of time of each policy). Time units are seconds, so the
+the exact long-run reward and inspections per unit of time of each policy). Time units are seconds, so the
 tracked firings of a run are the panels inspected in one hour.
 """
 
@@ -23,20 +23,25 @@ def ci(c: dict, scale: float = 1.0) -> str:
 
 def main(out: Path) -> None:
     s = json.loads((out / "sim" / "summary.json").read_text())
-    exact = {}
+    exact, exact_insp = {}, {}
     ev = out / "evaluate.json"
     if ev.exists():
-        exact = {label: e["value"] for label, e in json.loads(ev.read_text())["policies"].items()}
+        for label, e in json.loads(ev.read_text())["policies"].items():
+            exact[label] = e["value"]
+            tracked = s["policies"][label]["tracked"]["transitions"] if label in s["policies"] else []
+            exact_insp[label] = sum(e["throughput"][t] for t in tracked)
     hour = 3600.0
     print(f"{s['runs']} runs x {s['horizon']:g} time units per policy, seed {s['seed']}; mean ± 95% CI half-width "
           f"({s['policies'][s['policy_order'][0]]['ci']})\n")
-    head = "| policy | panels inspected per hour | reward per unit of time | exact long-run reward per unit of time |"
-    print(head)
-    print("|" + "---|" * 4)
+    print("| policy | panels inspected per hour | reward per unit of time | exact long run: panels per hour | "
+          "exact long run: reward per unit of time |")
+    print("|" + "---|" * 5)
     for label in s["policy_order"]:
         p = s["policies"][label]
         ex = f"{exact[label]:.4f}" if label in exact else "-"
-        print(f"| {NAMES.get(label, label)} | {ci(p['tracked']['per_time'], hour)} | {ci(p['reward']['per_time'])} | {ex} |")
+        ei = f"{exact_insp[label] * hour:.2f}" if label in exact_insp else "-"
+        print(f"| {NAMES.get(label, label)} | {ci(p['tracked']['per_time'], hour)} | {ci(p['reward']['per_time'])} "
+              f"| {ei} | {ex} |")
 
 
 if __name__ == "__main__":

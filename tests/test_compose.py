@@ -874,7 +874,7 @@ def test_timed_transition_without_rate_is_an_input_error(tmp_path, line_map):
     with pytest.raises(GspnrError, match="'Back_A'.*rate"):
         load_net(node)
     # an edge without a duration leaves the template's own (missing) rate
-    nodur = _write(tmp_path, "nodur_map.yaml", "kind: map\nnodes: [A, B]\nedges: [{from: A, to: B}]\n")
+    _write(tmp_path, "nodur_map.yaml", "kind: map\nnodes: [A, B]\nedges: [{from: A, to: B}]\n")
     edge = _mission(tmp_path, "nodur.yaml", "templates:\n" + _nav("<from>", "<to>") +
                     "apply:\n  - {template: nav, edges: all}\n", map_file="nodur_map.yaml")
     with pytest.raises(GspnrError, match="'AtA_B'.*rate"):

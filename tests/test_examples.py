@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from gspnr_cli.io import load_net
 from gspnr_cli.net import ACTION, RANDOM, TIMED
 
