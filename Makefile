@@ -27,6 +27,8 @@ demo: install system-deps
 	  else echo "(Graphviz 'dot' not found: skipped $(OUT)/net.svg)"; fi
 	$(BIN)/gspnr solve $(OUT)/net.json -o $(OUT)/policy.npz
 	$(BIN)/gspnr policy show $(OUT)/policy.npz --net $(OUT)/net.json --limit 10
+	$(BIN)/gspnr simulate $(OUT)/net.json -p $(OUT)/policy.npz -p random --runs 100 --horizon 1000 --seed 1 -o $(OUT)/sim
+	$(BIN)/gspnr evaluate $(OUT)/net.json -p $(OUT)/policy.npz -p random --objective average
 	@echo "demo artifacts in $(OUT)/"
 
 test: install system-deps
