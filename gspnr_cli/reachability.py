@@ -96,6 +96,9 @@ class _Arcs:
         self.inh_p = inh.indices.astype(np.intp)
         self.inh_w = inh.data.astype(np.int64)
         self.servers = net.servers.astype(np.int64)
+        # per transition, the most firings that proceed at once: servers (timed), 1 (immediate)
+        self.cap = np.where(net.kind == TIMED, np.where(self.servers == INFINITE, np.iinfo(np.int64).max,
+                                                        self.servers), 1).astype(np.int64)
         self.timed = net.kind == TIMED
         self.immediate = ~self.timed
         self.action = net.kind == ACTION
@@ -181,6 +184,49 @@ class _Arcs:
         rows, ts, deg = rows[keep], ts[keep], deg[keep]
         order = np.argsort(rows.astype(np.int64) * T + ts, kind="stable")
         return rows[order], ts[order], deg[order]
+
+    def successors(self, F: np.ndarray, F1: np.ndarray, F2: np.ndarray, *, allow_wait: bool,
+                   delta_h1: np.ndarray, delta_h2: np.ndarray, mix: Callable) -> tuple:
+        """The firings the GSPN rules allow in the padded markings ``F`` (hashes ``F1``, ``F2``):
+        ``(kind per marking, rows, transitions, mult, flags, h1, h2, lookup key)``, sorted by
+        row, flag, transition."""
+        rows, ts, deg = self.enabled(F)
+        n = len(F)
+        imm = self.immediate[ts]
+        vanishing = np.zeros(n, dtype=bool)
+        vanishing[rows[imm]] = True
+        if self.single_priority:
+            v_row = vanishing[rows]
+            fire = v_row == imm  # vanishing: its immediate pairs; otherwise its timed ones
+        else:
+            prio = np.where(imm, self.priority[ts], 0)
+            top = np.zeros(n, dtype=np.int64)
+            np.maximum.at(top, rows, prio)
+            v_row = vanishing[rows]
+            fire = np.where(v_row, imm & (prio == top[rows]), ~imm)
+        has_timed = np.zeros(n, dtype=bool)
+        has_timed[rows[~imm]] = True
+        kind = np.where(vanishing, VANISHING, np.where(has_timed, TANGIBLE, DEAD)).astype(np.uint8)
+        flags = None
+        if allow_wait:
+            has_act = np.zeros(n, dtype=bool)
+            has_act[rows[fire & self.action[ts]]] = True
+            wait = v_row & ~imm & has_act[rows] & has_timed[rows]
+            if wait.any():
+                sel = fire | wait
+                flags = (wait & ~fire)[sel].astype(np.uint8)  # a timed pair is never in `fire` here
+                r2, t2, d2 = rows[sel], ts[sel], deg[sel]
+                order = np.lexsort((t2, flags, r2))
+                rows, ts, deg, flags = r2[order], t2[order], d2[order], flags[order]
+        if flags is None:
+            rows, ts, deg = rows[fire], ts[fire], deg[fire]
+            flags = np.zeros(len(rows), dtype=np.uint8)
+        cap = np.minimum(self.cap, np.iinfo(deg.dtype).max).astype(deg.dtype)
+        mult = np.minimum(deg, cap[ts])  # busy servers (timed); 1 (immediate)
+        with np.errstate(over="ignore"):
+            h1 = F1[rows] + delta_h1[ts]
+            h2 = F2[rows] + delta_h2[ts]
+        return kind, rows, ts, mult, flags, h1, h2, mix(h1)
 
     def fire(self, F: np.ndarray, rows: np.ndarray, ts: np.ndarray) -> np.ndarray:
         """Successor markings (padded like ``F``: the pads are unchanged). Only the places a
@@ -379,46 +425,13 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
         level_start = n_states
         base = first
         for F, F1, F2 in _split(blocks, chunk):
-            rows, ts, deg = arcs.enabled(F)
-            n = len(F)
-            imm = arcs.immediate[ts]
-            prio = np.where(imm, arcs.priority[ts], 0)
-            top = np.zeros(n, dtype=np.int64)
-            if arcs.single_priority:
-                prio = imm.astype(np.int64)
-                top[rows[imm]] = 1
-            else:
-                np.maximum.at(top, rows, prio)
-            vanishing = top > 0
-            has_timed = np.zeros(n, dtype=bool)
-            has_timed[rows[~imm]] = True
-            kinds.append(np.where(vanishing, VANISHING, np.where(has_timed, TANGIBLE, DEAD)).astype(np.uint8))
-            v_row = vanishing[rows]
-            fire = np.where(v_row, imm & (prio == top[rows]), ~imm)
-            flags = np.zeros(int(fire.sum()), dtype=np.uint8)
-            if allow_wait:
-                has_act = np.zeros(n, dtype=bool)
-                has_act[rows[fire & arcs.action[ts]]] = True
-                wait = v_row & ~imm & has_act[rows] & has_timed[rows]
-                if wait.any():
-                    sel = fire | wait
-                    flags = (wait & ~fire)[sel].astype(np.uint8)  # a timed pair is never in `fire` here
-                    r2, t2, d2 = rows[sel], ts[sel], deg[sel]
-                    order = np.lexsort((t2, flags, r2))
-                    rows, ts, deg, flags = r2[order], t2[order], d2[order], flags[order]
-                    fire = None
-            if fire is not None:
-                rows, ts, deg = rows[fire], ts[fire], deg[fire]
+            kind, rows, ts, mult, flags, h1, h2, key = arcs.successors(
+                F, F1, F2, allow_wait=allow_wait, delta_h1=delta_h1, delta_h2=delta_h2, mix=hasher.mix)
+            kinds.append(kind)
             if len(rows) == 0:
                 base += len(F)
                 continue
-            d = deg.astype(np.int64)
-            srv = arcs.servers[ts]
-            mult = np.where(arcs.timed[ts], np.where(srv == INFINITE, d, np.minimum(d, srv)), 1)
-            with np.errstate(over="ignore"):
-                h1 = F1[rows] + delta_h1[ts]
-                h2 = F2[rows] + delta_h2[ts]
-            state, rep = table.resolve(hasher.mix(h1))
+            state, rep = table.resolve(key)
             old = state >= 0
             if old.any() and not np.array_equal(seen_h2.take(state[old]), h2[old]):
                 raise _HashCollision
@@ -426,7 +439,8 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
                 raise _HashCollision
             new = np.flatnonzero(rep == np.arange(len(rep)))  # first occurrences: BFS order
             cand = arcs.fire(F, rows[new], ts[new])  # one row per new successor
-            if cand.size and cand[:, :P].max() > token_bound:
+            top = int(cand[:, :P].max()) if cand.size else 0
+            if top > token_bound:
                 r, p = np.argwhere(cand[:, :P] > token_bound)[0]
                 at = int(new[r])
                 raise GspnrError(f"place '{net.places[p]}' exceeds --token-bound {token_bound} "
@@ -440,7 +454,7 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
             id_of = np.empty(len(rep), dtype=np.int64)
             id_of[new] = np.arange(n_states, n_states + len(new))
             ids = np.where(old, state, id_of[np.maximum(rep, 0)])
-            store.append(cand)
+            store.append(cand, top)
             seen_h2.append(h2[new])
             if len(new):
                 next_blocks.append((cand, h1[new], h2[new]))
@@ -498,28 +512,33 @@ class _Column:
 
 
 class _Store:
-    """All explored markings, kept as the per-level blocks and joined once at the end."""
+    """All explored markings, kept as the per-level blocks (each in the smallest unsigned
+    dtype that fits it) and joined once at the end."""
 
     def __init__(self, dtype, n_places: int) -> None:
         self.dtype, self.P = dtype, n_places
         self.blocks: list[np.ndarray] = []
+        self.top = 0
 
-    def append(self, rows: np.ndarray) -> None:
-        self.blocks.append(rows[:, :self.P].astype(self.dtype))
+    def append(self, rows: np.ndarray, top: int | None = None) -> None:
+        """Add markings (padded rows allowed); ``top``: their largest entry, when known."""
+        m = rows[:, :self.P]
+        top = int(m.max()) if top is None and m.size else (top or 0)
+        self.top = max(self.top, top)
+        self.blocks.append(m.astype(_smallest_uint(top, self.dtype)))
 
     def finish(self) -> np.ndarray:
-        top = max((int(b.max()) for b in self.blocks if b.size), default=0)
-        for dt in (np.uint8, np.uint16, np.uint32):
-            if top <= np.iinfo(dt).max:
-                break
-        else:  # pragma: no cover
-            dt = self.dtype
-        out = np.empty((sum(len(b) for b in self.blocks), self.P), dtype=dt)
-        at = 0
-        for b in self.blocks:
-            out[at:at + len(b)] = b
-            at += len(b)
-        return out
+        dt = _smallest_uint(self.top, self.dtype)
+        if not self.blocks:
+            return np.zeros((0, self.P), dtype=dt)
+        return np.concatenate([b.astype(dt, copy=False) for b in self.blocks])
+
+
+def _smallest_uint(top: int, fallback):
+    for dt in (np.uint8, np.uint16, np.uint32):
+        if top <= np.iinfo(dt).max:
+            return dt
+    return fallback  # pragma: no cover
 
 
 def _path_text(net: Net, e_src, e_trans, parent, state: int) -> str:
