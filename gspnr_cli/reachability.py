@@ -243,7 +243,7 @@ class _Arcs:
 
 
 class _Table:
-    """Open-addressing hash table (linear probing, load <= 1/2): 64-bit key -> state index.
+    """Open-addressing hash table (linear probing, load <= 1/4): 64-bit key -> state index.
 
     ``resolve`` handles a whole batch of keys at once, duplicates included, in a few
     vectorized probing rounds: each round reads the probed slots, claims empty ones (when
