@@ -242,7 +242,12 @@ class Net:
 
     def marking_str(self, marking: Iterable[int]) -> str:
         """``L1=1, NavigatingL1-L2=1``: the marked places of a marking, in net order."""
-        return ", ".join(f"{self.places[i]}={int(v)}" for i, v in enumerate(marking) if v)
+        return marking_text(self.places, marking)
+
+
+def marking_text(places: tuple[str, ...], marking: Iterable[int]) -> str:
+    """``L1=1, NavigatingL1-L2=1``: the marked places of a marking, in place order."""
+    return ", ".join(f"{p}={int(v)}" for p, v in zip(places, marking) if v)
 
 
 def _canonical_id(data: dict[str, Any]) -> str:

@@ -17,7 +17,7 @@ import numpy as np
 from gspnr_cli import __version__
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.mdp import CODE_NAMES, MDP, RANDOM_SWITCH, STAY, WAIT, WAIT_COPY
-from gspnr_cli.net import Net
+from gspnr_cli.net import Net, marking_text
 from gspnr_cli.reachability import STATE_KIND_NAMES, StateSpace
 from gspnr_cli.solvers import Solution
 
@@ -53,7 +53,7 @@ class Policy:
         return self.transitions[a] if a >= 0 else CODE_NAMES[a]
 
     def marking_str(self, s: int) -> str:
-        return ", ".join(f"{p}={int(v)}" for p, v in zip(self.places, self.markings[s]) if v)
+        return marking_text(self.places, self.markings[s])
 
     def check_net(self, net: Net, policy_name: str = "policy") -> None:
         """Refuse a policy solved from another net."""

@@ -33,7 +33,7 @@ import scipy.sparse as sp
 from gspnr_cli.controllers import Controller
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
-from gspnr_cli.net import RANDOM
+from gspnr_cli.net import RANDOM, marking_text
 from gspnr_cli.reachability import DEAD, TANGIBLE, WAIT_FIRE, StateSpace
 
 __all__ = ["Tables", "build_tables", "SimConfig", "RunData", "simulate", "summarize", "timeseries",
@@ -279,7 +279,7 @@ class MissingStateError(GspnrError):
 
 def _marking_text(tab: Tables, state: int, places: tuple[str, ...] | None) -> str:
     m = tab.markings[tab.marking[state]]
-    text = ", ".join(f"{p}={int(v)}" for p, v in zip(places or (), m) if v) if places else f"state {state}"
+    text = marking_text(places, m) if places else f"state {state}"
     return text or "empty"
 
 
