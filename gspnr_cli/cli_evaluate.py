@@ -51,9 +51,6 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
         for sub in subjects:
             bar.update(task, description=f"evaluating {sub.label}", info="")
             _refuse_missing(sub)
-            if sub.policy is not None and not np.isclose(sub.policy.eta, sub.mdp.eta, rtol=1e-12, atol=0.0):
-                raise GspnrError(f"--policy {sub.spec}: solved with --eta {sub.policy.eta:g}, but evaluate "
-                                 f"uniformizes with the default {sub.mdp.eta:g}; re-solve without --eta")
             try:
                 ev = run(sub.states, sub.mdp, sub.controller, objective, gamma=gamma, solver=solver)
             except GspnrError as e:

@@ -497,12 +497,19 @@ def test_cli_policy_of_another_net_and_zeno(root, tmp_path):
     assert r.exit_code == 2 and "zeno" in r.stderr and "--policy first" in r.stderr
 
 
-def test_cli_refuses_policy_solved_with_another_eta(root, tmp_path):
+def test_cli_policy_solved_with_another_eta_is_evaluated_on_its_mdp(root, tmp_path):
+    # the discounted value depends on eta (the discount is per uniformized step): evaluate
+    # must use the policy's eta, not the default, and then reproduces solve's value
     pol = tmp_path / "eta.npz"
     nav = root / "models/navigation.yaml"
-    assert run("solve", nav, "--eta", "5", "-o", pol).exit_code == 0
-    r = run("evaluate", nav, "--policy", pol, "--objective", "discounted")
-    assert r.exit_code == 2 and "--eta 5" in r.stderr
+    r = run("solve", nav, "--eta", "5", "-o", pol, "--json", "--epsilon", "1e-9")
+    assert r.exit_code == 0
+    solved = json.loads(r.stdout)["value"]
+    r = run("evaluate", nav, "--policy", pol, "--policy", "random", "--objective", "discounted", "--json")
+    assert r.exit_code == 0, r.output
+    ev = json.loads(r.stdout)["policies"]
+    assert ev["eta"]["eta"] == 5.0 and ev["eta"]["value"] == pytest.approx(solved, abs=1e-8)
+    assert ev["random"]["eta"] != 5.0  # the others keep the default uniformization
 
 
 def test_solar_farm_at_scale(root):

@@ -10,7 +10,8 @@ A spec is one of:
   :func:`gspnr_cli.io.rules.load_rules` and turned into a controller by
   :func:`gspnr_cli.rules.controller_from_rules`.
 
-Specs that need the same exploration (same ``allow_wait``) share one state space and MDP.
+Specs that need the same exploration (same ``allow_wait``) share one state space; a
+policy.npz gets the MDP it was solved on (its own ``eta``), the others the default one.
 Labels are ``random``, ``first`` or the file stem, made unique with ``-2``, ``-3``...
 """
 
@@ -119,13 +120,18 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
             loaded.append((bool(getattr(rules, "allow_wait", allow_wait)), rules))
         else:
             loaded.append((allow_wait, None))
-    spaces: dict[bool, tuple[StateSpace, MDP]] = {}
+    spaces: dict[bool, StateSpace] = {}
     for wait in sorted({w for w, _ in loaded}):
-        ss = explore(net, allow_wait=wait, max_states=max_states, progress=progress)
-        spaces[wait] = (ss, build_mdp(ss))
+        spaces[wait] = explore(net, allow_wait=wait, max_states=max_states, progress=progress)
+    # a solved policy acts in the MDP it was solved on: same exploration, same eta
+    mdps: dict[tuple[bool, float | None], MDP] = {}
     out: list[Subject] = []
     for spec, kind, label, (wait, obj) in zip(specs, kinds, labels, loaded):
-        ss, mdp = spaces[wait]
+        ss = spaces[wait]
+        eta = float(obj.eta) if kind == "policy" else None
+        if (wait, eta) not in mdps:
+            mdps[(wait, eta)] = build_mdp(ss, eta=eta)
+        mdp = mdps[(wait, eta)]
         if kind == "random":
             ctl = uniform(mdp, label)
         elif kind == "first":
