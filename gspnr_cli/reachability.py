@@ -242,14 +242,21 @@ class _Arcs:
         return out
 
 
+_LOW32 = np.uint64(0xFFFFFFFF)
+_CLAIM = 1 << 31  # values >= this mark a slot claimed by batch key (value - _CLAIM)
+
+
 class _Table:
     """Open-addressing hash table (linear probing, load <= 1/4): 64-bit key -> state index.
 
+    One 64-bit word per slot, so a probe is one memory access: the key's low 32 bits (its
+    fingerprint, never 0) above a 32-bit value; the slot comes from the key's high bits. Two
+    keys alike in both are taken for one marking, which the caller's second hash catches.
     ``resolve`` handles a whole batch of keys at once, duplicates included, in a few
     vectorized probing rounds: each round reads the probed slots, claims empty ones (when
     several keys race for one slot the lowest batch index wins, so every group of equal keys
-    is represented by its first occurrence) and moves the losers to the next slot.
-    Key 0 marks an empty slot (a key that is 0 is stored as 1; the second hash catches it).
+    is represented by its first occurrence) and moves the losers to the next slot. A value is
+    a state index, or ``_CLAIM + i`` while batch key ``i`` holds the slot.
     """
 
     def __init__(self, bits: int = 16) -> None:
@@ -259,66 +266,70 @@ class _Table:
 
     def _alloc(self, bits: int) -> None:
         self.bits = bits
-        self.keys = np.zeros(1 << bits, dtype=np.uint64)
-        self.vals = np.full(1 << bits, -1, dtype=np.int64 if bits > 30 else np.int32)
+        self.words = np.zeros(1 << bits, dtype=np.uint64)
 
     def _home(self, keys: np.ndarray) -> np.ndarray:
         return (keys >> np.uint64(64 - self.bits)).astype(np.int64)
 
+    @staticmethod
+    def _tag(keys: np.ndarray) -> np.ndarray:
+        fp = keys & _LOW32
+        fp[fp == 0] = 1
+        return fp << np.uint64(32)
+
     def _grow(self, need: int) -> None:
-        if 4 * need <= len(self.keys):
+        if 4 * need <= len(self.words):
             return
         bits = self.bits
         while (1 << bits) < 4 * need:
             bits += 1
         self._alloc(bits)
         keys = self.all_keys[:self.n]
-        slot, idx = self._home(keys), np.arange(self.n)
+        slot, idx = self._home(keys), np.arange(self.n, dtype=np.uint64)
+        word = self._tag(keys) | idx
         mask = (1 << bits) - 1
-        while len(idx):  # distinct keys: only empty slots matter
-            s = slot
-            free = self.keys[s] == 0
-            self.keys[s[free]] = keys[free]
-            self.vals[s[free]] = idx[free]
-            won = free & (self.vals[s] == idx)
-            idx, slot = idx[~won], (s[~won] + 1) & mask
-            keys = keys[~won]
+        while len(word):  # distinct keys: only empty slots matter
+            free = self.words[slot] == 0
+            self.words[slot[free]] = word[free]
+            won = free & (self.words[slot] == word)
+            word, slot = word[~won], (slot[~won] + 1) & mask
 
     def resolve(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For each key: ``(state, rep)``; ``state >= 0`` for keys already in the table, else
         ``rep`` is the batch index of the key's first occurrence (``rep == i`` for new keys)."""
-        keys = np.where(keys == 0, np.uint64(1), keys)
         n = len(keys)
+        if self.n + n >= _CLAIM:
+            raise GspnrError(f"more than {_CLAIM - 1:,} markings: beyond what exploration indexes")
         self._grow(self.n + n)
-        mask = len(self.keys) - 1
-        raw = np.empty(n, dtype=np.int64)  # the slot's value: a state, or -2 - (claiming batch index)
+        mask = len(self.words) - 1
+        raw = np.empty(n, dtype=np.int64)
         final = np.empty(n, dtype=np.int64)
         idx = np.arange(n)
         slot = self._home(keys)
-        k = keys
+        tag = self._tag(keys)
         while len(idx):
-            tk = self.keys[slot]
-            free = tk == 0
+            w = self.words[slot]
+            free = w == 0
             if free.any():  # claim: reversed scatter, so the lowest index writes last and wins
-                fs, fi = slot[free][::-1], idx[free][::-1]
-                self.keys[fs] = k[free][::-1]
-                self.vals[fs] = -2 - fi
-                tk = self.keys[slot]
-            hit = tk == k
+                fs = slot[free][::-1]
+                self.words[fs] = (tag[free] | (idx[free].astype(np.uint64) + np.uint64(_CLAIM)))[::-1]
+                w = self.words[slot]
+            hit = (w & ~_LOW32) == tag
             if hit.all():
-                raw[idx] = self.vals[slot]
+                raw[idx] = (w & _LOW32).astype(np.int64)
                 final[idx] = slot
                 break
-            sh, hi = slot[hit], idx[hit]
-            raw[hi] = self.vals[sh]
-            final[hi] = sh
+            hi = idx[hit]
+            raw[hi] = (w[hit] & _LOW32).astype(np.int64)
+            final[hi] = slot[hit]
             miss = ~hit
-            idx, slot, k = idx[miss], (slot[miss] + 1) & mask, k[miss]
-        state = np.where(raw >= 0, raw, -1)
-        rep = np.where(raw < 0, -2 - raw, -1)
+            idx, slot, tag = idx[miss], (slot[miss] + 1) & mask, tag[miss]
+        claimed = raw >= _CLAIM
+        state = np.where(claimed, -1, raw)
+        rep = np.where(claimed, raw - _CLAIM, -1)
         new = np.flatnonzero(rep == np.arange(n))
-        ids = self.n + np.arange(len(new))
-        self.vals[final[new]] = ids
+        ids = self.n + np.arange(len(new), dtype=np.uint64)
+        self.words[final[new]] = self._tag(keys[new]) | ids
         if self.n + len(new) > len(self.all_keys):
             grown = np.zeros(max(2 * len(self.all_keys), self.n + len(new)), dtype=np.uint64)
             grown[:self.n] = self.all_keys[:self.n]
