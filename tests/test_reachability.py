@@ -179,3 +179,27 @@ def test_random_nets_match_reference(net, wait):
     assert _by_marking(ss) == {m: names[k] for m, k in zip(markings, kinds)}
     # same numbering: breadth-first in transition order
     assert [tuple(int(x) for x in m) for m in ss.markings] == markings
+
+
+def test_hash_collisions_are_detected_and_retried(root, monkeypatch):
+    """With the first seed's lookup hash made weak on purpose (the same multiplier for every
+    place, so markings that permute tokens collide), the second hash detects the merge and
+    exploration restarts with the next seed: the result is the exact state space."""
+    from gspnr_cli import reachability as R
+
+    net = load_net(str(root / "models/cleaning.yaml"))
+    expected = explore(net)
+    real_init = R._Hasher.__init__
+    seeds = []
+
+    def weak(self, n_places, seed):
+        real_init(self, n_places, seed)
+        seeds.append(seed)
+        if len(seeds) == 1:
+            self.m1[:] = self.m1[0]
+
+    monkeypatch.setattr(R._Hasher, "__init__", weak)
+    got = explore(net)
+    assert len(seeds) == 2  # the weak seed failed, the next one succeeded
+    assert np.array_equal(got.markings, expected.markings)
+    assert np.array_equal(got.dst, expected.dst) and np.array_equal(got.trans, expected.trans)
