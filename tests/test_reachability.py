@@ -102,6 +102,16 @@ def test_max_states_is_refused():
         explore(net, max_states=50)
 
 
+def test_timeless_trap_behind_a_vanishing_chain():
+    # A -(go)-> B -(on)-> C, then C and D swap forever: B leads only into the trap
+    net = net_of([("A", 1), ("B", 0), ("C", 0), ("D", 0)],
+                 [("go", "action"), ("on", "action"), TransitionDef("cd", "random"), TransitionDef("dc", "random")],
+                 [("A", "go", "in"), ("B", "go", "out"), ("B", "on", "in"), ("C", "on", "out"),
+                  ("C", "cd", "in"), ("D", "cd", "out"), ("D", "dc", "in"), ("C", "dc", "out")])
+    with pytest.raises(GspnrError, match=r"timeless trap: 2 vanishing marking\(s\).*reached by go -> on"):
+        explore(net)
+
+
 def test_timeless_trap_reported_with_path():
     # A -(go, action)-> B; B and C swap tokens forever with immediate random transitions
     net = net_of([("A", 1), ("B", 0), ("C", 0)],
@@ -179,6 +189,17 @@ def test_random_nets_match_reference(net, wait):
     assert _by_marking(ss) == {m: names[k] for m, k in zip(markings, kinds)}
     # same numbering: breadth-first in transition order
     assert [tuple(int(x) for x in m) for m in ss.markings] == markings
+    # the fast trap check (backward spreading of "time can pass") agrees with the SCC one
+    from gspnr_cli.reachability import _check_traps, _raise_trap
+
+    def raises(check) -> bool:
+        try:
+            check(ss)
+        except GspnrError:
+            return True
+        return False
+
+    assert raises(_check_traps) == raises(_raise_trap) == raises(lambda s: _check_traps(s, max_rounds=0))
 
 
 def test_hash_collisions_are_detected_and_retried(root, monkeypatch):
