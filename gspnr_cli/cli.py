@@ -109,11 +109,15 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
             map_doc = maps[0]
     except GspnrError as e:
         errors.append(e)
-    for d in docs:
+    nets: dict[str, Any] = {}
+    for d in sorted(docs, key=lambda d: d.kind == "policy-rules"):  # rule files after the nets
         entry: dict[str, Any] = {"file": d.source.name, "kind": d.kind, "ok": True}
         try:
-            if d.kind != "map":
+            if d.kind == "policy-rules":
+                entry.update(_validate_rules(d, nets))
+            elif d.kind != "map":
                 net = net_from_documents(d, map_doc)
+                nets[d.source.name] = net
                 entry.update(net_id=net.net_id, places=net.n_places, transitions=net.n_transitions)
         except GspnrErrors as e:
             errors.extend(e.errors)
@@ -127,10 +131,23 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
     else:
         for r in results:
             if r["ok"]:
-                extra = f" ({r['places']} places, {r['transitions']} transitions)" if "places" in r else ""
+                extra = f" ({r['places']} places, {r['transitions']} transitions)" if "places" in r else \
+                    (f" ({r['rules']} rules, checked against {r['net']})" if "rules" in r else "")
                 err.print(f"ok: {r['file']}: {r['kind']}{extra}", markup=False)
     if errors:
         raise GspnrErrors(errors)
+
+
+def _validate_rules(doc, nets: dict[str, Any]) -> dict[str, Any]:
+    """Check a policy-rules file against the one net or mission given with it."""
+    from gspnr_cli.io.rules import rules_from_source
+
+    if len(nets) != 1:
+        raise doc.source.error((), "a policy-rules file is checked against a net: give exactly one net or "
+                                   f"mission with it (got {len(nets)})")
+    (name, net), = nets.items()
+    rules = rules_from_source(doc.source, net)
+    return {"net": name, "rules": len(rules.rules), "fallback": rules.fallback}
 
 
 @app.command()

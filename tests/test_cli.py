@@ -291,3 +291,16 @@ def test_policy_subcommand_help(sub):
     r = runner.invoke(app, ["policy", sub, "--help"])
     assert r.exit_code == 0, r.output
     assert f"policy {sub}" in r.stdout.splitlines()[0]
+
+
+def test_validate_checks_a_rules_file_against_the_net_given_with_it():
+    mission, rules = ROOT / "models/solar_farm.yaml", ROOT / "models/solar_farm_handcrafted.yaml"
+    r = runner.invoke(app, ["validate", str(mission), str(rules), "--json"])
+    assert r.exit_code == 0, r.output
+    by_file = {f["file"]: f for f in json.loads(r.stdout)["files"]}
+    assert by_file[str(rules)] == {"file": str(rules), "kind": "policy-rules", "ok": True, "net": str(mission),
+                                   "rules": 19, "fallback": "error"}
+    r = gspnr("validate", str(rules))  # alone: nothing to check its patterns against
+    assert r.returncode == 2 and "give exactly one net or mission" in one_error_line(r)
+    r = gspnr("compose", str(rules))
+    assert r.returncode == 2 and "policy-rules file, not a net" in one_error_line(r)

@@ -284,6 +284,9 @@ def validation_errors(exc: ValidationError, source: Source, model: Any = None) -
 _NOT_GSPNR = "expected a mapping with 'kind: net', 'kind: map' or 'kind: mission'"
 
 
+RULES_KIND = "policy-rules"  # handcrafted policies (gspnr_cli.io.rules)
+
+
 def document_from_source(source: Source, expect: str | None = None) -> Document:
     """Validate a parsed file as a net, map, mission or net.json."""
     data = source.data
@@ -306,8 +309,13 @@ def document_from_source(source: Source, expect: str | None = None) -> Document:
         if kind is None:
             raise source.error((), "not a gspnr file: add 'kind: net', 'kind: map' or 'kind: mission' "
                                "(no 'kind' and none of the fields of a net, map or mission)")
+        if kind == RULES_KIND:  # checked against a net when used (gspnr_cli.io.rules)
+            doc = Document(kind, source, None)
+            if expect is not None and expect != kind:
+                raise source.error((), f"expected a {expect} file, got a {kind} file")
+            return doc
         if kind not in KINDS:
-            raise source.error(("kind",), f"unknown kind '{kind}' (expected net, map or mission)")
+            raise source.error(("kind",), f"unknown kind '{kind}' (expected net, map, mission or {RULES_KIND})")
         try:
             model = KINDS[kind].model_validate(data)
         except ValidationError as exc:
@@ -369,6 +377,9 @@ def net_from_documents(doc: Document, map_doc: Document | None = None) -> Net:
         return compose_net_file(doc.model, doc.source)
     if doc.kind == "map":
         raise doc.source.error((), "this is a map: compose a mission over it (gspnr compose MISSION --map MAP)")
+    if doc.kind == RULES_KIND:
+        raise doc.source.error((), "this is a policy-rules file, not a net: use it with "
+                                   "gspnr simulate/evaluate NET --policy FILE")
     mission: MissionFile = doc.model
     if map_doc is None and mission.map:
         map_path = os.path.normpath(str(doc.source.directory / mission.map))
