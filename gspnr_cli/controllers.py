@@ -34,13 +34,6 @@ class Controller:
     prob: np.ndarray  # (n_choices,) float64, sums to 1 over each state's choices
     missing: np.ndarray  # (n_states,) bool: decided by the fallback, not by the policy
 
-    def choice_of(self, mdp: MDP) -> np.ndarray:
-        """The chosen choice index per state when deterministic (raises otherwise)."""
-        if not np.all((self.prob == 0) | (self.prob == 1)):
-            raise ValueError(f"controller '{self.name}' is randomized")
-        rows = np.flatnonzero(self.prob == 1)
-        return rows
-
 
 def deterministic(name: str, mdp: MDP, choice: np.ndarray, missing: np.ndarray | None = None) -> Controller:
     """A controller taking choice ``choice[s]`` (a global choice index) in each state ``s``."""

@@ -127,6 +127,8 @@ def _busy(net, markings: np.ndarray, ne: list[int]) -> np.ndarray:
 
 
 def build_duration_tables(tab: Any, ss: StateSpace, mdp: MDP, durations: Durations) -> DurationTables:
+    """Per-state Python tables for the marking-level reference loop (``durations_engine='loop'``,
+    used by the tests to check the vectorized clock simulator); not on the default path."""
     net = ss.net
     ne = sorted(i for i, d in durations.dists.items() if d.name != "exponential" and net.kind[i] == TIMED)
     busy = _busy(net, ss.markings, ne).tolist()
