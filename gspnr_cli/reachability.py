@@ -117,79 +117,92 @@ class _Arcs:
 
     def _sparse_tables(self, net: Net, pre: sp.csr_matrix, inh: sp.csr_matrix, counts: np.ndarray) -> None:
         """Tables for :meth:`enabled`: each transition with inputs is *anchored* at its first
-        input place (it can only be enabled where that place is marked); input and inhibitor
-        arcs padded to a fixed number per transition (pad columns: P holds 'infinitely many'
-        tokens, P + 1 none)."""
+        input place (it can only be enabled where that place is marked); its input arcs and
+        its inhibitor arcs are listed by slot (``in_place[k, t]``: the k-th input place of t,
+        slot 0 being the anchor)."""
         P, T = net.n_places, net.n_transitions
-        anchor = np.where(counts > 0, self.in_p[np.minimum(pre.indptr[:-1], max(len(self.in_p) - 1, 0))]
-                          if len(self.in_p) else 0, -1)
+        first = pre.indptr[:-1]
+        anchor = np.full(T, -1, dtype=np.intp)
+        anchor[counts > 0] = self.in_p[first[counts > 0]]
         with_in = np.flatnonzero(counts > 0)
         order = np.argsort(anchor[with_in], kind="stable")
         self.anchor_t = with_in[order]
         self.anchor_ptr = np.concatenate([[0], np.cumsum(np.bincount(anchor[with_in], minlength=P))]).astype(np.intp)
+        self.anchor_cnt = np.diff(self.anchor_ptr)
         self.no_input = np.flatnonzero(counts == 0)
+        self.n_in = counts.astype(np.intp)
         k_in = int(counts.max(initial=0))
-        self.pad_in_p = np.full((k_in, T), P, dtype=np.intp)
-        self.pad_in_w = np.ones((k_in, T), dtype=np.int64)
-        slot = np.arange(len(self.in_p)) - np.repeat(pre.indptr[:-1], counts)
+        self.in_place = np.zeros((k_in, T), dtype=np.intp)
+        self.in_weight = np.ones((k_in, T), dtype=np.int64)
+        slot = np.arange(len(self.in_p)) - np.repeat(first, counts)
         rows_of_arc = np.repeat(np.arange(T), counts)
-        self.pad_in_p[slot, rows_of_arc] = self.in_p
-        self.pad_in_w[slot, rows_of_arc] = self.in_w
-        n_inh = np.diff(inh.indptr)
-        k_inh = int(n_inh.max(initial=0))
-        self.pad_inh_p = np.full((k_inh, T), P + 1, dtype=np.intp)
-        self.pad_inh_w = np.ones((k_inh, T), dtype=np.int64)
-        islot = np.arange(len(self.inh_p)) - np.repeat(inh.indptr[:-1], n_inh)
-        self.pad_inh_p[islot, self.inh_rows] = self.inh_p
-        self.pad_inh_w[islot, self.inh_rows] = self.inh_w
-        self.unit_weights = bool((self.in_w == 1).all())
+        self.in_place[slot, rows_of_arc] = self.in_p
+        self.in_weight[slot, rows_of_arc] = self.in_w
+        self.n_inh = np.diff(inh.indptr).astype(np.intp)
+        k_inh = int(self.n_inh.max(initial=0))
+        self.inh_place = np.zeros((k_inh, T), dtype=np.intp)
+        self.inh_weight = np.ones((k_inh, T), dtype=np.int64)
+        islot = np.arange(len(self.inh_p)) - np.repeat(inh.indptr[:-1], self.n_inh)
+        self.inh_place[islot, self.inh_rows] = self.inh_p
+        self.inh_weight[islot, self.inh_rows] = self.inh_w
+        self.unit_anchor = bool((self.in_weight[0] == 1).all()) if k_in else True
+        self.max_weight = int(self.in_w.max(initial=1))
+        # can a transition anchored at a marked place still be disabled?
+        self.may_disable = k_in > 1 or k_inh > 0 or not self.unit_anchor
+        self.max_gain = int(max(self.inc_value.max(initial=0), 0))  # most tokens a firing adds to a place
 
-    def pad(self, M: np.ndarray) -> np.ndarray:
-        """Markings with the two pad columns :meth:`enabled` reads (P: 'infinitely many'
-        tokens, P + 1: none). Frontiers are kept padded; firing leaves the pads unchanged."""
-        n, P = M.shape
-        out = np.empty((n, P + 2), dtype=M.dtype)
-        out[:, :P] = M
-        out[:, P] = np.iinfo(M.dtype).max
-        out[:, P + 1] = 0
-        return out
+    def _quotient(self, tokens: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """``tokens // weights`` in the markings' dtype (weights too large for it: in int64)."""
+        if self.max_weight <= np.iinfo(tokens.dtype).max:
+            return tokens // weights.astype(tokens.dtype)
+        return tokens.astype(np.int64) // weights
 
-    def enabled(self, Fp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Enabled (row, transition) pairs of the padded markings ``Fp`` with their enabling
-        degrees, sorted by row then transition. Work is per marked place, not per transition."""
-        n, P = Fp.shape[0], Fp.shape[1] - 2
-        T = len(self.has_input)
-        big = np.iinfo(Fp.dtype).max
-        flat_nz = np.flatnonzero(Fp[:, :P] != 0)  # 1-D nonzero of a bool array: fast
+    def enabled(self, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Enabled (row, transition) pairs of the markings ``F`` (C-contiguous rows) with their
+        enabling degrees, grouped by row in increasing order; within a row, by anchor place,
+        then by transition. Work is per marked place, not per transition."""
+        n, P = F.shape
+        flat = F.reshape(-1)
+        flat_nz = np.flatnonzero(flat != 0)  # nonzero of a bool array: several times faster
         nzr = flat_nz // P
         nzp = flat_nz - nzr * P
-        cnt = np.diff(self.anchor_ptr)[nzp]
-        total = int(cnt.sum())
+        cnt = self.anchor_cnt[nzp]
         ends = np.cumsum(cnt)
+        total = int(ends[-1]) if len(ends) else 0
         offs = np.repeat(self.anchor_ptr[nzp] - (ends - cnt), cnt) + np.arange(total)
         rows = np.repeat(nzr, cnt)
         ts = self.anchor_t[offs]
-        if len(self.no_input):
-            rows = np.concatenate([rows, np.repeat(np.arange(n), len(self.no_input))])
+        deg = np.repeat(flat[flat_nz], cnt)  # the anchor's tokens
+        if not self.unit_anchor:
+            deg = self._quotient(deg, self.in_weight[0, ts]).astype(F.dtype)
+        if len(self.no_input):  # enabled wherever no inhibitor arc blocks them, unboundedly
+            m = len(self.no_input)
+            rows = np.concatenate([rows, np.repeat(np.arange(n), m)])
             ts = np.concatenate([ts, np.tile(self.no_input, n)])
-        flat = Fp.ravel()
-        base = rows.astype(np.intp) * (P + 2)
-        deg = np.full(len(rows), big, dtype=Fp.dtype)
-        for k in range(self.pad_in_p.shape[0]):
-            tokens = flat[base + self.pad_in_p[k, ts]]
-            deg = np.minimum(deg, tokens if self.unit_weights else tokens // self.pad_in_w[k, ts].astype(Fp.dtype))
-        for k in range(self.pad_inh_p.shape[0]):
-            deg[flat[base + self.pad_inh_p[k, ts]] >= self.pad_inh_w[k, ts]] = 0
-        keep = deg > 0
-        rows, ts, deg = rows[keep], ts[keep], deg[keep]
-        order = np.argsort(rows.astype(np.int64) * T + ts, kind="stable")
-        return rows[order], ts[order], deg[order]
+            deg = np.concatenate([deg, np.full(n * m, np.iinfo(F.dtype).max, dtype=F.dtype)])
+        order = np.argsort(rows * len(self.n_in) + ts, kind="stable")
+        rows, ts, deg = rows[order], ts[order], deg[order]
+        for k in range(1, self.in_place.shape[0]):
+            sel = np.flatnonzero(self.n_in[ts] > k)
+            t_s = ts[sel]
+            tokens = flat[rows[sel] * P + self.in_place[k, t_s]]
+            deg[sel] = np.minimum(deg[sel], self._quotient(tokens, self.in_weight[k, t_s]))
+        for k in range(self.inh_place.shape[0]):
+            sel = np.flatnonzero(self.n_inh[ts] > k)
+            t_s = ts[sel]
+            blocked = flat[rows[sel] * P + self.inh_place[k, t_s]] >= self.inh_weight[k, t_s]
+            deg[sel[blocked]] = 0
+        if self.may_disable or len(self.no_input):
+            keep = deg > 0
+            if not keep.all():
+                rows, ts, deg = rows[keep], ts[keep], deg[keep]
+        return rows, ts, deg
 
     def successors(self, F: np.ndarray, F1: np.ndarray, F2: np.ndarray, *, allow_wait: bool,
                    delta_h1: np.ndarray, delta_h2: np.ndarray, mix: Callable) -> tuple:
-        """The firings the GSPN rules allow in the padded markings ``F`` (hashes ``F1``, ``F2``):
-        ``(kind per marking, rows, transitions, mult, flags, h1, h2, lookup key)``, sorted by
-        row, flag, transition."""
+        """The firings the GSPN rules allow in the markings ``F`` (hashes ``F1``, ``F2``):
+        ``(kind per marking, rows, transitions, mult, flags, h1, h2, lookup key)``, grouped by
+        row, then flag, in :meth:`enabled`'s order."""
         rows, ts, deg = self.enabled(F)
         n = len(F)
         imm = self.immediate[ts]
@@ -216,7 +229,7 @@ class _Arcs:
                 sel = fire | wait
                 flags = (wait & ~fire)[sel].astype(np.uint8)  # a timed pair is never in `fire` here
                 r2, t2, d2 = rows[sel], ts[sel], deg[sel]
-                order = np.lexsort((t2, flags, r2))
+                order = np.lexsort((flags, r2))  # stable: keeps enabled()'s order
                 rows, ts, deg, flags = r2[order], t2[order], d2[order], flags[order]
         if flags is None:
             rows, ts, deg = rows[fire], ts[fire], deg[fire]
@@ -228,18 +241,21 @@ class _Arcs:
             h2 = F2[rows] + delta_h2[ts]
         return kind, rows, ts, mult, flags, h1, h2, mix(h1)
 
-    def fire(self, F: np.ndarray, rows: np.ndarray, ts: np.ndarray) -> np.ndarray:
-        """Successor markings (padded like ``F``: the pads are unchanged). Only the places a
-        transition changes are touched (its row of the incidence matrix)."""
-        out = F[rows]
+    def fire_into(self, F: np.ndarray, rows: np.ndarray, ts: np.ndarray, out: np.ndarray) -> None:
+        """Write the markings reached by firing ``ts[i]`` in ``F[rows[i]]`` into ``out``. Only
+        the places a transition changes are touched (its row of the incidence matrix); the
+        caller makes sure the dtype cannot overflow (unsigned wrap-around makes the removal
+        of tokens exact)."""
+        np.take(F, rows, axis=0, out=out, mode="clip")
+        if not len(ts):
+            return
         W = out.shape[1]
         cnt = self.inc_count[ts]
         ends = np.cumsum(cnt)
-        offs = np.repeat(self.inc_ptr[ts] - (ends - cnt), cnt) + np.arange(int(ends[-1]) if len(ends) else 0)
-        flat = out.ravel()
+        offs = np.repeat(self.inc_ptr[ts] - (ends - cnt), cnt) + np.arange(int(ends[-1]))
+        flat = out.reshape(-1)
         flat[np.repeat(np.arange(len(ts), dtype=np.intp) * W, cnt) + self.inc_place[offs]] += \
             self.inc_value[offs].astype(out.dtype)
-        return out
 
 
 _LOW32 = np.uint64(0xFFFFFFFF)
@@ -256,20 +272,18 @@ class _Table:
     vectorized probing rounds: each round reads the probed slots, claims empty ones (when
     several keys race for one slot the lowest batch index wins, so every group of equal keys
     is represented by its first occurrence) and moves the losers to the next slot. A value is
-    a state index, or ``_CLAIM + i`` while batch key ``i`` holds the slot.
+    a state index, or ``_CLAIM + i`` while batch key ``i`` holds the slot. The table keeps no
+    keys: ``keys_of(states)`` gives them back when it grows.
     """
 
-    def __init__(self, bits: int = 16) -> None:
-        self._alloc(bits)
-        self.n = 0
-        self.all_keys = np.zeros(1024, dtype=np.uint64)
-
-    def _alloc(self, bits: int) -> None:
+    def __init__(self, keys_of: Callable[[np.ndarray], np.ndarray], bits: int = 16) -> None:
+        self.keys_of = keys_of
         self.bits = bits
         self.words = np.zeros(1 << bits, dtype=np.uint64)
+        self.n = 0
 
     def _home(self, keys: np.ndarray) -> np.ndarray:
-        return (keys >> np.uint64(64 - self.bits)).astype(np.int64)
+        return (keys >> np.uint64(64 - self.bits)).astype(np.intp)
 
     @staticmethod
     def _tag(keys: np.ndarray) -> np.ndarray:
@@ -278,15 +292,21 @@ class _Table:
         return fp << np.uint64(32)
 
     def _grow(self, need: int) -> None:
+        """Rehash into a table of at least ``4 * need`` slots. Entries are taken in the old
+        table's slot order, so their new slots (one more bit of the key) are written nearly
+        sequentially."""
         if 4 * need <= len(self.words):
             return
+        old = self.words
+        occupied = old[old != 0]
         bits = self.bits
         while (1 << bits) < 4 * need:
             bits += 1
-        self._alloc(bits)
-        keys = self.all_keys[:self.n]
-        slot, idx = self._home(keys), np.arange(self.n, dtype=np.uint64)
-        word = self._tag(keys) | idx
+        self.bits = bits
+        self.words = np.zeros(1 << bits, dtype=np.uint64)
+        ids = occupied & _LOW32
+        keys = self.keys_of(ids.astype(np.intp))
+        slot, word = self._home(keys), self._tag(keys) | ids
         mask = (1 << bits) - 1
         while len(word):  # distinct keys: only empty slots matter
             free = self.words[slot] == 0
@@ -296,24 +316,25 @@ class _Table:
 
     def resolve(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For each key: ``(state, rep)``; ``state >= 0`` for keys already in the table, else
-        ``rep`` is the batch index of the key's first occurrence (``rep == i`` for new keys)."""
+        ``rep`` is the batch index of the key's first occurrence (``rep == i`` for new keys,
+        which get the next state indices in batch order)."""
         n = len(keys)
         if self.n + n >= _CLAIM:
             raise GspnrError(f"more than {_CLAIM - 1:,} markings: beyond what exploration indexes")
         self._grow(self.n + n)
         mask = len(self.words) - 1
         raw = np.empty(n, dtype=np.int64)
-        final = np.empty(n, dtype=np.int64)
+        final = np.empty(n, dtype=np.intp)
         idx = np.arange(n)
         slot = self._home(keys)
         tag = self._tag(keys)
         while len(idx):
             w = self.words[slot]
-            free = w == 0
-            if free.any():  # claim: reversed scatter, so the lowest index writes last and wins
-                fs = slot[free][::-1]
-                self.words[fs] = (tag[free] | (idx[free].astype(np.uint64) + np.uint64(_CLAIM)))[::-1]
-                w = self.words[slot]
+            free = np.flatnonzero(w == 0)
+            if len(free):  # claim: reversed scatter, so the lowest index writes last and wins
+                fs = slot[free]
+                self.words[fs[::-1]] = (tag[free] | (idx[free].astype(np.uint64) + np.uint64(_CLAIM)))[::-1]
+                w[free] = self.words[fs]
             hit = (w & ~_LOW32) == tag
             if hit.all():
                 raw[idx] = (w & _LOW32).astype(np.int64)
@@ -330,11 +351,6 @@ class _Table:
         new = np.flatnonzero(rep == np.arange(n))
         ids = self.n + np.arange(len(new), dtype=np.uint64)
         self.words[final[new]] = self._tag(keys[new]) | ids
-        if self.n + len(new) > len(self.all_keys):
-            grown = np.zeros(max(2 * len(self.all_keys), self.n + len(new)), dtype=np.uint64)
-            grown[:self.n] = self.all_keys[:self.n]
-            self.all_keys = grown
-        self.all_keys[self.n:self.n + len(new)] = keys[new]
         self.n += len(new)
         return state, rep
 
@@ -406,156 +422,127 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
     arcs = _Arcs(net)
     P, T = net.n_places, net.n_transitions
     hasher = _Hasher(P, seed)
-    work = np.int32 if token_bound < 2**31 - 2**20 else np.int64  # frontier arithmetic
-    init = net.initial.astype(work)[None, :]
-    if init.size and init.max() > token_bound:
+    init = net.initial.astype(np.int64)[None, :]
+    top = int(init.max(initial=0))
+    if top > token_bound:
         raise GspnrError(f"initial marking exceeds --token-bound {token_bound}")
     delta_h1, delta_h2 = hasher.linear_rows(arcs.incidence)
-    table = _Table()
+    # all markings so far, in a dtype in which no firing can overflow (widened as tokens grow)
+    M = _Growable(_smallest_uint(top + arcs.max_gain), P)
+    M.append(init)
     f1, f2 = hasher.linear(init)
+    H1, H2 = _Growable(np.uint64), _Growable(np.uint64)  # both hashes of every marking
+    H1.append(f1)
+    H2.append(f2)
+    table = _Table(lambda states: hasher.mix(H1.a[states]))
     table.resolve(hasher.mix(f1))
-    seen_h2 = _Column(np.uint64)
-    seen_h2.append(f2)
-    store = _Store(np.uint16 if token_bound <= 65535 else np.uint32, P)
-    store.append(init)
-    kinds: list[np.ndarray] = []
-    e_src: list[np.ndarray] = []
-    e_trans: list[np.ndarray] = []
-    e_dst: list[np.ndarray] = []
-    e_mult: list[np.ndarray] = []
-    e_flag: list[np.ndarray] = []
-    parent = [np.array([-1], dtype=np.int64)]
-    n_states, n_edges, levels = 1, 0, 0
-    frontier, first = arcs.pad(init), 0  # first: global index of frontier[0]
-    chunk = max(1, 32_000_000 // max(1, P + 2 + T))  # rows per step: bounds the per-step arrays
     idx_dtype = np.int32 if max_states < 2**31 - 1 else np.int64
-    blocks = [(frontier, f1, f2)]  # the frontier, as the blocks the previous level produced
-    while blocks:
+    kinds = _Growable(np.uint8)
+    e_src, e_dst = _Growable(idx_dtype), _Growable(idx_dtype)
+    e_trans, e_mult, e_flag = _Growable(np.int32), _Growable(np.int32), _Growable(np.uint8)
+    parent = _Growable(np.int64)
+    parent.append(np.array([-1]))
+    levels = 0
+    lo, hi = 0, 1  # the frontier: states lo .. hi - 1
+    chunk = max(1, 32_000_000 // max(1, P + 2 + T))  # rows per step: bounds the per-step arrays
+    while lo < hi:
         levels += 1
-        next_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        level_start = n_states
-        base = first
-        for F, F1, F2 in _split(blocks, chunk):
+        for a in range(lo, hi, chunk):
+            b = min(a + chunk, hi)
             kind, rows, ts, mult, flags, h1, h2, key = arcs.successors(
-                F, F1, F2, allow_wait=allow_wait, delta_h1=delta_h1, delta_h2=delta_h2, mix=hasher.mix)
+                M.a[a:b], H1.a[a:b], H2.a[a:b], allow_wait=allow_wait,
+                delta_h1=delta_h1, delta_h2=delta_h2, mix=hasher.mix)
             kinds.append(kind)
             if len(rows) == 0:
-                base += len(F)
                 continue
             state, rep = table.resolve(key)
             old = state >= 0
-            if old.any() and not np.array_equal(seen_h2.take(state[old]), h2[old]):
+            if old.any() and not np.array_equal(H2.a[state[old]], h2[old]):
                 raise _HashCollision
             if not np.array_equal(h2[~old], h2[rep[~old]]):
                 raise _HashCollision
             new = np.flatnonzero(rep == np.arange(len(rep)))  # first occurrences: BFS order
-            cand = arcs.fire(F, rows[new], ts[new])  # one row per new successor
-            top = int(cand[:, :P].max()) if cand.size else 0
-            if top > token_bound:
-                r, p = np.argwhere(cand[:, :P] > token_bound)[0]
-                at = int(new[r])
-                raise GspnrError(f"place '{net.places[p]}' exceeds --token-bound {token_bound} "
-                                 f"(the net looks unbounded); reached after "
-                                 f"{_path_text(net, e_src, e_trans, parent, base + int(rows[at]))} -> "
-                                 f"{net.transitions[int(ts[at])]}")
+            n_states = M.n
             if n_states + len(new) > max_states:
                 raise GspnrError(f"more than --max-states {max_states} reachable markings "
                                  f"(explored {n_states} so far, {levels} levels); raise --max-states "
                                  f"or simplify the model")
+            if top + arcs.max_gain > np.iinfo(M.a.dtype).max:
+                M.widen(_smallest_uint(top + arcs.max_gain))
+            M.reserve(len(new))
+            out = M.a[n_states:n_states + len(new)]
+            arcs.fire_into(M.a[a:b], rows[new], ts[new], out)
+            new_top = int(out.max()) if out.size else 0
+            if new_top > token_bound:
+                r, p = np.argwhere(out > token_bound)[0]
+                at = int(new[r])
+                raise GspnrError(f"place '{net.places[p]}' exceeds --token-bound {token_bound} "
+                                 f"(the net looks unbounded); reached after "
+                                 f"{_path_text(net, e_src, e_trans, parent, a + int(rows[at]))} -> "
+                                 f"{net.transitions[int(ts[at])]}")
+            top = max(top, new_top)
+            M.n += len(new)
             id_of = np.empty(len(rep), dtype=np.int64)
             id_of[new] = np.arange(n_states, n_states + len(new))
-            ids = np.where(old, state, id_of[np.maximum(rep, 0)])
-            store.append(cand, top)
-            seen_h2.append(h2[new])
-            if len(new):
-                next_blocks.append((cand, h1[new], h2[new]))
-            parent.append(n_edges + new.astype(np.int64))
-            n_states += len(new)
-            e_src.append((base + rows).astype(idx_dtype))
-            e_trans.append(ts.astype(np.int32))
-            e_dst.append(ids.astype(idx_dtype))
-            e_mult.append(mult.astype(work))
+            H1.append(h1[new])
+            H2.append(h2[new])
+            parent.append(e_src.n + new)
+            if mult.dtype.itemsize >= 4 and e_mult.a.dtype == np.int32 and int(mult.max()) > 2**31 - 1:
+                e_mult.widen(np.int64)
+            e_src.append(a + rows)
+            e_trans.append(ts)
+            e_dst.append(np.where(old, state, id_of[np.maximum(rep, 0)]))
+            e_mult.append(mult)
             e_flag.append(flags)
-            n_edges += len(rows)
-            base += len(F)
         if progress is not None:
-            progress(n_states, levels)
-        first = level_start
-        blocks = next_blocks
-    markings = store.finish()
-
-    def cat(parts: list[np.ndarray], dtype) -> np.ndarray:
-        return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(0, dtype=dtype)
-
-    mult_all = cat(e_mult, work)
+            progress(M.n, levels)
+        lo, hi = hi, M.n
+    markings = M.finish()
+    if _smallest_uint(top) != markings.dtype:
+        markings = markings.astype(_smallest_uint(top))
     return StateSpace(
-        net=net, markings=markings, kind=cat(kinds, np.uint8),
-        src=cat(e_src, idx_dtype), trans=cat(e_trans, np.int32), dst=cat(e_dst, idx_dtype),
-        mult=mult_all.astype(np.int32 if (mult_all.max(initial=0) < 2**31) else np.int64, copy=False),
-        flag=cat(e_flag, np.uint8), parent=cat(parent, np.int64), allow_wait=allow_wait, levels=levels)
+        net=net, markings=markings, kind=kinds.finish(), src=e_src.finish(), trans=e_trans.finish(),
+        dst=e_dst.finish(), mult=e_mult.finish(), flag=e_flag.finish(), parent=parent.finish(),
+        allow_wait=allow_wait, levels=levels)
 
 
-def _split(blocks: list, chunk: int):
-    """The frontier blocks ``(markings, h1, h2)`` in order, cut to at most ``chunk`` rows."""
-    for F, a, b in blocks:
-        for c0 in range(0, len(F), chunk):
-            yield F[c0:c0 + chunk], a[c0:c0 + chunk], b[c0:c0 + chunk]
+class _Growable:
+    """An array that grows along its first axis by reallocation in place (``ndarray.resize``):
+    large buffers are remapped, so growing neither copies nor touches again what is already
+    written, and the result is the buffer itself, trimmed. A view of the buffer must not be
+    used after a call that may grow it."""
 
-
-class _Column:
-    """A growable 1-D array (capacity doubling)."""
-
-    def __init__(self, dtype) -> None:
-        self.buf = np.zeros(1024, dtype=dtype)
+    def __init__(self, dtype, width: int | None = None, capacity: int = 1024) -> None:
+        self.a = np.zeros((capacity,) if width is None else (capacity, width), dtype=dtype)
         self.n = 0
 
+    def reserve(self, extra: int) -> None:
+        need = self.n + extra
+        if need > len(self.a):
+            self.a.resize((max(need, len(self.a) * 3 // 2),) + self.a.shape[1:], refcheck=False)
+
     def append(self, x: np.ndarray) -> None:
-        need = self.n + len(x)
-        if need > len(self.buf):
-            grown = np.zeros(max(need, 2 * len(self.buf)), dtype=self.buf.dtype)
-            grown[:self.n] = self.buf[:self.n]
-            self.buf = grown
-        self.buf[self.n:need] = x
-        self.n = need
+        self.reserve(len(x))
+        self.a[self.n:self.n + len(x)] = x
+        self.n += len(x)
 
-    def take(self, idx: np.ndarray) -> np.ndarray:
-        return self.buf[idx]
-
-
-class _Store:
-    """All explored markings, kept as the per-level blocks (each in the smallest unsigned
-    dtype that fits it) and joined once at the end."""
-
-    def __init__(self, dtype, n_places: int) -> None:
-        self.dtype, self.P = dtype, n_places
-        self.blocks: list[np.ndarray] = []
-        self.top = 0
-
-    def append(self, rows: np.ndarray, top: int | None = None) -> None:
-        """Add markings (padded rows allowed); ``top``: their largest entry, when known."""
-        m = rows[:, :self.P]
-        top = int(m.max()) if top is None and m.size else (top or 0)
-        self.top = max(self.top, top)
-        self.blocks.append(m.astype(_smallest_uint(top, self.dtype)))
+    def widen(self, dtype) -> None:
+        self.a = self.a.astype(dtype)
 
     def finish(self) -> np.ndarray:
-        dt = _smallest_uint(self.top, self.dtype)
-        if not self.blocks:
-            return np.zeros((0, self.P), dtype=dt)
-        return np.concatenate([b.astype(dt, copy=False) for b in self.blocks])
+        self.a.resize((self.n,) + self.a.shape[1:], refcheck=False)
+        return self.a
 
 
-def _smallest_uint(top: int, fallback):
-    for dt in (np.uint8, np.uint16, np.uint32):
+def _smallest_uint(top: int):
+    for dt in (np.uint8, np.uint16, np.uint32, np.uint64):
         if top <= np.iinfo(dt).max:
             return dt
-    return fallback  # pragma: no cover
+    raise GspnrError(f"{top} tokens in a place: beyond 64 bits")  # pragma: no cover
 
 
-def _path_text(net: Net, e_src, e_trans, parent, state: int) -> str:
-    src = np.concatenate(e_src) if e_src else np.zeros(0, np.int64)
-    trans = np.concatenate(e_trans) if e_trans else np.zeros(0, np.int32)
-    par = np.concatenate(parent)
+def _path_text(net: Net, e_src: _Growable, e_trans: _Growable, parent: _Growable, state: int) -> str:
+    src, trans, par = e_src.a[:e_src.n], e_trans.a[:e_trans.n], parent.a[:parent.n]
     steps = []
     while state != 0 and state < len(par):
         e = int(par[state])
