@@ -147,6 +147,8 @@ class _Arcs:
         self.inh_weight[islot, self.inh_rows] = self.inh_w
         self.unit_anchor = bool((self.in_weight[0] == 1).all()) if k_in else True
         self.max_weight = int(self.in_w.max(initial=1))
+        # does enabled() list each row's pairs in transition order already (anchors in that order)?
+        self.in_order = not len(self.no_input) and bool((np.diff(self.anchor_t) > 0).all())
         # can a transition anchored at a marked place still be disabled?
         self.may_disable = k_in > 1 or k_inh > 0 or not self.unit_anchor
         self.max_gain = int(max(self.inc_value.max(initial=0), 0))  # most tokens a firing adds to a place
@@ -159,8 +161,9 @@ class _Arcs:
 
     def enabled(self, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Enabled (row, transition) pairs of the markings ``F`` (C-contiguous rows) with their
-        enabling degrees, grouped by row in increasing order; within a row, by anchor place,
-        then by transition. Work is per marked place, not per transition."""
+        enabling degrees, sorted by row, then by anchor place, then by transition, except that
+        pairs of transitions without input places come last. Work is per marked place, not
+        per transition."""
         n, P = F.shape
         flat = F.reshape(-1)
         flat_nz = np.flatnonzero(flat != 0)  # nonzero of a bool array: several times faster
@@ -180,8 +183,6 @@ class _Arcs:
             rows = np.concatenate([rows, np.repeat(np.arange(n), m)])
             ts = np.concatenate([ts, np.tile(self.no_input, n)])
             deg = np.concatenate([deg, np.full(n * m, np.iinfo(F.dtype).max, dtype=F.dtype)])
-        order = np.argsort(rows * len(self.n_in) + ts, kind="stable")
-        rows, ts, deg = rows[order], ts[order], deg[order]
         for k in range(1, self.in_place.shape[0]):
             sel = np.flatnonzero(self.n_in[ts] > k)
             t_s = ts[sel]
@@ -201,8 +202,8 @@ class _Arcs:
     def successors(self, F: np.ndarray, F1: np.ndarray, F2: np.ndarray, *, allow_wait: bool,
                    delta_h1: np.ndarray, delta_h2: np.ndarray, mix: Callable) -> tuple:
         """The firings the GSPN rules allow in the markings ``F`` (hashes ``F1``, ``F2``):
-        ``(kind per marking, rows, transitions, mult, flags, h1, h2, lookup key)``, grouped by
-        row, then flag, in :meth:`enabled`'s order."""
+        ``(kind per marking, rows, transitions, mult, flags, h1, h2, lookup key)``, sorted by
+        row, flag, transition."""
         rows, ts, deg = self.enabled(F)
         n = len(F)
         imm = self.immediate[ts]
@@ -229,11 +230,14 @@ class _Arcs:
                 sel = fire | wait
                 flags = (wait & ~fire)[sel].astype(np.uint8)  # a timed pair is never in `fire` here
                 r2, t2, d2 = rows[sel], ts[sel], deg[sel]
-                order = np.lexsort((flags, r2))  # stable: keeps enabled()'s order
+                order = np.lexsort((t2, flags, r2))
                 rows, ts, deg, flags = r2[order], t2[order], d2[order], flags[order]
         if flags is None:
             rows, ts, deg = rows[fire], ts[fire], deg[fire]
             flags = np.zeros(len(rows), dtype=np.uint8)
+            if not self.in_order:
+                order = np.argsort(rows * len(self.cap) + ts, kind="stable")
+                rows, ts, deg = rows[order], ts[order], deg[order]
         cap = np.minimum(self.cap, np.iinfo(deg.dtype).max).astype(deg.dtype)
         mult = np.minimum(deg, cap[ts])  # busy servers (timed); 1 (immediate)
         with np.errstate(over="ignore"):
@@ -323,34 +327,35 @@ class _Table:
             raise GspnrError(f"more than {_CLAIM - 1:,} markings: beyond what exploration indexes")
         self._grow(self.n + n)
         mask = len(self.words) - 1
-        raw = np.empty(n, dtype=np.int64)
-        final = np.empty(n, dtype=np.intp)
+        found = np.empty(n, dtype=np.uint64)  # the word each key ended on
+        claimed_at = np.empty(n, dtype=np.intp)  # the slot a key claimed (winners only)
         idx = np.arange(n)
         slot = self._home(keys)
         tag = self._tag(keys)
-        while len(idx):
+        while True:
             w = self.words[slot]
             free = np.flatnonzero(w == 0)
             if len(free):  # claim: reversed scatter, so the lowest index writes last and wins
                 fs = slot[free]
-                self.words[fs[::-1]] = (tag[free] | (idx[free].astype(np.uint64) + np.uint64(_CLAIM)))[::-1]
-                w[free] = self.words[fs]
+                mine = tag[free] | (idx[free].astype(np.uint64) + np.uint64(_CLAIM))
+                self.words[fs[::-1]] = mine[::-1]
+                w[free] = got = self.words[fs]
+                won = got == mine
+                claimed_at[idx[free[won]]] = fs[won]
             hit = (w & ~_LOW32) == tag
             if hit.all():
-                raw[idx] = (w & _LOW32).astype(np.int64)
-                final[idx] = slot
+                found[idx] = w
                 break
-            hi = idx[hit]
-            raw[hi] = (w[hit] & _LOW32).astype(np.int64)
-            final[hi] = slot[hit]
-            miss = ~hit
+            found[idx[hit]] = w[hit]
+            miss = np.flatnonzero(~hit)
             idx, slot, tag = idx[miss], (slot[miss] + 1) & mask, tag[miss]
-        claimed = raw >= _CLAIM
-        state = np.where(claimed, -1, raw)
-        rep = np.where(claimed, raw - _CLAIM, -1)
+        value = (found & _LOW32).astype(np.int64)
+        claimed = value >= _CLAIM
+        state = np.where(claimed, -1, value)
+        rep = np.where(claimed, value - _CLAIM, -1)
         new = np.flatnonzero(rep == np.arange(n))
         ids = self.n + np.arange(len(new), dtype=np.uint64)
-        self.words[final[new]] = self._tag(keys[new]) | ids
+        self.words[claimed_at[new]] = self._tag(keys[new]) | ids
         self.n += len(new)
         return state, rep
 
