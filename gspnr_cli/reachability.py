@@ -319,9 +319,8 @@ class _Table:
             word, slot = word[~won], (slot[~won] + 1) & mask
 
     def resolve(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """For each key: ``(state, rep)``; ``state >= 0`` for keys already in the table, else
-        ``rep`` is the batch index of the key's first occurrence (``rep == i`` for new keys,
-        which get the next state indices in batch order)."""
+        """``(state, new)``: the state index of each key, and the batch indices of the keys not
+        seen before (first occurrences, in batch order), which get the next state indices."""
         n = len(keys)
         if self.n + n >= _CLAIM:
             raise GspnrError(f"more than {_CLAIM - 1:,} markings: beyond what exploration indexes")
@@ -342,22 +341,22 @@ class _Table:
                 w[free] = got = self.words[fs]
                 won = got == mine
                 claimed_at[idx[free[won]]] = fs[won]
+            found[idx] = w  # final for the keys that hit; later rounds overwrite the others
             hit = (w & ~_LOW32) == tag
             if hit.all():
-                found[idx] = w
                 break
-            found[idx[hit]] = w[hit]
             miss = np.flatnonzero(~hit)
             idx, slot, tag = idx[miss], (slot[miss] + 1) & mask, tag[miss]
-        value = (found & _LOW32).astype(np.int64)
-        claimed = value >= _CLAIM
-        state = np.where(claimed, -1, value)
-        rep = np.where(claimed, value - _CLAIM, -1)
-        new = np.flatnonzero(rep == np.arange(n))
-        ids = self.n + np.arange(len(new), dtype=np.uint64)
-        self.words[claimed_at[new]] = self._tag(keys[new]) | ids
+        state = (found & _LOW32).astype(np.int64)
+        c = np.flatnonzero(state >= _CLAIM)  # keys that met a claim: new markings and repeats
+        rep = state[c] - _CLAIM
+        new = c[rep == c]
+        rank = np.empty(n, dtype=np.int64)
+        rank[new] = np.arange(self.n, self.n + len(new))
+        state[c] = rank[rep]
+        self.words[claimed_at[new]] = self._tag(keys[new]) | rank[new].astype(np.uint64)
         self.n += len(new)
-        return state, rep
+        return state, new
 
 
 class _HashCollision(Exception):
@@ -460,13 +459,7 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
             kinds.append(kind)
             if len(rows) == 0:
                 continue
-            state, rep = table.resolve(key)
-            old = state >= 0
-            if old.any() and not np.array_equal(H2.a[state[old]], h2[old]):
-                raise _HashCollision
-            if not np.array_equal(h2[~old], h2[rep[~old]]):
-                raise _HashCollision
-            new = np.flatnonzero(rep == np.arange(len(rep)))  # first occurrences: BFS order
+            state, new = table.resolve(key)  # new: first occurrences, so numbering is BFS
             n_states = M.n
             if n_states + len(new) > max_states:
                 raise GspnrError(f"more than --max-states {max_states} reachable markings "
@@ -487,16 +480,16 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
                                  f"{net.transitions[int(ts[at])]}")
             top = max(top, new_top)
             M.n += len(new)
-            id_of = np.empty(len(rep), dtype=np.int64)
-            id_of[new] = np.arange(n_states, n_states + len(new))
             H1.append(h1[new])
             H2.append(h2[new])
+            if not np.array_equal(H2.a[state], h2):  # a merge of two markings that h1 confuses
+                raise _HashCollision
             parent.append(e_src.n + new)
             if mult.dtype.itemsize >= 4 and e_mult.a.dtype == np.int32 and int(mult.max()) > 2**31 - 1:
                 e_mult.widen(np.int64)
             e_src.append(a + rows)
             e_trans.append(ts)
-            e_dst.append(np.where(old, state, id_of[np.maximum(rep, 0)]))
+            e_dst.append(state)
             e_mult.append(mult)
             e_flag.append(flags)
         if progress is not None:
