@@ -178,11 +178,11 @@ class _Arcs:
         deg = np.repeat(flat[flat_nz], cnt)  # the anchor's tokens
         if not self.unit_anchor:
             deg = self._quotient(deg, self.in_weight[0, ts]).astype(F.dtype)
-        if len(self.no_input):  # enabled wherever no inhibitor arc blocks them, unboundedly
+        if len(self.no_input):  # enabled wherever no inhibitor arc blocks them, with degree 1
             m = len(self.no_input)
             rows = np.concatenate([rows, np.repeat(np.arange(n), m)])
             ts = np.concatenate([ts, np.tile(self.no_input, n)])
-            deg = np.concatenate([deg, np.full(n * m, np.iinfo(F.dtype).max, dtype=F.dtype)])
+            deg = np.concatenate([deg, np.ones(n * m, dtype=F.dtype)])
         for k in range(1, self.in_place.shape[0]):
             sel = np.flatnonzero(self.n_in[ts] > k)
             t_s = ts[sel]
@@ -486,7 +486,7 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
                 raise _HashCollision
             parent.append(e_src.n + new)
             if mult.dtype.itemsize >= 4 and e_mult.a.dtype == np.int32 and int(mult.max()) > 2**31 - 1:
-                e_mult.widen(np.int64)
+                e_mult.widen(np.int64)  # more than 2**31 tokens in an input place
             e_src.append(a + rows)
             e_trans.append(ts)
             e_dst.append(state)

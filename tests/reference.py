@@ -33,8 +33,8 @@ def explore(net: Net, allow_wait: bool = False, token_bound: int = 65535, max_st
             if pre[t][p]:
                 k = m[p] // pre[t][p]
                 d = k if d is None else min(d, k)
-        if d is None:
-            d = 10**9
+        if d is None:  # no input place: enabling degree 1
+            d = 1
         for p in range(P):
             if inh[t][p] and m[p] >= inh[t][p]:
                 return 0

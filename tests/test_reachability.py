@@ -224,3 +224,65 @@ def test_hash_collisions_are_detected_and_retried(root, monkeypatch):
     assert len(seeds) == 2  # the weak seed failed, the next one succeeded
     assert np.array_equal(got.markings, expected.markings)
     assert np.array_equal(got.dst, expected.dst) and np.array_equal(got.trans, expected.trans)
+
+
+@st.composite
+def wide_nets(draw):
+    """Random nets with token counts beyond 8 bits, arc weights beyond the markings' dtype and
+    transitions without input places (the storage dtype widens during exploration)."""
+    P = draw(st.integers(2, 4))
+    T = draw(st.integers(1, 4))
+    places = [(f"p{i}", draw(st.sampled_from([0, 1, 3, 254, 300]))) for i in range(P)]
+    trans, arcs = [], []
+    for j in range(T):
+        kind = draw(st.sampled_from(["action", "random", "timed"]))
+        name = f"t{j}"
+        if kind == "timed":
+            trans.append(TransitionDef(name, "timed", rate=2.0, servers=draw(st.sampled_from([0, 1, 2]))))
+        else:
+            trans.append(TransitionDef(name, kind, weight=1.0 if kind == "random" else None))
+        for p in draw(st.lists(st.integers(0, P - 1), min_size=0, max_size=2, unique=True)):
+            arcs.append((f"p{p}", name, "in", draw(st.sampled_from([1, 2, 256, 300]))))
+        for p in draw(st.lists(st.integers(0, P - 1), min_size=0, max_size=2, unique=True)):
+            arcs.append((f"p{p}", name, "out", draw(st.sampled_from([1, 3, 300]))))
+        if draw(st.booleans()):
+            arcs.append((f"p{draw(st.integers(0, P - 1))}", name, "inhibitor", draw(st.sampled_from([1, 256, 400]))))
+    return net_of(places, trans, arcs)
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(wide_nets(), st.booleans())
+def test_wide_random_nets_match_reference(net, wait):
+    """Markings, kinds, numbering and every edge (transition, target, busy servers) equal the
+    reference's, also where tokens outgrow 8 bits and weights outgrow the markings' dtype."""
+    try:
+        markings, kinds, edges = reference.explore(net, allow_wait=wait, token_bound=700, max_states=1500)
+    except reference.TooBig:
+        with pytest.raises(GspnrError):
+            explore(net, allow_wait=wait, token_bound=700, max_states=1500, check_traps=False)
+        return
+    ss = explore(net, allow_wait=wait, token_bound=700, max_states=1500, check_traps=False)
+    assert [tuple(int(x) for x in m) for m in ss.markings] == markings
+    top = max((max(m, default=0) for m in markings), default=0)
+    assert ss.markings.dtype == (np.uint8 if top < 256 else np.uint16)
+    names = {"tangible": TANGIBLE, "vanishing": VANISHING, "dead": DEAD}
+    assert ss.kind.tolist() == [names[k] for k in kinds]
+    got = [[] for _ in markings]
+    for s, t, d, m, f in zip(ss.src, ss.trans, ss.dst, ss.mult, ss.flag):
+        got[int(s)].append((int(t), int(d), int(m), bool(f == WAIT_FIRE)))
+    assert got == edges
+
+
+def test_dtype_widens_during_exploration():
+    """A counter that grows by 3 until an inhibitor at 256 stops it: exploration starts with
+    8-bit markings and widens to 16 bits on the way; a weight-300 arc never enables."""
+    net = net_of([("count", 0), ("robot", 1)],
+                 [TransitionDef("tick", "timed", rate=1.0), TransitionDef("big", "timed", rate=1.0)],
+                 [("robot", "tick", "in"), ("robot", "tick", "out"), ("count", "tick", "out", 3),
+                  ("count", "tick", "inhibitor", 256), ("count", "big", "in", 300)])
+    ss = explore(net)
+    assert ss.markings.dtype == np.uint16
+    assert ss.markings[:, 0].tolist() == list(range(0, 259, 3))
+    assert ss.kind.tolist() == [TANGIBLE] * 86 + [DEAD]
+    tick = net.transitions.index("tick")
+    assert ss.dst.tolist() == list(range(1, 87)) and ss.trans.tolist() == [tick] * 86
