@@ -126,6 +126,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"discounted value iteration, gamma {GAMMA}, epsilon {EPSILON:g}"
           + ("" if storm else " (stormpy missing: no Storm column)"))
     print(" ".join(f"{c:>10}" for c in cols))
+    rates, storm_ratios = [], []
     for n, r in sizes:
         cmd = [sys.executable, __file__, "--child", f"{n}x{r}"] + \
             (["--no-storm"] if not storm else []) + (["--no-baseline"] if a.no_baseline else [])
@@ -144,8 +145,18 @@ def main(argv: list[str] | None = None) -> None:
                f"{d['ours_s'] / d['scipy_s']:.2f}" if "scipy_s" in d else na,
                f"{d['rss_mb']:.0f}"]
         print(" ".join(f"{str(c):>10}" for c in row), flush=True)
+        if d["markings"] >= 100_000:
+            rates.append(d["markings"] / max(d["explore_s"], 1e-9))
+        if "storm_s" in d:
+            storm_ratios.append(d["ours_s"] / d["storm_s"])
         if "storm_diff" in d and d["storm_diff"] > 1e-5 * (1 + abs(d["v0"])):
             print(f"  warning: ours and Storm differ by {d['storm_diff']:.3g}")
+    if rates:
+        print(f"exploration: at least {min(rates):,.0f} markings/s on the sizes with >= 100,000 markings "
+              f"(target >= 1,000,000): {'PASS' if min(rates) >= 1e6 else 'FAIL'}")
+    if storm_ratios:
+        print(f"solve: ours/Storm at most {max(storm_ratios):.2f} (target <= 1.0): "
+              f"{'PASS' if max(storm_ratios) <= 1.0 else 'FAIL'}")
     if skipped:
         print(f"skipped (estimated markings > --max-markings {a.max_markings:g}): "
               + ", ".join(f"{n},{r} (~{estimate(n, r):.2g})" for n, r in skipped))
