@@ -55,130 +55,168 @@ class MDP:
         return np.flatnonzero(np.diff(self.row_start) > 1)
 
 
+def _timed_edges(ss: StateSpace) -> tuple[np.ndarray, np.ndarray]:
+    """Masks of the edges that are uniformized timed steps: timed firings of tangible markings,
+    and the timed firings a vanishing marking offers through its wait action."""
+    tangible_fire = (ss.flag == FIRE) & (ss.kind[ss.src] == TANGIBLE)
+    return tangible_fire, ss.flag == WAIT_FIRE
+
+
 def max_exit_rate(ss: StateSpace) -> float:
-    net = ss.net
-    timed_edge = (ss.flag == WAIT_FIRE) | ((ss.flag == FIRE) & (ss.kind[ss.src] == TANGIBLE))
-    if not timed_edge.any():
-        return 0.0
-    rates = net.rate[ss.trans[timed_edge]] * ss.mult[timed_edge]
-    # exit rates per (state, flag): wait copies and tangible states are distinct sources
-    key = ss.src[timed_edge].astype(np.int64) * 2 + ss.flag[timed_edge]
-    uniq, inv = np.unique(key, return_inverse=True)
-    return float(np.bincount(inv, weights=rates).max())
+    """The largest total rate leaving a tangible marking or a wait copy."""
+    top = 0.0
+    for sel in _timed_edges(ss):
+        if sel.any():
+            rates = ss.net.rate[ss.trans[sel]] * ss.mult[sel]
+            top = max(top, float(np.bincount(ss.src[sel], weights=rates).max()))
+    return top
 
 
 def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: np.ndarray) -> np.ndarray:
-    """Reward per unit of time earned by place rewards in each marking (only rewarded columns
-    are read: no float copy of the whole marking matrix)."""
-    rate = np.zeros(markings.shape[0])
-    for j in np.flatnonzero((per_marked != 0) | (per_token != 0)):
-        col = markings[:, j]
-        if per_marked[j]:
-            rate += (col > 0) * per_marked[j]
-        if per_token[j]:
-            rate += col * per_token[j]
+    """Reward per unit of time earned by place rewards in each marking (only the rewarded
+    columns are read, a block of rows at a time: no float copy of the whole marking matrix)."""
+    n = markings.shape[0]
+    rate = np.zeros(n)
+    cols = np.flatnonzero((per_marked != 0) | (per_token != 0))
+    if not len(cols):
+        return rate
+    marked, token = per_marked[cols], per_token[cols]
+    step = max(1, 4_000_000 // len(cols))
+    for a in range(0, n, step):
+        sub = markings[a:a + step, cols].astype(np.float64)
+        rate[a:a + step] = sub @ token + np.minimum(sub, 1.0) @ marked  # tokens are integers
     return rate
 
 
+def _rank_in_group(keys: np.ndarray) -> np.ndarray:
+    """For sorted ``keys``: the position of each element among the equal keys before it."""
+    n = len(keys)
+    idx = np.arange(n)
+    if n == 0:
+        return idx
+    start = np.empty(n, dtype=bool)
+    start[0] = True
+    np.not_equal(keys[1:], keys[:-1], out=start[1:])
+    return idx - np.maximum.accumulate(np.where(start, idx, 0))
+
+
 def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
-    """The uniformized MDP of a state space (eta default: max exit rate + 1)."""
-    net = ss.net
-    N = ss.n_states
+    """The uniformized MDP of a state space (eta default: max exit rate + 1).
+
+    Built in one pass over the edges, which the state space keeps sorted by source, flag and
+    transition: each state's choices are laid out directly in their final order (actions by
+    transition, the random switch, then wait or stay) and each entry of ``P`` is written at
+    its place in the CSR arrays; no sort of choices or entries.
+    """
+    net, N = ss.net, ss.n_states
     top = max_exit_rate(ss)
     if eta is None:
         eta = top + 1.0
     elif not eta > top:
         raise GspnrError(f"--eta {eta:g} must exceed the maximal exit rate {top:g}")
-    src, trans, dst, flag = ss.src.astype(np.int64), ss.trans.astype(np.int64), ss.dst.astype(np.int64), ss.flag
-    kind = ss.kind
-    src_kind = kind[src]
-    rate = net.rate[trans] * ss.mult  # nan for immediate edges
-    treward = net.transition_reward[trans]
-    place_rate = _place_reward_rate(ss.markings, net.place_reward, net.place_reward_per_token)
-
-    # wait copies
-    wait_e = flag == WAIT_FIRE
-    wait_src = np.unique(src[wait_e])
+    eta = float(eta)
+    src, trans, kind = ss.src, ss.trans, ss.kind
+    van_fire = (ss.flag == FIRE) & (kind[src] == VANISHING)
+    act = np.flatnonzero(van_fire & (net.kind[trans] == ACTION))
+    rnd = np.flatnonzero(van_fire & (net.kind[trans] == RANDOM))
+    tangible_edges, wait_edges = (np.flatnonzero(sel) for sel in _timed_edges(ss))
+    wait_src = np.unique(src[wait_edges])  # each gets a wait copy: states N, N + 1, ...
     copy_of = np.full(N, -1, dtype=np.int64)
     copy_of[wait_src] = N + np.arange(len(wait_src))
-    n_states = N + len(wait_src)
+    n_act = np.bincount(src[act], minlength=N)
+    rnd_states = np.unique(src[rnd])
+    counts = np.where(kind == VANISHING, n_act + (copy_of >= 0), 1)
+    counts[rnd_states] += 1
+    row_start = np.zeros(N + len(wait_src) + 1, dtype=np.int64)
+    np.cumsum(counts, out=row_start[1:N + 1])
+    row_start[N + 1:] = row_start[N] + np.arange(1, len(wait_src) + 1)
+    n_choices = int(row_start[-1])
+    code = np.full(n_choices, WAIT, dtype=np.int32)
+    reward, duration = np.zeros(n_choices), np.zeros(n_choices)
+    sizes, entries = [], []  # (choices, entries each); (choice of each entry, rank in it, column, prob)
 
-    # choices as (state, group, code) + reward + duration; entries as (choice, dst, prob)
-    c_state, c_group, c_code, c_reward, c_dur = [], [], [], [], []
-    e_choice, e_dst, e_prob = [], [], []
-    n_c = 0
+    a_choice = row_start[src[act]] + _rank_in_group(src[act])
+    code[a_choice] = trans[act]
+    reward[a_choice] = net.transition_reward[trans[act]]
+    sizes.append((a_choice, 1))
+    entries.append((a_choice, 0, ss.dst[act], 1.0))
 
-    def add_choices(state, group, code, reward, dur):
-        nonlocal n_c
-        k = len(state)
-        c_state.append(state); c_group.append(np.full(k, group)); c_code.append(code)
-        c_reward.append(reward); c_dur.append(np.full(k, dur))
-        ids = np.arange(n_c, n_c + k)
-        n_c += k
-        return ids
+    switch = row_start[:N] + n_act  # the random switch of a marking, where it has one
+    r_w = net.weight[trans[rnd]]
+    r_prob = r_w / np.bincount(src[rnd], weights=r_w, minlength=N)[src[rnd]]
+    code[switch[rnd_states]] = RANDOM_SWITCH
+    reward[switch[rnd_states]] = np.bincount(src[rnd], weights=r_prob * net.transition_reward[trans[rnd]],
+                                             minlength=N)[rnd_states]
+    sizes.append((switch[rnd_states], np.bincount(src[rnd], minlength=N)[rnd_states]))
+    entries.append((switch[src[rnd]], _rank_in_group(src[rnd]), ss.dst[rnd], r_prob))
 
-    # A) action transitions in vanishing markings
-    act = (flag == FIRE) & (src_kind == VANISHING) & (net.kind[trans] == ACTION)
-    ids = add_choices(src[act], 0, trans[act], treward[act], 0.0)
-    e_choice.append(ids); e_dst.append(dst[act]); e_prob.append(np.ones(len(ids)))
+    wait_choice = row_start[wait_src + 1] - 1  # the wait action of a vanishing marking: last
+    sizes.append((wait_choice, 1))
+    entries.append((wait_choice, 0, copy_of[wait_src], 1.0))
 
-    # B) one random switch per vanishing marking with random transitions
-    rnd = (flag == FIRE) & (src_kind == VANISHING) & (net.kind[trans] == RANDOM)
-    if rnd.any():
-        rs = src[rnd]
-        states, inv = np.unique(rs, return_inverse=True)
-        w = net.weight[trans[rnd]]
-        wsum = np.bincount(inv, weights=w)
-        prob = w / wsum[inv]
-        rew = np.bincount(inv, weights=prob * treward[rnd])
-        ids = add_choices(states, 1, np.full(len(states), RANDOM_SWITCH), rew, 0.0)
-        e_choice.append(ids[inv]); e_dst.append(dst[rnd]); e_prob.append(prob)
-
-    # C) the wait action of vanishing markings -> copy state
-    if len(wait_src):
-        ids = add_choices(wait_src, 2, np.full(len(wait_src), WAIT), np.zeros(len(wait_src)), 0.0)
-        e_choice.append(ids); e_dst.append(copy_of[wait_src]); e_prob.append(np.ones(len(ids)))
-
-    # D, E) uniformized timed steps of tangible markings and of wait copies
-    for sel, owner in (((flag == FIRE) & (src_kind == TANGIBLE), None), (wait_e, copy_of)):
-        states = np.flatnonzero(kind == TANGIBLE) if owner is None else wait_src
-        if len(states) == 0:
-            continue
-        pos = np.full(N, -1, dtype=np.int64)
-        pos[states] = np.arange(len(states))
-        es = src[sel]
-        exit_rate = np.bincount(pos[es], weights=rate[sel], minlength=len(states))
-        trew = np.bincount(pos[es], weights=rate[sel] * treward[sel], minlength=len(states))
-        reward = (place_rate[states] + trew) / eta
-        me = states if owner is None else owner[states]
-        ids = add_choices(me, 2, np.full(len(states), WAIT), reward, 1.0 / eta)
-        e_choice.append(ids[pos[es]]); e_dst.append(dst[sel]); e_prob.append(rate[sel] / eta)
-        e_choice.append(ids); e_dst.append(me); e_prob.append(1.0 - exit_rate / eta)
-
-    # F) dead markings stay; time goes on (1/eta per step) with no reward
     dead = np.flatnonzero(kind == DEAD)
-    ids = add_choices(dead, 2, np.full(len(dead), STAY), np.zeros(len(dead)), 1.0 / eta)
-    e_choice.append(ids); e_dst.append(dead); e_prob.append(np.ones(len(ids)))
+    code[row_start[dead]] = STAY
+    duration[row_start[dead]] = 1.0 / eta
+    sizes.append((row_start[dead], 1))
+    entries.append((row_start[dead], 0, dead, 1.0))
 
-    state = np.concatenate(c_state).astype(np.int64)
-    group = np.concatenate(c_group)
-    code = np.concatenate(c_code).astype(np.int64)
-    order = np.lexsort((code, group, state))
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    choice = rank[np.concatenate(e_choice)]
-    P = sp.csr_matrix((np.concatenate(e_prob), (choice, np.concatenate(e_dst))), shape=(len(order), n_states))
-    P.sum_duplicates()
-    P.eliminate_zeros()
-    P.sort_indices()
-    counts = np.bincount(state, minlength=n_states)
-    row_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    place_rate = None
+    for states, owner, edges in ((np.flatnonzero(kind == TANGIBLE), None, tangible_edges),
+                                 (wait_src, copy_of, wait_edges)):
+        if len(states):
+            if place_rate is None:
+                place_rate = _place_reward_rate(ss.markings, net.place_reward, net.place_reward_per_token)
+            size, ent = _uniformized(ss, states, owner, edges, eta, place_rate, row_start, reward, duration)
+            sizes.append(size)
+            entries += ent
+    P = _csr(sizes, entries, n_choices, len(row_start) - 1)
     state_kind = np.concatenate([kind, np.full(len(wait_src), WAIT_COPY, dtype=np.uint8)])
     marking = np.concatenate([np.arange(N), wait_src]).astype(np.int64)
-    return MDP(P=P, row_start=row_start, reward=np.concatenate(c_reward)[order].astype(np.float64),
-               duration=np.concatenate(c_dur)[order].astype(np.float64),
-               code=code[order].astype(np.int32), state_kind=state_kind, marking=marking,
-               eta=float(eta), n_markings=N)
+    return MDP(P=P, row_start=row_start, reward=reward, duration=duration, code=code,
+               state_kind=state_kind, marking=marking, eta=eta, n_markings=N)
+
+
+def _uniformized(ss: StateSpace, states: np.ndarray, owner: np.ndarray | None, edges: np.ndarray,
+                 eta: float, place_rate: np.ndarray, row_start: np.ndarray, reward: np.ndarray,
+                 duration: np.ndarray) -> tuple:
+    """The uniformized timed step of ``states`` (tangible markings, or vanishing ones through
+    their wait copies ``owner[state]``) over their timed ``edges``: sets the choice's reward
+    and duration; returns its size and entries (each edge with rate/eta, and the self loop)."""
+    net, src = ss.net, ss.src[edges]
+    N = ss.n_states
+    rate = net.rate[ss.trans[edges]] * ss.mult[edges]
+    exit_rate = np.bincount(src, weights=rate, minlength=N)[states]
+    trew = np.bincount(src, weights=rate * net.transition_reward[ss.trans[edges]], minlength=N)[states]
+    me = states if owner is None else owner[states]
+    choice = row_start[me]
+    reward[choice] = (place_rate[states] + trew) / eta
+    duration[choice] = 1.0 / eta
+    k = np.bincount(src, minlength=N)[states]
+    e_choice = row_start[src if owner is None else owner[src]]
+    return (choice, k + 1), [(e_choice, _rank_in_group(src), ss.dst[edges], rate / eta),
+                             (choice, k, me, 1.0 - exit_rate / eta)]
+
+
+def _csr(sizes: list, entries: list, n_choices: int, n_states: int) -> sp.csr_matrix:
+    """``P`` from ``sizes`` ``(choices, entries each)`` and ``entries`` ``(choice of each entry,
+    its rank within the choice, column, probability)``: entries are written at their final
+    positions, then each row's columns are sorted and duplicates (firings to one marking)
+    merged."""
+    n_entry = np.zeros(n_choices, dtype=np.int64)
+    for choices, count in sizes:
+        n_entry[choices] = count
+    indptr = np.zeros(n_choices + 1, dtype=np.int64)
+    np.cumsum(n_entry, out=indptr[1:])
+    nnz = int(indptr[-1])
+    idx_dtype = np.int32 if max(nnz, n_states) < 2**31 else np.int64
+    indices, data = np.empty(nnz, dtype=idx_dtype), np.empty(nnz)
+    for e_choice, rank, col, prob in entries:
+        pos = indptr[e_choice] + rank
+        indices[pos], data[pos] = col, prob
+    P = sp.csr_matrix((data, indices, indptr.astype(idx_dtype)), shape=(n_choices, n_states))
+    P.sum_duplicates()
+    P.eliminate_zeros()
+    return P
 
 
 def maximal_end_components(mdp: MDP) -> tuple[np.ndarray, np.ndarray]:
