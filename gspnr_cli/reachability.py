@@ -6,8 +6,10 @@ marked place rather than per transition), keeps the transitions allowed by the G
 transitions of the highest enabled priority pre-empt timed ones), and deduplicates the
 successors against all markings seen so far in a vectorized open-addressing hash table keyed
 by a 64-bit linear hash (successor hash = parent hash + transition hash, no pass over the
-places), checked by a second independent 64-bit hash; only new successors are materialized.
-State numbering is breadth-first and does not depend on the hash: same net, same numbering.
+places), checked by a second independent 64-bit hash; only new successors are materialized,
+written straight into the one buffer that holds all markings (in the smallest unsigned dtype
+in which no firing can overflow; a frontier is a range of its rows). State numbering is
+breadth-first and does not depend on the hash: same net, same numbering.
 
 See ``docs/semantics.md`` section 4.
 """
@@ -448,7 +450,7 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
     parent.append(np.array([-1]))
     levels = 0
     lo, hi = 0, 1  # the frontier: states lo .. hi - 1
-    chunk = max(1, 32_000_000 // max(1, P + 2 + T))  # rows per step: bounds the per-step arrays
+    chunk = max(1, 32_000_000 // max(1, P + T))  # rows per step: bounds the per-step arrays
     while lo < hi:
         levels += 1
         for a in range(lo, hi, chunk):
