@@ -175,20 +175,34 @@ def random_nets(draw):
     return net_of(places, trans, arcs, place_rewards=prew, transition_rewards=trew)
 
 
+def _matches_reference(net, wait, **limits):
+    """Check ``explore`` against the dict-based reference: the same markings in the same
+    (breadth-first, transition-order) numbering, kinds, and every edge (transition, target,
+    busy servers, wait flag); or both refuse the net over ``limits``. Returns the state space
+    (None when refused)."""
+    try:
+        markings, kinds, edges = reference.explore(net, allow_wait=wait, **limits)
+    except reference.TooBig:
+        with pytest.raises(GspnrError):
+            explore(net, allow_wait=wait, check_traps=False, **limits)
+        return None
+    ss = explore(net, allow_wait=wait, check_traps=False, **limits)
+    assert [tuple(int(x) for x in m) for m in ss.markings] == markings
+    names = {"tangible": TANGIBLE, "vanishing": VANISHING, "dead": DEAD}
+    assert ss.kind.tolist() == [names[k] for k in kinds]
+    got = [[] for _ in markings]
+    for s, t, d, m, f in zip(ss.src, ss.trans, ss.dst, ss.mult, ss.flag):
+        got[int(s)].append((int(t), int(d), int(m), bool(f == WAIT_FIRE)))
+    assert got == edges
+    return ss
+
+
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(random_nets(), st.booleans())
 def test_random_nets_match_reference(net, wait):
-    try:
-        markings, kinds, _ = reference.explore(net, allow_wait=wait, token_bound=6, max_states=3000)
-    except reference.TooBig:
-        with pytest.raises(GspnrError):
-            explore(net, allow_wait=wait, token_bound=6, max_states=3000, check_traps=False)
+    ss = _matches_reference(net, wait, token_bound=6, max_states=3000)
+    if ss is None:
         return
-    ss = explore(net, allow_wait=wait, token_bound=6, max_states=3000, check_traps=False)
-    names = {"tangible": TANGIBLE, "vanishing": VANISHING, "dead": DEAD}
-    assert _by_marking(ss) == {m: names[k] for m, k in zip(markings, kinds)}
-    # same numbering: breadth-first in transition order
-    assert [tuple(int(x) for x in m) for m in ss.markings] == markings
     # the fast trap check (backward spreading of "time can pass") agrees with the SCC one
     from gspnr_cli.reachability import _check_traps, _raise_trap
 
@@ -253,24 +267,11 @@ def wide_nets(draw):
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(wide_nets(), st.booleans())
 def test_wide_random_nets_match_reference(net, wait):
-    """Markings, kinds, numbering and every edge (transition, target, busy servers) equal the
-    reference's, also where tokens outgrow 8 bits and weights outgrow the markings' dtype."""
-    try:
-        markings, kinds, edges = reference.explore(net, allow_wait=wait, token_bound=700, max_states=1500)
-    except reference.TooBig:
-        with pytest.raises(GspnrError):
-            explore(net, allow_wait=wait, token_bound=700, max_states=1500, check_traps=False)
-        return
-    ss = explore(net, allow_wait=wait, token_bound=700, max_states=1500, check_traps=False)
-    assert [tuple(int(x) for x in m) for m in ss.markings] == markings
-    top = max((max(m, default=0) for m in markings), default=0)
-    assert ss.markings.dtype == (np.uint8 if top < 256 else np.uint16)
-    names = {"tangible": TANGIBLE, "vanishing": VANISHING, "dead": DEAD}
-    assert ss.kind.tolist() == [names[k] for k in kinds]
-    got = [[] for _ in markings]
-    for s, t, d, m, f in zip(ss.src, ss.trans, ss.dst, ss.mult, ss.flag):
-        got[int(s)].append((int(t), int(d), int(m), bool(f == WAIT_FIRE)))
-    assert got == edges
+    """As above where tokens outgrow 8 bits and weights outgrow the markings' dtype."""
+    ss = _matches_reference(net, wait, token_bound=700, max_states=1500)
+    if ss is not None:
+        top = int(ss.markings.max(initial=0))
+        assert ss.markings.dtype == (np.uint8 if top < 256 else np.uint16)
 
 
 def test_dtype_widens_during_exploration():
