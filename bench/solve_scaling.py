@@ -6,8 +6,9 @@ Per size of :func:`stress_family.stress_net` (n locations, r robots), in a fresh
 model checking on the same MDP (via :mod:`gspnr_cli.storm_bridge`, its default sound
 settings; the column is skipped when stormpy is missing; Storm's conversion is not timed), and
 a plain scipy value-iteration baseline (``gamma * (P @ v)`` + ``maximum.reduceat``, stopping
-when ``2 gamma r / (1 - gamma) <= epsilon`` with ``r`` the sup-norm residual). Peak RSS is the
-child's ``VmHWM``.
+when ``2 gamma r / (1 - gamma) <= epsilon`` with ``r`` the sup-norm residual). ``ns/nz/it`` is
+our solve time per non-zero and iteration: flat across sizes when the cost is linear in
+non-zeros. Peak RSS is the child's ``VmHWM``.
 
 Options: ``--max-markings N`` (default 1e6) drops sizes whose estimated marking count exceeds
 N (``--max-markings 3e6`` adds (10, 5), about 2e6 markings: a few minutes, several GB);
@@ -122,7 +123,7 @@ def main(argv: list[str] | None = None) -> None:
         [s for s in SIZES if estimate(*s) <= a.max_markings]
     skipped = [s for s in SIZES if not a.sizes and estimate(*s) > a.max_markings]
     cols = ["n,r", "markings", "vanish", "tangible", "choices", "nnz", "expl s", "mark/s", "build s",
-            "ours s", "it", "scipy s", "it", "storm s", "ours/storm", "ours/scipy", "RSS MB"]
+            "ours s", "it", "ns/nz/it", "scipy s", "it", "storm s", "ours/storm", "ours/scipy", "RSS MB"]
     print(f"discounted value iteration, gamma {GAMMA}, epsilon {EPSILON:g}"
           + ("" if storm else " (stormpy missing: no Storm column)"))
     print(" ".join(f"{c:>10}" for c in cols))
@@ -138,7 +139,7 @@ def main(argv: list[str] | None = None) -> None:
         na = "-"
         row = [f"{n},{r}", d["markings"], d["vanishing"], d["tangible"], d["choices"], d["nnz"],
                f"{d['explore_s']:.2f}", f"{d['markings'] / max(d['explore_s'], 1e-9):.0f}", f"{d['build_s']:.2f}",
-               f"{d['ours_s']:.2f}", d["ours_it"],
+               f"{d['ours_s']:.2f}", d["ours_it"], f"{1e9 * d['ours_s'] / (d['nnz'] * d['ours_it']):.2f}",
                f"{d['scipy_s']:.2f}" if "scipy_s" in d else na, d.get("scipy_it", na),
                f"{d['storm_s']:.2f}" if "storm_s" in d else na,
                f"{d['ours_s'] / d['storm_s']:.2f}" if "storm_s" in d else na,
