@@ -152,9 +152,10 @@ def _matvec_into():
 
 class _Grouped:
     """States renumbered by their number of choices, so that the choices of all states with
-    ``c`` choices form one contiguous block of ``c``-strided rows: the per-state optimum is then
-    ``c - 1`` vectorized ``maximum``s over strided views (``reduceat`` loops per state, and
-    was the most expensive part of a sweep)."""
+    ``c`` choices form one contiguous block of rows, stored choice-major: the j-th choices of
+    the block's states are one contiguous run. The per-state optimum is then ``c - 1``
+    vectorized ``maximum``s over contiguous slices (``reduceat`` loops per state; strided
+    slices, state-major, were 4x slower)."""
 
     def __init__(self, row_start: np.ndarray):
         cnt = np.diff(row_start)
@@ -164,12 +165,14 @@ class _Grouped:
         self.pos[self.order] = np.arange(n)
         cs = cnt[self.order]
         start = np.concatenate([[0], np.cumsum(cs)]).astype(np.int64)
-        self.row_perm = (np.arange(nc, dtype=np.int64) - np.repeat(start[:-1], cs)
-                         + np.repeat(np.asarray(row_start[:-1], dtype=np.int64)[self.order], cs))
+        first = np.asarray(row_start[:-1], dtype=np.int64)[self.order]  # old first choice per new state
+        self.row_perm = np.empty(nc, dtype=np.int64)  # new choice row -> old choice row
         self.blocks = []
         for c in np.unique(cs):
             a, b = int(np.searchsorted(cs, c, "left")), int(np.searchsorted(cs, c, "right"))
-            self.blocks.append((int(c), a, b, int(start[a]), int(start[b])))
+            ra, rb = int(start[a]), int(start[b])
+            self.row_perm[ra:rb] = (first[a:b][None, :] + np.arange(c)[:, None]).ravel()
+            self.blocks.append((int(c), a, b, ra, rb))
 
     def matrix(self, A: sp.csr_matrix) -> sp.csr_matrix:
         B = A[self.row_perm]
@@ -181,13 +184,13 @@ class _Grouped:
             if c == 0:  # no choices (never built): value 0
                 o.fill(0.0)
                 continue
-            blk = q[ra:rb].reshape(b - a, c)
+            blk = q[ra:rb].reshape(c, b - a)  # row j: the j-th choices
             if c == 1:
-                np.copyto(o, blk[:, 0])
+                np.copyto(o, blk[0])
                 continue
-            f(blk[:, 0], blk[:, 1], out=o)
+            f(blk[0], blk[1], out=o)
             for j in range(2, c):
-                f(o, blk[:, j], out=o)
+                f(o, blk[j], out=o)
 
     def values(self, v: np.ndarray) -> np.ndarray:
         return v[self.pos]
