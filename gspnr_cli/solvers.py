@@ -598,6 +598,30 @@ def _group_starts(states: np.ndarray) -> np.ndarray:
     return np.flatnonzero(np.r_[True, states[1:] != states[:-1]]) if len(states) else np.zeros(0, dtype=np.int64)
 
 
+class _ZeroTimeLevel:
+    """The exact backup ``v[s] = opt_c (r_c + P_c v)`` of one level of zero-time states, with
+    their choices grouped by count, choice-major (:class:`_Grouped`): per sweep, one in-place
+    CSR product and contiguous maximums (``reduceat`` loops per state)."""
+
+    def __init__(self, mdp: MDP, rows: np.ndarray, matvec) -> None:
+        st = mdp.choice_state[rows]
+        starts = _group_starts(st)
+        self.groups = _Grouped(np.r_[starts, len(rows)])
+        perm = rows[self.groups.row_perm]
+        self.P = mdp.P[perm].tocsr()
+        self.r = np.asarray(mdp.reward[perm], dtype=np.float64)
+        self.target = st[starts][self.groups.order]  # the state of each grouped state
+        self.matvec = matvec
+        self.q, self.out = np.empty(len(rows)), np.empty(len(starts))
+
+    def sweep(self, f, v: np.ndarray) -> None:
+        self.q.fill(0.0)
+        self.matvec(self.P, v, self.q)
+        self.q += self.r  # (P v) + r, rounded as r + P @ v
+        self.groups.reduce(f, self.q, self.out)
+        v[self.target] = self.out
+
+
 def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iterations: int,
                          progress: Callable[[int, float], None] | None) -> Solution | None:
     """Long-run average per unit of time by relative value iteration inside each MEC.
@@ -630,6 +654,8 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     scale = mdp.eta / eta2
     rt = scale * mdp.reward[t_rows]
     lv = [(mdp.P[r].tocsr(), mdp.reward[r], cs[r], r, _group_starts(cs[r])) for r in levels]
+    matvec = _matvec_into()
+    sweeps = [_ZeroTimeLevel(mdp, r, matvec) for r in levels]
     order = np.argsort(mec[timed], kind="stable")
     k = int(mec.max()) + 1 if len(timed) else 0
     m_starts = _group_starts(mec[timed][order])
@@ -640,10 +666,8 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     it, span = 0, np.inf
     while True:
         it += 1
-        for P, r, st, rows, starts in lv:
-            q = r + P @ v
-            best = f.reduceat(q, starts)
-            v[st[starts]] = best
+        for level in sweeps:
+            level.sweep(f, v)
         x = v[timed]
         new = rt + scale * (Pt @ v) + (1.0 - scale) * x
         d = (new - x)[order]
