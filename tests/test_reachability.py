@@ -287,3 +287,47 @@ def test_dtype_widens_during_exploration():
     assert ss.kind.tolist() == [TANGIBLE] * 86 + [DEAD]
     tick = net.transitions.index("tick")
     assert ss.dst.tolist() == list(range(1, 87)) and ss.trans.tolist() == [tick] * 86
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_nets(), st.booleans())
+def test_mdp_matches_reference_choice_by_choice(net, wait):
+    try:
+        ss = explore(net, allow_wait=wait, check_traps=False, token_bound=6, max_states=3000)
+    except GspnrError:  # unbounded or large: the reference would be slow
+        return
+    _mdp_matches_reference(ss)
+
+
+@pytest.mark.parametrize("name", ["navigation.yaml", "navigation_manual.toml", "cleaning.yaml"])
+@pytest.mark.parametrize("wait", [False, True])
+def test_shipped_mdps_match_reference_choice_by_choice(root, name, wait):
+    _mdp_matches_reference(explore(load_net(str(root / "models" / name)), allow_wait=wait, check_traps=False))
+
+
+def _mdp_matches_reference(ss):
+    """build_mdp against the reference MDP: per state, the same choices in the same order
+    (actions by transition, random switch, wait/stay), with equal rewards, durations and
+    successor distributions (wait copies included)."""
+    from gspnr_cli.mdp import RANDOM_SWITCH, STAY, WAIT
+
+    _, _, states, eta = reference.mdp(ss.net, allow_wait=ss.allow_wait)
+    mdp = build_mdp(ss)
+    assert mdp.eta == pytest.approx(eta, rel=1e-12)
+    key = [int(m) if mdp.state_kind[s] != WAIT_COPY else ("wait", int(m)) for s, m in enumerate(mdp.marking)]
+    assert sorted(map(str, key)) == sorted(map(str, states))
+    label = {RANDOM_SWITCH: "random", WAIT: "wait", STAY: "stay"}
+    for s, k in enumerate(key):
+        rows = range(mdp.row_start[s], mdp.row_start[s + 1])
+        got = []
+        for c in rows:
+            row = mdp.P.getrow(c)
+            succ = {key[j]: p for j, p in zip(row.indices, row.data)}
+            code = int(mdp.code[c])
+            got.append((label.get(code, code), mdp.reward[c], mdp.duration[c], succ))
+        want = states[k]
+        assert [g[0] for g in got] == [w[0] for w in want]
+        for (_, r1, d1, s1), (_, r2, d2, s2) in zip(got, want):
+            assert r1 == pytest.approx(r2, abs=1e-12) and d1 == pytest.approx(d2, abs=1e-15)
+            s2 = {j: p for j, p in s2.items() if p != 0}
+            assert set(s1) == set(s2) and all(s1[j] == pytest.approx(s2[j], abs=1e-12) for j in s2)
