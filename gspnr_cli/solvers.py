@@ -3,8 +3,9 @@
 Every solver returns a :class:`Solution`: values per state, the chosen choice per state
 (deterministic, stationary), iterations, and ``bound``, a sound bound on
 ``max_s |value(s) - optimum(s)|`` computed from the last Bellman residual (not the paper's
-heuristic ``max |dV| < 0.01``). All Bellman steps are sparse matrix-vector products with
-``reduceat`` over row groups: linear in the non-zeros.
+heuristic ``max |dV| < 0.01``). All Bellman steps are sparse matrix-vector products followed
+by a per-state optimum over row groups (vectorized maximums over choice-count blocks in the
+value iterations, ``reduceat`` elsewhere): linear in the non-zeros.
 """
 
 from __future__ import annotations
