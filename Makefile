@@ -37,7 +37,7 @@ test: install system-deps
 bench: install
 	$(BIN)/python bench/compose_scaling.py
 	$(BIN)/python bench/solve_scaling.py
-	$(BIN)/python -m gspnr_cli.storm_bridge models/solar_farm.yaml --objective average
+	$(BIN)/python -m gspnr_cli.interop.storm models/solar_farm.yaml --objective average
 	$(BIN)/python bench/simulate_events.py
 
 # The seed paper's solar-farm comparison (Section 3.6, Figure 15): GSPNR policies (discounted as

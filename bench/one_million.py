@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from stress_family import stress_net  # noqa: E402
 
-from gspnr_cli.planner import solve  # noqa: E402
+from gspnr_cli.planning.planner import solve  # noqa: E402
 
 
 def main() -> None:

@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from gspnr_cli.io import load_net  # noqa: E402
 from gspnr_cli.io.policies import load_controllers  # noqa: E402
-from gspnr_cli.simulate import SimConfig, build_tables, confidence, simulate  # noqa: E402
+from gspnr_cli.simulation import SimConfig, build_tables, confidence, simulate  # noqa: E402
 
 
 def naive(tab, horizon: float, max_events: int, seed: int) -> tuple[int, float, float]:

@@ -3,7 +3,7 @@
 Per size of :func:`stress_family.stress_net` (n locations, r robots), in a fresh subprocess
 (so peak RSS is per size): exploration and MDP build times, our discounted value iteration
 (``solve_discounted``, gamma 0.99, epsilon 1e-6: sound bound), Storm's sound discounted
-model checking on the same MDP (via :mod:`gspnr_cli.storm_bridge`, its default sound
+model checking on the same MDP (via :mod:`gspnr_cli.interop.storm`, its default sound
 settings; the column is skipped when stormpy is missing; Storm's conversion is not timed), and
 a plain scipy value-iteration baseline (``gamma * (P @ v)`` + ``maximum.reduceat``, stopping
 when ``2 gamma r / (1 - gamma) <= epsilon`` with ``r`` the sup-norm residual). ``ns/nz/it`` is
@@ -69,9 +69,9 @@ def peak_rss_mb() -> float:
 def child(n: int, r: int, storm: bool, baseline: bool) -> dict:
     from stress_family import stress_net
 
-    from gspnr_cli.mdp import build_mdp
-    from gspnr_cli.reachability import explore
-    from gspnr_cli.solvers import solve_discounted
+    from gspnr_cli.planning.mdp import build_mdp
+    from gspnr_cli.planning.reachability import explore
+    from gspnr_cli.planning.solvers import solve_discounted
 
     net = stress_net(n, r)
     t0 = time.perf_counter()
@@ -89,7 +89,7 @@ def child(n: int, r: int, storm: bool, baseline: bool) -> dict:
     if baseline:
         out["scipy_s"], out["scipy_it"] = baseline_vi(mdp, GAMMA, EPSILON)
     if storm:
-        from gspnr_cli import storm_bridge as sb
+        from gspnr_cli.interop import storm as sb
 
         values, seconds = sb.storm_discounted(mdp, GAMMA, True)
         out["storm_s"] = seconds

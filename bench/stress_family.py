@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 
 from gspnr_cli.io import load_net
-from gspnr_cli.net import Net
+from gspnr_cli.model.net import Net
 
 MISSION = """\
 kind: mission

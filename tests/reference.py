@@ -1,7 +1,7 @@
 """A plain, slow, obviously-correct reference for the semantics in docs/semantics.md.
 
 Dict-based exploration over tuples and dense Bellman iteration, written independently of
-gspnr_cli.reachability / mdp / solvers (it reads only the Net's arrays). Tests compare the
+gspnr_cli.planning.reachability / mdp / solvers (it reads only the Net's arrays). Tests compare the
 fast implementation against it.
 """
 
@@ -11,7 +11,7 @@ from collections import deque
 
 import numpy as np
 
-from gspnr_cli.net import ACTION, INFINITE, RANDOM, TIMED, Net
+from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, TIMED, Net
 
 
 class TooBig(Exception):

@@ -185,7 +185,7 @@ def test_a_map_alone_is_bad_input():
 
 
 def test_internal_errors_exit_1(monkeypatch):
-    import gspnr_cli.analysis as analysis
+    import gspnr_cli.model.analysis as analysis
 
     def boom(net):
         raise ZeroDivisionError("oops")

@@ -19,7 +19,7 @@ import pytest
 from gspnr_cli import __version__
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.io import load_net, netjson
-from gspnr_cli.net import ACTION, INFINITE, RANDOM, RESOURCE, ROBOT, TIMED, Net
+from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, RESOURCE, ROBOT, TIMED, Net
 
 ROOT = Path(__file__).resolve().parents[1]
 

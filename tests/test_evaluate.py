@@ -11,15 +11,15 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from gspnr_cli import controllers
+from gspnr_cli.control import controllers
 from gspnr_cli.cli import app
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.evaluate import evaluate, firing_matrix
+from gspnr_cli.evaluation import evaluate, firing_matrix
 from gspnr_cli.io import load_net, netjson
-from gspnr_cli.mdp import build_mdp
-from gspnr_cli.net import TIMED, TransitionDef
-from gspnr_cli.planner import solve
-from gspnr_cli.reachability import explore
+from gspnr_cli.planning.mdp import build_mdp
+from gspnr_cli.model.net import TIMED, TransitionDef
+from gspnr_cli.planning.planner import solve
+from gspnr_cli.planning.reachability import explore
 
 import reference
 from test_reachability import net_of, random_nets

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from gspnr_cli.io import load_net
-from gspnr_cli.net import ACTION, RANDOM, TIMED
+from gspnr_cli.model.net import ACTION, RANDOM, TIMED
 
 
 def _kinds(net):

@@ -17,9 +17,9 @@ from gspnr_cli.cli import app
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.io import load_document, load_net
 from gspnr_cli.io.pnml import import_pnml
-from gspnr_cli.io.pnpro import import_net
-from gspnr_cli.net import ACTION, INFINITE, RANDOM, RESOURCE, ROBOT, TIMED
-from gspnr_cli.reachability import explore
+from gspnr_cli.io.imports import import_net
+from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, RESOURCE, ROBOT, TIMED
+from gspnr_cli.planning.reachability import explore
 
 runner = CliRunner()
 
@@ -459,7 +459,7 @@ def test_bad_options(shared_data, tmp_path):
 
 def test_counts_of_timed_servers_do_not_matter_but_rates_do(tmp_path):
     # the semantics the importer feeds to the MDP: infinite servers double the rate with 2 tokens
-    from gspnr_cli.reachability import explore as ex
+    from gspnr_cli.planning.reachability import explore as ex
     path = pnpro(tmp_path, '<place name="P" marking="2"/><place name="Q"/>'
                            '<transition name="T" type="EXP" delay="3"/>'
                            '<transition name="S" type="EXP" delay="3" nservers="1"/>',

@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from gspnr_cli.analysis import reward_groups, summary, warnings
+from gspnr_cli.model.analysis import reward_groups, summary, warnings
 from gspnr_cli.cli import app
 from gspnr_cli.io import load_net
-from gspnr_cli.net import ArcDef, PlaceDef, TransitionDef, build_net
+from gspnr_cli.model.net import ArcDef, PlaceDef, TransitionDef, build_net
 
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.predicates import PredicateError, parse_predicate
+from gspnr_cli.model.predicates import PredicateError, parse_predicate
 
 PLACES = ("r.Required_P1", "NavigatingL1-L2", "InspectorNav_Center_P1_High", "P1_InspectorLow",
           "P2_InspectorLow", "Center_Charger", "and", "x")

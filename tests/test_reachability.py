@@ -9,9 +9,9 @@ from hypothesis import strategies as st
 
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.io import load_net
-from gspnr_cli.mdp import WAIT_COPY, build_mdp, max_exit_rate
-from gspnr_cli.net import ArcDef, PlaceDef, TransitionDef, build_net
-from gspnr_cli.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE, explore
+from gspnr_cli.planning.mdp import WAIT_COPY, build_mdp, max_exit_rate
+from gspnr_cli.model.net import ArcDef, PlaceDef, TransitionDef, build_net
+from gspnr_cli.planning.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE, explore
 
 import reference
 
@@ -204,7 +204,7 @@ def test_random_nets_match_reference(net, wait):
     if ss is None:
         return
     # the fast trap check (backward spreading of "time can pass") agrees with the SCC one
-    from gspnr_cli.reachability import _check_traps, _raise_trap
+    from gspnr_cli.planning.reachability import _check_traps, _raise_trap
 
     def raises(check) -> bool:
         try:
@@ -220,7 +220,7 @@ def test_hash_collisions_are_detected_and_retried(root, monkeypatch):
     """With the first seed's lookup hash made weak on purpose (the same multiplier for every
     place, so markings that permute tokens collide), the second hash detects the merge and
     exploration restarts with the next seed: the result is the exact state space."""
-    from gspnr_cli import reachability as R
+    from gspnr_cli.planning import reachability as R
 
     net = load_net(str(root / "models/cleaning.yaml"))
     expected = explore(net)
@@ -309,7 +309,7 @@ def _mdp_matches_reference(ss):
     """build_mdp against the reference MDP: per state, the same choices in the same order
     (actions by transition, random switch, wait/stay), with equal rewards, durations and
     successor distributions (wait copies included)."""
-    from gspnr_cli.mdp import RANDOM_SWITCH, STAY, WAIT
+    from gspnr_cli.planning.mdp import RANDOM_SWITCH, STAY, WAIT
 
     _, _, states, eta = reference.mdp(ss.net, allow_wait=ss.allow_wait)
     mdp = build_mdp(ss)

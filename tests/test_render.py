@@ -11,11 +11,11 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from gspnr_cli import render as render_mod
+from gspnr_cli.model import render as render_mod
 from gspnr_cli.cli import app
 from gspnr_cli.io import load_net
-from gspnr_cli.net import ArcDef, PlaceDef, TransitionDef, build_net
-from gspnr_cli.render import location_of, to_dot
+from gspnr_cli.model.net import ArcDef, PlaceDef, TransitionDef, build_net
+from gspnr_cli.model.render import location_of, to_dot
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = sorted(p for p in (ROOT / "models").glob("*.yaml")  # nets and missions, not policy rules

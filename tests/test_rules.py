@@ -11,11 +11,11 @@ from hypothesis import strategies as st
 
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.io.rules import load_rules
-from gspnr_cli.mdp import RANDOM_SWITCH, WAIT, build_mdp
-from gspnr_cli.net import TransitionDef
-from gspnr_cli.predicates import parse_predicate
-from gspnr_cli.reachability import explore
-from gspnr_cli.rules import Rule, RuleSet, controller_from_rules, fallback_mode, missing_error, reachable
+from gspnr_cli.planning.mdp import RANDOM_SWITCH, WAIT, build_mdp
+from gspnr_cli.model.net import TransitionDef
+from gspnr_cli.model.predicates import parse_predicate
+from gspnr_cli.planning.reachability import explore
+from gspnr_cli.control.rules import Rule, RuleSet, controller_from_rules, fallback_mode, missing_error, reachable
 
 from test_reachability import net_of, random_nets
 
@@ -363,7 +363,7 @@ R_ALL = "r.Required_P1, r.Required_P2, r.Required_P3, r.Required_P4"
      {"ChargerGo_P2_Center": 1.0}),
 ])
 def test_solar_farm_hand_checked_decisions(solar, marking, want):
-    from gspnr_cli.policy import parse_marking
+    from gspnr_cli.planning.policy import parse_marking
 
     net, rules, ss, mdp, ctl = solar
     m = parse_marking(marking, net.places)

@@ -1,4 +1,4 @@
-"""Monte Carlo simulation (gspnr_cli.simulate, gspnr_cli.durations) against hand-derived values,
+"""Monte Carlo simulation (gspnr_cli.simulation.engine, gspnr_cli.simulation.durations) against hand-derived values,
 exact solves and exact evaluation, within the reported confidence intervals."""
 
 from __future__ import annotations
@@ -8,14 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from gspnr_cli.controllers import Controller, deterministic, uniform
+from gspnr_cli.control.controllers import Controller, deterministic, uniform
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.io import load_net
 from gspnr_cli.io.durations import load_durations
 from gspnr_cli.io.policies import load_controllers
-from gspnr_cli.mdp import build_mdp
-from gspnr_cli.reachability import explore
-from gspnr_cli.simulate import (SimConfig, confidence, simulate, summarize, time_averaged_tokens,
+from gspnr_cli.planning.mdp import build_mdp
+from gspnr_cli.planning.reachability import explore
+from gspnr_cli.simulation import (SimConfig, confidence, simulate, summarize, time_averaged_tokens,
                                 timeseries)
 
 
@@ -184,11 +184,11 @@ def test_action_choice_under_a_deterministic_controller(tmp_path):
 
 
 def test_average_policy_matches_solve_value(root):
-    from gspnr_cli.planner import solve
+    from gspnr_cli.planning.planner import solve
 
     net = load_net(str(root / "models" / "navigation.yaml"))
     res = solve(net, "average")
-    from gspnr_cli.controllers import from_policy
+    from gspnr_cli.control.controllers import from_policy
 
     ctl = from_policy(res.policy, res.states, res.mdp)
     # long runs: the finite-horizon mean is g + h(s0)/T (h the bias of the initial marking,
@@ -200,7 +200,7 @@ def test_average_policy_matches_solve_value(root):
 
 
 def test_random_policy_matches_exact_evaluation(root):
-    evaluate = pytest.importorskip("gspnr_cli.evaluate").evaluate  # the exact evaluator (its own module)
+    evaluate = pytest.importorskip("gspnr_cli.evaluation").evaluate  # the exact evaluator (its own module)
 
     net = load_net(str(root / "models" / "navigation.yaml"))
     sub = load_controllers(["random"], net)[0]
@@ -532,7 +532,8 @@ def load_durations_text(net, text):
 def test_grouping_of_runs_does_not_change_results(root):
     # runs simulated 64 at a time give the same arrays as all 200 together (random numbers are
     # tied to (seed, batch), never to which runs share a vectorized step)
-    from gspnr_cli.simulate import _run_group, build_tables, run_batches
+    from gspnr_cli.simulation.engine import _run_group, run_batches
+    from gspnr_cli.simulation.tables import build_tables
 
     class Limited:
         max_group_runs = 64
@@ -552,7 +553,7 @@ def test_grouping_of_runs_does_not_change_results(root):
 
 def test_policy_specs_labels_and_shared_explorations(root, tmp_path):
     from gspnr_cli.io.policyfile import to_bytes
-    from gspnr_cli.planner import solve
+    from gspnr_cli.planning.planner import solve
 
     net = load_net(str(root / "models" / "navigation.yaml"))
     wait = tmp_path / "a" / "policy.npz"

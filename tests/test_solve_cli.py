@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from gspnr_cli.cli import app
 from gspnr_cli.io import load_net
 from gspnr_cli.io.policyfile import load as load_policy
-from gspnr_cli.mdp import RANDOM_SWITCH, WAIT
+from gspnr_cli.planning.mdp import RANDOM_SWITCH, WAIT
 
 runner = CliRunner()
 

@@ -9,10 +9,10 @@ from hypothesis import strategies as st
 
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.io import load_net
-from gspnr_cli.mdp import RANDOM_SWITCH, WAIT, build_mdp
-from gspnr_cli.net import TransitionDef
-from gspnr_cli.reachability import explore
-from gspnr_cli.solvers import (METHODS, evaluate_average, evaluate_discounted, solve_average, solve_discounted,
+from gspnr_cli.planning.mdp import RANDOM_SWITCH, WAIT, build_mdp
+from gspnr_cli.model.net import TransitionDef
+from gspnr_cli.planning.reachability import explore
+from gspnr_cli.planning.solvers import (METHODS, evaluate_average, evaluate_discounted, solve_average, solve_discounted,
                                solve_total)
 
 import reference

@@ -3,7 +3,7 @@
 Values must agree within ``RTOL`` relative plus ``ATOL`` absolute, per MDP state; so must the
 exact value of our returned policy (it is as good as Storm's optimum), and the exact value,
 by our evaluators, of Storm's scheduler (it is as good as our optimum). Long-run averages
-are checked on the matching Markov automaton (see ``gspnr_cli/storm_bridge.py``).
+are checked on the matching Markov automaton (see ``gspnr_cli/interop/storm.py``).
 """
 
 from __future__ import annotations
@@ -18,13 +18,13 @@ from hypothesis import strategies as st
 
 stormpy = pytest.importorskip("stormpy")
 
-from gspnr_cli import storm_bridge as sb  # noqa: E402
+from gspnr_cli.interop import storm as sb  # noqa: E402
 from gspnr_cli.errors import GspnrError  # noqa: E402
 from gspnr_cli.io import load_net  # noqa: E402
-from gspnr_cli.mdp import build_mdp, maximal_end_components  # noqa: E402
-from gspnr_cli.net import TransitionDef  # noqa: E402
-from gspnr_cli.reachability import explore  # noqa: E402
-from gspnr_cli.solvers import (  # noqa: E402
+from gspnr_cli.planning.mdp import build_mdp, maximal_end_components  # noqa: E402
+from gspnr_cli.model.net import TransitionDef  # noqa: E402
+from gspnr_cli.planning.reachability import explore  # noqa: E402
+from gspnr_cli.planning.solvers import (  # noqa: E402
     evaluate_average, evaluate_discounted, solve_average, solve_discounted, solve_total)
 
 from test_reachability import net_of, random_nets  # noqa: E402
@@ -58,7 +58,7 @@ def unbounded_states(mdp) -> np.ndarray:
 # --- the bridge itself -----------------------------------------------------------------------------
 
 def test_bridge_imports_without_stormpy():
-    code = ("import sys; sys.modules['stormpy'] = None; import gspnr_cli.storm_bridge as b; "
+    code = ("import sys; sys.modules['stormpy'] = None; import gspnr_cli.interop.storm as b; "
             "assert 'stormpy' not in [m for m in sys.modules if sys.modules[m] is not None]; print(b.REWARD_MODEL)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr

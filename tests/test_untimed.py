@@ -10,15 +10,15 @@ from hypothesis import HealthCheck, given, settings
 from typer.testing import CliRunner
 
 from gspnr_cli.cli import app
-from gspnr_cli.controllers import from_policy
+from gspnr_cli.control.controllers import from_policy
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.io.policyfile import load as load_policy, to_bytes
-from gspnr_cli.mdp import build_mdp
-from gspnr_cli.net import RANDOM, TIMED, TransitionDef
-from gspnr_cli.planner import solve
-from gspnr_cli.reachability import explore
-from gspnr_cli.solvers import solve_discounted
-from gspnr_cli.untimed import untimed
+from gspnr_cli.planning.mdp import build_mdp
+from gspnr_cli.model.net import RANDOM, TIMED, TransitionDef
+from gspnr_cli.planning.planner import solve
+from gspnr_cli.planning.reachability import explore
+from gspnr_cli.planning.solvers import solve_discounted
+from gspnr_cli.planning.untimed import untimed
 
 from test_reachability import net_of, random_nets
 
@@ -116,7 +116,7 @@ def test_projection_covers_every_decision_state(net):
     assert as_set(ss.markings) == as_set(uss.markings)
     mdp, umdp = build_mdp(ss), build_mdp(uss)
     usol = solve_discounted(umdp, gamma=0.9, epsilon=1e-8)
-    from gspnr_cli.untimed import project
+    from gspnr_cli.planning.untimed import project
     sol = project(ss, mdp, uss, umdp, usol)
     upos = {tuple(int(x) for x in row): i for i, row in enumerate(uss.markings)}
     counts = np.diff(mdp.row_start)

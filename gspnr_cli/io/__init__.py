@@ -16,8 +16,8 @@ from pydantic import BaseModel, ValidationError
 from gspnr_cli.errors import GspnrError, GspnrErrors
 from gspnr_cli.io import netjson
 from gspnr_cli.io.source import Source, load, parse, read_text
-from gspnr_cli.models import KINDS, MapFile, MissionFile, NetFile, infer_kind
-from gspnr_cli.net import Net
+from gspnr_cli.model.spec import KINDS, MapFile, MissionFile, NetFile, infer_kind
+from gspnr_cli.model.net import Net
 
 __all__ = ["Document", "load_document", "load_net", "net_from_documents"]
 
@@ -340,16 +340,16 @@ def load_document(path: str, expect: str | None = None, syntax: str | None = Non
     """Read one input file: YAML/TOML/JSON gspnr files, or (by suffix ``.pnpro``/``.pnml``/``.xml``
     or XML content) a GreatSPN project or PNML file, imported with its defaults
     (:mod:`gspnr_cli.io.pnpro`, :mod:`gspnr_cli.io.pnml`)."""
-    from gspnr_cli.io import pnpro
+    from gspnr_cli.io import xml as pnxml
 
     if syntax is None:
         if path == "-":
             name, text = read_text(path)
-            if pnpro.looks_like_xml(text):
-                return _xml_document(pnpro.parse_xml(name, text), expect)
+            if pnxml.looks_like_xml(text):
+                return _xml_document(pnxml.parse_xml(name, text), expect)
             return document_from_source(parse(name, text), expect)
-        if pnpro.is_xml_path(path) or pnpro.starts_like_xml(path):
-            return _xml_document(pnpro.read_xml(path), expect)
+        if pnxml.is_xml_path(path) or pnxml.starts_like_xml(path):
+            return _xml_document(pnxml.read_xml(path), expect)
     return document_from_source(load(path, syntax), expect)
 
 
@@ -358,18 +358,18 @@ _XML_KINDS = {"project": "pnpro", "pnml": "pnml"}
 
 def _xml_document(xml: Any, expect: str | None) -> Document:
     """An imported GreatSPN project or PNML file as a document whose model is its :class:`Net`."""
-    from gspnr_cli.io import pnpro
+    from gspnr_cli.io.imports import import_xml
 
     kind = _XML_KINDS.get(xml.root.tag)
     if expect is not None and kind is not None and kind != expect:
         raise GspnrError(f"expected a {expect} file, got a {kind} file", xml.name, *xml.where(xml.root))
-    net, kind = pnpro.import_xml(xml)
+    net, kind = import_xml(xml)
     return Document(kind, Source(xml.name, xml.text, None, {(): xml.where(xml.root)}, "xml"), net)
 
 
 def net_from_documents(doc: Document, map_doc: Document | None = None) -> Net:
     """The net a document describes (a mission is composed over ``map_doc`` or its own map)."""
-    from gspnr_cli.compose import compose_mission, compose_net_file
+    from gspnr_cli.model.compose import compose_mission, compose_net_file
 
     if doc.kind in ("net.json", "pnpro", "pnml"):
         return doc.model

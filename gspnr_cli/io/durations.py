@@ -24,9 +24,9 @@ import math
 import re
 from typing import Any
 
-from gspnr_cli.durations import DISTRIBUTIONS, Dist, Durations
+from gspnr_cli.simulation.durations import DISTRIBUTIONS, Dist, Durations
 from gspnr_cli.io.source import Source, load
-from gspnr_cli.net import TIMED, Net
+from gspnr_cli.model.net import TIMED, Net
 
 __all__ = ["load_durations", "durations_from_source"]
 

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.io.source import Source, parse
-from gspnr_cli.net import FORMAT, ArcDef, Net, PlaceDef, TransitionDef, build_net, gc_paused, INFINITE
+from gspnr_cli.model.net import FORMAT, ArcDef, Net, PlaceDef, TransitionDef, build_net, gc_paused, INFINITE
 
 
 class _Strict(BaseModel):

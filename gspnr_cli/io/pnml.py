@@ -31,9 +31,9 @@ from pathlib import Path
 from typing import Mapping
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.io.pnpro import (ArcSet, Constants, XmlFile, as_count, evaluate, place_def, read_xml,
+from gspnr_cli.io.xml import (ArcSet, Constants, XmlFile, as_count, evaluate, place_def, read_xml,
                                 unique_names)
-from gspnr_cli.net import INFINITE, Net, TransitionDef, build_net
+from gspnr_cli.model.net import INFINITE, Net, TransitionDef, build_net
 
 __all__ = ["from_pnml", "import_pnml"]
 

@@ -2,13 +2,13 @@
 
 A spec is one of:
 
-- ``random``: uniform over the choices of each state (:func:`gspnr_cli.controllers.uniform`);
-- ``first``: the first choice of each state (:func:`gspnr_cli.controllers.first`);
+- ``random``: uniform over the choices of each state (:func:`gspnr_cli.control.controllers.uniform`);
+- ``first``: the first choice of each state (:func:`gspnr_cli.control.controllers.first`);
 - a ``policy.npz`` written by ``gspnr solve``: refused when solved for another net; explored
   with the policy's own ``allow_wait`` so its states match (:func:`controllers.from_policy`);
 - a handcrafted rules file (``.yaml``, ``.yml``, ``.toml``, kind ``policy-rules``): loaded with
   :func:`gspnr_cli.io.rules.load_rules` and turned into a controller by
-  :func:`gspnr_cli.rules.controller_from_rules`.
+  :func:`gspnr_cli.control.rules.controller_from_rules`.
 
 Specs that need the same exploration (same ``allow_wait``) share one state space; a
 policy.npz gets the MDP it was solved on (its own ``eta``), the others the default one.
@@ -21,12 +21,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from gspnr_cli.controllers import Controller, first, from_policy, uniform
+from gspnr_cli.control.controllers import Controller, first, from_policy, uniform
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.mdp import MDP, build_mdp
-from gspnr_cli.net import Net
-from gspnr_cli.policy import Policy
-from gspnr_cli.reachability import DEFAULT_MAX_STATES, StateSpace, explore
+from gspnr_cli.planning.mdp import MDP, build_mdp
+from gspnr_cli.model.net import Net
+from gspnr_cli.planning.policy import Policy
+from gspnr_cli.planning.reachability import DEFAULT_MAX_STATES, StateSpace, explore
 
 __all__ = ["Subject", "load_controllers", "spec_kind", "BUILTIN", "RULE_SUFFIXES"]
 
@@ -86,7 +86,7 @@ def _labels(specs: list[str]) -> list[str]:
 def _rules_api():
     try:
         from gspnr_cli.io.rules import load_rules
-        from gspnr_cli.rules import controller_from_rules
+        from gspnr_cli.control.rules import controller_from_rules
     except ImportError as exc:  # pragma: no cover - only while the rules module is missing
         raise GspnrError(f"handcrafted rule files are not supported by this gspnr build ({exc})") from None
     return load_rules, controller_from_rules
@@ -99,7 +99,7 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
 
     ``allow_wait`` is the exploration used for ``random``, ``first`` and rule files (a rule
     set that says ``allow_wait`` itself uses that); a policy.npz always uses its own.
-    ``on_missing`` is passed to :func:`gspnr_cli.rules.controller_from_rules`. ``progress``
+    ``on_missing`` is passed to :func:`gspnr_cli.control.rules.controller_from_rules`. ``progress``
     receives ``(markings, levels)`` during each exploration.
     """
     if not specs:
@@ -141,7 +141,7 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
             ctl = Controller(label, ctl.prob, ctl.missing)
         mode = "random"
         if kind == "rules":
-            from gspnr_cli.rules import fallback_mode
+            from gspnr_cli.control.rules import fallback_mode
 
             _, controller_from_rules = _rules_api()
             ctl = controller_from_rules(obj, ss, mdp, on_missing=on_missing)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.policy import FORMAT, Policy
+from gspnr_cli.planning.policy import FORMAT, Policy
 
 _FIXED_TIME = (1980, 1, 1, 0, 0, 0)
 

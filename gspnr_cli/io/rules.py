@@ -1,6 +1,6 @@
 """Reading handcrafted rule files (``kind: policy-rules``, YAML or TOML) against a net.
 
-Format and semantics: ``docs/rules.md`` and :mod:`gspnr_cli.rules`. Every problem is one located
+Format and semantics: ``docs/rules.md`` and :mod:`gspnr_cli.control.rules`. Every problem is one located
 line: ``greedy.yaml:7:11: rule 2: when: unknown place 'P1_Inspectorhigh' (did you mean ...)``.
 """
 
@@ -16,9 +16,9 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 
 from gspnr_cli.errors import GspnrError, GspnrErrors
 from gspnr_cli.io.source import Source, load
-from gspnr_cli.net import ACTION, KIND_NAMES, Net
-from gspnr_cli.predicates import PredicateError, parse_predicate
-from gspnr_cli.rules import FALLBACKS, SPECIAL, Rule, RuleSet, pattern_transitions
+from gspnr_cli.model.net import ACTION, KIND_NAMES, Net
+from gspnr_cli.model.predicates import PredicateError, parse_predicate
+from gspnr_cli.control.rules import FALLBACKS, SPECIAL, Rule, RuleSet, pattern_transitions
 
 __all__ = ["load_rules", "rules_from_source", "RulesFile"]
 

@@ -6,7 +6,7 @@ import json
 
 from gspnr_cli.io.netjson import NetJson
 from gspnr_cli.io.rules import RulesFile
-from gspnr_cli.models import MapFile, MissionFile, NetFile
+from gspnr_cli.model.spec import MapFile, MissionFile, NetFile
 
 SCHEMAS = {
     "net.schema.json": (NetFile, "gspnr hand-written net"),

@@ -8,66 +8,17 @@ the exact spot of a problem: ``models/x.yaml:12:7: transition 'Go': rate must be
 from __future__ import annotations
 
 import bisect
-import hashlib
 import json
 import re
 import sys
 import tomllib
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from gspnr_cli.errors import GspnrError
-
-Loc = tuple  # a path of keys and indices into the document
-
-
-@dataclass
-class Source:
-    """A parsed input document and where each of its elements stands in the file."""
-
-    name: str  # as the user named it ("-" shows as "<stdin>")
-    text: str
-    data: Any
-    positions: dict[Loc, tuple[int, int]] = field(default_factory=dict)
-    syntax: str = "yaml"
-
-    @property
-    def sha256(self) -> str:
-        return hashlib.sha256(self.text.encode("utf-8")).hexdigest()
-
-    @property
-    def directory(self) -> Path:
-        return Path(".") if self.name == "<stdin>" else Path(self.name).parent
-
-    def where(self, loc: Loc) -> tuple[int | None, int | None]:
-        """Line and column of the deepest known element on the path ``loc``."""
-        best: tuple[int | None, int | None] = (None, None)
-        path: tuple = ()
-        node: Any = self.data
-        for part in loc:
-            candidate = path + (part,)
-            if candidate not in self.positions and isinstance(node, list) and isinstance(part, str) \
-                    and part in node:
-                candidate = path + (node.index(part),)  # a name in a list: `in: [A, B]`
-            if candidate in self.positions:
-                path = candidate
-                best = self.positions[candidate]
-                try:
-                    node = node[candidate[-1]]
-                except (KeyError, IndexError, TypeError):
-                    node = None
-            # parts the document does not have (pydantic union tags, defaults) are skipped
-        if best == (None, None) and () in self.positions:
-            best = self.positions[()]
-        return best
-
-    def error(self, loc: Loc, message: str) -> GspnrError:
-        line, col = self.where(loc)
-        return GspnrError(message, self.name, line, col)
-
+from gspnr_cli.model.located import Loc, Source
 
 def read_bytes(path: str) -> tuple[str, bytes]:
     """Return ``(display name, bytes)`` of a file, ``-`` meaning standard input."""

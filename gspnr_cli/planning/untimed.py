@@ -24,10 +24,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from gspnr_cli.mdp import MDP
-from gspnr_cli.net import INFINITE, RANDOM, TIMED, Net
-from gspnr_cli.reachability import VANISHING, StateSpace
-from gspnr_cli.solvers import Solution
+from gspnr_cli.planning.mdp import MDP
+from gspnr_cli.model.net import INFINITE, RANDOM, TIMED, Net
+from gspnr_cli.planning.reachability import VANISHING, StateSpace
+from gspnr_cli.planning.solvers import Solution
 
 __all__ = ["untimed", "project"]
 

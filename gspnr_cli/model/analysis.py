@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from gspnr_cli.net import ACTION, KIND_NAMES, RANDOM, RESOURCE, ROBOT, TIMED, Net
+from gspnr_cli.model.net import ACTION, KIND_NAMES, RANDOM, RESOURCE, ROBOT, TIMED, Net
 
 
 def class_balance(net: Net) -> tuple[list[str], np.ndarray]:

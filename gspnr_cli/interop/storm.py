@@ -1,12 +1,12 @@
-"""An independent cross-check of :mod:`gspnr_cli.solvers` with the Storm model checker.
+"""An independent cross-check of :mod:`gspnr_cli.planning.solvers` with the Storm model checker.
 
 Optional: needs ``stormpy`` (``pip install '.[storm]'``; written against the stormpy 2.0 API:
 ``stormpy.models``, ``stormpy.datastructures``, ``stormpy.developer``), which is imported
 lazily inside the functions, so this module imports without it. ``python -m
-gspnr_cli.storm_bridge MODEL [--gamma G] [--minimize] [--method M]`` times Storm and our
+gspnr_cli.interop.storm MODEL [--gamma G] [--minimize] [--method M]`` times Storm and our
 discounted solver on one model.
 
-:func:`to_storm` copies an :class:`~gspnr_cli.mdp.MDP` into a Storm sparse MDP (built with
+:func:`to_storm` copies an :class:`~gspnr_cli.planning.mdp.MDP` into a Storm sparse MDP (built with
 ``SparseMatrixBuilder``, one row group per MDP state, rows = its choices in our order, so
 Storm's local choice ``k`` of state ``s`` is our row ``row_start[s] + k``), labels state 0
 ``init`` and attaches the per-choice rewards as a state-action reward model ``"r"``.
@@ -54,7 +54,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from gspnr_cli.mdp import MDP
+from gspnr_cli.planning.mdp import MDP
 
 REWARD_MODEL = "r"
 DEFAULT_PRECISION = 1e-10
@@ -268,15 +268,15 @@ def storm_average(mdp: MDP, maximize: bool = True, precision: float = DEFAULT_PR
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m gspnr_cli.storm_bridge MODEL``: Storm's and our solve times (discounted or average)."""
+    """``python -m gspnr_cli.interop.storm MODEL``: Storm's and our solve times (discounted or average)."""
     import argparse
 
     from gspnr_cli.io import load_net
-    from gspnr_cli.mdp import build_mdp
-    from gspnr_cli.reachability import explore
-    from gspnr_cli.solvers import METHODS, solve_average, solve_discounted
+    from gspnr_cli.planning.mdp import build_mdp
+    from gspnr_cli.planning.reachability import explore
+    from gspnr_cli.planning.solvers import METHODS, solve_average, solve_discounted
 
-    ap = argparse.ArgumentParser(prog="python -m gspnr_cli.storm_bridge", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m gspnr_cli.interop.storm", description=main.__doc__)
     ap.add_argument("model")
     ap.add_argument("--objective", choices=("discounted", "average"), default="discounted")
     ap.add_argument("--gamma", type=float, default=0.99)

@@ -1,4 +1,4 @@
-"""Optimal policies of an :class:`~gspnr_cli.mdp.MDP`, with a bound on their distance to the optimum.
+"""Optimal policies of an :class:`~gspnr_cli.planning.mdp.MDP`, with a bound on their distance to the optimum.
 
 Every solver returns a :class:`Solution`: values per state, the chosen choice per state
 (deterministic, stationary), iterations, and ``bound``, a sound bound on
@@ -18,7 +18,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.mdp import MDP, maximal_end_components
+from gspnr_cli.planning.mdp import MDP, maximal_end_components
 
 METHODS = ("value-iteration", "policy-iteration")
 

@@ -1,13 +1,13 @@
 """Controllers: what the team does in each MDP state, as a probability per MDP choice.
 
 A :class:`Controller` is a stationary, possibly randomized, decision rule over an
-:class:`~gspnr_cli.mdp.MDP`: ``prob[c]`` is the probability of taking choice ``c`` in its
+:class:`~gspnr_cli.planning.mdp.MDP`: ``prob[c]`` is the probability of taking choice ``c`` in its
 state (the choices of each state sum to 1). Deterministic policies from ``solve`` put
 probability 1 on one choice; the ``random`` controller spreads it uniformly over the
 choices of each state (every enabled action transition, the random switch and the wait
 action count as one choice each); ``first`` takes the first choice (lowest action
 transition index, then the random switch, then wait). Handcrafted rule files (see
-:mod:`gspnr_cli.rules`) build controllers too.
+:mod:`gspnr_cli.control.rules`) build controllers too.
 
 ``missing[s]`` marks states the controller had no decision for and filled in by a
 fallback (``on_missing='random'``); simulators count visits to them. Simulation and exact
@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.mdp import MDP
-from gspnr_cli.policy import Policy
-from gspnr_cli.reachability import StateSpace
+from gspnr_cli.planning.mdp import MDP
+from gspnr_cli.planning.policy import Policy
+from gspnr_cli.planning.reachability import StateSpace
 
 __all__ = ["Controller", "from_policy", "uniform", "first", "deterministic"]
 

@@ -1,6 +1,6 @@
 """Exact evaluation of a fixed (possibly randomized) controller: no sampling, no optimization.
 
-A :class:`~gspnr_cli.controllers.Controller` turns the MDP into a Markov chain:
+A :class:`~gspnr_cli.control.controllers.Controller` turns the MDP into a Markov chain:
 ``P_pi = sum_c prob[c] P[c, :]``, per-step reward ``r_pi`` and per-step model time ``tau_pi``
 (``1/eta`` for a uniformized timed step, 0 for an immediate one), over the MDP's states
 (markings, then wait copies). Everything below is sparse linear algebra (SuperLU), with no
@@ -51,12 +51,12 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
-from gspnr_cli.controllers import Controller
+from gspnr_cli.control.controllers import Controller
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
-from gspnr_cli.net import RANDOM, TIMED
-from gspnr_cli.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace
-from gspnr_cli.solvers import heavy_states
+from gspnr_cli.planning.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
+from gspnr_cli.model.net import RANDOM, TIMED
+from gspnr_cli.planning.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace
+from gspnr_cli.planning.solvers import heavy_states
 
 OBJECTIVES = ("discounted", "total", "average")
 

@@ -16,8 +16,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.net import ACTION, RANDOM
-from gspnr_cli.reachability import DEAD, FIRE, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace
+from gspnr_cli.model.net import ACTION, RANDOM
+from gspnr_cli.planning.reachability import DEAD, FIRE, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace
 
 RANDOM_SWITCH, WAIT, STAY = -1, -2, -3
 WAIT_COPY = 3  # state kind of the copy state entered by the wait action

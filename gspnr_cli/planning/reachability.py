@@ -24,7 +24,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.net import ACTION, INFINITE, RANDOM, TIMED, Net
+from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, TIMED, Net
 
 TANGIBLE, VANISHING, DEAD = 0, 1, 2
 STATE_KIND_NAMES = ("tangible", "vanishing", "dead")

@@ -10,7 +10,7 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from gspnr_cli.cli import _subjects, _emit_json, _load, _progress, app, command, err
+from gspnr_cli.cli.common import command, emit_json, err, load, progress, resolve_policies
 from gspnr_cli.errors import GspnrError
 
 FORMAT = "gspnr-simulation/1"
@@ -35,7 +35,6 @@ def _ci_text(c: dict[str, Any]) -> str:
     return f"{c['mean']:.6g} ± {(hi - lo) / 2:.2g}"
 
 
-@app.command()
 @command
 def simulate(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
              map_path: Optional[str] = typer.Option(None, "--map", "-m", help="Map file for a mission."),
@@ -69,8 +68,8 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
     from gspnr_cli.io.policies import spec_kind
     from gspnr_cli.io.simout import (check_output_dir, jsonable, plot_bytes, summary_bytes, timeseries_bytes,
                                      traces_bytes, write_outputs)
-    from gspnr_cli.mdp import CODE_NAMES
-    from gspnr_cli.simulate import ALL_TRACKED, CI_METHOD, SimConfig, simulate as run_sim, summarize, timeseries
+    from gspnr_cli.planning.mdp import CODE_NAMES
+    from gspnr_cli.simulation import ALL_TRACKED, CI_METHOD, SimConfig, simulate as run_sim, summarize, timeseries
 
     # --- checks before any work
     if runs < 1:
@@ -95,10 +94,10 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
         spec_kind(spec)
     if output is not None:
         check_output_dir(output)
-    net = _load(source, map_path)
+    net = load(source, map_path)
     predicate = None
     if until is not None:
-        from gspnr_cli.predicates import parse_predicate
+        from gspnr_cli.model.predicates import parse_predicate
         predicate = parse_predicate(until, net.places, "--until")
     tracked = _globs(track, net.transitions, "--track") if track else \
         [int(i) for i in (net.transition_reward != 0).nonzero()[0]]
@@ -112,8 +111,8 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
     if max_events is None and math.isinf(H):
         max_events = 10_000_000
 
-    with _progress() as bar:
-        subjects, task = _subjects(bar, policy, net, on_missing, allow_wait, max_states)
+    with progress() as bar:
+        subjects, task = resolve_policies(bar, policy, net, on_missing, allow_wait, max_states)
         bar.update(task, visible=False)
         results = []
         for sub in subjects:
@@ -155,7 +154,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
                 for sub, _, data in results)
         write_outputs(output, files)
     if json_out:
-        _emit_json(summary)
+        emit_json(summary)
     _table(summary, net, tracked, output)
 
 

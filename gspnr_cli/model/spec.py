@@ -2,7 +2,7 @@
 
 YAML and TOML files share these pydantic models; ``gspnr schema`` exports them as JSON
 Schemas (``schemas/``) for editors. The models only check the *shape* of one file; names that
-refer across files (templates, nodes, places) are checked by :mod:`gspnr_cli.compose`.
+refer across files (templates, nodes, places) are checked by :mod:`gspnr_cli.model.compose`.
 Semantics of every field: ``docs/semantics.md``.
 """
 

@@ -25,7 +25,7 @@ import subprocess
 from typing import Collection, Iterable
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.net import ACTION, INFINITE, RANDOM, RESOURCE, TIMED, Net
+from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, RESOURCE, TIMED, Net
 
 PALETTE = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
 RESOURCE_COLOUR = "#7f7f7f"

@@ -8,13 +8,12 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from gspnr_cli.cli import _subjects, MapOpt, _emit_json, _load, _progress, app, command, err
+from gspnr_cli.cli.common import MapOpt, command, emit_json, err, load, progress, resolve_policies
 from gspnr_cli.errors import GspnrError
 
 TOP_THROUGHPUTS = 5  # transitions listed per policy in the table
 
 
-@app.command()
 @command
 def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
              map_path: Optional[str] = MapOpt,
@@ -35,19 +34,19 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
              values: bool = typer.Option(False, "--values", help="With --json: also every state's value."),
              json_out: bool = typer.Option(False, "--json", help="Machine-readable output on stdout.")) -> None:
     """Exact value of fixed policies (no sampling): discounted, total or long-run average."""
-    from gspnr_cli.evaluate import check_options
-    from gspnr_cli.evaluate import evaluate as run
+    from gspnr_cli.evaluation import check_options
+    from gspnr_cli.evaluation import evaluate as run
 
     check_options(objective, gamma, solver)  # before exploring
     if on_missing is not None and on_missing not in ("random", "first", "error"):
         raise GspnrError(f"--on-missing must be random, first or error, got '{on_missing}'")
     if max_states < 1:
         raise GspnrError("--max-states must be >= 1")
-    net = _load(source, map_path)
+    net = load(source, map_path)
     results: dict[str, dict[str, Any]] = {}
     evals = []
-    with _progress() as bar:
-        subjects, task = _subjects(bar, policy, net, on_missing, allow_wait, max_states)
+    with progress() as bar:
+        subjects, task = resolve_policies(bar, policy, net, on_missing, allow_wait, max_states)
         for sub in subjects:
             bar.update(task, description=f"evaluating {sub.label}", info="")
             _refuse_missing(sub)
@@ -58,7 +57,7 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
             evals.append((sub, ev))
             results[sub.label] = ev.to_dict(values=values)
     if json_out:
-        _emit_json({"net_id": net.net_id, "objective": objective, "policies": results})
+        emit_json({"net_id": net.net_id, "objective": objective, "policies": results})
     else:
         _print_table(net, objective, gamma, evals)
 
@@ -67,7 +66,7 @@ def _refuse_missing(sub) -> None:
     """A rules file whose fallback is 'error' must decide every state the controller reaches."""
     if sub.missing_mode != "error" or not sub.controller.missing.any():
         return
-    from gspnr_cli.rules import missing_error, reachable
+    from gspnr_cli.control.rules import missing_error, reachable
 
     hit = np.flatnonzero(reachable(sub.controller, sub.mdp) & sub.controller.missing)
     if len(hit):

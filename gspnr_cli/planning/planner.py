@@ -12,11 +12,11 @@ from typing import Any, Callable
 
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.mdp import MDP, build_mdp
-from gspnr_cli.net import Net
-from gspnr_cli.policy import Policy, from_solution
-from gspnr_cli.reachability import DEFAULT_MAX_STATES, DEFAULT_TOKEN_BOUND, StateSpace, explore
-from gspnr_cli.solvers import METHODS, Solution, solve_average, solve_discounted, solve_total
+from gspnr_cli.planning.mdp import MDP, build_mdp
+from gspnr_cli.model.net import Net
+from gspnr_cli.planning.policy import Policy, from_solution
+from gspnr_cli.planning.reachability import DEFAULT_MAX_STATES, DEFAULT_TOKEN_BOUND, StateSpace, explore
+from gspnr_cli.planning.solvers import METHODS, Solution, solve_average, solve_discounted, solve_total
 
 OBJECTIVES = ("discounted", "total", "average")
 
@@ -38,7 +38,7 @@ def solve(net: Net, objective: str = "discounted", *, gamma: float = 0.99, epsil
           on_iterate: Callable[[int, float], None] | None = None, untimed: bool = False) -> Result:
     """Optimal policy of ``net`` for ``objective`` (see docs/semantics.md section 5).
 
-    ``untimed``: the seed paper's MOPN baseline. Solve on :func:`gspnr_cli.untimed.untimed`
+    ``untimed``: the seed paper's MOPN baseline. Solve on :func:`gspnr_cli.planning.untimed.untimed`
     of the net (timed transitions as random ones, no place rewards) and project the policy onto
     this net's MDP (``docs/rules.md``): the policy carries this net's ``net_id``, the untimed
     MDP's values and ``params["untimed"] = True``. Not with ``average`` (the untimed net has
@@ -67,7 +67,7 @@ def solve(net: Net, objective: str = "discounted", *, gamma: float = 0.99, epsil
     mdp = build_mdp(ss, eta=eta)
     t2 = time.perf_counter()
     if untimed:
-        from gspnr_cli.untimed import project, untimed as untimed_net
+        from gspnr_cli.planning.untimed import project, untimed as untimed_net
 
         # every marking of the untimed net is vanishing: its cycles are not timeless traps
         uss = explore(untimed_net(net), max_states=max_states, token_bound=token_bound, check_traps=False)

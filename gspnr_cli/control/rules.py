@@ -13,7 +13,7 @@ data, already checked against one net by :func:`gspnr_cli.io.rules.load_rules`. 
   random (one choice matching: deterministic);
 - a state where no rule applies is *missing*: ``controller.missing[s]`` is set and the
   fallback fills it in: ``random`` (uniform over the state's choices), ``first`` (the first
-  choice, see :mod:`gspnr_cli.controllers`) or ``error``. With ``error`` the controller is filled
+  choice, see :mod:`gspnr_cli.control.controllers`) or ``error``. With ``error`` the controller is filled
   in uniformly too (so it stays a valid controller), and *callers* must refuse to go through a
   missing state: :func:`fallback_mode` tells them the mode, :func:`missing_error` builds their
   error message, :func:`reachable` finds the states the controller can reach.
@@ -33,12 +33,12 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order
 
-from gspnr_cli.controllers import Controller
+from gspnr_cli.control.controllers import Controller
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.mdp import CODE_NAMES, MDP, RANDOM_SWITCH, STAY, WAIT
-from gspnr_cli.net import ACTION, Net
-from gspnr_cli.predicates import Predicate
-from gspnr_cli.reachability import StateSpace
+from gspnr_cli.planning.mdp import CODE_NAMES, MDP, RANDOM_SWITCH, STAY, WAIT
+from gspnr_cli.model.net import ACTION, Net
+from gspnr_cli.model.predicates import Predicate
+from gspnr_cli.planning.reachability import StateSpace
 
 __all__ = ["RuleSet", "Rule", "FALLBACKS", "SPECIAL", "controller_from_rules", "fallback_mode",
            "reachable", "missing_error", "pattern_transitions"]

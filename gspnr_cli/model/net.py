@@ -263,7 +263,7 @@ def build_net(places: Iterable[PlaceDef], transitions: Iterable[TransitionDef], 
     """Assemble a :class:`Net` from element definitions, sorting everything by name.
 
     The definitions must already be consistent (unique names, arcs to existing elements);
-    :mod:`gspnr_cli.compose` and :mod:`gspnr_cli.io.netjson` check that with file locations.
+    :mod:`gspnr_cli.model.compose` and :mod:`gspnr_cli.io.netjson` check that with file locations.
     """
     pl = sorted(places, key=lambda p: p.name)
     tr = sorted(transitions, key=lambda t: t.name)

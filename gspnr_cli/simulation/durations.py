@@ -20,7 +20,7 @@ Exponential transitions in the same run keep their memoryless race (exit rate = 
 effective rates).
 
 Two implementations of these semantics: :class:`Clocks` plugs into the vectorized simulator
-of :mod:`gspnr_cli.simulate` (all active runs advance together; new clocks are sampled by
+of :mod:`gspnr_cli.simulation.engine` (all active runs advance together; new clocks are sampled by
 inverse CDF from ``W`` uniforms per run per event of the run's batch stream), and
 :func:`run_group_durations` is a marking-level reference loop (one Python step per event).
 Both use only the per-batch random streams, so ``--jobs`` does not change results.
@@ -35,9 +35,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gspnr_cli.mdp import MDP, WAIT_COPY
-from gspnr_cli.net import INFINITE, TIMED
-from gspnr_cli.reachability import TANGIBLE, WAIT_FIRE, StateSpace
+from gspnr_cli.planning.mdp import MDP, WAIT_COPY
+from gspnr_cli.model.net import INFINITE, TIMED
+from gspnr_cli.planning.reachability import TANGIBLE, WAIT_FIRE, StateSpace
+from gspnr_cli.simulation.engine import _run_group
+from gspnr_cli.simulation.tables import (BATCH, BLOCK, F_DEAD, F_HOPELESS, F_MISSING, F_TARGET, F_ZENO, RunData,
+                                        _missing_error, _zeno_error, sample_outcomes, sampling_keys)
 
 __all__ = ["Dist", "Durations", "DISTRIBUTIONS", "build_duration_tables", "run_group_durations"]
 
@@ -169,8 +172,6 @@ def build_duration_tables(tab: Any, ss: StateSpace, mdp: MDP, durations: Duratio
 def run_group_durations(dt: DurationTables, cfg: Any, batches: list[int], places: tuple[str, ...] | None = None,
                         progress: Callable[[int], None] | None = None):
     """The runs of ``batches``, one at a time; same outputs as the vectorized simulator."""
-    from gspnr_cli.simulate import (BATCH, F_DEAD, F_HOPELESS, F_MISSING, F_TARGET, F_ZENO, RunData,
-                                    _missing_error, _zeno_error)
 
     tab = dt.tab
     R, H = cfg.runs, float(cfg.horizon)
@@ -363,7 +364,6 @@ class ClockTables:
     @property
     def max_group_runs(self) -> int:
         """Runs simulated together: clock arrays and uniform blocks within about 256 MB."""
-        from gspnr_cli.simulate import BATCH, BLOCK
 
         per_run = 8 * (2 * len(self.ne) * self.C + BLOCK * self.W) + 4 * len(self.ne) + 1
         return max(BATCH, (256_000_000 // per_run) // BATCH * BATCH)
@@ -372,7 +372,6 @@ class ClockTables:
 def build_clock_tables(tab: Any, ss: StateSpace, mdp: MDP, durations: Durations) -> ClockTables:
     from dataclasses import replace
 
-    from gspnr_cli.simulate import sampling_keys
 
     net = ss.net
     ne = np.array(sorted(i for i, d in durations.dists.items() if d.name != "exponential" and net.kind[i] == TIMED),
@@ -446,7 +445,7 @@ def _max_new_clocks(ss: StateSpace, busy: np.ndarray, jpos: np.ndarray) -> int:
 
 class Clocks:
     """Per-server clocks of all active runs: absolute expiry times ``X`` and start order ``A``
-    (runs x NE x C; empty slots inf / -inf). Hooks called by :func:`gspnr_cli.simulate._run_group`."""
+    (runs x NE x C; empty slots inf / -inf). Hooks called by :func:`gspnr_cli.simulation.engine._run_group`."""
 
     def __init__(self, ct: ClockTables):
         self.ct = ct
@@ -454,7 +453,6 @@ class Clocks:
 
     # random numbers: W uniforms per run per event, from the run's batch stream
     def start(self, n: int, batches: list, s: np.ndarray) -> None:
-        from gspnr_cli.simulate import BLOCK
 
         ct = self.ct
         self.X = np.full((n, self.NE, self.C), np.inf)
@@ -469,7 +467,6 @@ class Clocks:
         self._sync(np.arange(n), s, np.zeros(n), u0, np.zeros(n, dtype=np.int64))
 
     def refill(self, rng: np.random.Generator, size: int, cols: np.ndarray, rows_in_batch: np.ndarray) -> None:
-        from gspnr_cli.simulate import BLOCK
 
         draw = rng.random((size, BLOCK, self.W))
         self.Wb[:, cols, :] = draw[rows_in_batch].transpose(1, 0, 2)
@@ -479,7 +476,6 @@ class Clocks:
 
     def choose(self, s: np.ndarray, t: np.ndarray, u: np.ndarray, e: np.ndarray, kk: np.ndarray):
         """The next event of runs in timed states: the earliest clock or the exponential race."""
-        from gspnr_cli.simulate import sample_outcomes
 
         ct = self.ct
         tau = np.zeros(len(s))
@@ -590,6 +586,5 @@ class Clocks:
 def run_group_clocks(ct: ClockTables, cfg: Any, batches: list[int], places: tuple[str, ...] | None = None,
                      progress: Callable[[int], None] | None = None):
     """The vectorized simulator with per-server clocks (all runs of ``batches`` together)."""
-    from gspnr_cli.simulate import _run_group
 
     return _run_group(ct.tab, cfg, batches, places, progress, clock=Clocks(ct))

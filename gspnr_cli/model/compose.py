@@ -1,4 +1,4 @@
-"""Composition: map + mission templates -> one validated :class:`~gspnr_cli.net.Net`.
+"""Composition: map + mission templates -> one validated :class:`~gspnr_cli.model.net.Net`.
 
 The paper's Algorithm 1, with dictionary merges (near-linear in the size of the output net):
 for every node instantiate its templates with the node name, for every edge the edge
@@ -19,10 +19,10 @@ from typing import Iterable, Iterator
 
 from gspnr_cli import __version__
 from gspnr_cli.errors import GspnrError, GspnrErrors
-from gspnr_cli.io.source import Loc, Source
-from gspnr_cli.models import (ActionSpec, ApplySpec, MapFile, MissionFile, NetBody, NetFile, RewardSpec,
+from gspnr_cli.model.located import Loc, Source
+from gspnr_cli.model.spec import (ActionSpec, ApplySpec, MapFile, MissionFile, NetBody, NetFile, RewardSpec,
                               TemplateSpec, TransitionSpec)
-from gspnr_cli.net import INFINITE, ArcDef, Net, PlaceDef, TransitionDef, build_net, gc_paused
+from gspnr_cli.model.net import INFINITE, ArcDef, Net, PlaceDef, TransitionDef, build_net, gc_paused
 
 MAX_ERRORS = 20
 _PLACEHOLDER = re.compile(r"<([A-Za-z0-9_]+)([+-]\d+)?>")

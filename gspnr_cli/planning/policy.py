@@ -16,10 +16,10 @@ import numpy as np
 
 from gspnr_cli import __version__
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.mdp import CODE_NAMES, MDP, RANDOM_SWITCH, STAY, WAIT, WAIT_COPY
-from gspnr_cli.net import Net, marking_text
-from gspnr_cli.reachability import STATE_KIND_NAMES, StateSpace
-from gspnr_cli.solvers import Solution
+from gspnr_cli.planning.mdp import CODE_NAMES, MDP, RANDOM_SWITCH, STAY, WAIT, WAIT_COPY
+from gspnr_cli.model.net import Net, marking_text
+from gspnr_cli.planning.reachability import STATE_KIND_NAMES, StateSpace
+from gspnr_cli.planning.solvers import Solution
 
 FORMAT = "gspnr-policy/1"
 KIND_NAMES = STATE_KIND_NAMES + ("wait copy",)

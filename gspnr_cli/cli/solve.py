@@ -1,0 +1,80 @@
+"""The `solve` command: net -> reachable markings -> MDP -> optimal policy.npz."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+from rich.table import Table
+
+from gspnr_cli.cli.common import MapOpt, command, emit_json, err, load, progress
+from gspnr_cli.errors import GspnrError
+
+
+@command
+def solve(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
+          map_path: Optional[str] = MapOpt,
+          output: Optional[str] = typer.Option(None, "--output", "-o", help="Write the policy.npz here ('-': stdout)."),
+          objective: str = typer.Option("discounted", "--objective", help="discounted, total or average."),
+          gamma: float = typer.Option(0.99, "--gamma", help="Discount per MDP step (discounted)."),
+          epsilon: float = typer.Option(1e-6, "--epsilon", help="Bound on the distance of the values from the optimum."),
+          minimize: bool = typer.Option(False, "--minimize", help="Minimize instead of maximize."),
+          method: str = typer.Option("value-iteration", "--method", help="value-iteration or policy-iteration (discounted)."),
+          allow_wait: bool = typer.Option(False, "--allow-wait", help="Offer a wait action where an action and a timed transition are both enabled."),
+          eta: Optional[float] = typer.Option(None, "--eta", help="Uniformization constant (default: max exit rate + 1)."),
+          max_states: int = typer.Option(5_000_000, "--max-states", help="Stop past this many reachable markings."),
+          token_bound: int = typer.Option(65535, "--token-bound", help="Stop when a place exceeds this many tokens."),
+          untimed: bool = typer.Option(False, "--untimed", help="The MOPN baseline: solve with timed transitions "
+                                       "as random ones (weight = rate, no place rewards), project onto this net."),
+          json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
+          ) -> None:
+    """Explore the reachable markings, build the equivalent MDP, and compute an optimal policy."""
+    from gspnr_cli.io.files import write_bytes
+    from gspnr_cli.io.policyfile import to_bytes
+    from gspnr_cli.planning.planner import solve as plan
+
+    if json_out and output == "-":
+        raise GspnrError("--json prints the summary on stdout: write the policy to a file with -o FILE")
+    if max_states < 1 or token_bound < 1:
+        raise GspnrError("--max-states and --token-bound must be >= 1")
+    net = load(source, map_path)
+    with progress() as bar:
+        explore_task = bar.add_task("exploring markings", total=None, info="")
+        solve_task = bar.add_task("solving", total=None, info="", visible=False)
+
+        def on_explore(n: int, levels: int) -> None:
+            bar.update(explore_task, info=f"{n:,} markings, {levels} levels")
+
+        def on_iterate(it: int, residual: float) -> None:
+            bar.update(solve_task, visible=True, info=f"iteration {it:,}, residual {residual:.2e}")
+
+        result = plan(net, objective, gamma=gamma, epsilon=epsilon, maximize=not minimize, method=method,
+                      allow_wait=allow_wait, eta=eta, max_states=max_states, token_bound=token_bound,
+                      on_explore=on_explore, on_iterate=on_iterate, untimed=untimed)
+    if output is not None:
+        write_bytes(output, to_bytes(result.policy))
+    s = dict(result.summary)
+    if output is not None:
+        s["output"] = output
+    if json_out:
+        emit_json(s)
+        return
+    t = Table(title=f"solve {net.name or ''}  {net.net_id[:23]}…", show_header=False, title_justify="left")
+    t.add_column("what", style="bold")
+    t.add_column("value")
+    t.add_row("markings", f"{s['markings']:,} ({s['vanishing']:,} vanishing, {s['tangible']:,} tangible, "
+                          f"{s['dead']:,} dead)")
+    t.add_row("MDP", f"{s['states']:,} states, {s['choices']:,} choices, {s['nonzeros']:,} non-zeros, "
+                     f"{s['decision_states']:,} decision states")
+    t.add_row("eta", f"{s['eta']:g}")
+    obj = s["objective"] + (f" (gamma {s['gamma']:g})" if "gamma" in s else "")
+    t.add_row("objective", f"{'maximize' if s['maximize'] else 'minimize'} {obj}, {s['method']}")
+    if s.get("untimed"):
+        t.add_row("untimed", "solved on the untimed net (MOPN), projected; values are the untimed MDP's")
+    t.add_row("value at initial marking", f"{s['value']:.10g}")
+    t.add_row("iterations, bound", f"{s['iterations']:,}, {s['bound']:.3g}")
+    sec = s["seconds"]
+    t.add_row("seconds", f"explore {sec['explore']:.3f}, build {sec['build']:.3f}, solve {sec['solve']:.3f}")
+    if output is not None and output != "-":
+        t.add_row("policy", output)
+    err.print(t, markup=False)

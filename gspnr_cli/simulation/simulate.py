@@ -1,0 +1,50 @@
+"""``simulate``: Monte Carlo runs of a net under a controller, with the engine the delays need
+(exponential: :mod:`gspnr_cli.simulation.engine`; other distributions:
+:mod:`gspnr_cli.simulation.durations`). Semantics: ``docs/simulation.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+import numpy as np
+
+from gspnr_cli.control.controllers import Controller
+from gspnr_cli.errors import GspnrError
+from gspnr_cli.planning.mdp import MDP
+from gspnr_cli.planning.reachability import StateSpace
+from gspnr_cli.simulation import durations as dmod
+from gspnr_cli.simulation.engine import _run_group, run_batches
+from gspnr_cli.simulation.tables import RunData, SimConfig, Tables, build_tables
+
+
+def simulate(ss: StateSpace, mdp: MDP, controller: Controller, cfg: SimConfig, *,
+             target: np.ndarray | None = None, jobs: int = 1, durations: Any = None,
+             progress: Callable[[int], None] | None = None, tables: Tables | None = None,
+             durations_engine: str = "vector") -> RunData:
+    """Simulate ``cfg.runs`` runs of the net of ``ss`` under ``controller``.
+
+    ``target[m]`` per marking: the ``--until`` predicate (runs stop when it holds).
+    ``durations``: a :class:`gspnr_cli.simulation.durations.Durations` for non-exponential delays
+    (the marking-level simulator of :mod:`gspnr_cli.simulation.durations`). ``tables``: prebuilt by
+    :func:`build_tables` with the same controller and target (to simulate again without
+    rebuilding them).
+    """
+    if cfg.runs < 1:
+        raise GspnrError(f"--runs must be >= 1, got {cfg.runs}")
+    if not cfg.horizon > 0:
+        raise GspnrError(f"--horizon must be > 0, got {cfg.horizon:g}")
+    if math.isinf(cfg.horizon) and target is None:
+        raise GspnrError("give --horizon (or --until to stop each run when a condition holds)")
+    stop_hopeless = math.isinf(cfg.horizon)
+    tab = tables if tables is not None else build_tables(ss, mdp, controller, target,
+                                                         stop_hopeless=stop_hopeless)
+    places = ss.net.places
+    if durations is not None and durations.active:
+        if durations_engine == "loop":  # the marking-level reference loop (tests)
+            dt = dmod.build_duration_tables(tab, ss, mdp, durations)
+            return run_batches(dmod.run_group_durations, dt, cfg, jobs, places, progress)
+        ct = dmod.build_clock_tables(tab, ss, mdp, durations)
+        return run_batches(dmod.run_group_clocks, ct, cfg, jobs, places, progress)
+    return run_batches(_run_group, tab, cfg, jobs, places, progress)

@@ -1,0 +1,105 @@
+"""The package's folders follow the pipeline: no import cycles, lower stages never import higher
+ones, and ``import gspnr_cli`` loads no optional or heavy dependency."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import networkx as nx
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent / "gspnr_cli"
+
+# stage -> the stages it may import (besides itself and the package root's errors/__version__)
+ALLOWED = {
+    "errors": set(),
+    "__main__": {"cli"},
+    "model": {"errors"},
+    "planning": {"errors", "model"},
+    "control": {"errors", "model", "planning"},
+    "simulation": {"errors", "model", "planning", "control"},
+    "evaluation": {"errors", "model", "planning", "control"},
+    "execution": {"errors", "model", "planning", "control", "simulation"},
+    "io": {"errors", "model", "planning", "control", "simulation", "execution"},
+    "interop": {"errors", "model", "planning", "control", "io"},
+    "cli": {"errors", "model", "planning", "control", "simulation", "evaluation", "execution", "io", "interop"},
+}
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for p in ROOT.rglob("*.py"):
+        parts = ("gspnr_cli",) + p.relative_to(ROOT).with_suffix("").parts
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        mods[".".join(parts)] = p
+    return mods
+
+
+def _imports(name: str, path: Path, mods: dict[str, Path]) -> set[str]:
+    """The package modules ``name`` imports (at any depth of its code, lazy imports included)."""
+    pkg = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                base = ".".join(up + ([node.module] if node.module else []))
+            targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base for a in node.names]
+        else:
+            continue
+        out.update(t for t in targets if t in mods and t != name)
+    return out
+
+
+def _graph() -> nx.DiGraph:
+    mods = _modules()
+    g = nx.DiGraph()
+    g.add_nodes_from(mods)
+    for name, path in mods.items():
+        for dep in _imports(name, path, mods):
+            if dep != "gspnr_cli":  # the root only serves __version__ and lazy re-exports
+                g.add_edge(name, dep)
+    return g
+
+
+def _stage(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "root"
+
+
+def test_no_import_cycles():
+    cycles = list(nx.simple_cycles(_graph()))
+    assert cycles == [], f"import cycles: {cycles}"
+
+
+def test_lower_stages_never_import_higher_ones():
+    bad = [(a, b) for a, b in _graph().edges
+           if _stage(a) != _stage(b) and _stage(b) not in ALLOWED[_stage(a)]]
+    assert bad == [], f"imports against the pipeline's order: {bad}"
+
+
+def test_every_stage_is_known():
+    assert {_stage(m) for m in _modules()} - {"root"} <= set(ALLOWED)
+
+
+@pytest.mark.parametrize("name", ["load_net", "compose_mission", "explore", "build_mdp", "solve",
+                                  "simulate", "evaluate", "Net", "GspnrError"])
+def test_public_api_is_importable(name):
+    import gspnr_cli
+
+    assert callable(getattr(gspnr_cli, name))
+
+
+def test_import_is_light():
+    code = ("import sys, gspnr_cli, gspnr_cli.cli; "
+            "print(sorted(m for m in ('rclpy', 'stormpy', 'matplotlib', 'scipy.sparse.linalg', 'dask') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
