@@ -9,7 +9,7 @@ OUT    := out/demo
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[test,storm]'
+	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[test,storm,ros]'
 	@touch $(STAMP)
 
 install: $(STAMP)

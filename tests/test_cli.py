@@ -22,7 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 MODELS = sorted(p for p in (ROOT / "models").glob("*.yaml")  # nets and missions, not policy rules
                 if "\nkind: policy-rules" not in p.read_text(encoding="utf-8"))
 MAPS = sorted((ROOT / "maps").glob("*.yaml"))
-COMMANDS = ["validate", "compose", "import", "info", "render", "schema", "solve", "policy", "simulate", "evaluate"]
+COMMANDS = ["validate", "compose", "import", "info", "render", "schema", "solve", "policy", "simulate", "evaluate",
+            "execute", "mock-robots", "report"]
 runner = CliRunner()
 
 

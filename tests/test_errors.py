@@ -262,7 +262,7 @@ COMPOSE_CASES = [
     _case("no-kind-no-known-keys", {"net.yaml": "name: x\nfoo: 1\n"},
           [("net.yaml", 1, 1, "not a gspnr file", "kind: net")]),
     _case("file-kind-foo", {"net.yaml": edit(NET, l1="kind: foo")},
-          [("net.yaml", 1, 1, "unknown kind 'foo'", "net, map, mission or policy-rules")]),
+          [("net.yaml", 1, 1, "unknown kind 'foo'", "net, map, mission, policy-rules or execution")]),
     _case("file-kind-foo-toml", {"net.toml": edit(NET_TOML, l1='kind = "foo"')},
           [("net.toml", 1, 1, "unknown kind 'foo'")]),
     _case("file-kind-number", {"net.yaml": edit(NET, l1="kind: 5")},

@@ -9,7 +9,7 @@ import sys
 import typer
 
 from gspnr_cli import __version__
-from gspnr_cli.cli import evaluate, model, policy, simulate, solve
+from gspnr_cli.cli import evaluate, execute, model, policy, report, simulate, solve
 
 app = typer.Typer(
     name="gspnr",
@@ -39,8 +39,10 @@ app.command("import")(model.import_)
 for _cmd in (model.info, model.render, model.schema, solve.solve):
     app.command()(_cmd)
 app.add_typer(policy.policy_app, name="policy")
-for _cmd in (simulate.simulate, evaluate.evaluate):
+for _cmd in (simulate.simulate, evaluate.evaluate, execute.execute):
     app.command()(_cmd)
+app.command("mock-robots")(execute.mock_robots)
+app.command()(report.report)
 
 
 def main() -> None:

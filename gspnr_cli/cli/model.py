@@ -41,11 +41,13 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
     except GspnrError as e:
         errors.append(e)
     nets: dict[str, Any] = {}
-    for d in sorted(docs, key=lambda d: d.kind == "policy-rules"):  # rule files after the nets
+    for d in sorted(docs, key=lambda d: d.kind in ("policy-rules", "execution")):  # these after the nets
         entry: dict[str, Any] = {"file": d.source.name, "kind": d.kind, "ok": True}
         try:
             if d.kind == "policy-rules":
                 entry.update(_validate_rules(d, nets))
+            elif d.kind == "execution":
+                entry.update(_validate_execution(d, nets))
             elif d.kind != "map":
                 net = net_from_documents(d, map_doc)
                 nets[d.source.name] = net
@@ -63,10 +65,26 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
         for r in results:
             if r["ok"]:
                 extra = f" ({r['places']} places, {r['transitions']} transitions)" if "places" in r else \
-                    (f" ({r['rules']} rules, checked against {r['net']})" if "rules" in r else "")
+                    (f" ({r['rules']} rules, checked against {r['net']})" if "rules" in r else
+                     f" ({r['robots']} robots, {r['activities']} activity places, {r['timers']} timer places, "
+                     f"checked against {r['net']})" if "robots" in r else "")
                 err.print(f"ok: {r['file']}: {r['kind']}{extra}", markup=False)
     if errors:
         raise GspnrErrors(errors)
+
+
+def _validate_execution(doc, nets: dict[str, Any]) -> dict[str, Any]:
+    """Check an execution config against the one net or mission given with it."""
+    from gspnr_cli.io.execution import execution_from_source
+    from gspnr_cli.planning.reachability import explore
+
+    if len(nets) != 1:
+        raise doc.source.error((), "an execution config is checked against a net: give exactly one net or "
+                                   f"mission with it (got {len(nets)})")
+    (name, net), = nets.items()
+    plan = execution_from_source(doc.source, net, explore(net))
+    return {"net": name, "robots": len(plan.robots), "activities": len(plan.activities),
+            "timers": len(plan.timers)}
 
 
 def _validate_rules(doc, nets: dict[str, Any]) -> dict[str, Any]:

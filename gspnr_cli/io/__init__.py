@@ -285,6 +285,8 @@ _NOT_GSPNR = "expected a mapping with 'kind: net', 'kind: map' or 'kind: mission
 
 
 RULES_KIND = "policy-rules"  # handcrafted policies (gspnr_cli.io.rules)
+EXECUTION_KIND = "execution"  # execution configs (gspnr_cli.io.execution)
+CHECKED_LATER = (RULES_KIND, EXECUTION_KIND)  # kinds checked against a net when used
 
 
 def document_from_source(source: Source, expect: str | None = None) -> Document:
@@ -309,13 +311,13 @@ def document_from_source(source: Source, expect: str | None = None) -> Document:
         if kind is None:
             raise source.error((), "not a gspnr file: add 'kind: net', 'kind: map' or 'kind: mission' "
                                "(no 'kind' and none of the fields of a net, map or mission)")
-        if kind == RULES_KIND:  # checked against a net when used (gspnr_cli.io.rules)
+        if kind in CHECKED_LATER:  # checked against a net when used (gspnr_cli.io.rules, .execution)
             doc = Document(kind, source, None)
             if expect is not None and expect != kind:
                 raise source.error((), f"expected a {expect} file, got a {kind} file")
             return doc
         if kind not in KINDS:
-            raise source.error(("kind",), f"unknown kind '{kind}' (expected net, map, mission or {RULES_KIND})")
+            raise source.error(("kind",), f"unknown kind '{kind}' (expected net, map, mission, {RULES_KIND} or {EXECUTION_KIND})")
         try:
             model = KINDS[kind].model_validate(data)
         except ValidationError as exc:

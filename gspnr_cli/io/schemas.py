@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from gspnr_cli.io.execution import ExecutionFile
 from gspnr_cli.io.netjson import NetJson
 from gspnr_cli.io.rules import RulesFile
 from gspnr_cli.model.spec import MapFile, MissionFile, NetFile
@@ -14,6 +15,7 @@ SCHEMAS = {
     "mission.schema.json": (MissionFile, "gspnr mission model"),
     "net-json.schema.json": (NetJson, "gspnr net.json artifact (gspnr-net/1)"),
     "rules.schema.json": (RulesFile, "gspnr handcrafted policy rules (kind: policy-rules)"),
+    "execution.schema.json": (ExecutionFile, "gspnr execution config (kind: execution)"),
 }
 
 

@@ -86,6 +86,9 @@ class NetBuilder:
         self.arcs: dict[tuple[str, str, str], tuple[int, Origin]] = {}
         self.pending_arcs: list[tuple[str, str, int, bool, Origin]] = []  # from, to, weight, inhibitor
         self.extra_tokens: dict[str, int] = {}
+        # place -> (template, name pattern, bindings): where a template instance made it (first one)
+        self.place_origins: dict[str, tuple[str, str, dict[str, str]]] = {}
+        self.map_nodes: dict[str, dict] = {}
         self.errors: list[GspnrError] = []
         self._seen: set[str] = set()
         # names whose definition was already reported as wrong: arcs and robots naming them
@@ -217,6 +220,11 @@ class NetBuilder:
         arcs = [ArcDef(p, t, d, w) for (p, t, d), (w, _) in self.arcs.items()]
         provenance = {"tool": f"gspnr {__version__}",
                       "sources": [{"path": s.name, "sha256": s.sha256} for s in sources]}
+        if self.place_origins:
+            provenance["origins"] = {"places": {n: {"template": tpl, "pattern": pat, "bindings": b}
+                                                for n, (tpl, pat, b) in sorted(self.place_origins.items())}}
+        if self.map_nodes:
+            provenance["map"] = {"nodes": self.map_nodes}
         return build_net(places, [t for t, _ in self.transitions.values()], arcs,
                          place_r, place_rt, trans_r, name=name, provenance=provenance)
 
@@ -322,6 +330,16 @@ def _transition_def(spec: TransitionSpec, name: str, ctx: _Context, origin: Orig
     return TransitionDef(name, "timed", rate=float(rate), servers=servers)
 
 
+def _record_origin(builder: NetBuilder, name: str, template: str, pattern: str, values: dict[str, str]) -> None:
+    """Remember which template instance made place ``name``: the placeholders of its name pattern
+    and their values (``<set+k>`` shifts excluded: their value is not the binding's). Kept in the
+    net's provenance (outside ``net_id``), so ``execute`` configs can match places by pattern."""
+    keys = [m.group(1) for m in _PLACEHOLDER.finditer(pattern)]
+    if any(m.group(2) for m in _PLACEHOLDER.finditer(pattern)):
+        return
+    builder.place_origins[name] = (template, pattern, {k: values[k] for k in keys if k in values})
+
+
 def add_body(builder: NetBuilder, body: NetBody, ctx: _Context, template_class: str | None = None) -> list[str]:
     """Add one instance of a body (a net file, a mission's net, a template instance).
 
@@ -341,6 +359,8 @@ def add_body(builder: NetBuilder, body: NetBody, ctx: _Context, template_class: 
         d = _place_def(p, name, ctx, origin, builder, template_class)
         if d is not None:
             builder.add_place(d, origin)
+            if loc[:1] == ("templates",) and name not in builder.place_origins:
+                _record_origin(builder, name, str(loc[1]), p.name, sub.values)
         else:
             builder.failed.add(name)
     for j, t in enumerate(body.transitions):
@@ -455,6 +475,8 @@ def compose_mission(spec: MissionFile, source: Source, map_spec: MapFile | None,
         raise source.error(("apply",) if spec.apply else ("actions",),
                            "this mission applies templates to a map: give --map MAP or 'map:' in the file")
     node_tags: dict[str, set[str]] = {n.name: set(n.tags) for n in map_spec.nodes} if map_spec else {}
+    if map_spec is not None:
+        builder.map_nodes = {n.name: _node_attributes(n) for n in map_spec.nodes}
 
     for t_name, t in spec.templates.items():
         for s in t.over:
@@ -499,6 +521,16 @@ def compose_mission(spec: MissionFile, source: Source, map_spec: MapFile | None,
     rewards = [(r, Origin(source, ("rewards", i))) for i, r in enumerate(spec.rewards)]
     sources = [source] + ([map_source] if map_source is not None else [])
     return builder.finish(rewards, spec.name or _stem(source), sources)
+
+
+def _node_attributes(node) -> dict:
+    """A map node's attributes kept in the net's provenance: coordinates (when given) and tags."""
+    out: dict = {"tags": sorted(node.tags)}
+    for k in ("x", "y"):
+        v = getattr(node, k, None)
+        if v is not None:
+            out[k] = v
+    return out
 
 
 def _targets(rule: ApplySpec, template: TemplateSpec, rloc: Loc, nodes: dict[str, int],
@@ -597,6 +629,7 @@ def _add_action(builder: NetBuilder, action: ActionSpec, loc: Loc, spec: Mission
         if not builder.check_name(here, "location place", origin):
             continue
         doing, start, finish = f"Doing{action.name}_{n}", f"{action.name}_{n}", f"Finished{action.name}_{n}"
+        builder.place_origins.setdefault(doing, (f"actions.{action.name}", f"Doing{action.name}_<node>", {"node": n}))
         builder.add_place(PlaceDef(here, 0, "robot", cls), origin)
         builder.add_place(PlaceDef(doing, 0, "robot", cls), origin)
         builder.add_transition(TransitionDef(start, "action", priority=1), origin)

@@ -470,6 +470,8 @@ def infer_kind(data: Any) -> str | None:
     if isinstance(data.get("kind"), str):
         return data["kind"]
     keys = set(data)
+    if keys & {"activities", "timers"}:
+        return "execution"
     if keys & {"templates", "apply", "robots", "actions", "map", "sets", "classes"}:
         return "mission"
     if "nodes" in keys:

@@ -1,0 +1,104 @@
+"""The ``gspnr report`` command: what a run of ``gspnr execute`` did, from its run log (part of
+the CLI layer: registered on :data:`gspnr_cli.cli.app`)."""
+
+from __future__ import annotations
+
+import sys
+from typing import Any, Optional
+
+import typer
+from rich.table import Table
+
+from gspnr_cli.cli.common import command, err
+from gspnr_cli.errors import GspnrError
+
+
+@command
+def report(log: str = typer.Argument(..., help="A run log (JSON Lines) written by gspnr execute."),
+           output: Optional[str] = typer.Option(None, "--output", "-o",
+                                                help="Output directory: summary.json, table.md, gantt.png and "
+                                                     "durations.yaml (for gspnr simulate --durations)."),
+           json_out: bool = typer.Option(False, "--json", help="Print summary.json on stdout "
+                                                               "(instead of the table on stderr).")) -> None:
+    """Summarise a run log: outcome, goals, reward, robot utilisation, measured vs model durations."""
+    from gspnr_cli.io.report import REPORT_FILES, report_files, report_summary, summary_bytes
+    from gspnr_cli.io.runlog import read_log
+    from gspnr_cli.io.simout import check_output_dir, write_outputs
+
+    if output is not None:
+        check_output_dir(output)
+    rl = read_log(log)
+    for w in rl.warnings:
+        err.print(f"warning: {w}", markup=False)
+    try:
+        summary = report_summary(rl.events, rl.warnings)
+        files = report_files(rl.events, rl.warnings, summary) if output is not None else None
+    except GspnrError as e:  # an unusable event: located by line, in this file
+        if e.file is None:
+            raise GspnrError(e.message, log, e.line, e.col) from None
+        raise
+    for note in summary["notes"]:
+        err.print(f"warning: {log}: {note}", markup=False)
+    if files is not None:
+        write_outputs(output, files, owned=REPORT_FILES)
+    if json_out:
+        sys.stdout.write(summary_bytes(summary).decode("utf-8"))
+    else:
+        _print(summary, log, output)
+
+
+def _num(x: Any, digits: int = 6) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, int) and not isinstance(x, bool):
+        return f"{x:,}"
+    return f"{x:.{digits}g}"
+
+
+def _print(s: dict[str, Any], log: str, output: Optional[str]) -> None:
+    from gspnr_cli.execution.report import TERMINAL
+
+    pol = s.get("policy")
+    pol_text = (pol.get("name") or pol.get("spec") or "?") if isinstance(pol, dict) else str(pol or "?")
+    end = f"end: {s['end_reason']}" if s["complete"] else "INCOMPLETE (no end event)"
+    t = Table(title=f"report {s.get('net_name') or log}: {pol_text} on {s.get('backend') or '?'}, {end}",
+              title_justify="left", show_header=False)
+    t.add_column("", no_wrap=True)
+    t.add_column("", overflow="fold")
+    g = s["goals"]
+    outcomes = ", ".join(f"{g[k]:,} {k}" for k in (*TERMINAL, "open") if g[k])
+    rpt = _num(s["reward"]) + (f" ({_num(s['reward_per_time'])} per unit of time)"
+                               if s["reward_per_time"] is not None else "")
+    for key, value in (("model time", f"{_num(s['start_time'])} to {_num(s['end_time'])} "
+                                      f"(duration {_num(s['duration'])})"),
+                       ("wall time", "-" if s["wall_seconds"] is None else f"{_num(s['wall_seconds'], 4)} s"),
+                       ("decisions", _num(s["decisions"]) + (f" ({s['missing_decisions']:,} missing)"
+                                                             if s["missing_decisions"] else "")),
+                       ("firings", _num(s["firings_total"])),
+                       ("reward", rpt),
+                       ("goals", f"{g['sent']:,} sent" + (f": {outcomes}" if outcomes else ""))):
+        t.add_row(key, value)
+    err.print(t, markup=False)
+    if s["robots"]:
+        t = Table(title="robots", title_justify="left")
+        for col in ("robot", "namespace", "class"):
+            t.add_column(col, overflow="fold")
+        for col in ("goals", "failures", "busy time", "utilisation"):
+            t.add_column(col, justify="right", no_wrap=True)
+        for rid, r in s["robots"].items():
+            u = "-" if r["utilisation"] is None else f"{100 * r['utilisation']:.1f} %"
+            t.add_row(rid, r["namespace"] or "-", str(r["class"] or "-"), _num(r["goals"]), _num(r["failures"]),
+                      _num(r["busy_time"]), u)
+        err.print(t, markup=False)
+    if s["activities"]:
+        t = Table(title="activities: measured durations (sent to succeeded) vs the model's mean",
+                  title_justify="left")
+        t.add_column("activity", overflow="fold", min_width=12)
+        for col in ("succeeded", "mean", "min", "max", "model", "ratio"):
+            t.add_column(col, justify="right", no_wrap=True)
+        for label, a in sorted(s["activities"].items()):
+            t.add_row(label, f"{a['count']:,}/{a['goals']:,}", _num(a["mean"], 4), _num(a["min"], 4),
+                      _num(a["max"], 4), _num(a["model_mean"], 4), "-" if a["ratio"] is None else f"{a['ratio']:.3f}")
+        err.print(t, markup=False)
+    if output is not None:
+        err.print(f"wrote {output}/", markup=False)
