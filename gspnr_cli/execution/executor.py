@@ -170,10 +170,16 @@ class Executor:
         self.robots = plan.robots
         self._timed = np.flatnonzero(net.kind == TIMED)
         act_places = set(plan.activities)
-        # timed transitions some activity drives: fire when the robots of one firing are done
-        self.driven = {int(t): [int(p) for p in self.pre[t][0] if int(p) in act_places] for t in self._timed}
-        self.driven = {t: ps for t, ps in self.driven.items() if ps}
-        self.clocked = np.array([t for t in self._timed if int(t) not in self.driven], dtype=np.int64)
+        # timed transitions an activity's success fires: they fire when the robots of one firing are
+        # done; their robots are those in their activity input places
+        success = {a.transition for a in plan.activities.values()}
+        self.driven = {t: [int(p) for p in self.pre[t][0] if int(p) in act_places] for t in sorted(success)}
+        # timed transitions taking robots from an activity place that no success fires: failure
+        # branches, fired only by an activity's on_failure
+        self.failure_only = {int(t) for t in self._timed if int(t) not in success
+                             and any(int(p) in act_places for p in self.pre[t][0])}
+        self.clocked = np.array([t for t in self._timed if int(t) not in success and int(t) not in self.failure_only],
+                                dtype=np.int64)
         self.place_reward = np.asarray(net.place_reward, dtype=np.float64)
         self.place_reward_tok = np.asarray(net.place_reward_per_token, dtype=np.float64)
         if state is None:
@@ -200,6 +206,7 @@ class Executor:
         self.waiting = False
         self.env_next: float | None = None
         self.stop_request: str | None = None
+        self._halting = False  # a stop is under way: goal ends are logged, nothing more is done
         self._lookup: dict[bytes, int] | None = None
         self._deg_key: tuple[int, bool] | None = None
         self._deg: dict[int, int] = {}
@@ -535,7 +542,7 @@ class Executor:
                 self.outcome[r] = ev.result
                 self.outcome_place[r] = g.place
             return
-        if self.stop_request is not None:
+        if self.stop_request is not None or self._halting:
             return
         self.robot_goal.pop(r, None)
         self.rstate[r] = IDLE
@@ -654,6 +661,8 @@ class Executor:
     def run(self) -> RunResult:
         """Run until a stop condition (see :class:`ExecuteOptions`); always ends with no goal active."""
         reason, message = "dead", ""
+        # model time runs from here: not from the backend's creation (preflight waited for servers)
+        self.t0 = self.now - self.backend.now()
         try:
             self._settle()
             self._step_after_events()
@@ -664,8 +673,15 @@ class Executor:
                                + [g.deadline for g in self.goals.values() if not g.failed])
                 events = self.backend.wait(None if math.isinf(deadline) else deadline - self.t0)
                 self._advance(max(self.now, self._clock()))
-                for ev in events:
-                    self._goal_event(ev)
+                halt: _Stop | None = None
+                for ev in events:  # every event is logged, also those after one that stops the run
+                    try:
+                        self._goal_event(ev)
+                    except _Stop as stop:
+                        halt = halt or stop
+                        self._halting = True
+                if halt is not None:
+                    raise halt
                 if self.stop_request:
                     continue
                 self._timeouts()

@@ -95,7 +95,7 @@ class SimBackend:
         self._push(now, GoalEvent(goal_id, CANCELLED, now, detail="cancelled"))
 
     def wait(self, until: float | None) -> list[GoalEvent]:
-        now = self.now()
+        now = self._now = self.now()
         if not self._heap or self._heap[0][0] > now:
             nxt = self._heap[0][0] if self._heap else math.inf
             target = min(nxt, until if until is not None else math.inf)

@@ -82,6 +82,9 @@ class ActivityEntry(_Model):
     place: Text = Field(description="Place pattern: <placeholders> from the mission, or globs.")
     server: Text = Field(description="Action server name, relative to the robot's namespace ('/...': absolute).")
     action_type: Text = Field(alias="type", description="ROS interface, package/action/Name.")
+    success: Optional[Text] = Field(None, description="The timed transition a succeeded goal fires, where the place "
+                                                      "has several (placeholders allowed); the others fire only "
+                                                      "as on_failure.")
     goal: dict[str, Any] = Field(default_factory=dict, description="Goal message fields; strings may hold "
                                                                    "placeholders (<to.x>, <mean>, <robot>...).")
     timeout: Optional[Annotated[float, Field(gt=0, allow_inf_nan=False)]] = Field(
@@ -259,17 +262,31 @@ class _Resolver:
                                                          f"a decision (no timed transition leaves it): give it no "
                                                          f"activity")
                     continue
-                if len(ts) > 1:
-                    raise self.err(loc + ("place",), f"activity '{a.place}': place '{name}' has {len(ts)} timed "
-                                                     f"transitions ({', '.join(self.net.transitions[t] for t in ts)}): "
-                                                     f"an activity's success must fire exactly one")
-                t = ts[0]
+                t = self._success(loc, a, p, ts, b)
                 self._check_goal(loc, a, p, t, b)
                 out[p] = Activity(place=p, transition=t, label=a.place, server=a.server, action_type=a.action_type,
                                   goal=a.goal, bindings=b, mean=1.0 / float(self.net.rate[t]), timeout=a.timeout,
                                   retries=a.retries, on_failure=self._on_failure(loc, a, p, b),
                                   outcome=self._outcome(loc, a), robot_class=self.net.place_class[p])
         return out
+
+    def _success(self, loc: tuple, a: ActivityEntry, p: int, ts: list[int], b: dict[str, str]) -> int:
+        """The timed transition a goal's success fires: the place's only one, or the one ``success`` names."""
+        name = self.net.places[p]
+        if a.success is None:
+            if len(ts) > 1:
+                raise self.err(("activities",) + loc[1:2] + ("place",),
+                               f"activity '{a.place}': place '{name}' has {len(ts)} timed transitions "
+                               f"({', '.join(self.net.transitions[t] for t in ts)}): say which one a succeeded "
+                               f"goal fires with 'success:' (the others fire only as on_failure)")
+            return ts[0]
+        want = PLACEHOLDER.sub(lambda m: b.get(m.group(1), m.group(0)), a.success)
+        hit = [t for t in ts if self.net.transitions[t] == want]
+        if not hit:
+            raise self.err(loc + ("success",), f"activity '{a.place}': success transition '{want}' is not a timed "
+                                               f"transition leaving place '{name}' (those: "
+                                               f"{', '.join(self.net.transitions[t] for t in ts)})")
+        return hit[0]
 
     def _check_goal(self, loc: tuple, a: ActivityEntry, p: int, t: int, b: dict[str, str]) -> None:
         values = {k: "x" for k in RUNTIME}
