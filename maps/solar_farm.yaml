@@ -4,11 +4,11 @@
 kind: map
 name: solar_farm
 nodes:
-  - {name: Center}
-  - {name: P1, tags: [panel]}
-  - {name: P2, tags: [panel]}
-  - {name: P3, tags: [panel]}
-  - {name: P4, tags: [panel]}
+  - {name: Center, x: 0, y: 0}                # x, y: metres in the robots' map frame
+  - {name: P1, tags: [panel], x: 11, y: 0}
+  - {name: P2, tags: [panel], x: 0, y: 17}
+  - {name: P3, tags: [panel], x: -23, y: 0}
+  - {name: P4, tags: [panel], x: 0, y: -29}
 edges:
   - {from: Center, to: P1, duration: 11, two_way: true}
   - {from: Center, to: P2, duration: 17, two_way: true}
