@@ -428,3 +428,68 @@ def test_controller_mismatch_outside_model_is_not_silent(nets):
                   ExecuteOptions(seed=1, max_time=3000))
     ex.run()
     assert all(e["state"] >= 0 for e in events if e["event"] == "decision")
+
+
+class _ResultBackend(SimBackend):
+    """Sim robots whose navigation results report a battery level: low on every second goal."""
+
+    def send_goal(self, request):
+        super().send_goal(request)
+        for i, (at, seq, ev) in enumerate(self._heap):
+            if ev.goal_id == request.goal_id and ev.kind == "succeeded":
+                level = "low" if request.goal_id % 2 == 0 else "high"
+                self._heap[i] = (at, seq, type(ev)(ev.goal_id, ev.kind, ev.time, result={"battery": {"level": level}}))
+
+
+def test_outcome_picks_the_switch_branch_from_the_result(nets, tmp_path):
+    cfg = tmp_path / "sf_outcome.yaml"
+    text = (ROOT / "execution/solar_farm.yaml").read_text()
+    text = text.replace("""    timeout: 300
+    retries: 1
+  - place: "Inspecting_<node>_<battery>\"""", """    timeout: 300
+    retries: 1
+    outcome: {field: battery.level, cases: {low: "BatteryDrop_*", high: "BatteryKeep_*"}}
+  - place: "Inspecting_<node>_<battery>\"""", 1)
+    cfg.write_text(text)
+    net = load_net(str(nets["solar_farm"]))
+    sub = load_controllers([str(nets["sf_avg"])], net)[0]
+    plan = load_execution(str(cfg), net, sub.states)
+    events: list[dict] = []
+    ex = Executor(net, sub.states, sub.mdp, sub.controller, plan, _ResultBackend(seed=3), events.append,
+                  ExecuteOptions(seed=3, max_time=20000))
+    ex.run()
+    replay(nets["solar_farm"], [{"seq": 0, "event": "start", "robots": [
+        {"id": r.id, "class": r.cls, "place": net.places[r.place]} for r in plan.robots]}] + events)
+    level: dict[str, str] = {}
+    checked, seen = 0, set()
+    for e in events:
+        if e["event"] == "goal" and e["status"] == "succeeded" and e["place"].startswith("InspectorNav_"):
+            level[e["robot"]] = e["result"]["battery"]["level"]
+        if e["event"] == "goal" and e["status"] == "succeeded" and not e["place"].startswith("InspectorNav_"):
+            level.pop(e["robot"], None)  # an inspection's result says nothing of the battery
+        if e["event"] == "fired" and e["transition"].startswith("Battery"):
+            (mv,) = e["robots"]
+            lv = level.pop(mv["robot"], None)
+            if lv is not None and e["transition"].endswith("_High"):  # a Low battery has no Drop branch
+                want = "BatteryDrop" if lv == "low" else "BatteryKeep"
+                assert e["transition"].startswith(want), e
+                checked += 1
+                seen.add(want)
+    assert checked >= 10 and seen == {"BatteryDrop", "BatteryKeep"}
+
+
+def test_sim_durations_file_sets_activity_times(tmp_path):
+    net_yaml = tmp_path / "loop.yaml"
+    net_yaml.write_text("kind: net\nplaces: [{name: A, tokens: 1}, Moving]\ntransitions:\n"
+                        "  - {name: Go, kind: action, in: [A], out: [Moving]}\n"
+                        "  - {name: Arrive, kind: timed, rate: 0.25, in: [Moving], out: [A]}\n")
+    cfg = tmp_path / "exec.yaml"
+    cfg.write_text("kind: execution\nrobots: [{id: r1, namespace: /r1, place: A}]\n"
+                   "activities: [{place: Moving, server: move, type: test_msgs/action/Fibonacci, goal: {order: '<mean>'}}]\n")
+    dur = tmp_path / "d.yaml"
+    dur.write_text("kind: durations\ndurations:\n  Arrive: {dist: deterministic}\n")
+    events = run(net_yaml, "first", cfg, tmp_path / "run.jsonl", "--durations", dur, "--max-time", "20", "--seed", "1")
+    times = [e["time"] for e in events if e["event"] == "fired" and e["transition"] == "Arrive"]
+    assert times == [4.0, 8.0, 12.0, 16.0, 20.0]  # deterministic: exactly the mean, 1/rate
+    sent = [e for e in events if e["event"] == "goal" and e["status"] == "sent"]
+    assert all(g["goal"] == {"order": 4} for g in sent)
