@@ -474,7 +474,7 @@ def test_cli_json_and_table(root, tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--policy", "random", "--objective", "bias"], "unknown objective 'bias'"),
+    (["--policy", "random", "--objective", "bias"], "--objective must be discounted, total or average, got 'bias'"),
     (["--policy", "random", "--objective", "total"], "total reward is infinite"),
     (["--policy", "random", "--objective", "discounted", "--gamma", "1"], "--gamma must be in"),
     (["--policy", "nope.txt", "--objective", "average"], "unknown policy type"),

@@ -132,7 +132,7 @@ def test_missing_state_error(nav, tmp_path):
 
 @pytest.mark.parametrize("args,message", [
     (["--runs", "0", "--horizon", "5"], "--runs must be >= 1"),
-    (["--horizon", "-5"], "--horizon must be a positive number"),
+    (["--horizon", "-5"], "--horizon must be > 0, got -5"),
     ([], "give --horizon"),
     (["--horizon", "5", "--until", "L1 >="], "--until 'L1 >='"),
     (["--horizon", "5", "--until", "Nowhere >= 1"], "unknown place 'Nowhere'"),

@@ -1,5 +1,9 @@
 """The ``gspnr`` application, assembled from the command modules (the only place that knows
 them all). Only ``cli/`` and ``io/`` touch files and the terminal.
+
+Every command is a :class:`~gspnr_cli.cli.common.GspnrCommand` (help without type noise, ``-h``)
+under a :class:`~gspnr_cli.cli.common.GspnrGroup` (usage errors as one ``error:`` line, exit 2);
+each command's help ends with an example from :data:`EXAMPLES`.
 """
 
 from __future__ import annotations
@@ -7,9 +11,37 @@ from __future__ import annotations
 import sys
 
 import typer
+from typer.core import TyperCommand
 
 from gspnr_cli import __version__
-from gspnr_cli.cli import evaluate, execute, model, policy, report, simulate, solve
+from gspnr_cli.cli import evaluate, execute, export, model, policy, report, simulate, solve
+from gspnr_cli.cli.common import CONTEXT_SETTINGS, GspnrCommand, GspnrGroup
+
+# one example per command, shown at the end of its --help
+EXAMPLES = {
+    "validate": "gspnr validate models/navigation.yaml maps/three_locations.yaml",
+    "compose": "gspnr compose models/navigation.yaml -o net.json",
+    "import": "gspnr import net.PNPRO --const N=4 -o net.json",
+    "export": "gspnr export models/navigation.yaml -o net.PNPRO",
+    "info": "gspnr info models/navigation.yaml",
+    "render": "gspnr render models/navigation.yaml -o net.svg",
+    "schema": "gspnr schema -o schemas --check",
+    "solve": "gspnr solve models/navigation.yaml --objective average -o policy.npz",
+    "policy": "gspnr policy show policy.npz --net models/navigation.yaml",
+    "policy show": "gspnr policy show policy.npz --net models/navigation.yaml --limit 10",
+    "policy query": "gspnr policy query policy.npz --marking 'L1=2'",
+    "simulate": "gspnr simulate models/navigation.yaml -p policy.npz -p random --runs 100 --horizon 500 -o sim",
+    "evaluate": "gspnr evaluate models/navigation.yaml -p policy.npz -p random --objective average",
+    "execute": "gspnr execute models/navigation.yaml -p policy.npz -c execution/navigation.yaml "
+               "--backend sim --log run.jsonl",
+    "mock-robots": "gspnr mock-robots execution/navigation.yaml --time-scale 10",
+    "report": "gspnr report run.jsonl -o report",
+}
+
+
+def _example(name: str) -> str:
+    return f"\b\nExample: {EXAMPLES[name]}"  # \b: not rewrapped
+
 
 app = typer.Typer(
     name="gspnr",
@@ -18,6 +50,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     add_completion=False,
     rich_markup_mode=None,
+    cls=GspnrGroup,
+    context_settings=CONTEXT_SETTINGS,
 )
 
 
@@ -33,21 +67,30 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
     """Plan and coordinate robot teams with Generalized Stochastic Petri Nets with Rewards."""
 
 
-for _cmd in (model.validate, model.compose):
-    app.command()(_cmd)
-app.command("import")(model.import_)
-for _cmd in (model.info, model.render, model.schema, solve.solve):
-    app.command()(_cmd)
-app.add_typer(policy.policy_app, name="policy")
-for _cmd in (simulate.simulate, evaluate.evaluate, execute.execute):
-    app.command()(_cmd)
-app.command("mock-robots")(execute.mock_robots)
-app.command()(report.report)
+def _add(fn, name: str) -> None:
+    app.command(name, cls=GspnrCommand, epilog=_example(name))(fn)
+
+
+for _cmd, _name in ((model.validate, "validate"), (model.compose, "compose"), (model.import_, "import"),
+                    (export.export, "export"),
+                    (model.info, "info"), (model.render, "render"), (model.schema, "schema"),
+                    (solve.solve, "solve")):
+    _add(_cmd, _name)
+# the policy group registers its own commands: give them the gspnr command class and examples
+for _info in policy.policy_app.registered_commands:
+    if _info.cls is None or _info.cls is TyperCommand:
+        _info.cls = GspnrCommand
+    if _info.epilog is None and f"policy {_info.name}" in EXAMPLES:
+        _info.epilog = _example(f"policy {_info.name}")
+app.add_typer(policy.policy_app, name="policy", cls=GspnrGroup, epilog=_example("policy"))
+for _cmd, _name in ((simulate.simulate, "simulate"), (evaluate.evaluate, "evaluate"), (execute.execute, "execute"),
+                    (execute.mock_robots, "mock-robots"), (report.report, "report")):
+    _add(_cmd, _name)
 
 
 def main() -> None:
     try:
-        app()
+        app(prog_name="gspnr")  # also as 'python -m gspnr_cli': messages name the command
     except BrokenPipeError:
         sys.stderr.close()
         sys.exit(0)

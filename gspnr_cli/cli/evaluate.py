@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any, Literal, Optional
 
 import numpy as np
 import typer
 from rich.table import Table
 
-from gspnr_cli.cli.common import MapOpt, command, emit_json, err, load, progress, resolve_policies
+from gspnr_cli.cli.common import MapOpt, check_number, command, emit_json, err, load, progress, resolve_policies
 from gspnr_cli.errors import GspnrError
 
 TOP_THROUGHPUTS = 5  # transitions listed per policy in the table
@@ -17,19 +17,20 @@ TOP_THROUGHPUTS = 5  # transitions listed per policy in the table
 @command
 def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
              map_path: Optional[str] = MapOpt,
-             policy: list[str] = typer.Option(..., "--policy", "-p",
+             policy: list[str] = typer.Option(..., "--policy", "-p", metavar="SPEC",
                                               help="random, first, a policy.npz from 'gspnr solve', or a rules "
                                                    "file (repeatable)."),
-             objective: str = typer.Option(..., "--objective", help="discounted, total or average."),
-             gamma: float = typer.Option(0.99, "--gamma", help="Discount per MDP step (discounted)."),
+             objective: Literal["discounted", "total", "average"] = typer.Option(
+                 ..., "--objective", help="The value to compute."),
+             gamma: float = typer.Option(0.99, "--gamma", help="Discount per MDP step (discounted), in (0, 1)."),
              allow_wait: bool = typer.Option(False, "--allow-wait",
                                              help="Explore with the wait action for random/first/rules (a "
                                                   "policy.npz uses its own setting)."),
-             on_missing: Optional[str] = typer.Option(None, "--on-missing",
-                                                      help="Rules files: random, first or error for markings "
-                                                           "no rule decides (default: the file's)."),
-             solver: str = typer.Option("auto", "--solver",
-                                        help="auto, direct (sparse LU) or iterative (BiCGSTAB, checked)."),
+             on_missing: Optional[Literal["random", "first", "error"]] = typer.Option(
+                 None, "--on-missing", help="Rules files: what decides the markings no rule decides "
+                                            "(default: the file's fallback)."),
+             solver: Literal["auto", "direct", "iterative"] = typer.Option(
+                 "auto", "--solver", help="direct (sparse LU), iterative (BiCGSTAB, checked) or auto."),
              max_states: int = typer.Option(5_000_000, "--max-states", help="Stop past this many markings."),
              values: bool = typer.Option(False, "--values", help="With --json: also every state's value."),
              json_out: bool = typer.Option(False, "--json", help="Machine-readable output on stdout.")) -> None:
@@ -37,11 +38,10 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
     from gspnr_cli.evaluation import check_options
     from gspnr_cli.evaluation import evaluate as run
 
-    check_options(objective, gamma, solver)  # before exploring
-    if on_missing is not None and on_missing not in ("random", "first", "error"):
-        raise GspnrError(f"--on-missing must be random, first or error, got '{on_missing}'")
-    if max_states < 1:
-        raise GspnrError("--max-states must be >= 1")
+    # before exploring: every number finite and in range
+    check_number("--gamma", gamma, **({"gt": 0.0, "lt": 1.0} if objective == "discounted" else {}))
+    check_number("--max-states", max_states, ge=1)
+    check_options(objective, gamma, solver)
     net = load(source, map_path)
     results: dict[str, dict[str, Any]] = {}
     evals = []

@@ -4,25 +4,17 @@ sim backend), and stand-in robots for rehearsals and tests (``docs/execution.md`
 from __future__ import annotations
 
 import hashlib
-import math
 import signal
-from typing import Optional
+from typing import Literal, Optional
 
 import typer
 from rich.table import Table
 
 from gspnr_cli import __version__
-from gspnr_cli.cli.common import MapOpt, command, emit_json, err, load
+from gspnr_cli.cli.common import MapOpt, check_number, command, emit_json, err, load
 from gspnr_cli.errors import GspnrError
 
 BACKENDS = ("sim", "ros2")
-
-
-def _finite(name: str, value: Optional[float], low: float, strict: bool = True) -> None:
-    if value is None:
-        return
-    if not math.isfinite(value) or (value <= low if strict else value < low):
-        raise GspnrError(f"{name} must be a finite number {'>' if strict else '>='} {low:g}, got {value}")
 
 
 def _policy_sha(spec: str) -> Optional[str]:
@@ -69,17 +61,23 @@ def _requests(plan, net) -> list:
 @command
 def execute(source: str = typer.Argument(..., help="net.json, net, or mission file."),
             map_path: Optional[str] = MapOpt,
-            policy: str = typer.Option(..., "--policy", "-p", help="policy.npz, a rules file, random or first."),
-            config: str = typer.Option(..., "--config", "-c", help="The execution config (kind: execution)."),
-            log: Optional[str] = typer.Option(None, "--log", help="The run log to write (JSON Lines; must not exist)."),
-            resume: Optional[str] = typer.Option(None, "--resume", help="Continue the run of this log (appends to it)."),
-            backend: str = typer.Option("ros2", "--backend", help="ros2 (action servers) or sim (simulated robots)."),
+            policy: str = typer.Option(..., "--policy", "-p", metavar="SPEC",
+                                       help="policy.npz, a rules file, random or first."),
+            config: str = typer.Option(..., "--config", "-c", metavar="FILE",
+                                       help="The execution config (kind: execution)."),
+            log: Optional[str] = typer.Option(None, "--log", metavar="FILE",
+                                              help="The run log to write (JSON Lines; must not exist)."),
+            resume: Optional[str] = typer.Option(None, "--resume", metavar="FILE",
+                                                 help="Continue the run of this log (appends to it)."),
+            backend: Literal["ros2", "sim"] = typer.Option(
+                "ros2", "--backend", help="ros2 (action servers) or sim (simulated robots)."),
             time_scale: float = typer.Option(1.0, "--time-scale", help="Model time units per wall second "
                                              "(sim: 0 = as fast as possible)."),
-            durations: Optional[str] = typer.Option(None, "--durations", help="sim: activity durations file."),
+            durations: Optional[str] = typer.Option(None, "--durations", metavar="FILE",
+                                                    help="sim: activity durations file."),
             seed: Optional[int] = typer.Option(None, "--seed", help="Seed of decisions, switches and clocks."),
-            on_missing: Optional[str] = typer.Option(None, "--on-missing", help="A marking the policy does not "
-                                                     "cover: error (default), random or wait."),
+            on_missing: Optional[Literal["error", "random", "wait"]] = typer.Option(
+                None, "--on-missing", help="A marking the policy does not cover (default: error)."),
             max_time: Optional[float] = typer.Option(None, "--max-time", help="Stop at this model time."),
             max_decisions: Optional[int] = typer.Option(None, "--max-decisions", help="Stop after this many decisions."),
             until: Optional[str] = typer.Option(None, "--until", help="Stop when this marking predicate holds."),
@@ -106,14 +104,12 @@ def execute(source: str = typer.Argument(..., help="net.json, net, or mission fi
         raise GspnrError(f"--backend must be sim or ros2, got {backend!r}")
     if on_missing is not None and on_missing not in ON_MISSING:
         raise GspnrError(f"--on-missing must be one of {', '.join(ON_MISSING)}, got {on_missing!r}")
-    _finite("--time-scale", time_scale, 0.0, strict=False)
-    _finite("--max-time", max_time, 0.0)
-    _finite("--server-timeout", server_timeout, 0.0)
-    for name, p in (("--reject", reject), ("--abort", abort)):
-        if not 0.0 <= p <= 1.0:
-            raise GspnrError(f"{name} must be in [0, 1], got {p}")
-    if max_decisions is not None and max_decisions < 0:
-        raise GspnrError(f"--max-decisions must be >= 0, got {max_decisions}")
+    check_number("--time-scale", time_scale, ge=0.0)
+    check_number("--max-time", max_time, gt=0.0)
+    check_number("--server-timeout", server_timeout, gt=0.0)
+    check_number("--reject", reject, ge=0.0, le=1.0)
+    check_number("--abort", abort, ge=0.0, le=1.0)
+    check_number("--max-decisions", max_decisions, ge=0)
     net = load(source, map_path)
     sub = load_controllers([policy], net, on_missing if on_missing != "wait" else None)[0]
     ctl = sub.controller
@@ -221,21 +217,22 @@ def mock_robots(config: str = typer.Argument(..., help="An execution config: one
                 default_mean: float = typer.Option(10.0, "--mean", help="Mean duration of goals without an "
                                                    "integer 'order' field (model time)."),
                 seed: Optional[int] = typer.Option(None, "--seed"),
-                record: Optional[str] = typer.Option(None, "--record", help="Append every goal event to this "
+                record: Optional[str] = typer.Option(None, "--record", metavar="FILE",
+                                                     help="Append every goal event to this "
                                                      "JSON Lines file."),
                 domain_id: Optional[int] = typer.Option(None, "--domain-id", help="ROS_DOMAIN_ID."),
-                net_source: Optional[str] = typer.Option(None, "--net", help="The net the config is for: serve only "
+                net_source: Optional[str] = typer.Option(None, "--net", metavar="FILE",
+                                                         help="The net the config is for: serve only "
                                                          "the activities of each robot's class."),
                 ) -> None:
     """Stand-in robots: ROS 2 action servers that succeed after a simulated duration; prints 'ready'."""
     from gspnr_cli.execution.mock_robots import MockOptions, MockServer, serve
     from gspnr_cli.io.execution import servers_of_config
 
-    _finite("--time-scale", time_scale, 0.0)
-    _finite("--mean", default_mean, 0.0)
-    for name, p in (("--reject", reject), ("--abort", abort)):
-        if not 0.0 <= p <= 1.0:
-            raise GspnrError(f"{name} must be in [0, 1], got {p}")
+    check_number("--time-scale", time_scale, gt=0.0)
+    check_number("--mean", default_mean, gt=0.0)
+    check_number("--reject", reject, ge=0.0, le=1.0)
+    check_number("--abort", abort, ge=0.0, le=1.0)
     plan = None
     if net_source is not None:
         from gspnr_cli.io.execution import load_execution

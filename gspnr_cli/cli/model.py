@@ -102,7 +102,7 @@ def _validate_rules(doc, nets: dict[str, Any]) -> dict[str, Any]:
 @command
 def compose(source: str = typer.Argument(..., help="Mission, hand-written net or net.json ('-': stdin)."),
             map_path: Optional[str] = MapOpt,
-            output: str = typer.Option("-", "--output", "-o", help="Output net.json ('-': stdout)."),
+            output: str = typer.Option("-", "--output", "-o", metavar="FILE", help="Output net.json ('-': stdout)."),
             json_out: bool = typer.Option(False, "--json", help="Print a summary as JSON on stdout "
                                                                 "(needs -o FILE).")) -> None:
     """Compose (or normalize) a net and write the canonical net.json."""
@@ -135,23 +135,51 @@ def _parse_consts(items: list[str]) -> dict[str, str]:
 
 
 @command
-def import_(source: str = typer.Argument(..., help="GreatSPN project (.PNPRO) or PNML file (PIPE, Storm) "
-                                                   "('-': stdin)."),
-            output: str = typer.Option("-", "--output", "-o", help="Output net.json ('-': stdout)."),
+def import_(source: str = typer.Argument(..., help="GreatSPN project (.PNPRO), PNML file (PIPE, Storm) or GreatSPN "
+                                                   ".net/.def ('-': stdin)."),
+            output: str = typer.Option("-", "--output", "-o", metavar="FILE", help="Output net.json ('-': stdout)."),
             page: Optional[str] = typer.Option(None, "--page", help="The GSPN page of a project (PNPRO) or "
                                                                     "the net id (PNML) when the file has several."),
             const: list[str] = typer.Option([], "--const", help="Set a constant: --const N=4 (repeatable; "
                                                                 "overrides the file's value)."),
+            rewards: Optional[str] = typer.Option(None, "--rewards", metavar="FILE",
+                                                  help="Rewards sidecar to apply (rewards, resources, robot classes), "
+                                                       "e.g. the NAME.rewards.yaml gspnr export writes."),
+            templates: bool = typer.Option(False, "--templates",
+                                           help="Write the project's pages as mission templates (YAML) instead of "
+                                                "one net (the GSPNR toolbox's template projects)."),
             json_out: bool = typer.Option(False, "--json", help="Print a summary as JSON on stdout "
                                                                 "(needs -o FILE).")) -> None:
-    """Import a GreatSPN or PNML net and write the canonical net.json (IMM weight 0 -> action)."""
+    """Import a GreatSPN, PNML or .net net and write the canonical net.json (IMM weight 0 -> action)."""
     from gspnr_cli.io import netjson
     from gspnr_cli.io.files import write_text
     from gspnr_cli.io.imports import import_net
 
     if json_out and output == "-":
         raise GspnrError("--json prints a summary on stdout: write the net to a file with -o FILE")
+    if templates:
+        if rewards or page or const:
+            raise GspnrError("--templates writes every page as a template: it takes no --page, --const or --rewards")
+        from gspnr_cli.io.templates import import_templates
+
+        result = import_templates(source)
+        write_text(output, result.text)
+        for note in result.notes:
+            err.print(f"note: {note}", markup=False)
+        if json_out:
+            emit_json({"output": output, "templates": result.templates, "notes": result.notes})
+        elif output != "-":
+            err.print(f"wrote {output}: {len(result.templates)} templates ({', '.join(result.templates)})",
+                      markup=False)
+        return
     net = import_net(source, page, _parse_consts(const))
+    if rewards:
+        from gspnr_cli.io.sidecar import apply_sidecar, load_sidecar
+
+        side = load_sidecar(rewards)
+        net = apply_sidecar(net, side)
+        if side.net_id and side.net_id != net.net_id:
+            err.print(f"note: {rewards} was written for another net: applied by name", markup=False)
     write_text(output, netjson.dumps(net))
     if json_out:
         emit_json({"output": output, "net_id": net.net_id, "places": net.n_places,
@@ -241,11 +269,12 @@ def _map_locations(source: str, map_path: Optional[str]):
 @command
 def render(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
            map_path: Optional[str] = typer.Option(
-               None, "--map", "-m", help="Map file for a mission (overrides the mission's 'map:'); "
+               None, "--map", "-m", metavar="FILE", help="Map file for a mission (overrides the mission's 'map:'); "
                                          "with a net.json, only used to box elements by map node."),
-           output: str = typer.Option("-", "--output", "-o", help="Output .dot/.svg/.png/.pdf ('-': stdout)."),
-           fmt: Optional[str] = typer.Option(None, "--format", "-f",
-                                             help="dot, svg, png or pdf (default: from -o's suffix, else dot)."),
+           output: str = typer.Option("-", "--output", "-o", metavar="FILE",
+                                      help="Output .dot/.svg/.png/.pdf ('-': stdout)."),
+           fmt: Optional[str] = typer.Option(None, "--format", "-f", metavar="[dot|svg|png|pdf]",
+                                             help="Drawing format (default: from -o's suffix, else dot)."),
            clusters: bool = typer.Option(True, "--clusters/--no-clusters",
                                          help="Box the elements of each map node (when a map is known)."),
            legend: bool = typer.Option(True, "--legend/--no-legend", help="Draw the legend.")) -> None:
@@ -273,7 +302,8 @@ def render(source: str = typer.Argument(..., help="net.json, net, or mission fil
 
 
 @command
-def schema(output: str = typer.Option("schemas", "--output", "-o", help="Directory for the JSON Schemas."),
+def schema(output: str = typer.Option("schemas", "--output", "-o", metavar="DIR",
+                                      help="Directory for the JSON Schemas."),
            check: bool = typer.Option(False, "--check", help="Only check that the files are up to date.")) -> None:
     """Write JSON Schemas of the file formats (for YAML editors) into a directory."""
     from gspnr_cli.io.files import write_text

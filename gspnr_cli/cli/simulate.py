@@ -5,12 +5,13 @@ from __future__ import annotations
 import fnmatch
 import math
 import re
-from typing import Any, Optional
+from typing import Any, Literal, Optional
 
 import typer
 from rich.table import Table
 
-from gspnr_cli.cli.common import command, emit_json, err, load, progress, resolve_policies
+from gspnr_cli.cli.common import (check_memory, check_number, command, emit_json, err, load, progress,
+                                  resolve_policies)
 from gspnr_cli.errors import GspnrError
 
 FORMAT = "gspnr-simulation/1"
@@ -37,24 +38,25 @@ def _ci_text(c: dict[str, Any]) -> str:
 
 @command
 def simulate(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
-             map_path: Optional[str] = typer.Option(None, "--map", "-m", help="Map file for a mission."),
-             policy: list[str] = typer.Option(["random"], "--policy", "-p",
+             map_path: Optional[str] = typer.Option(None, "--map", "-m", metavar="FILE",
+                                                    help="Map file for a mission."),
+             policy: list[str] = typer.Option(["random"], "--policy", "-p", metavar="SPEC",
                                               help="random, first, a policy.npz or a rules file (repeatable)."),
              runs: int = typer.Option(100, "--runs", help="Independent runs per policy."),
-             horizon: Optional[float] = typer.Option(None, "--horizon", help="Model time per run."),
+             horizon: Optional[float] = typer.Option(None, "--horizon", help="Model time per run (> 0)."),
              until: Optional[str] = typer.Option(None, "--until", help="Stop a run when this marking predicate "
                                                                        "holds (e.g. 'sum(r.Required*) == 0')."),
              seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same bytes)."),
              jobs: int = typer.Option(1, "--jobs", "-j", help="Processes (results do not depend on it)."),
-             grid: int = typer.Option(100, "--grid", help="Time-grid points of timeseries.csv."),
+             grid: int = typer.Option(100, "--grid", help="Time-grid points of timeseries.csv (>= 2)."),
              track: list[str] = typer.Option([], "--track", help="Transitions (globs) counted over time "
                                                                  "(default: those with a reward)."),
              tokens: list[str] = typer.Option([], "--tokens", help="Places (globs) whose tokens go in "
                                                                    "timeseries.csv (default: places with a reward)."),
              durations: Optional[str] = typer.Option(None, "--durations", help="Non-exponential delays "
                                                                                "(kind: durations file)."),
-             on_missing: Optional[str] = typer.Option(None, "--on-missing", help="error or random: states a "
-                                                      "rules file does not decide (default: the file's fallback)."),
+             on_missing: Optional[Literal["error", "random"]] = typer.Option(
+                 None, "--on-missing", help="States a rules file does not decide (default: the file's fallback)."),
              allow_wait: bool = typer.Option(False, "--allow-wait", help="Explore with wait actions for random, "
                                                                          "first and rules files."),
              traces: bool = typer.Option(False, "--traces", help="Also write traces.jsonl (every event)."),
@@ -62,7 +64,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
              max_events: Optional[int] = typer.Option(None, "--max-events", help="Stop a run after this many "
                                                       "events (default: none; 10,000,000 without --horizon)."),
              max_states: int = typer.Option(5_000_000, "--max-states", help="Stop past this many markings."),
-             output: Optional[str] = typer.Option(None, "--output", "-o", help="Output directory."),
+             output: Optional[str] = typer.Option(None, "--output", "-o", metavar="DIR", help="Output directory."),
              json_out: bool = typer.Option(False, "--json", help="Print summary.json on stdout.")) -> None:
     """Monte Carlo simulation of policies: rewards, throughputs, tokens, time series and plots."""
     from gspnr_cli.io.policies import spec_kind
@@ -72,24 +74,15 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
     from gspnr_cli.simulation import ALL_TRACKED, CI_METHOD, SimConfig, simulate as run_sim, summarize, timeseries
 
     # --- checks before any work
-    if runs < 1:
-        raise GspnrError(f"--runs must be >= 1, got {runs}")
-    if horizon is not None and not (horizon > 0 and math.isfinite(horizon)):
-        raise GspnrError(f"--horizon must be a positive number, got {horizon:g}")
+    check_number("--runs", runs, ge=1)
+    check_number("--horizon", horizon, gt=0.0)
     if horizon is None and until is None:
         raise GspnrError("give --horizon (model time per run) or --until (a condition that ends each run)")
-    if jobs < 1:
-        raise GspnrError(f"--jobs must be >= 1, got {jobs}")
-    if seed < 0:
-        raise GspnrError(f"--seed must be >= 0, got {seed}")
-    if grid < 2:
-        raise GspnrError(f"--grid must be >= 2, got {grid}")
-    if on_missing is not None and on_missing not in ("error", "random"):
-        raise GspnrError(f"--on-missing must be error or random, got '{on_missing}'")
-    if max_events is not None and max_events < 1:
-        raise GspnrError(f"--max-events must be >= 1, got {max_events}")
-    if max_states < 1:
-        raise GspnrError("--max-states must be >= 1")
+    check_number("--jobs", jobs, ge=1)
+    check_number("--seed", seed, ge=0)
+    check_number("--grid", grid, ge=2)
+    check_number("--max-events", max_events, ge=1)
+    check_number("--max-states", max_states, ge=1)
     for spec in policy:
         spec_kind(spec)
     if output is not None:
@@ -110,13 +103,15 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
     H = float(horizon) if horizon is not None else math.inf
     if max_events is None and math.isinf(H):
         max_events = 10_000_000
+    G = grid if math.isfinite(H) else 0
+    _check_memory(runs, G, len(policy), net.n_transitions, net.n_places, len(tracked), len(token_places))
 
     with progress() as bar:
         subjects, task = resolve_policies(bar, policy, net, on_missing, allow_wait, max_states)
         bar.update(task, visible=False)
         results = []
         for sub in subjects:
-            cfg = SimConfig(runs=runs, horizon=H, seed=seed, grid=grid if math.isfinite(H) else 0,
+            cfg = SimConfig(runs=runs, horizon=H, seed=seed, grid=G,
                             track=tuple(tracked), on_missing="error" if sub.missing_mode == "error" else "random",
                             traces=traces, max_events=max_events, label=sub.label)
             target = predicate.holds(sub.states.markings) if predicate is not None else None
@@ -135,7 +130,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
         series[sub.label] = timeseries(data, net, cfg, tuple(token_places), sub.states.markings)
     summary = jsonable({
         "format": FORMAT, "net": net.name, "net_id": net.net_id, "runs": runs,
-        "horizon": horizon, "until": until, "seed": seed, "grid": grid if math.isfinite(H) else 0,
+        "horizon": horizon, "until": until, "seed": seed, "grid": G,
         "ci": CI_METHOD, "tracked": [net.transitions[i] for i in tracked],
         "token_places": [net.places[i] for i in token_places],
         "durations": dur.describe(net.transitions) if dur is not None else None,
@@ -156,6 +151,40 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
     if json_out:
         emit_json(summary)
     _table(summary, net, tracked, output)
+
+
+def memory_estimate(runs: int, grid: int, policies: int, transitions: int, places: int, tracked: int,
+                    token_places: int) -> int:
+    """Bytes the simulation needs at least, from how :mod:`gspnr_cli.simulation` allocates them.
+
+    Kept per run and policy until the end: its scalars, firing counts and times per transition,
+    the final marking, and on the grid the state (int32), the reward and the tracked firings
+    (int32). While a policy is simulated, also its runs' random-number blocks and the tracked
+    firings per grid interval (int64); while its time series are computed, a float64 copy of
+    every tracked and token quantity, one more for the quantiles, and the rows of the CSV.
+    """
+    from gspnr_cli.simulation.tables import BLOCK
+
+    K, G = tracked, grid
+    kept = 41 + 16 * transitions + 8 * places + (12 * G + 4 * K * G)
+    simulating = runs * (2 * 8 * BLOCK + 9 * 8 + (8 * K * (G + 1) if G else 0))
+    quantities = (1 + (K > 1) + K + token_places) if G else 0
+    series = runs * 8 * G * ((K > 1) + K + token_places + 1) if G else 0
+    rows = policies * G * quantities * 400  # a dict of seven floats per row and grid point
+    return runs * policies * kept + max(simulating, series + rows)
+
+
+def _check_memory(runs: int, grid: int, policies: int, transitions: int, places: int, tracked: int,
+                  token_places: int) -> None:
+    """Refuse sizes whose memory is known to exceed what is available (before any work)."""
+    needed = memory_estimate(runs, grid, policies, transitions, places, tracked, token_places)
+    what = f"--runs {runs:,}" + (f" x --grid {grid:,}" if grid else "")
+    quantities = (1 + (tracked > 1) + tracked + token_places) if grid else 0
+    if quantities > 1:
+        what += f" x {quantities} time-series quantities"
+    if policies > 1:
+        what += f" x {policies} policies"
+    check_memory(what, needed, hint="; lower --runs" + (" or --grid" if grid else ""))
 
 
 def _table(summary: dict[str, Any], net, tracked: list[int], output: Optional[str]) -> None:

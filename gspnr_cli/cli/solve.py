@@ -2,26 +2,31 @@
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Literal, Optional
 
 import typer
 from rich.table import Table
 
-from gspnr_cli.cli.common import MapOpt, command, emit_json, err, load, progress
+from gspnr_cli.cli.common import MapOpt, check_number, command, emit_json, err, load, progress
 from gspnr_cli.errors import GspnrError
 
 
 @command
 def solve(source: str = typer.Argument(..., help="net.json, net, or mission file ('-': stdin)."),
           map_path: Optional[str] = MapOpt,
-          output: Optional[str] = typer.Option(None, "--output", "-o", help="Write the policy.npz here ('-': stdout)."),
-          objective: str = typer.Option("discounted", "--objective", help="discounted, total or average."),
-          gamma: float = typer.Option(0.99, "--gamma", help="Discount per MDP step (discounted)."),
-          epsilon: float = typer.Option(1e-6, "--epsilon", help="Bound on the distance of the values from the optimum."),
+          output: Optional[str] = typer.Option(None, "--output", "-o", metavar="FILE",
+                                               help="Write the policy.npz here ('-': stdout)."),
+          objective: Literal["discounted", "total", "average"] = typer.Option(
+              "discounted", "--objective", help="What to optimize."),
+          gamma: float = typer.Option(0.99, "--gamma", help="Discount per MDP step (discounted), in (0, 1)."),
+          epsilon: float = typer.Option(1e-6, "--epsilon", help="Bound on the distance of the values from the "
+                                                                "optimum (> 0)."),
           minimize: bool = typer.Option(False, "--minimize", help="Minimize instead of maximize."),
-          method: str = typer.Option("value-iteration", "--method", help="value-iteration or policy-iteration (discounted)."),
+          method: Literal["value-iteration", "policy-iteration"] = typer.Option(
+              "value-iteration", "--method", help="Solution method (discounted and average)."),
           allow_wait: bool = typer.Option(False, "--allow-wait", help="Offer a wait action where an action and a timed transition are both enabled."),
-          eta: Optional[float] = typer.Option(None, "--eta", help="Uniformization constant (default: max exit rate + 1)."),
+          eta: Optional[float] = typer.Option(None, "--eta", help="Uniformization constant, above the largest "
+                                              "exit rate of the net's markings (default: that rate + 1)."),
           max_states: int = typer.Option(5_000_000, "--max-states", help="Stop past this many reachable markings."),
           token_bound: int = typer.Option(65535, "--token-bound", help="Stop when a place exceeds this many tokens."),
           untimed: bool = typer.Option(False, "--untimed", help="The MOPN baseline: solve with timed transitions "
@@ -35,8 +40,12 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
 
     if json_out and output == "-":
         raise GspnrError("--json prints the summary on stdout: write the policy to a file with -o FILE")
-    if max_states < 1 or token_bound < 1:
-        raise GspnrError("--max-states and --token-bound must be >= 1")
+    # before any work: every number finite and in range (--eta > the max exit rate: once it is known)
+    check_number("--gamma", gamma, **({"gt": 0.0, "lt": 1.0} if objective == "discounted" else {}))
+    check_number("--epsilon", epsilon, gt=0.0)
+    check_number("--eta", eta, gt=0.0, note=" (it must also exceed the largest exit rate of the net)")
+    check_number("--max-states", max_states, ge=1)
+    check_number("--token-bound", token_bound, ge=1)
     net = load(source, map_path)
     with progress() as bar:
         explore_task = bar.add_task("exploring markings", total=None, info="")

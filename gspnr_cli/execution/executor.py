@@ -725,15 +725,21 @@ class Executor:
                     self.log("goal", status=ev.kind, goal_id=g.goal_id, robot=self.robots[g.robot].id,
                              namespace=self.robots[g.robot].namespace, place=self.net.places[g.place],
                              transition=self.net.transitions[g.transition],
-                             activity=self.plan.activities[g.place].label, attempt=g.attempt,
-                             **({"detail": ev.detail} if ev.detail else {}))
+                             activity=self.plan.activities[g.place].label, **self._server_fields(g),
+                             attempt=g.attempt, **({"detail": ev.detail} if ev.detail else {}))
         for g in list(self.goals.values()):
             self._count(LOST)
             self.log("goal", status=LOST, goal_id=g.goal_id, robot=self.robots[g.robot].id,
                      namespace=self.robots[g.robot].namespace, place=self.net.places[g.place],
                      transition=self.net.transitions[g.transition], activity=self.plan.activities[g.place].label,
-                     attempt=g.attempt, detail=f"no answer to the cancel request within {self.opt.cancel_timeout:g} s")
+                     **self._server_fields(g), attempt=g.attempt,
+                     detail=f"no answer to the cancel request within {self.opt.cancel_timeout:g} s")
         self.goals.clear()
+
+    def _server_fields(self, g: _Goal) -> dict[str, str]:
+        """``server`` and ``action_type`` of a goal's events (as every goal event has them)."""
+        act = self.plan.activities[g.place]
+        return {"server": self.plan.server_of(self.robots[g.robot], act), "action_type": act.action_type}
 
 
 def _field(result: Any, path: str) -> Any:

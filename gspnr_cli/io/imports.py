@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Mapping
 
+from gspnr_cli.errors import GspnrError
 from gspnr_cli.io.pnml import from_pnml
 from gspnr_cli.io.pnpro import from_pnpro
 from gspnr_cli.io.xml import XmlFile, read_xml
@@ -15,7 +16,15 @@ __all__ = ["import_net", "import_xml"]
 
 def import_net(path: str, page: str | None = None,
                constants: Mapping[str, str | float] | None = None) -> Net:
-    """A GreatSPN project or PNML file as a :class:`Net` (the format is told by the root element)."""
+    """A GreatSPN project or PNML file as a :class:`Net` (the format is told by the root element);
+    a GreatSPN ``.net``/``.def`` pair (by suffix, or a file starting with ``|0|``):
+    :mod:`gspnr_cli.io.greatspn_net`."""
+    from gspnr_cli.io import greatspn_net
+
+    if path != "-" and (greatspn_net.is_greatspn_path(path) or greatspn_net.looks_like_net(path)):
+        if page is not None:
+            raise GspnrError(f"--page {page}: a GreatSPN .net file holds one net (no pages)", path)
+        return greatspn_net.import_greatspn(path, constants)
     return import_xml(read_xml(path), page, constants)[0]
 
 

@@ -17,6 +17,8 @@
   timed transition has no meaning in a GSPN and is ignored.
 - Arcs: ``<type value="normal|inhibitor|inhibition"/>`` (PIPE writes ``inhibitor``, Storm
   reads ``inhibition``); weights from ``<inscription>``.
+- ``<toolspecific tool="gspnr">`` directly under the ``<net>`` (what ``gspnr export`` writes):
+  a rewards sidecar (:mod:`gspnr_cli.io.sidecar`) applied to the net.
 - Values may be expressions over constants given by ``constants`` (PNML declares none);
   a given constant that no value uses is an error.
 
@@ -170,7 +172,12 @@ def from_pnml(xml: XmlFile, page: str | None = None,
         raise GspnrError(f"--const {unused[0]}: no value in this file uses the constant '{unused[0]}'", xml.name)
     name = _net_name(net_el) or ("stdin" if xml.name == "<stdin>" else Path(xml.name).stem)
     provenance = xml.provenance("PNML", net=net_el.get("id", ""), constants=consts.resolved())
-    return build_net(places, transitions, arcs.defs(), name=name, provenance=provenance)
+    net = build_net(places, transitions, arcs.defs(), name=name, provenance=provenance)
+    for ts in net_el.findall("toolspecific"):  # gspnr's own: rewards, resources, classes
+        if ts.get("tool") == "gspnr":
+            from gspnr_cli.io.sidecar import pnml_toolspecific
+            net = pnml_toolspecific(net, ts.text or "", (xml.name, xml.where(ts)[0]))
+    return net
 
 
 def _names(xml: XmlFile, by_id: dict[str, tuple[str, ET.Element]]) -> dict[str, str]:

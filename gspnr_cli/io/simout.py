@@ -130,13 +130,16 @@ def plot_bytes(rows_by_policy: dict[str, list[dict[str, Any]]], tracked: list[st
 def check_output_dir(path: str) -> None:
     """Refuse an output directory that is a file (before any work)."""
     p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise GspnrError("is a file, expected an output directory", path)
-    for parent in p.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise GspnrError(f"cannot write: '{parent}' is a file, not a directory", path)
-            break
+    try:
+        if p.exists() and not p.is_dir():
+            raise GspnrError("is a file, expected an output directory", path)
+        for parent in p.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise GspnrError(f"cannot write: '{parent}' is a file, not a directory", path)
+                break
+    except OSError as exc:  # from exists(): a name too long, a loop of links
+        raise GspnrError(f"cannot write: {exc.strerror or exc}", path) from None
 
 
 ARTIFACTS = ("summary.json", "timeseries.csv", "traces.jsonl", "firings.png", "reward.png")

@@ -6,6 +6,7 @@ reported through callbacks).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -48,10 +49,16 @@ def solve(net: Net, objective: str = "discounted", *, gamma: float = 0.99, epsil
         raise GspnrError(f"unknown objective '{objective}' (use {', '.join(OBJECTIVES)})")
     if method not in METHODS:
         raise GspnrError(f"unknown method '{method}' (use {', '.join(METHODS)})")
+    if not math.isfinite(epsilon):
+        raise GspnrError(f"--epsilon must be a finite number > 0, got {epsilon:g}")
     if not epsilon > 0:
         raise GspnrError(f"--epsilon must be > 0, got {epsilon:g}")
+    if not math.isfinite(gamma):
+        raise GspnrError(f"--gamma must be a finite number in (0, 1), got {gamma:g}")
     if objective == "discounted" and not 0.0 < gamma < 1.0:
         raise GspnrError(f"--gamma must be in (0, 1), got {gamma:g}")
+    if eta is not None and not math.isfinite(eta):
+        raise GspnrError(f"--eta must be a finite number > 0, got {eta:g}")
     if eta is not None and not eta > 0:
         raise GspnrError(f"--eta must be > 0, got {eta:g}")
     if untimed and objective == "average":
@@ -74,7 +81,8 @@ def solve(net: Net, objective: str = "discounted", *, gamma: float = 0.99, epsil
         umdp = build_mdp(uss)
         sol = project(ss, mdp, uss, umdp, _optimize(umdp, objective, gamma, epsilon, maximize, method, on_iterate))
     else:
-        sol = _optimize(mdp, objective, gamma, epsilon, maximize, method, on_iterate)
+        sol = _optimize(mdp, objective, gamma, epsilon, maximize, method, on_iterate,
+                        describe=lambda s: f"[{net.marking_str(ss.markings[int(mdp.marking[s])]) or '(empty)'}]")
     t3 = time.perf_counter()
     params = {"objective": objective, "maximize": maximize, "epsilon": epsilon, "method": sol.method,
               "allow_wait": allow_wait, "eta": mdp.eta}
@@ -109,13 +117,16 @@ def solve(net: Net, objective: str = "discounted", *, gamma: float = 0.99, epsil
 
 
 def _optimize(mdp: MDP, objective: str, gamma: float, epsilon: float, maximize: bool, method: str,
-              on_iterate: Callable[[int, float], None] | None) -> Solution:
+              on_iterate: Callable[[int, float], None] | None,
+              describe: Callable[[int], str] | None = None) -> Solution:
     if objective == "discounted":
         return solve_discounted(mdp, gamma=gamma, epsilon=epsilon, maximize=maximize, method=method,
                                 progress=on_iterate)
     if objective == "total":
         return solve_total(mdp, maximize=maximize, epsilon=epsilon)
-    return solve_average(mdp, maximize=maximize, epsilon=epsilon, method=method, progress=on_iterate)
+    # describe: an MDP state's marking text, for the messages refusing an undefined optimum
+    return solve_average(mdp, maximize=maximize, epsilon=epsilon, method=method, progress=on_iterate,
+                         describe=describe)
 
 
 

@@ -23,6 +23,7 @@ from gspnr_cli.planning.solvers import Solution
 
 FORMAT = "gspnr-policy/1"
 KIND_NAMES = STATE_KIND_NAMES + ("wait copy",)
+MAX_TOKENS = int(np.iinfo(np.int64).max)  # a --marking count (marking vectors are int64)
 
 __all__ = ["Policy", "from_solution", "parse_marking", "FORMAT", "RANDOM_SWITCH", "WAIT", "STAY"]
 
@@ -97,8 +98,15 @@ def parse_marking(text: str, places: tuple[str, ...], what: str = "--marking") -
         try:
             count = int(value) if eq else 1
         except ValueError:
+            digits = value.strip()
+            if digits.lstrip("+-").isdecimal():  # past Python's digit limit for int()
+                if digits.startswith("-"):
+                    raise GspnrError(f"{what}: '{name}': token count must be >= 0") from None
+                raise GspnrError(f"{what}: '{name}': token count too large (at most {MAX_TOKENS})") from None
             raise GspnrError(f"{what}: '{part}': token count must be an integer") from None
         if count < 0:
             raise GspnrError(f"{what}: '{part}': token count must be >= 0")
+        if count > MAX_TOKENS:
+            raise GspnrError(f"{what}: '{name}': token count too large (at most {MAX_TOKENS})")
         m[index[name]] = count
     return m

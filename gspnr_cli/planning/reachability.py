@@ -80,7 +80,7 @@ class StateSpace:
 
     def describe_path(self, state: int) -> str:
         steps = [self.net.transitions[int(self.trans[e])] for e in self.path_to(state)]
-        return " -> ".join(steps) if steps else "(the initial marking)"
+        return _steps_text(steps) if steps else "(the initial marking)"
 
 
 class _Arcs:
@@ -476,10 +476,10 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
             if new_top > token_bound:
                 r, p = np.argwhere(out > token_bound)[0]
                 at = int(new[r])
-                raise GspnrError(f"place '{net.places[p]}' exceeds --token-bound {token_bound} "
+                steps = _path_steps(net, e_src, e_trans, parent, a + int(rows[at]))
+                raise GspnrError(f"place '{_short(net.places[p])}' exceeds --token-bound {token_bound} "
                                  f"(the net looks unbounded); reached after "
-                                 f"{_path_text(net, e_src, e_trans, parent, a + int(rows[at]))} -> "
-                                 f"{net.transitions[int(ts[at])]}")
+                                 f"{_steps_text(steps + [net.transitions[int(ts[at])]])}")
             top = max(top, new_top)
             M.n += len(new)
             H1.append(h1[new])
@@ -541,14 +541,33 @@ def _smallest_uint(top: int):
     raise GspnrError(f"{top} tokens in a place: beyond 64 bits")  # pragma: no cover
 
 
-def _path_text(net: Net, e_src: _Growable, e_trans: _Growable, parent: _Growable, state: int) -> str:
+def _path_steps(net: Net, e_src: _Growable, e_trans: _Growable, parent: _Growable, state: int) -> list[str]:
+    """The transitions of the BFS path from the initial marking to ``state`` (during exploration)."""
     src, trans, par = e_src.a[:e_src.n], e_trans.a[:e_trans.n], parent.a[:parent.n]
     steps = []
     while state != 0 and state < len(par):
         e = int(par[state])
         steps.append(net.transitions[int(trans[e])])
         state = int(src[e])
-    return " -> ".join(steps[::-1]) if steps else "the initial marking"
+    return steps[::-1]
+
+
+PATH_ENDS = 8  # steps shown at each end of a long path in an error message
+NAME_CHARS = 80  # characters of a name in an error message
+
+
+def _short(name: str, limit: int = NAME_CHARS) -> str:
+    return name if len(name) <= limit else name[:limit - 1] + "…"
+
+
+def _steps_text(steps: list[str]) -> str:
+    """A path for an error message, bounded: ``a -> b (2 steps)``; of a long path only its first
+    and last :data:`PATH_ENDS` steps, ``a -> … -> z (65,536 steps; the first 8 and last 8 shown)``."""
+    n = len(steps)
+    if n <= 2 * PATH_ENDS + 1:
+        return " -> ".join(map(_short, steps)) + f" ({n:,} step{'s' if n != 1 else ''})"
+    head, tail = " -> ".join(map(_short, steps[:PATH_ENDS])), " -> ".join(map(_short, steps[-PATH_ENDS:]))
+    return f"{head} -> … -> {tail} ({n:,} steps; the first {PATH_ENDS} and last {PATH_ENDS} shown)"
 
 
 def _check_traps(ss: StateSpace, max_rounds: int = 64) -> None:
@@ -612,5 +631,5 @@ def _raise_trap(ss: StateSpace) -> None:
         net = ss.net
         raise GspnrError(
             f"timeless trap: {len(members)} vanishing marking(s) that immediate transitions can never "
-            f"leave, e.g. [{net.marking_str(ss.markings[first_state])}], reached by "
+            f"leave, e.g. [{_short(net.marking_str(ss.markings[first_state]), 400)}], reached by "
             f"{ss.describe_path(first_state)}")

@@ -10,7 +10,7 @@ value iterations, ``reduceat`` elsewhere): linear in the non-zeros.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -346,11 +346,15 @@ def _attractor(mdp: MDP, internal: np.ndarray, target: np.ndarray, choice: np.nd
 
 
 def _quotient(mdp: MDP, mec: np.ndarray, internal: np.ndarray, leave_reward: np.ndarray,
-              stay_reward: np.ndarray):
-    """MECs collapsed: (Q, row_start, reward, origin choice (-1 = stay), node_of_state)."""
+              stay_reward: np.ndarray, stay: np.ndarray | None = None):
+    """MECs collapsed: (Q, row_start, reward, origin choice (-1 = stay), node_of_state).
+
+    ``stay[m]`` (default: every MEC) says whether MEC ``m`` gets a stay row; a MEC without
+    one must be left (its node has only its leaving choices)."""
     n = mdp.n_states
     transient = mec < 0
     k = int(mec.max()) + 1 if (mec >= 0).any() else 0
+    stays = np.arange(k) if stay is None else np.flatnonzero(stay)
     n_tr = int(transient.sum())
     node = np.empty(n, dtype=np.int64)
     node[transient] = np.arange(n_tr)
@@ -359,9 +363,9 @@ def _quotient(mdp: MDP, mec: np.ndarray, internal: np.ndarray, leave_reward: np.
     cs = mdp.choice_state
     leaving = np.flatnonzero(~internal)
     lnode = node[cs[leaving]]
-    rows_node = np.concatenate([lnode, n_tr + np.arange(k)])
-    origin = np.concatenate([leaving, np.full(k, -1)])
-    reward = np.concatenate([leave_reward[leaving], stay_reward])
+    rows_node = np.concatenate([lnode, n_tr + stays])
+    origin = np.concatenate([leaving, np.full(len(stays), -1)])
+    reward = np.concatenate([leave_reward[leaving], stay_reward[stays]])
     order = np.argsort(rows_node, kind="stable")
     rows_node, origin, reward = rows_node[order], origin[order], reward[order]
     sub = mdp.P[origin[origin >= 0]].tocoo()
@@ -500,21 +504,147 @@ def evaluate_average_bias(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.
 
 def solve_average(mdp: MDP, maximize: bool = True, epsilon: float = 1e-6, method: str = "value-iteration",
                   max_iterations: int | None = None,
-                  progress: Callable[[int, float], None] | None = None) -> Solution:
+                  progress: Callable[[int, float], None] | None = None,
+                  describe: Callable[[int], str] | None = None) -> Solution:
     """Optimal long-run average reward per unit of time, multichain MDPs included.
 
+    The optimum is over the policies under which time diverges (non-Zeno: no end component
+    the policy stays in is made of immediate choices only); see :func:`_time_divergence` for
+    how the MDP is restricted to them, and when it refuses (``describe(state)``, if given,
+    names a state's marking in the messages).
+
     ``value-iteration`` (default): relative value iteration per MEC with sound bounds (see
-    :func:`_lra_value_iteration`); it needs the zero-time choices inside end components to be
-    acyclic and falls back to policy iteration otherwise (``Solution.method`` says which ran).
-    ``policy-iteration``: exact, see :func:`_pi_average`.
+    :func:`_lra_value_iteration`); it needs the zero-time choices inside the end components
+    that may be stayed in to be acyclic and falls back to policy iteration otherwise
+    (``Solution.method`` says which ran). ``policy-iteration``: exact, see :func:`_pi_average`.
     """
     if method not in METHODS:
         raise GspnrError(f"unknown method '{method}' (use {', '.join(METHODS)})")
+    mec, internal, leave = _time_divergence(mdp, maximize, describe)
     if method == "value-iteration":
-        sol = _lra_value_iteration(mdp, maximize, epsilon, max_iterations or 1_000_000, progress)
+        sol = _lra_value_iteration(mdp, maximize, epsilon, max_iterations or 1_000_000, progress,
+                                   (mec, internal, leave))
         if sol is not None:
             return sol
+    # rewards inside zero-time MECs (left by every time-divergent policy, so transient) change
+    # no gain; zeroed, no zero-time loop looks profitable to the bias step
+    in_leave = internal & _leave_states(mec, leave)[mdp.choice_state]
+    if in_leave.any():
+        mdp = replace(mdp, reward=np.where(in_leave, 0.0, mdp.reward))
     return _pi_average(mdp, maximize, epsilon, max_iterations or 10_000)
+
+
+def _leave_states(mec: np.ndarray, leave: np.ndarray) -> np.ndarray:
+    """Per state: whether it is in a MEC that must be left."""
+    return (mec >= 0) & leave[np.maximum(mec, 0)] if len(leave) else np.zeros(len(mec), dtype=bool)
+
+
+def _state_text(s: int, describe: Callable[[int], str] | None) -> str:
+    return f"marking {describe(s)}" if describe is not None else f"MDP state {s}"
+
+
+def _end_components(mdp: MDP, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Maximal end components of the sub-MDP of the ``allowed`` choices: ``(label[state]``
+    (-1 outside; labels not renumbered), ``internal[choice])`` (as
+    :func:`~gspnr_cli.planning.mdp.maximal_end_components`, whose states all have all choices)."""
+    from scipy.sparse.csgraph import connected_components
+
+    n = mdp.n_states
+    cs = mdp.choice_state
+    coo = mdp.P.tocoo()
+    e_choice, e_dst = coo.row, coo.col
+    alive_choice = np.asarray(allowed, dtype=bool).copy()
+    alive_state = np.zeros(n, dtype=bool)
+    alive_state[cs[alive_choice]] = True
+    label = np.full(n, -1, dtype=np.int64)
+    while alive_choice.any():
+        keep = alive_choice[e_choice]
+        g = sp.csr_matrix((np.ones(int(keep.sum()), dtype=np.int8), (cs[e_choice[keep]], e_dst[keep])),
+                          shape=(n, n))
+        _, label = connected_components(g, directed=True, connection="strong")
+        leaves = (label[e_dst] != label[cs[e_choice]]) | ~alive_state[e_dst]
+        bad = np.zeros(mdp.n_choices, dtype=bool)
+        bad[e_choice[leaves]] = True
+        bad &= alive_choice
+        if not bad.any():
+            break
+        alive_choice &= ~bad
+        alive_state[:] = False
+        alive_state[cs[alive_choice]] = True
+    return np.where(alive_state, label, -1), alive_choice & alive_state[cs]
+
+
+def _time_divergence(mdp: MDP, maximize: bool, describe: Callable[[int], str] | None = None):
+    """The MECs of ``mdp`` and which of them time-divergent policies must leave:
+    ``(mec[state], internal[choice], leave[mec])``; refuses where no optimum exists.
+
+    A policy is time-divergent (non-Zeno) when every end component it stays in holds a timed
+    step (positive duration); the long-run average per unit of time is optimized over those.
+
+    1. States from which no timed step can ever be reached (a timeless trap: every policy loops
+       through immediate choices forever) have no such policy: refused, naming the first.
+       Otherwise every state has one (the optimal probability of reaching timed steps is 1
+       everywhere: a policy missing them with positive probability would end in a closed set of
+       states without timed steps, a trap).
+    2. A MEC without a timed step inside must be left: ``leave[m]`` (the quotient gives it no
+       "stay" option; its states are transient under every time-divergent policy, so rewards
+       earned there change no gain).
+    3. Inside a MEC that holds timed steps, immediate choices may still form end components of
+       their own (loops that take no time). If one of them can earn reward in the optimizer's
+       favour per step (its best mean reward per step, from an exact solve, is > 0 when
+       maximizing, < 0 when minimizing), a time-divergent policy can loop there as often as it
+       likes before each timed step: the optimum is unbounded, refused (naming a marking). If
+       not, Howard's policy iteration started from a time-divergent policy only ever switches
+       to time-divergent policies (a new zero-time loop would need a positive mean reward in
+       the optimizer's favour), and its fixed point bounds every time-divergent policy.
+    """
+    from scipy.sparse.csgraph import breadth_first_order
+
+    n = mdp.n_states
+    cs = mdp.choice_state
+    timed = mdp.duration > 0
+    if n:
+        # 1. backward reachability of the timed choices' states, from a super source n
+        coo = mdp.P.tocoo()
+        src = np.concatenate([coo.col, np.full(int(timed.sum()), n)])
+        dst = np.concatenate([cs[coo.row], cs[timed]])
+        g = sp.csr_matrix((np.ones(len(src), dtype=np.int8), (src, dst)), shape=(n + 1, n + 1))
+        seen = np.zeros(n + 1, dtype=bool)
+        seen[breadth_first_order(g, n, directed=True, return_predecessors=False)] = True
+        if not seen[:n].all():
+            s = int(np.flatnonzero(~seen[:n])[0])
+            raise GspnrError(f"long-run average is undefined: from {_state_text(s, describe)} time can "
+                             f"never pass (every policy loops through immediate choices forever, a "
+                             f"timeless trap)")
+    mec, internal = maximal_end_components(mdp)
+    k = int(mec.max()) + 1 if (mec >= 0).any() else 0
+    has_timed = np.zeros(k, dtype=bool)
+    has_timed[mec[cs[internal & timed]]] = True
+    leave = ~has_timed
+    # 3. zero-time end components inside MECs with timed steps
+    in_leave = _leave_states(mec, leave)
+    zlabel, zinternal = _end_components(mdp, internal & ~timed & ~in_leave[cs])
+    rows = np.flatnonzero(zinternal)
+    r = mdp.reward[rows]
+    if len(rows) and ((r > 0).any() if maximize else (r < 0).any()):
+        states = np.flatnonzero(zlabel >= 0)
+        pos = np.full(n, -1, dtype=np.int64)
+        pos[states] = np.arange(len(states))
+        counts = np.bincount(pos[cs[rows]], minlength=len(states))
+        sub = MDP(P=sp.csr_matrix(mdp.P[rows][:, states]), row_start=np.r_[0, np.cumsum(counts)].astype(np.int64),
+                  reward=r, duration=np.ones(len(rows)), code=mdp.code[rows], state_kind=mdp.state_kind[states],
+                  marking=mdp.marking[states], eta=1.0, n_markings=len(states))
+        mean = _pi_average(sub, maximize, 0.0, 10_000).values  # best mean reward per immediate step
+        tol = 1e-9 * (1.0 + float(np.max(np.abs(r))))
+        bad = mean > tol if maximize else mean < -tol
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise GspnrError(
+                f"long-run average is unbounded: from {_state_text(int(states[i]), describe)} the robots can "
+                f"loop through immediate choices that earn {'positive' if maximize else 'negative'} reward "
+                f"({mean[i]:.6g} per choice on average) without time passing, as often as they like between timed "
+                f"steps; use --objective discounted")
+    return mec, internal, leave
 
 
 def _pi_average(mdp: MDP, maximize: bool, epsilon: float, max_iterations: int) -> Solution:
@@ -624,7 +754,8 @@ class _ZeroTimeLevel:
 
 
 def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iterations: int,
-                         progress: Callable[[int, float], None] | None) -> Solution | None:
+                         progress: Callable[[int, float], None] | None,
+                         decomposition: tuple | None = None) -> Solution | None:
     """Long-run average per unit of time by relative value iteration inside each MEC.
 
     Inside a MEC the optimal gain is one number. Timed steps are re-uniformized at
@@ -635,14 +766,17 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     ``eta' min d <= g* <= eta' max d``, and the greedy policy's gain is at least ``eta' min d``:
     iteration stops when ``eta' (max d - min d) <= epsilon`` in every MEC. The MEC gains are
     then combined by an exact stochastic-shortest-path solve on the MEC quotient (stay in a
-    MEC for its gain, or leave it). Returns ``None`` when the zero-time choices inside MECs
+    MEC for its gain, or leave it); a MEC without timed steps (``leave`` of
+    :func:`_time_divergence`, the default ``decomposition``) has no stay option and takes no
+    part in the iteration. Returns ``None`` when the zero-time choices inside the other MECs
     form cycles (the caller falls back to policy iteration).
     """
     n = mdp.n_states
     cs = mdp.choice_state
-    mec, internal = maximal_end_components(mdp)
+    mec, internal, leave = decomposition if decomposition is not None else _time_divergence(mdp, maximize)
+    in_leave = _leave_states(mec, leave)
     zero = mdp.duration[mdp.row_start[:-1]] == 0 if n else np.zeros(0, dtype=bool)
-    levels = _zero_time_levels(mdp, internal, zero)
+    levels = _zero_time_levels(mdp, internal & ~in_leave[cs], zero)
     if levels is None:
         return None
     f = np.maximum if maximize else np.minimum
@@ -658,9 +792,11 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     matvec = _matvec_into()
     sweeps = [_ZeroTimeLevel(mdp, r, matvec) for r in levels]
     order = np.argsort(mec[timed], kind="stable")
-    k = int(mec.max()) + 1 if len(timed) else 0
+    k = int(mec.max()) + 1 if (mec >= 0).any() else 0
     m_starts = _group_starts(mec[timed][order])
     ref = timed[order][m_starts]
+    slot = np.full(k, -1, dtype=np.int64)  # MEC id -> its reference state's position in ref
+    slot[mec[timed][order][m_starts]] = np.arange(len(m_starts))
     v = np.zeros(n)
     inner = np.full(n, -1, dtype=np.int64)
     inner[timed] = t_rows
@@ -675,7 +811,7 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
         lo, hi = np.minimum.reduceat(d, m_starts), np.maximum.reduceat(d, m_starts)
         span = float(np.max(hi - lo, initial=0.0)) * eta2
         v[timed] = new
-        v[timed] -= v[ref][mec[timed]] if k else 0.0
+        v[timed] -= v[ref][slot[mec[timed]]] if len(timed) else 0.0
         if progress is not None and it % 50 == 0:
             progress(it, span)
         if span <= epsilon or it >= max_iterations:
@@ -689,9 +825,9 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
         inner[st[starts]] = np.minimum.reduceat(np.where(good, rows, mdp.n_choices), starts)
         v[st[starts]] = best
     gain = np.zeros(k)
-    if k:
+    if len(timed):
         gain[mec[timed][order][m_starts]] = eta2 * (lo + hi) / 2.0
-    Q, row_start, reward, origin, node = _quotient(mdp, mec, internal, np.zeros(mdp.n_choices), gain)
+    Q, row_start, reward, origin, node = _quotient(mdp, mec, internal, np.zeros(mdp.n_choices), gain, ~leave)
     start = _stay_or_first(origin, row_start)
     val, qchoice, _, _ = _pi_transient(Q, row_start, reward, maximize, start)
     choice = _expand(mdp, mec, internal, node, origin, qchoice, inner)
