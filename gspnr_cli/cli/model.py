@@ -48,10 +48,18 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
                 entry.update(_validate_rules(d, nets))
             elif d.kind == "execution":
                 entry.update(_validate_execution(d, nets))
-            elif d.kind != "map":
+            elif d.kind == "map":
+                from gspnr_cli.model.compose import map_edges
+
+                nodes, edges = map_edges(d.model, d.source)  # nodes or edges listed twice, unknown ends
+                entry.update(nodes=len(nodes), edges=len(edges))
+            else:
                 net = net_from_documents(d, map_doc)
                 nets[d.source.name] = net
-                entry.update(net_id=net.net_id, places=net.n_places, transitions=net.n_transitions)
+                from gspnr_cli.model.analysis import warnings as net_warnings
+
+                entry.update(net_id=net.net_id, places=net.n_places, transitions=net.n_transitions,
+                             warnings=net_warnings(net))
         except GspnrErrors as e:
             errors.extend(e.errors)
             entry.update(ok=False, errors=[str(x) for x in e.errors])
@@ -69,6 +77,8 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
                      f" ({r['robots']} robots, {r['activities']} activity places, {r['timers']} timer places, "
                      f"checked against {r['net']})" if "robots" in r else "")
                 err.print(f"ok: {r['file']}: {r['kind']}{extra}", markup=False)
+                for w in r.get("warnings", []):
+                    err.print(f"warning: {r['file']}: {w}", markup=False)
     if errors:
         raise GspnrErrors(errors)
 
