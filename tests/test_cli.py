@@ -81,7 +81,11 @@ def test_validate_all_examples_json():
         assert entry["ok"] is True and entry["kind"] in ("mission", "net")
         assert entry["net_id"].startswith("sha256:") and entry["places"] > 0 and entry["transitions"] > 0
     for m in MAPS:
-        assert by_file[str(m)] == {"file": str(m), "kind": "map", "ok": True}
+        entry = by_file[str(m)]
+        assert {k: entry[k] for k in ("file", "kind", "ok")} == {"file": str(m), "kind": "map", "ok": True}
+        assert entry["nodes"] >= 3 and entry["edges"] >= 4
+    sf = by_file[str(ROOT / "maps/solar_farm.yaml")]
+    assert (sf["nodes"], sf["edges"]) == (5, 8)  # four two-way edges: eight directed ones
     assert by_file[str(ROOT / "models/solar_farm.yaml")]["places"] == 82  # counted in test_compose.py
 
 
