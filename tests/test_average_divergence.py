@@ -231,7 +231,7 @@ def end_components(states: dict, keys: list):
     return out
 
 
-def pumping_witness(states: dict, keys: list, pols: list, gains: list, maximize: bool, favourable: bool = True):
+def pumping_witness(states: dict, keys: list, pols: list, maximize: bool, favourable: bool = True):
     """A zero-time recurrent class of some deterministic policy whose mean reward per step favours
     the optimizer (any, with ``favourable=False``), inside an end component with a timed step:
     (class, policy, the MEC) or None."""
@@ -325,7 +325,7 @@ def test_every_policy_zeno_is_refused_with_the_marking(tmp_path):
         solve_average(mdp)
 
 
-def test_zeno_loop_behind_a_choice_is_refused_only_where_it_is_forced(tmp_path):
+def test_trap_behind_a_choice_is_refused_naming_a_trapped_marking():
     # from [S=1]: 'stuck' enters the trap A <-> B, 'ok' a timed loop; the trap's markings have no
     # time-divergent policy, so the MDP's optimum is undefined there: refused, naming one
     net = net_of([("S", 1), ("A", 0), ("B", 0), ("W", 0)],
@@ -352,11 +352,11 @@ def test_pumpable_zero_time_loop(tmp_path):
     net = load_net(str(path))
     _, _, states, _ = reference.mdp(net)
     keys, pols, gains = brute_force(states)
-    w = pumping_witness(states, keys, pols, gains, True)
+    w = pumping_witness(states, keys, pols, True)
     assert w is not None
     g = pumped_gains(states, keys, w)
     assert g[0] < g[1] < g[2] and g[2] > 100 * best(gains, 0, True)
-    assert pumping_witness(states, keys, pols, gains, False) is None
+    assert pumping_witness(states, keys, pols, False) is None
     assert best(gains, 0, False) == pytest.approx(2.0, abs=1e-12)
 
 
@@ -400,9 +400,9 @@ def _random_net(rng: random.Random):
     return net_of(places, trans, sorted(arcs), place_rewards=prew, transition_rewards=trew)
 
 
-def _check_against_brute_force(net, maximize: bool, stats: dict) -> bool:
+def _check_against_brute_force(net, maximize: bool, stats: dict, wait: bool = False) -> bool:
     try:
-        markings, _, states, _ = reference.mdp(net)
+        markings, _, states, _ = reference.mdp(net, allow_wait=wait)
     except reference.TooBig:
         return False
     if len(states) > 12:
@@ -411,12 +411,15 @@ def _check_against_brute_force(net, maximize: bool, stats: dict) -> bool:
     if bf is None:
         return False
     keys, pols, gains = bf
-    ss = explore(net, check_traps=False)
+    ss = explore(net, allow_wait=wait, check_traps=False)
     mdp = build_mdp(ss)
-    assert mdp.n_states == len(keys) and keys == list(range(len(keys)))  # no wait copies here
+    assert mdp.n_states == len(keys)
+    # our state of each reference key: markings in the same order, then wait copies by marking
+    waits = sorted(k[1] for k in keys if isinstance(k, tuple))
+    ours = [k if not isinstance(k, tuple) else mdp.n_markings + waits.index(k[1]) for k in keys]
     trapped = [i for i in range(len(keys)) if best(gains, i, maximize) is None]
     zeno_somewhere = any(any(x is None for x in g) for g in gains)
-    witness = None if trapped else pumping_witness(states, keys, pols, gains, maximize)
+    witness = None if trapped else pumping_witness(states, keys, pols, maximize)
     for method in METHODS:
         if trapped:  # some state has no time-divergent policy at all
             with pytest.raises(GspnrError, match="time can never pass"):
@@ -435,12 +438,13 @@ def _check_against_brute_force(net, maximize: bool, stats: dict) -> bool:
             continue
         sol = solve_average(mdp, maximize=maximize, method=method, epsilon=1e-9)
         for i in range(len(keys)):
-            assert sol.values[i] == pytest.approx(best(gains, i, maximize), abs=1e-7), (i, method)
+            assert sol.values[ours[i]] == pytest.approx(best(gains, i, maximize), abs=1e-7), (i, method)
         achieved = evaluate_average(mdp, sol.choice)  # refuses a Zeno policy
         assert np.allclose(achieved, sol.values, atol=1e-7)
+        stats["with wait"] += wait
         if not zeno_somewhere:
             stats["no zeno"] += 1
-        elif pumping_witness(states, keys, pols, gains, maximize, favourable=False) is None:
+        elif pumping_witness(states, keys, pols, maximize, favourable=False) is None:
             stats["zero-time MECs left"] += 1
         else:
             stats["zero-time loops in timed MECs"] += 1
@@ -450,12 +454,13 @@ def _check_against_brute_force(net, maximize: bool, stats: dict) -> bool:
 def test_random_nets_match_brute_force_over_time_divergent_policies():
     rng = random.Random(20240611)
     stats = {"trap": 0, "unbounded": 0, "zero-time MECs left": 0, "zero-time loops in timed MECs": 0,
-             "no zeno": 0}
+             "no zeno": 0, "with wait": 0}
     checked = 0
     for _ in range(600):
         net = _random_net(rng)
+        wait = rng.random() < 0.25  # --allow-wait: wait copies are timed states of vanishing markings
         for maximize in (True, False):
-            checked += _check_against_brute_force(net, maximize, stats)
+            checked += _check_against_brute_force(net, maximize, stats, wait)
     print(f"\n{checked} (net, direction) pairs checked; per method: {stats}")
     # every kind of net was met (counts are per method and direction)
     assert checked >= 1000
