@@ -25,7 +25,9 @@ ALLOWED = {
     "execution": {"errors", "model", "planning", "control", "simulation"},
     "io": {"errors", "model", "planning", "control", "simulation", "execution"},
     "interop": {"errors", "model", "planning", "control", "io"},
-    "cli": {"errors", "model", "planning", "control", "simulation", "evaluation", "execution", "io", "interop"},
+    "sweep": {"errors", "model", "planning", "control", "simulation", "evaluation", "io"},
+    "cli": {"errors", "model", "planning", "control", "simulation", "evaluation", "execution", "io", "interop",
+            "sweep"},
 }
 
 

@@ -620,6 +620,16 @@ def _add_action(builder: NetBuilder, action: ActionSpec, loc: Loc, spec: Mission
     chosen = list(nodes) if action.nodes == "all" else action.nodes
     rate = action.rate if action.rate is not None else 1.0 / (action.mean or 1.0)
     pattern = _location(spec, cls)
+    left = [m.group(1) for m in _PLACEHOLDER.finditer(pattern) if m.group(1) not in ("node", "1")]
+    if left:
+        # the shorthand has one location place per node: it cannot replicate over sets
+        builder.fail(source.error(loc + (("class",) if action.robot_class is not None else ()),
+                                  f"action '{action.name}': class '{cls}' is located by '{pattern}', "
+                                  f"which uses set {', '.join(repr(x) for x in dict.fromkeys(left))}: the "
+                                  f"actions: shorthand makes one location place per node (an action takes "
+                                  f"name, nodes, class, mean or rate; use a template for actions over sets, "
+                                  f"with over: [{', '.join(dict.fromkeys(left))}])"))
+        return
     for k, n in enumerate(chosen):
         origin = Origin(source, loc + (("nodes", k) if action.nodes != "all" else ()))
         if n not in nodes:

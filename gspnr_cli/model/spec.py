@@ -387,7 +387,19 @@ class ActionSpec(_Model):
     @model_validator(mode="before")
     @classmethod
     def _shorthand(cls, value: Any) -> Any:
-        return {"name": value} if isinstance(value, str) else value
+        if isinstance(value, str):
+            return {"name": value}
+        if isinstance(value, dict):
+            _check_action_fields(value)
+        return value
+
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, v: str) -> str:
+        if "<" in v or ">" in v:
+            raise ValueError(f"an action's name takes no placeholders (got {v!r}): the shorthand adds "
+                             f"_<node> itself ({_ACTION_TAKES}; {_USE_TEMPLATE})")
+        return v
 
     @field_validator("rate", "mean", mode="before")
     @classmethod
@@ -400,6 +412,59 @@ class ActionSpec(_Model):
         if v is not None and info.data.get("rate") is not None:
             raise ValueError("give rate or mean, not both")
         return v
+
+
+# What the ``actions:`` shorthand cannot do, by the field a user reaches for (the error says
+# which fields it takes and what to write instead). Shown as ``<field>: unknown field of an
+# action (...)``, located at the field.
+_ACTION_FIELDS = ("name", "nodes", "class", "mean", "rate")
+_ACTION_TAKES = "an action takes name, nodes, class, mean or rate"
+_USE_TEMPLATE = "use a template for actions over sets, with several places or with arcs of your own"
+_ACTION_HINTS = {
+    "over": "use a template for actions over sets: per: node, over: [set]",
+    "in": "use a template for actions with arcs of your own",
+    "out": "use a template for actions with arcs of your own",
+    "inhibit": "use a template for actions with arcs of your own",
+    "arcs": "use a template for actions with arcs of your own",
+    "places": "use a template for actions with several places",
+    "transitions": "use a template for actions with several transitions",
+    "tags": "use a template for actions at tagged nodes (apply: {template: ..., tags: [...]})",
+    "edges": "use a template for actions along edges (per: edge)",
+    "per": "use a template for actions per edge or once",
+    "kind": "it always makes an action and a timed transition; use a template for other kinds",
+    "weight": "use a template for random transitions with weights",
+    "priority": "use a template for actions with a priority",
+    "servers": "its timed transition has infinite servers; use a template for actions with servers",
+    "tokens": "robots go under robots:; use a template for actions with counters or tokens of their own",
+    "reward": "give rewards under the mission's rewards:, e.g. {transition: \"Finished<name>_*\", value: 1}; "
+              "use a template for anything else the shorthand does not make",
+    "rewards": "give rewards under the mission's rewards:, e.g. {transition: \"Finished<name>_*\", value: 1}; "
+               "use a template for anything else the shorthand does not make",
+    "value": "give rewards under the mission's rewards:, e.g. {transition: \"Finished<name>_*\", value: 1}; "
+             "use a template for anything else the shorthand does not make",
+}
+
+
+def _check_action_fields(value: dict) -> None:
+    """An ``actions:`` entry's fields: the first one the shorthand does not take is an error
+    that lists the fields it takes and says what to write instead (a template, mostly)."""
+    import difflib
+
+    unknown = [k for k in value if k not in _ACTION_FIELDS and k != "robot_class"]
+    if not unknown:
+        return
+    field = unknown[0]
+    hint = _ACTION_HINTS.get(field, _USE_TEMPLATE) if isinstance(field, str) else _USE_TEMPLATE
+    name = value.get("name") if isinstance(value.get("name"), str) and value.get("name") else "<name>"
+    hint = hint.replace("Finished<name>_*", f"Finished{name}_*")
+    close = difflib.get_close_matches(field, _ACTION_FIELDS, n=1, cutoff=0.6) \
+        if isinstance(field, str) and field not in _ACTION_HINTS else []
+    lead = f"did you mean '{close[0]}'? " if close else ""
+    more = [repr(k) for k in unknown[1:]]
+    also = f"; also unknown here: {', '.join(more)}" if more else ""
+    raise PydanticCustomError(
+        "value_error", "unknown field of an action ({lead}{takes}; {hint}{also})",
+        {"at": (field,), "lead": lead, "takes": _ACTION_TAKES, "hint": hint, "also": also})
 
 
 class ClassSpec(_Model):
