@@ -21,7 +21,7 @@ $(ROS_STAMP): pyproject.toml | $(BIN)/python
 	$(PIP) -e '.[ros]'
 	@touch $@ $(DEMO_STAMP)
 $(TEST_STAMP): pyproject.toml | $(BIN)/python
-	$(PIP) -e '.[test,storm,ros]'
+	$(PIP) -e '.[test,storm,ros,dask]'
 	@touch $@ $(ROS_STAMP) $(DEMO_STAMP)
 
 install: $(DEMO_STAMP)

@@ -23,7 +23,7 @@ MODELS = sorted(p for p in (ROOT / "models").glob("*.yaml")  # nets and missions
                 if "\nkind: policy-rules" not in p.read_text(encoding="utf-8"))
 MAPS = sorted((ROOT / "maps").glob("*.yaml"))
 COMMANDS = ["validate", "compose", "import", "info", "render", "schema", "solve", "policy", "simulate", "evaluate",
-            "execute", "mock-robots", "report", "export"]
+            "execute", "mock-robots", "report", "export", "sweep"]
 runner = CliRunner()
 
 

@@ -14,7 +14,7 @@ import typer
 from typer.core import TyperCommand
 
 from gspnr_cli import __version__
-from gspnr_cli.cli import evaluate, execute, export, model, policy, report, simulate, solve
+from gspnr_cli.cli import evaluate, execute, export, model, policy, report, simulate, solve, sweep
 from gspnr_cli.cli.common import CONTEXT_SETTINGS, GspnrCommand, GspnrGroup
 
 # one example per command, shown at the end of its --help
@@ -23,6 +23,7 @@ EXAMPLES = {
     "compose": "gspnr compose models/navigation.yaml -o net.json",
     "import": "gspnr import net.PNPRO --const N=4 -o net.json",
     "export": "gspnr export models/navigation.yaml -o net.PNPRO",
+    "sweep": "gspnr sweep studies/navigation_team.yaml -o out/nav --jobs 2",
     "info": "gspnr info models/navigation.yaml",
     "render": "gspnr render models/navigation.yaml -o net.svg",
     "schema": "gspnr schema -o schemas --check",
@@ -48,7 +49,7 @@ app = typer.Typer(
     help="Plan and coordinate robot teams with Generalized Stochastic Petri Nets with Rewards.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
-    add_completion=False,
+    add_completion=True,  # --install-completion, --show-completion
     rich_markup_mode=None,
     cls=GspnrGroup,
     context_settings=CONTEXT_SETTINGS,
@@ -84,7 +85,7 @@ for _info in policy.policy_app.registered_commands:
         _info.epilog = _example(f"policy {_info.name}")
 app.add_typer(policy.policy_app, name="policy", cls=GspnrGroup, epilog=_example("policy"))
 for _cmd, _name in ((simulate.simulate, "simulate"), (evaluate.evaluate, "evaluate"), (execute.execute, "execute"),
-                    (execute.mock_robots, "mock-robots"), (report.report, "report")):
+                    (execute.mock_robots, "mock-robots"), (report.report, "report"), (sweep.sweep, "sweep")):
     _add(_cmd, _name)
 
 

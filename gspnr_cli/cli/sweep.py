@@ -1,0 +1,63 @@
+"""The ``gspnr sweep`` command: a parameter study, cell by cell, on local processes or a Dask
+cluster (docs/sweep.md). Exit codes: 0 every cell ok, 3 some cell failed, 2 a bad study."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import typer
+
+from gspnr_cli.cli.common import check_number, command, err
+from gspnr_cli.errors import GspnrError
+
+FAILED_EXIT = 3
+
+
+@command
+def sweep(study: str = typer.Argument(..., help="The study file (kind: sweep; YAML or TOML)."),
+          output: str = typer.Option(..., "--output", "-o", metavar="DIR",
+                                     help="Directory for cells/<id>/, results.csv and results.json."),
+          jobs: int | None = typer.Option(None, "--jobs", "-j",
+                                             help="Local worker processes (default: the number of cores)."),
+          scheduler: str | None = typer.Option(None, "--scheduler", metavar="ADDRESS",
+                                                  help="Run the cells on this Dask cluster (tcp://HOST:8786); "
+                                                       "needs the [dask] extra."),
+          resume: bool = typer.Option(False, "--resume", help="Skip the cells whose outputs exist."),
+          ) -> None:
+    """Run a parameter study: compose, solve, evaluate and simulate every cell of a grid."""
+    from gspnr_cli.sweep.cells import prepare
+    from gspnr_cli.sweep.runner import done_summary, run
+    from gspnr_cli.sweep.study import load_study
+
+    if jobs is not None:
+        check_number("--jobs", jobs, ge=1)
+    if scheduler is not None and jobs is not None:
+        raise GspnrError("--jobs is for local runs: the Dask cluster has its own workers (drop one of the two)")
+    out = Path(output)
+    if out.exists() and not out.is_dir():
+        raise GspnrError(f"--output {output}: exists and is not a directory")
+    spec = load_study(study)
+    cells = prepare(spec)  # every target checked before anything is written
+    n = len(cells)
+    reused = sum(done_summary(out, c) is not None for c in cells) if resume else 0
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bar = Progress(TextColumn("cells"), BarColumn(), TextColumn("{task.fields[info]}"), TimeElapsedColumn(),
+                   console=err, transient=True, disable=not err.is_terminal)
+    with bar:
+        task = bar.add_task("cells", total=n, info="")
+
+        def on_progress(done: int, running: int, failed: int) -> None:
+            bar.update(task, completed=done, info=f"{done}/{n} done, {running} running, {failed} failed")
+
+        summaries = run(spec, cells, out, jobs=jobs or os.cpu_count() or 1, scheduler=scheduler,
+                        resume=resume, progress=on_progress)
+    failed = [s for s in summaries if s["status"] != "ok"]
+    for s in failed:
+        err.print(f"cell {s['cell']} ({s['id']}) failed: {s.get('error')}", markup=False, soft_wrap=True)
+    again = f" ({reused} reused)" if resume else ""
+    err.print(f"sweep {spec.name}: {n} cells{again}, {n - len(failed)} ok, {len(failed)} failed; "
+              f"results in {out / 'results.csv'}", markup=False)
+    if failed:
+        raise typer.Exit(FAILED_EXIT)

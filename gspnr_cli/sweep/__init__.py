@@ -1,0 +1,3 @@
+"""Parameter studies (``gspnr sweep``, docs/sweep.md): :mod:`~gspnr_cli.sweep.study` (the study
+model, the grid, the parameter changes), :mod:`~gspnr_cli.sweep.cells` (preparing and running one
+cell), :mod:`~gspnr_cli.sweep.runner` (local processes or a Dask cluster; the results files)."""
