@@ -43,6 +43,7 @@ long-run *steps per unit of time* is ``x(s) = sum_C a_C pi_C(s) / (pi_C . tau)``
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -237,6 +238,16 @@ ACCEPT_ERROR = 1e-10  # the largest it may return
 KRYLOV_ROUND, KRYLOV_ROUNDS, KRYLOV_CHECK = 1000, 20, 10  # iterations per round, rounds, check period
 SOLVERS = ("auto", "direct", "iterative")
 
+#: ``progress(phase, iteration, residual)``: what an evaluation is doing. ``phase`` names the step
+#: (``"markov chain"``, ``"transient values: sparse LU"``, ``"stationary distribution: BiCGSTAB"``,
+#: ...); ``iteration`` and ``residual`` (the normwise backward error of the current iterate) are
+#: given by the iterative solvers every :data:`KRYLOV_CHECK` iterations, ``None`` otherwise.
+Progress = Callable[[str, int | None, float | None], None]
+
+
+def _quiet(phase: str, iteration: int | None = None, residual: float | None = None) -> None:
+    pass
+
 
 class _System:
     """One sparse linear system ``A x = b`` (or ``A^T x = b``), solved exactly by SuperLU
@@ -246,8 +257,11 @@ class _System:
     :attr:`error` (the largest so far); an iterative solution worse than
     :data:`ACCEPT_ERROR` is refused."""
 
-    def __init__(self, A: sp.spmatrix, solver: str, stats: dict):
+    def __init__(self, A: sp.spmatrix, solver: str, stats: dict, progress: Progress | None = None,
+                 what: str = "linear system"):
         self.A = sp.csr_matrix(A, dtype=np.float64)
+        self.progress = progress or _quiet
+        self.what = what
         n = self.A.shape[0]
         self.direct = solver == "direct" or (solver == "auto" and n <= DIRECT_MAX_STATES)
         self.stats = stats
@@ -262,10 +276,12 @@ class _System:
         A = self.A.T.tocsr() if trans else self.A
         if self.direct:
             if self._lu is None:
+                self.progress(f"{self.what}: sparse LU factorization ({len(b):,} unknowns)", None, None)
                 self._lu = spla.splu(self.A.tocsc())
+            self.progress(f"{self.what}: sparse LU solve ({len(b):,} unknowns)", None, None)
             x = self._lu.solve(b, trans="T" if trans else "N")
         else:
-            x = _krylov(A, b, self._norm if not trans else self._norm_t)
+            x = _krylov(A, b, self._norm if not trans else self._norm_t, self.progress, self.what)
         err = _backward_error(A, x, b, self._norm_t if trans else self._norm)
         self.stats["backward_error"] = max(self.stats.get("backward_error", 0.0), err)
         self.stats.setdefault("methods", [])
@@ -277,11 +293,13 @@ class _System:
         return x
 
 
-def _krylov(A: sp.csr_matrix, b: np.ndarray, norm: float) -> np.ndarray:
+def _krylov(A: sp.csr_matrix, b: np.ndarray, norm: float, progress: Progress | None = None,
+            what: str = "linear system") -> np.ndarray:
     """BiCGSTAB on the Jacobi-scaled system, in rounds of :data:`KRYLOV_ROUND` iterations until
     the backward error reaches :data:`TARGET_ERROR` (a round that breaks down restarts from its
     iterate, slightly perturbed; the first starts from ones: a sparse right-hand side, like that
-    of a stationary distribution, makes BiCGSTAB break down at once)."""
+    of a stationary distribution, makes BiCGSTAB break down at once). ``progress`` gets the
+    iteration count and the backward error every :data:`KRYLOV_CHECK` iterations."""
     if not np.any(b):
         return np.zeros(len(b))
     d = A.diagonal()
@@ -293,11 +311,15 @@ def _krylov(A: sp.csr_matrix, b: np.ndarray, norm: float) -> np.ndarray:
     x = np.ones(len(b))
     best = {"x": x, "err": _backward_error(A, x, b, norm)}
     count = [0]
+    report = progress or _quiet
+    method = ["BiCGSTAB"]
+    report(f"{what}: {method[0]} ({len(b):,} unknowns)", 0, best["err"])
 
     def check(xk: np.ndarray) -> None:
         count[0] += 1
         if count[0] % KRYLOV_CHECK == 0:
             err = _backward_error(A, xk, b, norm)
+            report(f"{what}: {method[0]} ({len(b):,} unknowns)", count[0], err)
             if err < best["err"]:
                 best.update(x=xk.copy(), err=err)
             if err <= TARGET_ERROR:
@@ -320,6 +342,7 @@ def _krylov(A: sp.csr_matrix, b: np.ndarray, norm: float) -> np.ndarray:
         if _ >= 1 and best["err"] > ACCEPT_ERROR:
             break  # BiCGSTAB keeps breaking down: GMRES below (its residual never grows)
     if best["err"] > TARGET_ERROR:
+        method[0] = "GMRES"
         try:
             x, _info = spla.gmres(As, bs, x0=best["x"], rtol=0.0, atol=0.0, restart=min(len(b), 100),
                                   maxiter=KRYLOV_ROUNDS, callback=check, callback_type="x")
@@ -359,17 +382,21 @@ def check_options(objective: str, gamma: float, solver: str) -> None:
 
 
 def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *,
-             gamma: float = 0.99, solver: str = "auto") -> Evaluation:
+             gamma: float = 0.99, solver: str = "auto", progress: Progress | None = None) -> Evaluation:
     """The exact value of ``controller`` for ``objective`` (see the module docstring).
 
     ``solver``: ``direct`` (sparse LU), ``iterative`` (Krylov, checked residuals) or ``auto``
-    (direct up to :data:`DIRECT_MAX_STATES` unknowns per system).
+    (direct up to :data:`DIRECT_MAX_STATES` unknowns per system). ``progress`` (a :data:`Progress`)
+    is told each phase and, for the iterative solver, its iterations and residual.
     """
     check_options(objective, gamma, solver)
     if mdp.n_markings != ss.n_states:
         raise GspnrError("internal: the MDP was not built from this state space")
     t0 = time.perf_counter()
+    report = progress or _quiet
+    report("markov chain", None, None)
     P, r, tau = markov_chain(mdp, controller)
+    report("recurrent classes", None, None)
     cls = _recurrent_classes(P)
     stats: dict[str, Any] = {}
     base = dict(objective=objective, controller=controller.name, transitions=ss.net.transitions,
@@ -377,23 +404,24 @@ def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *
                 eta=float(mdp.eta), recurrent_classes=cls.k, extra=stats)
     if objective == "discounted":
         n = mdp.n_states
-        v = _System(sp.identity(n, format="csr") - gamma * P, solver, stats).solve(r)
+        v = _System(sp.identity(n, format="csr") - gamma * P, solver, stats, report, "values").solve(r)
         # sound bound on the distance to the exact values, from the residual of the full chain
         stats["bound"] = float(np.max(np.abs(r + gamma * (P @ v) - v), initial=0.0)) / (1.0 - gamma)
         return Evaluation(values=v, value=float(v[0]), gamma=gamma, seconds=time.perf_counter() - t0, **base)
     if objective == "total":
-        v = _total(ss, mdp, P, r, cls, solver, stats)
+        v = _total(ss, mdp, P, r, cls, solver, stats, report)
         return Evaluation(values=v, value=float(v[0]), seconds=time.perf_counter() - t0, **base)
-    return _average(ss, mdp, controller, P, r, tau, cls, solver, stats, base, t0)
+    return _average(ss, mdp, controller, P, r, tau, cls, solver, stats, base, t0, report)
 
 
-def _transient_system(P: sp.csr_matrix, T: np.ndarray, solver: str, stats: dict) -> _System:
+def _transient_system(P: sp.csr_matrix, T: np.ndarray, solver: str, stats: dict,
+                      progress: Progress | None = None, what: str = "transient states") -> _System:
     """``I - P_TT`` (non-singular: the chain leaves the transient states for sure)."""
-    return _System(sp.identity(len(T), format="csr") - P[T][:, T], solver, stats)
+    return _System(sp.identity(len(T), format="csr") - P[T][:, T], solver, stats, progress, what)
 
 
 def _total(ss: StateSpace, mdp: MDP, P: sp.csr_matrix, r: np.ndarray, cls: _Classes, solver: str,
-           stats: dict) -> np.ndarray:
+           stats: dict, progress: Progress | None = None) -> np.ndarray:
     rec = cls.label >= 0
     bad_class = np.zeros(cls.k, dtype=bool)
     bad_class[cls.label[rec & (r != 0)]] = True
@@ -409,13 +437,13 @@ def _total(ss: StateSpace, mdp: MDP, P: sp.csr_matrix, r: np.ndarray, cls: _Clas
     v = np.zeros(mdp.n_states)
     T = np.flatnonzero(~rec & ~undefined)  # their successors are never undefined
     if len(T):
-        v[T] = _transient_system(P, T, solver, stats).solve(r[T])
+        v[T] = _transient_system(P, T, solver, stats, progress, "transient values").solve(r[T])
     v[undefined] = np.nan
     return v
 
 
 def _stationary(P: sp.csr_matrix, R: np.ndarray, label_R: np.ndarray, first_R: np.ndarray, solver: str,
-                stats: dict) -> np.ndarray:
+                stats: dict, progress: Progress | None = None) -> np.ndarray:
     """Stationary vectors of all recurrent classes at once, scaled to 1 at one state ``f`` of
     each class (``first_R``): the others ``U`` satisfy ``pi_U = pi_F P_FU + pi_U P_UU`` (classes are closed), i.e.
     ``(I - P_UU)^T pi_U = P_FU^T 1``, non-singular since every class returns to ``f`` for sure
@@ -428,13 +456,15 @@ def _stationary(P: sp.csr_matrix, R: np.ndarray, label_R: np.ndarray, first_R: n
     if len(U):
         PR = P[R][:, R].tocsr()
         rhs = np.asarray(PR[first_R][:, U].sum(axis=0)).ravel()
-        sys_ = _System(sp.identity(len(U), format="csr") - PR[U][:, U], solver, stats)
+        sys_ = _System(sp.identity(len(U), format="csr") - PR[U][:, U], solver, stats, progress,
+                       "stationary distribution")
         pi[U] = np.maximum(sys_.solve(rhs, trans=True), 0.0)  # rounding can leave tiny negatives
     return pi
 
 
 def _average(ss: StateSpace, mdp: MDP, controller: Controller, P: sp.csr_matrix, r: np.ndarray,
-             tau: np.ndarray, cls: _Classes, solver: str, stats: dict, base: dict, t0: float) -> Evaluation:
+             tau: np.ndarray, cls: _Classes, solver: str, stats: dict, base: dict, t0: float,
+             progress: Progress | None = None) -> Evaluation:
     n = mdp.n_states
     rec = cls.label >= 0
     R, T = np.flatnonzero(rec), np.flatnonzero(~rec)
@@ -445,7 +475,7 @@ def _average(ss: StateSpace, mdp: MDP, controller: Controller, P: sp.csr_matrix,
     # 1e-20 of the class's) the system is so ill-conditioned that a small backward error
     # says nothing about the solution
     pins = heavy_states(P[R][:, R].tocsr(), lab)
-    pi = _stationary(P, R, lab, pins, solver, stats)
+    pi = _stationary(P, R, lab, pins, solver, stats, progress)
     num = np.bincount(lab, weights=pi * r[R], minlength=cls.k)
     den = np.bincount(lab, weights=pi * tau[R], minlength=cls.k)
     zeno = ~(den > 0)
@@ -462,7 +492,7 @@ def _average(ss: StateSpace, mdp: MDP, controller: Controller, P: sp.csr_matrix,
     g[R] = gain_class[lab]
     absorb = np.zeros(cls.k)  # probability of ending in each class, from the initial state
     if len(T):
-        system = _transient_system(P, T, solver, stats)
+        system = _transient_system(P, T, solver, stats, progress, "absorption")
         P_TR = P[T][:, R].tocsr()
         g[T] = system.solve(P_TR @ g[R])
     if rec[0]:
@@ -474,6 +504,7 @@ def _average(ss: StateSpace, mdp: MDP, controller: Controller, P: sp.csr_matrix,
         absorb = np.bincount(lab, weights=P_TR.T @ visits, minlength=cls.k)
     steps = np.zeros(n)  # x(s): long-run steps per unit of time in s, from the initial state
     steps[R] = absorb[lab] * pi / np.where(zeno, 1.0, den)[lab]
+    (progress or _quiet)("throughputs", None, None)
     F = firing_matrix(ss, mdp)
     xc = steps[mdp.choice_state] * np.asarray(controller.prob, dtype=np.float64)  # rate of each choice
     throughput = np.asarray(F.T @ xc).ravel()

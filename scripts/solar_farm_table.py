@@ -12,7 +12,7 @@ import json
 import sys
 from pathlib import Path
 
-NAMES = {"random": "random", "solar_farm_handcrafted": "handcrafted (greedy)", "mopn": "MOPN (--untimed)",
+NAMES = {"random": "random", "handcrafted": "handcrafted (greedy)", "mopn": "MOPN (--untimed)",
          "gspnr_discounted": "GSPNR discounted (gamma 0.99)", "gspnr_average": "GSPNR average"}
 
 

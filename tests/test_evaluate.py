@@ -533,7 +533,7 @@ def test_cli_rules_file_on_the_solar_farm(root):
     r = run("evaluate", model, "--policy", root / "models/solar_farm_handcrafted.yaml", "--objective", "average",
             "--json")
     assert r.exit_code == 0, r.output
-    ev = r.stdout and json.loads(r.stdout)["policies"]["solar_farm_handcrafted"]
+    ev = r.stdout and json.loads(r.stdout)["policies"]["handcrafted"]
     net = load_net(str(model))
     thr = np.array([ev["throughput"][t] for t in net.transitions])
     assert np.max(np.abs(thr @ (net.post - net.pre).toarray())) < 1e-10

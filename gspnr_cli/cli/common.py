@@ -105,6 +105,15 @@ def progress():
                     TimeElapsedColumn(), console=err, transient=True, disable=not err.is_terminal)
 
 
+def progress_info(phase: str, iteration: Optional[int] = None, residual: Optional[float] = None) -> str:
+    """The info text of a progress line: ``values: BiCGSTAB (30,000 unknowns), iteration 120,
+    residual 3.1e-09`` (iterations and residual as ``solve`` shows them), or the phase alone
+    (``stationary distribution: sparse LU factorization (812 unknowns)``)."""
+    if iteration is None:
+        return phase
+    return f"{phase}, iteration {iteration:,}" + (f", residual {residual:.2e}" if residual is not None else "")
+
+
 def resolve_policies(bar, specs: list[str], net, on_missing: Optional[str], allow_wait: bool, max_states: int):
     """``--policy`` specs resolved to controllers (:func:`gspnr_cli.io.policies.load_controllers`),
     exploring with a progress line on ``bar``; returns ``(subjects, task)``."""

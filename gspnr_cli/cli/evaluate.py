@@ -6,9 +6,9 @@ from typing import Any, Literal, Optional
 
 import numpy as np
 import typer
-from rich.table import Table
 
-from gspnr_cli.cli.common import MapOpt, check_number, command, emit_json, err, load, progress, resolve_policies
+from gspnr_cli.cli.common import (MapOpt, check_number, command, emit_json, err, load, progress, progress_info,
+                                  resolve_policies)
 from gspnr_cli.errors import GspnrError
 
 TOP_THROUGHPUTS = 5  # transitions listed per policy in the table
@@ -51,7 +51,8 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
             bar.update(task, description=f"evaluating {sub.label}", info="")
             _refuse_missing(sub)
             try:
-                ev = run(sub.states, sub.mdp, sub.controller, objective, gamma=gamma, solver=solver)
+                ev = run(sub.states, sub.mdp, sub.controller, objective, gamma=gamma, solver=solver,
+                         progress=lambda phase, it, res: bar.update(task, info=progress_info(phase, it, res)))
             except GspnrError as e:
                 raise GspnrError(f"--policy {sub.spec}: {e.message}", e.file, e.line, e.col) from None
             evals.append((sub, ev))
@@ -74,31 +75,31 @@ def _refuse_missing(sub) -> None:
 
 
 def _print_table(net, objective: str, gamma: float, evals) -> None:
+    from gspnr_cli.cli.simulate import print_fitted
+
     title = f"evaluate {net.name or ''}  {objective}" + (f" (gamma {gamma:g})" if objective == "discounted" else "")
-    t = Table(title=title, title_justify="left")
-    t.add_column("policy", style="bold", overflow="fold")
-    t.add_column("reward per unit of time" if objective == "average" else "value at initial marking",
-                 justify="right")
+    columns = [("policy", "left"),
+               ("reward per unit of time" if objective == "average" else "value at initial marking", "right")]
     if objective == "average":
-        t.add_column("time tangible/wait/dead", justify="right", no_wrap=True)
-    t.add_column("classes", justify="right")
-    t.add_column("seconds", justify="right")
+        columns.append(("time tangible/wait/dead", "right"))
+    columns += [("classes", "right"), ("seconds", "right")]
+    groups = []
     for sub, ev in evals:
         label = sub.label + (f" ({sub.missing_states:,} missing)" if sub.missing_states else "")
-        row = [label, f"{ev.value:.10g}"]
+        row = [f"{ev.value:.10g}"]
         if objective == "average":
             f = ev.time_fraction
             row.append(f"{f['tangible']:.3f}/{f['wait']:.3f}/{f['dead']:.3f}")
         row += [f"{ev.recurrent_classes:,}", f"{ev.seconds:.3f}"]
-        t.add_row(*row)
-    err.print(t, markup=False)
+        groups.append((label, [row]))
+    print_fitted(err, title, columns, groups)
     if objective != "average":
         return
-    t = Table(title=f"top {TOP_THROUGHPUTS} throughputs (firings per unit of time)", title_justify="left")
-    for col in ("policy", "transition", "throughput"):
-        t.add_column(col, justify="right" if col == "throughput" else "left", overflow="fold")
+    groups = []
     for sub, ev in evals:
         order = np.argsort(-ev.throughput, kind="stable")[:TOP_THROUGHPUTS]
-        for k, i in enumerate(i for i in order if ev.throughput[i] > 0):
-            t.add_row(sub.label if k == 0 else "", ev.transitions[i], f"{ev.throughput[i]:.6g}")
-    err.print(t, markup=False)
+        rows = [[ev.transitions[i], f"{ev.throughput[i]:.6g}"] for i in order if ev.throughput[i] > 0]
+        if rows:
+            groups.append((sub.label, rows))
+    print_fitted(err, f"top {TOP_THROUGHPUTS} throughputs (firings per unit of time)",
+                 [("policy", "left"), ("transition", "left"), ("throughput", "right")], groups)

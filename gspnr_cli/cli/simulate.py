@@ -8,7 +8,6 @@ import re
 from typing import Any, Literal, Optional
 
 import typer
-from rich.table import Table
 
 from gspnr_cli.cli.common import (check_memory, check_number, command, emit_json, err, load, progress,
                                   resolve_policies)
@@ -191,26 +190,97 @@ def _table(summary: dict[str, Any], net, tracked: list[int], output: Optional[st
     h = summary["horizon"]
     title = f"simulate {summary['net'] or ''}: {summary['runs']} runs" + (f", horizon {h:g}" if h else "") + \
         (f", until {summary['until']}" if summary["until"] else "") + f", seed {summary['seed']}"
-    t = Table(title=title, title_justify="left")
-    t.add_column("policy", overflow="fold")
-    t.add_column("reward / time (95% CI)", justify="right", no_wrap=True)
-    t.add_column("total reward", justify="right", no_wrap=True)
-    names = [net.transitions[i] for i in tracked]
-    t.add_column("tracked firings / time", justify="right")
+    columns = [("policy", "left"), ("reward / time (95% CI)", "right"), ("total reward", "right"),
+               ("tracked firings / time", "right")]
     if summary["until"]:
-        t.add_column("P(until)", justify="right", no_wrap=True)
-        t.add_column("time to until", justify="right", no_wrap=True)
-    t.add_column("events", justify="right", no_wrap=True)
+        columns += [("P(until)", "right"), ("time to until", "right")]
+    columns.append(("events", "right"))
+    names = [net.transitions[i] for i in tracked]
+    groups = []
     for label in summary["policy_order"]:
         s = summary["policies"][label]
         thr = sum((s["transitions"][n]["throughput"] or 0.0) for n in names)
-        row = [label, _ci_text(s["reward"]["per_time"]), _ci_text(s["reward"]["total"]),
-               f"{thr:.4g}" if names else "-"]
+        row = [_ci_text(s["reward"]["per_time"]), _ci_text(s["reward"]["total"]), f"{thr:.4g}" if names else "-"]
         if summary["until"]:
             row += [_ci_text(s["until"]["probability"]), _ci_text(s["until"]["time_to_reach"])]
         row.append(f"{s['events']:,}")
         if s["missing"]["visits"]:
-            row[0] += f" ({s['missing']['visits']} missing-state visits)"
-        t.add_row(*row)
-    err.print(t, markup=False)
-    err.print(f"CI: {summary['ci']}" + (f"; wrote {output}/" if output else ""), markup=False)
+            label += f" ({s['missing']['visits']} missing-state visits)"
+        groups.append((label, [row]))
+    print_fitted(err, title, columns, groups, compact=lambda cell: cell.replace(" ± ", "\n± "))
+    err.print(f"CI: {summary['ci']}", markup=False)
+    if output:
+        err.print(f"wrote {output}/", markup=False)  # a path on a line of its own: never broken
+
+
+# --- tables that fit the terminal (80 columns in pipes and CI logs) ---------------------------------
+
+def _longest_word(text: str) -> int:
+    from rich.cells import cell_len
+
+    return max((cell_len(w) for w in text.split()), default=0)
+
+
+def _widest_line(text: str) -> int:
+    from rich.cells import cell_len
+
+    return max((cell_len(line) for line in text.splitlines()), default=0)
+
+
+def print_fitted(console, title: str, columns: list[tuple[str, str]], groups: list[tuple[str, list[list[str]]]],
+                 compact: Optional[Any] = None) -> None:
+    """Print a table of policies within ``console.width`` columns, dropping no cell's content.
+
+    ``columns`` are ``(header, justify)``, the first one the policy label's; ``groups`` are
+    ``(label, rows)``, each row a cell (str) per other column; the label is shown on a group's
+    first row. Tried in turn, the first that fits: one table, every cell on one line (headers
+    and labels wrap at spaces, never inside a word or a number); the same with each cell made
+    compact by ``compact`` (e.g. a CI's mean and half-width on two lines); one table per policy,
+    titled with its label: its quantities down the rows (a group of one row), or its rows.
+    """
+    from rich.cells import cell_len
+    from rich.table import Table
+
+    width = console.width
+    n = len(columns)
+    for fmt in (lambda c: c, compact):
+        if fmt is None:
+            continue
+        cells = [[[fmt(c) for c in row] for row in rows] for _, rows in groups]
+        widths = [max([_longest_word(columns[0][0])] + [_longest_word(label) for label, _ in groups])]
+        for j in range(1, n):
+            widths.append(max([_longest_word(columns[j][0])] +
+                              [_widest_line(row[j - 1]) for rows in cells for row in rows]))
+        spare = width - (sum(widths) + 3 * n + 1)
+        if spare < 0:
+            continue
+        short = [j for j in range(1, n) if widths[j] < cell_len(columns[j][0])]
+        while spare > 0 and short:  # room left: fewer wrapped headers, shared out evenly
+            for j in short[:spare]:
+                widths[j] += 1
+                spare -= 1
+            short = [j for j in short if widths[j] < cell_len(columns[j][0])]
+        t = Table(title=title, title_justify="left")
+        t.add_column(columns[0][0], overflow="fold")
+        for (header, justify), w in zip(columns[1:], widths[1:]):
+            t.add_column(header, justify=justify, width=w)  # type: ignore[arg-type]
+        for (label, _), rows in zip(groups, cells):
+            for k, row in enumerate(rows):
+                t.add_row(label if k == 0 else "", *row)
+        console.print(t, markup=False)
+        return
+    console.print(title, markup=False, soft_wrap=False)
+    for label, rows in groups:
+        if len(rows) == 1:
+            t = Table(title=label, title_justify="left", show_header=False)
+            t.add_column("quantity", overflow="fold")
+            t.add_column("value", justify="right", overflow="fold")
+            for (header, _), cell in zip(columns[1:], rows[0]):
+                t.add_row(header, cell)
+        else:
+            t = Table(title=label, title_justify="left")
+            for header, justify in columns[1:]:
+                t.add_column(header, justify=justify, overflow="fold")  # type: ignore[arg-type]
+            for row in rows:
+                t.add_row(*row)
+        console.print(t, markup=False)

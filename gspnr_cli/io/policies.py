@@ -12,7 +12,10 @@ A spec is one of:
 
 Specs that need the same exploration (same ``allow_wait``) share one state space; a
 policy.npz gets the MDP it was solved on (its own ``eta``), the others the default one.
-Labels are ``random``, ``first`` or the file stem, made unique with ``-2``, ``-3``...
+Labels (the keys of ``simulate``'s summary.json and ``evaluate --json``, the rows of their tables)
+are ``random``, ``first``, a policy.npz's file stem (``out/policy.npz``: ``policy``), or a rules
+file's ``name:`` (its file stem when it has none), made unique with ``-2``, ``-3``... in the order
+the specs are given.
 """
 
 from __future__ import annotations
@@ -68,11 +71,21 @@ def spec_kind(spec: str) -> str:
                      f"'gspnr solve', or a rules file .yaml/.yml/.toml)")
 
 
-def _labels(specs: list[str]) -> list[str]:
+def _base_name(spec: str, kind: str, obj: Any = None) -> str:
+    """A spec's name before de-duplication: a rules file's ``name:``, else the file stem."""
+    if kind in BUILTIN:
+        return spec
+    if kind == "rules" and getattr(obj, "name", None):
+        return str(obj.name)
+    return Path(spec).stem or spec
+
+
+def _labels(names: list[str]) -> list[str]:
+    """``names`` made unique: the second ``a`` becomes ``a-2``, the third ``a-3`` (skipping a
+    label already taken, e.g. an ``a-2`` given literally before)."""
     out: list[str] = []
     seen: dict[str, int] = {}
-    for spec in specs:
-        base = spec if spec in BUILTIN else Path(spec).stem or spec
+    for base in names:
         n = seen.get(base, 0) + 1
         seen[base] = n
         label = base if n == 1 else f"{base}-{n}"
@@ -105,7 +118,6 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
     if not specs:
         raise GspnrError("no policy given (use --policy random, first, a policy.npz or a rules file)")
     kinds = [spec_kind(s) for s in specs]
-    labels = _labels(specs)
     loaded: list[tuple[bool, Any]] = []  # (allow_wait, policy or rules)
     for spec, kind in zip(specs, kinds):
         if kind == "policy":
@@ -120,6 +132,7 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
             loaded.append((bool(getattr(rules, "allow_wait", allow_wait)), rules))
         else:
             loaded.append((allow_wait, None))
+    labels = _labels([_base_name(spec, kind, obj) for spec, kind, (_, obj) in zip(specs, kinds, loaded)])
     spaces: dict[bool, StateSpace] = {}
     for wait in sorted({w for w, _ in loaded}):
         spaces[wait] = explore(net, allow_wait=wait, max_states=max_states, progress=progress)
@@ -138,7 +151,7 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
             ctl = first(mdp, label)
         elif kind == "policy":
             ctl = from_policy(obj, ss, mdp, spec)
-            ctl = Controller(label, ctl.prob, ctl.missing)
+            ctl = Controller(label, ctl.prob, ctl.missing)  # named after its file, not 'policy'
         mode = "random"
         if kind == "rules":
             from gspnr_cli.control.rules import fallback_mode
