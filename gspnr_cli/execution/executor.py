@@ -685,9 +685,13 @@ class Executor:
                 if self.stop_request:
                     continue
                 self._timeouts()
+                fired = False
                 if self.env_next is not None and self.now >= self.env_next:
                     self._fire_env()
-                self._step_after_events()
+                    fired = True
+                # accepted and feedback change nothing: no decision, dispatch or state to publish
+                if fired or not events or any(ev.kind in TERMINAL for ev in events):
+                    self._step_after_events()
         except _Stop as stop:
             reason, message = stop.reason, stop.message
         except GspnrError as e:
