@@ -219,12 +219,13 @@ def _csr(sizes: list, entries: list, n_choices: int, n_states: int) -> sp.csr_ma
     return P
 
 
-def maximal_end_components(mdp: MDP) -> tuple[np.ndarray, np.ndarray]:
+def maximal_end_components(mdp: MDP, allowed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Maximal end components: ``(mec[state], internal[choice])``.
 
-    ``mec[s]`` is the MEC id of state ``s`` (-1 when ``s`` is in none); ``internal[c]`` says
-    that choice ``c`` stays inside its state's MEC with probability 1. Iterated SCC
-    decomposition, removing choices that can leave their SCC, until stable.
+    ``mec[s]`` is the MEC id of state ``s`` (-1 when ``s`` is in none; ids 0..k-1 by smallest
+    state); ``internal[c]`` says that choice ``c`` stays inside its state's MEC with probability
+    1. With ``allowed`` (a mask over choices), those of the sub-MDP of the allowed choices.
+    Iterated SCC decomposition, removing choices that can leave their SCC, until stable.
     """
     from scipy.sparse.csgraph import connected_components
 
@@ -232,9 +233,15 @@ def maximal_end_components(mdp: MDP) -> tuple[np.ndarray, np.ndarray]:
     cs = mdp.choice_state
     coo = mdp.P.tocoo()
     e_choice, e_dst = coo.row, coo.col
-    alive_choice = np.ones(mdp.n_choices, dtype=bool)
-    alive_state = np.ones(n, dtype=bool)
-    while True:
+    if allowed is None:
+        alive_choice = np.ones(mdp.n_choices, dtype=bool)
+        alive_state = np.ones(n, dtype=bool)
+    else:
+        alive_choice = np.asarray(allowed, dtype=bool).copy()
+        alive_state = np.zeros(n, dtype=bool)
+        alive_state[cs[alive_choice]] = True
+    label = np.full(n, -1, dtype=np.int64)
+    while alive_choice.any():
         keep = alive_choice[e_choice]
         g = sp.csr_matrix((np.ones(int(keep.sum()), dtype=np.int8), (cs[e_choice[keep]], e_dst[keep])),
                           shape=(n, n))

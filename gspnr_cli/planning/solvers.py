@@ -544,34 +544,9 @@ def _state_text(s: int, describe: Callable[[int], str] | None) -> str:
 
 
 def _end_components(mdp: MDP, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Maximal end components of the sub-MDP of the ``allowed`` choices: ``(label[state]``
-    (-1 outside; labels not renumbered), ``internal[choice])`` (as
-    :func:`~gspnr_cli.planning.mdp.maximal_end_components`, whose states all have all choices)."""
-    from scipy.sparse.csgraph import connected_components
-
-    n = mdp.n_states
-    cs = mdp.choice_state
-    coo = mdp.P.tocoo()
-    e_choice, e_dst = coo.row, coo.col
-    alive_choice = np.asarray(allowed, dtype=bool).copy()
-    alive_state = np.zeros(n, dtype=bool)
-    alive_state[cs[alive_choice]] = True
-    label = np.full(n, -1, dtype=np.int64)
-    while alive_choice.any():
-        keep = alive_choice[e_choice]
-        g = sp.csr_matrix((np.ones(int(keep.sum()), dtype=np.int8), (cs[e_choice[keep]], e_dst[keep])),
-                          shape=(n, n))
-        _, label = connected_components(g, directed=True, connection="strong")
-        leaves = (label[e_dst] != label[cs[e_choice]]) | ~alive_state[e_dst]
-        bad = np.zeros(mdp.n_choices, dtype=bool)
-        bad[e_choice[leaves]] = True
-        bad &= alive_choice
-        if not bad.any():
-            break
-        alive_choice &= ~bad
-        alive_state[:] = False
-        alive_state[cs[alive_choice]] = True
-    return np.where(alive_state, label, -1), alive_choice & alive_state[cs]
+    """Maximal end components of the sub-MDP of the ``allowed`` choices: ``(label[state]`` (-1
+    outside), ``internal[choice])`` (:func:`~gspnr_cli.planning.mdp.maximal_end_components`)."""
+    return maximal_end_components(mdp, allowed)
 
 
 def _time_divergence(mdp: MDP, maximize: bool, describe: Callable[[int], str] | None = None):
