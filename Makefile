@@ -60,6 +60,7 @@ test: $(TEST_STAMP) system-deps
 bench: $(TEST_STAMP)
 	$(BIN)/python bench/compose_scaling.py
 	$(BIN)/python bench/solve_scaling.py
+	$(BIN)/python bench/solve_scaling.py --family grid --sizes 4x3,5x3
 	$(BIN)/python -m gspnr_cli.interop.storm models/solar_farm.yaml --objective average
 	$(BIN)/python bench/simulate_events.py
 	$(BIN)/python bench/execute_resources.py --seconds 30 --robots 2,5,10,20

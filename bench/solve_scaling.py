@@ -12,7 +12,8 @@ non-zeros. Peak RSS is the child's ``VmHWM``.
 
 Options: ``--max-markings N`` (default 1e6) drops sizes whose estimated marking count exceeds
 N (``--max-markings 3e6`` adds (10, 5), about 2e6 markings: a few minutes, several GB);
-``--sizes 5x3,8x4``; ``--no-storm``; ``--no-baseline``.
+``--sizes 5x3,8x4``; ``--no-storm``; ``--no-baseline``; ``--family grid`` (the grid-map family of
+:mod:`grid_family`: sizes are ``GxR``, a G x G map and R robots; default sizes 4x3, 5x3, 4x4).
 """
 
 from __future__ import annotations
@@ -66,14 +67,18 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def child(n: int, r: int, storm: bool, baseline: bool) -> dict:
+GRID_SIZES = ((4, 3), (5, 3), (4, 4))
+
+
+def child(n: int, r: int, storm: bool, baseline: bool, family: str = "stress") -> dict:
+    from grid_family import grid_net
     from stress_family import stress_net
 
     from gspnr_cli.planning.mdp import build_mdp
     from gspnr_cli.planning.reachability import explore
     from gspnr_cli.planning.solvers import solve_discounted
 
-    net = stress_net(n, r)
+    net = grid_net(n, r) if family == "grid" else stress_net(n, r)
     t0 = time.perf_counter()
     ss = explore(net)
     explore_s = time.perf_counter() - t0
@@ -112,24 +117,29 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--sizes", help="e.g. 5x3,8x4 (overrides the default list)")
     ap.add_argument("--no-storm", action="store_true")
     ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--family", choices=("stress", "grid"), default="stress")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     storm = not a.no_storm and have_stormpy()
     if a.child:
         n, r = map(int, a.child.split("x"))
-        print(json.dumps(child(n, r, storm, not a.no_baseline)))
+        print(json.dumps(child(n, r, storm, not a.no_baseline, a.family)))
         return
-    sizes = [tuple(map(int, s.split("x"))) for s in a.sizes.split(",")] if a.sizes else \
-        [s for s in SIZES if estimate(*s) <= a.max_markings]
-    skipped = [s for s in SIZES if not a.sizes and estimate(*s) > a.max_markings]
+    if a.family == "grid":
+        sizes = [tuple(map(int, s.split("x"))) for s in a.sizes.split(",")] if a.sizes else list(GRID_SIZES)
+        skipped = []
+    else:
+        sizes = [tuple(map(int, s.split("x"))) for s in a.sizes.split(",")] if a.sizes else \
+            [s for s in SIZES if estimate(*s) <= a.max_markings]
+        skipped = [s for s in SIZES if not a.sizes and estimate(*s) > a.max_markings]
     cols = ["n,r", "markings", "vanish", "tangible", "choices", "nnz", "expl s", "mark/s", "build s",
             "ours s", "it", "ns/nz/it", "scipy s", "it", "storm s", "ours/storm", "ours/scipy", "RSS MB"]
-    print(f"discounted value iteration, gamma {GAMMA}, epsilon {EPSILON:g}"
+    print(f"{a.family} family: discounted value iteration, gamma {GAMMA}, epsilon {EPSILON:g}"
           + ("" if storm else " (stormpy missing: no Storm column)"))
     print(" ".join(f"{c:>10}" for c in cols))
     rates, storm_ratios = [], []
     for n, r in sizes:
-        cmd = [sys.executable, __file__, "--child", f"{n}x{r}"] + \
+        cmd = [sys.executable, __file__, "--child", f"{n}x{r}", "--family", a.family] + \
             (["--no-storm"] if not storm else []) + (["--no-baseline"] if a.no_baseline else [])
         p = subprocess.run(cmd, capture_output=True, text=True)
         if p.returncode != 0:
