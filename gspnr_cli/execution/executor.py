@@ -40,7 +40,7 @@ from gspnr_cli.execution.plan import ON_FAILURE_STOP, Activity, ExecutionPlan
 from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, ROBOT, TIMED, Net, marking_text
 from gspnr_cli.model.predicates import Predicate
 from gspnr_cli.planning.mdp import MDP, RANDOM_SWITCH, WAIT
-from gspnr_cli.planning.reachability import DEAD, FIRE, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace
+from gspnr_cli.planning.reachability import DEAD, FIRE, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace, find_marking
 
 __all__ = ["ExecuteOptions", "Executor", "ExecutionState", "RunResult", "check_net", "STOP_EXIT_CODES"]
 
@@ -207,7 +207,6 @@ class Executor:
         self.env_next: float | None = None
         self.stop_request: str | None = None
         self._halting = False  # a stop is under way: goal ends are logged, nothing more is done
-        self._lookup: dict[bytes, int] | None = None
         self._deg_key: tuple[int, bool] | None = None
         self._deg: dict[int, int] = {}
         self.s = self._find_state()
@@ -230,11 +229,9 @@ class Executor:
     # ------------------------------------------------------------------ state tracking
 
     def _find_state(self) -> int:
-        """The state-space index of the current marking (-1 if the model never reaches it)."""
-        if self._lookup is None:
-            mk = np.ascontiguousarray(self.ss.markings.astype(np.int64))
-            self._lookup = {mk[i].tobytes(): i for i in range(len(mk))}
-        return self._lookup.get(self.m.tobytes(), -1)
+        """The state-space index of the current marking (-1 if the model never reaches it); the
+        executor follows edges instead, this is for the start and the rare marking off an edge."""
+        return find_marking(self.ss, self.m)
 
     def _successor(self, s: int, t: int, waiting: bool) -> int:
         """Follow the edge ``s --t-->`` in the state space (its destination), or -1."""

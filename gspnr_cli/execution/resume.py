@@ -17,7 +17,7 @@ from gspnr_cli.errors import GspnrError
 from gspnr_cli.execution.executor import ExecutionState
 from gspnr_cli.execution.plan import ExecutionPlan
 from gspnr_cli.model.net import Net
-from gspnr_cli.planning.reachability import TANGIBLE, StateSpace
+from gspnr_cli.planning.reachability import TANGIBLE, StateSpace, find_marking
 
 __all__ = ["check_start", "state_from_events", "resumes"]
 
@@ -83,8 +83,7 @@ def state_from_events(events: list[dict[str, Any]], net: Net, ss: StateSpace, pl
             reward = float(e.get("reward", reward))
             t_fired = float(e["time"])
     last = float(events[-1].get("time", t_fired))
-    lookup = {ss.markings[i].astype(np.int64).tobytes(): i for i in range(ss.n_states)}
-    s = lookup.get(m.tobytes(), -1)
+    s = find_marking(ss, m)
     if s >= 0 and ss.kind[s] == TANGIBLE:
         rate = float(net.place_reward[m > 0].sum() + (net.place_reward_per_token * m).sum())
         reward += rate * (last - t_fired)

@@ -633,3 +633,13 @@ def _raise_trap(ss: StateSpace) -> None:
             f"timeless trap: {len(members)} vanishing marking(s) that immediate transitions can never "
             f"leave, e.g. [{_short(net.marking_str(ss.markings[first_state]), 400)}], reached by "
             f"{ss.describe_path(first_state)}")
+
+
+def find_marking(ss: StateSpace, marking: np.ndarray) -> int:
+    """The index of ``marking`` among the state space's markings, or -1 (one vectorized scan:
+    for the rare lookups outside an exploration, e.g. a resumed run's marking)."""
+    m = np.asarray(marking, dtype=np.int64)
+    if m.shape != (ss.markings.shape[1],) or m.min(initial=0) < 0 or m.max(initial=0) > np.iinfo(ss.markings.dtype).max:
+        return -1
+    hit = np.flatnonzero((ss.markings == m.astype(ss.markings.dtype)).all(axis=1))
+    return int(hit[0]) if len(hit) else -1
