@@ -28,8 +28,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gspnr_cli.simulation.tables import (BATCH, BLOCK, F_DEAD, F_HOPELESS, F_MISSING, F_TARGET, F_ZENO, GUIDE,
-                                        RunData, SimConfig, Tables, _missing_error, _zeno_error)
+from gspnr_cli.simulation.tables import (BATCH, BLOCK, F_DEAD, F_HOPELESS, F_MISSING, F_TARGET, F_ZENO, RunData, SimConfig, Tables, _missing_error, _zeno_error, sample_outcomes)
 
 
 
@@ -73,7 +72,6 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
     trace_parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     key, odst, otr, orew, guide = tab.key, tab.dst, tab.trans, tab.reward, tab.guide
     inv_rate, rho, flags = tab.inv_rate, tab.rho, tab.flags
-    last_k = len(key) - 1
 
     def flush() -> None:
         if not buf_g:
@@ -182,7 +180,7 @@ def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[st
         if k == 0:
             flush()
             _draw_block(rngs, sizes, batch_of, row_in_batch, U, E, clock)
-        kk = _next_outcome(s, U[k], key, guide, last_k)
+        kk = sample_outcomes(key, guide, s, U[k])
         if clock is None:
             tau = E[k] * inv_rate[s]
         else:
@@ -238,21 +236,6 @@ def _draw_block(rngs: list, sizes: list[int], batch_of: np.ndarray, row_in_batch
         E[:, cols] = draw_e[row_in_batch[cols]].T
         if clock is not None:
             clock.refill(rngs[j], sizes[j], cols, row_in_batch[cols])
-
-
-def _next_outcome(s: np.ndarray, u: np.ndarray, key: np.ndarray, guide: np.ndarray, last_k: int) -> np.ndarray:
-    """The outcome row of each run in state ``s`` for uniform ``u``: the first key > ``s + u``.
-
-    The guide table's bucket of ``u`` gives the first candidate; step forward past keys <= s + u
-    (usually zero or one step: a bucket rarely holds more than one outcome boundary)."""
-    q = s + u
-    kk = guide[s * GUIDE + (u * GUIDE).astype(np.int64)]
-    adv = key[kk] <= q
-    while np.count_nonzero(adv):
-        kk += adv
-        np.minimum(kk, last_k, out=kk)
-        adv = (key[kk] <= q) & (kk < last_k)
-    return kk
 
 
 def _run_data(tab: Tables, cfg: SimConfig, batches: list[int], o_time, o_reward, o_events, o_state, o_hit,

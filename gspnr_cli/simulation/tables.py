@@ -123,10 +123,13 @@ def sampling_keys(state: np.ndarray, prob: np.ndarray, S: int) -> tuple[np.ndarr
 
 
 def sample_outcomes(key: np.ndarray, guide: np.ndarray, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """The outcome index of state ``s[i]`` for uniform ``u[i]``: the first key > s + u."""
+    """The outcome index of state ``s[i]`` for uniform ``u[i]``: the first key > s + u.
+
+    The guide table's bucket of ``u`` gives the first candidate; step forward past keys <= s + u
+    (usually zero or one step: a bucket rarely holds more than one outcome boundary)."""
     last = len(key) - 1
     q = s + u
-    kk = guide[s * GUIDE + (u * GUIDE).astype(np.int64)].astype(np.int64)
+    kk = guide[s * GUIDE + (u * GUIDE).astype(np.int64)].astype(np.int64, copy=False)
     adv = key[kk] <= q
     while np.count_nonzero(adv):
         kk += adv
