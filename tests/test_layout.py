@@ -16,17 +16,18 @@ ROOT = Path(__file__).resolve().parent.parent / "gspnr_cli"
 # stage -> the stages it may import (besides itself and the package root's errors/__version__)
 ALLOWED = {
     "errors": set(),
+    "jit": set(),
     "__main__": {"cli"},
     "model": {"errors"},
-    "planning": {"errors", "model"},
-    "control": {"errors", "model", "planning"},
-    "simulation": {"errors", "model", "planning", "control"},
-    "evaluation": {"errors", "model", "planning", "control"},
-    "execution": {"errors", "model", "planning", "control", "simulation"},
-    "io": {"errors", "model", "planning", "control", "simulation", "execution"},
-    "interop": {"errors", "model", "planning", "control", "io"},
-    "sweep": {"errors", "model", "planning", "control", "simulation", "evaluation", "io"},
-    "cli": {"errors", "model", "planning", "control", "simulation", "evaluation", "execution", "io", "interop",
+    "planning": {"errors", "jit", "model"},
+    "control": {"errors", "jit", "model", "planning"},
+    "simulation": {"errors", "jit", "model", "planning", "control"},
+    "evaluation": {"errors", "jit", "model", "planning", "control"},
+    "execution": {"errors", "jit", "model", "planning", "control", "simulation"},
+    "io": {"errors", "jit", "model", "planning", "control", "simulation", "execution"},
+    "interop": {"errors", "jit", "model", "planning", "control", "io"},
+    "sweep": {"errors", "jit", "model", "planning", "control", "simulation", "evaluation", "io"},
+    "cli": {"errors", "jit", "model", "planning", "control", "simulation", "evaluation", "execution", "io", "interop",
             "sweep"},
 }
 
@@ -101,7 +102,7 @@ def test_public_api_is_importable(name):
 
 def test_import_is_light():
     code = ("import sys, gspnr_cli, gspnr_cli.cli; "
-            "print(sorted(m for m in ('rclpy', 'stormpy', 'matplotlib', 'scipy.sparse.linalg', 'dask') "
+            "print(sorted(m for m in ('rclpy', 'stormpy', 'matplotlib', 'scipy.sparse.linalg', 'dask', 'numba') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

@@ -1,0 +1,55 @@
+"""Compiled loops: one Python source per kernel, run compiled by numba when the work pays for it.
+
+A kernel is a plain Python function over numpy arrays and scalars (no Python objects, no
+calls to other kernels), decorated with :func:`kernel`. ``k.for_work(units)`` returns the
+compiled function (``numba.njit(cache=True)``: compiled once per machine, then loaded from
+numba's cache) when ``units`` reaches :data:`THRESHOLD`, and the same source run by the
+interpreter otherwise, so small models never pay numba's import and cache load (~0.4 s) and
+large ones never run a Python loop per state. Both run the same operations in the same order
+on IEEE doubles (no ``fastmath``), so they return the same bits; ``tests/test_jit.py`` checks it.
+
+``GSPNR_JIT=always`` / ``never`` overrides the choice (tests and benchmarks); the default is
+``auto``.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Callable
+
+THRESHOLD = 200_000  # work units (inner-loop steps) from which compiling pays off
+
+
+class Kernel:
+    """A Python loop and, built on first use, its numba-compiled twin."""
+
+    def __init__(self, fn: Callable):
+        self.py = fn
+        self._compiled: Callable | None = None
+        self.__doc__, self.__name__ = fn.__doc__, fn.__name__
+
+    @property
+    def compiled(self) -> Callable:
+        if self._compiled is None:
+            import numba
+
+            self._compiled = numba.njit(cache=True, nogil=True)(self.py)
+        return self._compiled
+
+    def for_work(self, units: float) -> Callable:
+        """The function to call for a job of about ``units`` inner-loop steps."""
+        mode = os.environ.get("GSPNR_JIT", "auto")
+        if mode == "never":
+            return self.py
+        if mode == "always" or units >= THRESHOLD:
+            return self.compiled
+        return self.py
+
+    def __call__(self, *args):
+        """Run compiled (for callers that know the work is large)."""
+        return self.for_work(THRESHOLD)(*args)
+
+
+def kernel(fn: Callable) -> Kernel:
+    """Declare ``fn`` a kernel (see the module docstring)."""
+    return Kernel(fn)
