@@ -24,6 +24,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from gspnr_cli.errors import GspnrError
+from gspnr_cli.planning import explore_kernels
 from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, TIMED, Net
 
 TANGIBLE, VANISHING, DEAD = 0, 1, 2
@@ -154,98 +155,36 @@ class _Arcs:
         # can a transition anchored at a marked place still be disabled?
         self.may_disable = k_in > 1 or k_inh > 0 or not self.unit_anchor
         self.max_gain = int(max(self.inc_value.max(initial=0), 0))  # most tokens a firing adds to a place
-
-    def _quotient(self, tokens: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        """``tokens // weights`` in the markings' dtype (weights too large for it: in int64)."""
-        if self.max_weight <= np.iinfo(tokens.dtype).max:
-            return tokens // weights.astype(tokens.dtype)
-        return tokens.astype(np.int64) // weights
-
-    def enabled(self, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Enabled (row, transition) pairs of the markings ``F`` (C-contiguous rows) with their
-        enabling degrees, sorted by row, then by anchor place, then by transition, except that
-        pairs of transitions without input places come last. Work is per marked place, not
-        per transition."""
-        n, P = F.shape
-        flat = F.reshape(-1)
-        flat_nz = np.flatnonzero(flat != 0)  # nonzero of a bool array: several times faster
-        nzr = flat_nz // P
-        nzp = flat_nz - nzr * P
-        cnt = self.anchor_cnt[nzp]
-        ends = np.cumsum(cnt)
-        total = int(ends[-1]) if len(ends) else 0
-        offs = np.repeat(self.anchor_ptr[nzp] - (ends - cnt), cnt) + np.arange(total)
-        rows = np.repeat(nzr, cnt)
-        ts = self.anchor_t[offs]
-        deg = np.repeat(flat[flat_nz], cnt)  # the anchor's tokens
-        if not self.unit_anchor:
-            deg = self._quotient(deg, self.in_weight[0, ts]).astype(F.dtype)
-        if len(self.no_input):  # enabled wherever no inhibitor arc blocks them, with degree 1
-            m = len(self.no_input)
-            rows = np.concatenate([rows, np.repeat(np.arange(n), m)])
-            ts = np.concatenate([ts, np.tile(self.no_input, n)])
-            deg = np.concatenate([deg, np.ones(n * m, dtype=F.dtype)])
-        for k in range(1, self.in_place.shape[0]):
-            sel = np.flatnonzero(self.n_in[ts] > k)
-            t_s = ts[sel]
-            tokens = flat[rows[sel] * P + self.in_place[k, t_s]]
-            deg[sel] = np.minimum(deg[sel], self._quotient(tokens, self.in_weight[k, t_s]))
-        for k in range(self.inh_place.shape[0]):
-            sel = np.flatnonzero(self.n_inh[ts] > k)
-            t_s = ts[sel]
-            blocked = flat[rows[sel] * P + self.inh_place[k, t_s]] >= self.inh_weight[k, t_s]
-            deg[sel[blocked]] = 0
-        if self.may_disable or len(self.no_input):
-            keep = deg > 0
-            if not keep.all():
-                rows, ts, deg = rows[keep], ts[keep], deg[keep]
-        return rows, ts, deg
+        # the kernel's priorities: all alike (0) when one level, so every enabled immediate one fires
+        self.kernel_priority = np.zeros(T, dtype=np.int64) if self.single_priority else self.priority
 
     def successors(self, F: np.ndarray, F1: np.ndarray, F2: np.ndarray, *, allow_wait: bool,
-                   delta_h1: np.ndarray, delta_h2: np.ndarray, mix: Callable) -> tuple:
+                   delta_h1: np.ndarray, delta_h2: np.ndarray, work: float) -> tuple:
         """The firings the GSPN rules allow in the markings ``F`` (hashes ``F1``, ``F2``):
         ``(kind per marking, rows, transitions, mult, flags, h1, h2, lookup key)``, sorted by
-        row, flag, transition."""
-        rows, ts, deg = self.enabled(F)
-        n = len(F)
-        imm = self.immediate[ts]
-        vanishing = np.zeros(n, dtype=bool)
-        vanishing[rows[imm]] = True
-        if self.single_priority:
-            v_row = vanishing[rows]
-            fire = v_row == imm  # vanishing: its immediate pairs; otherwise its timed ones
-        else:
-            prio = np.where(imm, self.priority[ts], 0)
-            top = np.zeros(n, dtype=np.int64)
-            np.maximum.at(top, rows, prio)
-            v_row = vanishing[rows]
-            fire = np.where(v_row, imm & (prio == top[rows]), ~imm)
-        has_timed = np.zeros(n, dtype=bool)
-        has_timed[rows[~imm]] = True
-        kind = np.where(vanishing, VANISHING, np.where(has_timed, TANGIBLE, DEAD)).astype(np.uint8)
-        flags = None
-        if allow_wait:
-            has_act = np.zeros(n, dtype=bool)
-            has_act[rows[fire & self.action[ts]]] = True
-            wait = v_row & ~imm & has_act[rows] & has_timed[rows]
-            if wait.any():
-                sel = fire | wait
-                flags = (wait & ~fire)[sel].astype(np.uint8)  # a timed pair is never in `fire` here
-                r2, t2, d2 = rows[sel], ts[sel], deg[sel]
-                order = np.lexsort((t2, flags, r2))
-                rows, ts, deg, flags = r2[order], t2[order], d2[order], flags[order]
-        if flags is None:
-            rows, ts, deg = rows[fire], ts[fire], deg[fire]
-            flags = np.zeros(len(rows), dtype=np.uint8)
-            if not self.in_order:
-                order = np.argsort(rows * len(self.cap) + ts, kind="stable")
-                rows, ts, deg = rows[order], ts[order], deg[order]
-        cap = np.minimum(self.cap, np.iinfo(deg.dtype).max).astype(deg.dtype)
-        mult = np.minimum(deg, cap[ts])  # busy servers (timed); 1 (immediate)
-        with np.errstate(over="ignore"):
-            h1 = F1[rows] + delta_h1[ts]
-            h2 = F2[rows] + delta_h2[ts]
-        return kind, rows, ts, mult, flags, h1, h2, mix(h1)
+        row, flag, transition, in one pass over the rows (:func:`explore_kernels.successors`,
+        compiled or not by ``work``)."""
+        n, T = len(F), len(self.cap)
+        run = explore_kernels.successors.for_work(work)
+        kind = np.empty(n, dtype=np.uint8)
+        cap = 4 * n + T
+        out = [np.empty(cap, dtype=dt) for dt in (np.intp, np.intp, np.int64, np.uint8, np.uint64, np.uint64,
+                                                   np.uint64)]
+        buf_t, buf_d = np.empty(T, dtype=np.intp), np.empty(T, dtype=np.int64)
+        r, end = 0, 0
+        while True:
+            with np.errstate(over="ignore"):  # the hashes wrap around (uint64), as meant
+                r, end = run(F, F1, F2, r, self.anchor_ptr, self.anchor_t, self.n_in, self.in_place, self.in_weight,
+                             self.n_inh, self.inh_place, self.inh_weight, self.no_input, self.immediate,
+                             self.action, self.kernel_priority, self.cap, delta_h1, delta_h2, allow_wait, end,
+                             kind, *out, buf_t, buf_d)
+            if r == n:
+                break
+            cap += max(cap // 2, 4 * (n - r) + T)  # room for about 4 firings per row left
+            for x in out:
+                x.resize(cap, refcheck=False)
+        rows, ts, mult, flags, h1, h2, key = (x[:end] for x in out)
+        return kind, rows, ts, mult, flags, h1, h2, key
 
     def fire_into(self, F: np.ndarray, rows: np.ndarray, ts: np.ndarray, out: np.ndarray) -> None:
         """Write the markings reached by firing ``ts[i]`` in ``F[rows[i]]`` into ``out``. Only
@@ -264,101 +203,52 @@ class _Arcs:
             self.inc_value[offs].astype(out.dtype)
 
 
-_LOW32 = np.uint64(0xFFFFFFFF)
-_CLAIM = 1 << 31  # values >= this mark a slot claimed by batch key (value - _CLAIM)
+_MAX_INDEX = 1 << 31  # state indices must fit in 31 bits (int32 edge arrays)
 
 
 class _Table:
-    """Open-addressing hash table (linear probing, load <= 1/4): 64-bit key -> state index.
+    """Open-addressing hash table (linear probing, load <= 1/2): 64-bit key -> state index.
 
     One 64-bit word per slot, so a probe is one memory access: the key's low 32 bits (its
     fingerprint, never 0) above a 32-bit value; the slot comes from the key's high bits. Two
     keys alike in both are taken for one marking, which the caller's second hash catches.
-    ``resolve`` handles a whole batch of keys at once, duplicates included, in a few
-    vectorized probing rounds: each round reads the probed slots, claims empty ones (when
-    several keys race for one slot the lowest batch index wins, so every group of equal keys
-    is represented by its first occurrence) and moves the losers to the next slot. A value is
-    a state index, or ``_CLAIM + i`` while batch key ``i`` holds the slot. The table keeps no
-    keys: ``keys_of(states)`` gives them back when it grows.
+    ``resolve`` handles a whole batch of keys, duplicates included, key by key in batch order
+    (one compiled loop, :func:`explore_kernels.table_resolve`), so every group of equal keys
+    is represented by its first occurrence, which gets the next state index. The table keeps
+    no keys: ``keys_of(n)`` gives back those of states ``0 .. n - 1`` when it grows.
     """
 
-    def __init__(self, keys_of: Callable[[np.ndarray], np.ndarray], bits: int = 16) -> None:
+    def __init__(self, keys_of: Callable[[int], np.ndarray], bits: int = 16) -> None:
         self.keys_of = keys_of
         self.bits = bits
         self.words = np.zeros(1 << bits, dtype=np.uint64)
         self.n = 0
 
-    def _home(self, keys: np.ndarray) -> np.ndarray:
-        return (keys >> np.uint64(64 - self.bits)).astype(np.intp)
+    def _grow(self, n_old: int, batch_new: np.ndarray, work: float) -> None:
+        """Rehash into a table twice as large: the states before the batch (``keys_of``), then
+        the batch's new keys so far, in index order."""
+        self.bits += 1
+        self.words = np.zeros(1 << self.bits, dtype=np.uint64)
+        keys = np.concatenate([self.keys_of(n_old), batch_new])
+        explore_kernels.table_insert.for_work(work)(self.words, 64 - self.bits, keys)
 
-    @staticmethod
-    def _tag(keys: np.ndarray) -> np.ndarray:
-        fp = keys & _LOW32
-        fp[fp == 0] = 1
-        return fp << np.uint64(32)
-
-    def _grow(self, need: int) -> None:
-        """Rehash into a table of at least ``4 * need`` slots. Entries are taken in the old
-        table's slot order, so their new slots (one more bit of the key) are written nearly
-        sequentially."""
-        if 4 * need <= len(self.words):
-            return
-        old = self.words
-        occupied = old[old != 0]
-        bits = self.bits
-        while (1 << bits) < 4 * need:
-            bits += 1
-        self.bits = bits
-        self.words = np.zeros(1 << bits, dtype=np.uint64)
-        ids = occupied & _LOW32
-        keys = self.keys_of(ids.astype(np.intp))
-        slot, word = self._home(keys), self._tag(keys) | ids
-        mask = (1 << bits) - 1
-        while len(word):  # distinct keys: only empty slots matter
-            free = self.words[slot] == 0
-            self.words[slot[free]] = word[free]
-            won = free & (self.words[slot] == word)
-            word, slot = word[~won], (slot[~won] + 1) & mask
-
-    def resolve(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def resolve(self, keys: np.ndarray, work: float) -> tuple[np.ndarray, np.ndarray]:
         """``(state, new)``: the state index of each key, and the batch indices of the keys not
         seen before (first occurrences, in batch order), which get the next state indices."""
         n = len(keys)
-        if self.n + n >= _CLAIM:
-            raise GspnrError(f"more than {_CLAIM - 1:,} markings: beyond what exploration indexes")
-        self._grow(self.n + n)
-        mask = len(self.words) - 1
-        found = np.empty(n, dtype=np.uint64)  # the word each key ended on
-        claimed_at = np.empty(n, dtype=np.intp)  # the slot a key claimed (winners only)
-        idx = np.arange(n)
-        slot = self._home(keys)
-        tag = self._tag(keys)
+        if self.n + n >= _MAX_INDEX:
+            raise GspnrError(f"more than {_MAX_INDEX - 1:,} markings: beyond what exploration indexes")
+        run = explore_kernels.table_resolve.for_work(work)
+        state = np.empty(n, dtype=np.int64)
+        new = np.empty(n, dtype=np.intp)
+        i, n_new, n_old = 0, 0, self.n
         while True:
-            w = self.words[slot]
-            free = np.flatnonzero(w == 0)
-            if len(free):  # claim: reversed scatter, so the lowest index writes last and wins
-                fs = slot[free]
-                mine = tag[free] | (idx[free].astype(np.uint64) + np.uint64(_CLAIM))
-                self.words[fs[::-1]] = mine[::-1]
-                w[free] = got = self.words[fs]
-                won = got == mine
-                claimed_at[idx[free[won]]] = fs[won]
-            found[idx] = w  # final for the keys that hit; later rounds overwrite the others
-            hit = (w & ~_LOW32) == tag
-            if hit.all():
-                break
-            miss = np.flatnonzero(~hit)
-            idx, slot, tag = idx[miss], (slot[miss] + 1) & mask, tag[miss]
-        state = (found & _LOW32).astype(np.int64)
-        c = np.flatnonzero(state >= _CLAIM)  # keys that met a claim: new markings and repeats
-        rep = state[c] - _CLAIM
-        new = c[rep == c]
-        rank = np.empty(n, dtype=np.int64)
-        rank[new] = np.arange(self.n, self.n + len(new))
-        state[c] = rank[rep]
-        self.words[claimed_at[new]] = self._tag(keys[new]) | rank[new].astype(np.uint64)
-        self.n += len(new)
-        return state, new
+            i, n_next, n_new = run(self.words, 64 - self.bits, keys, i, self.n, len(self.words) // 2,
+                                   state, new, n_new)
+            self.n = int(n_next)
+            if i == n:
+                return state, new[:n_new]
+            self._grow(n_old, keys[new[:n_new]], work)
 
 
 class _HashCollision(Exception):
@@ -440,8 +330,8 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
     H1, H2 = _Growable(np.uint64), _Growable(np.uint64)  # both hashes of every marking
     H1.append(f1)
     H2.append(f2)
-    table = _Table(lambda states: hasher.mix(H1.a[states]))
-    table.resolve(hasher.mix(f1))
+    table = _Table(lambda n: hasher.mix(H1.a[:n]))
+    table.resolve(hasher.mix(f1), 0)
     idx_dtype = np.int32 if max_states < 2**31 - 1 else np.int64
     kinds = _Growable(np.uint8)
     e_src, e_dst = _Growable(idx_dtype), _Growable(idx_dtype)
@@ -449,19 +339,23 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
     parent = _Growable(np.int64)
     parent.append(np.array([-1]))
     levels = 0
+    # inner-loop steps so far; the work to come is a few times that (kernels compiled or not)
+    work = 0
     lo, hi = 0, 1  # the frontier: states lo .. hi - 1
     chunk = max(1, 32_000_000 // max(1, P + T))  # rows per step: bounds the per-step arrays
     while lo < hi:
         levels += 1
         for a in range(lo, hi, chunk):
             b = min(a + chunk, hi)
+            work += (P + T) * (b - a)
             kind, rows, ts, mult, flags, h1, h2, key = arcs.successors(
                 M.a[a:b], H1.a[a:b], H2.a[a:b], allow_wait=allow_wait,
-                delta_h1=delta_h1, delta_h2=delta_h2, mix=hasher.mix)
+                delta_h1=delta_h1, delta_h2=delta_h2, work=4 * work)
             kinds.append(kind)
             if len(rows) == 0:
                 continue
-            state, new = table.resolve(key)  # new: first occurrences, so numbering is BFS
+            work += len(key)
+            state, new = table.resolve(key, 4 * work)  # new: first occurrences, so numbering is BFS
             n_states = M.n
             if n_states + len(new) > max_states:
                 raise GspnrError(f"more than --max-states {max_states} reachable markings "
