@@ -117,6 +117,7 @@ class _Arcs:
         self.inc_value = inc.data.astype(np.int64)
         self.incidence = inc
         self._sparse_tables(net, pre, inh, counts)
+        self._buffers: list | None = None  # successors' outputs, reused
 
     def _sparse_tables(self, net: Net, pre: sp.csr_matrix, inh: sp.csr_matrix, counts: np.ndarray) -> None:
         """Tables for :meth:`enabled`: each transition with inputs is *anchored* at its first
@@ -167,9 +168,7 @@ class _Arcs:
         n, T = len(F), len(self.cap)
         run = explore_kernels.successors.for_work(work)
         kind = np.empty(n, dtype=np.uint8)
-        cap = 4 * n + T
-        out = [np.empty(cap, dtype=dt) for dt in (np.intp, np.intp, np.int64, np.uint8, np.uint64, np.uint64,
-                                                   np.uint64)]
+        out = self._scratch(4 * n + T)
         buf_t, buf_d = np.empty(T, dtype=np.intp), np.empty(T, dtype=np.int64)
         r, end = 0, 0
         while True:
@@ -180,11 +179,25 @@ class _Arcs:
                              kind, *out, buf_t, buf_d)
             if r == n:
                 break
-            cap += max(cap // 2, 4 * (n - r) + T)  # room for about 4 firings per row left
-            for x in out:
-                x.resize(cap, refcheck=False)
+            out = self._scratch(len(out[0]) + max(len(out[0]) // 2, 4 * (n - r) + T))  # ~4 firings a row left
         rows, ts, mult, flags, h1, h2, key = (x[:end] for x in out)
         return kind, rows, ts, mult, flags, h1, h2, key
+
+    _SCRATCH = (np.intp, np.intp, np.int64, np.uint8, np.uint64, np.uint64, np.uint64)
+
+    def _scratch(self, size: int) -> list:
+        """The successors' output buffers, at least ``size`` long: kept from one call to the next
+        (memory already touched is reused; the caller consumes a call's outputs before the next)."""
+        have = self._buffers
+        if have is None or len(have[0]) < size:
+            if have is not None:
+                size = max(size, len(have[0]) * 3 // 2)
+            keep = 0 if have is None else len(have[0])
+            grown = [np.empty(size, dtype=dt) for dt in self._SCRATCH]
+            for g, h in zip(grown, have or ()):
+                g[:keep] = h
+            self._buffers = have = grown
+        return have
 
     def fire_into(self, F: np.ndarray, rows: np.ndarray, ts: np.ndarray, out: np.ndarray) -> None:
         """Write the markings reached by firing ``ts[i]`` in ``F[rows[i]]`` into ``out``. Only
