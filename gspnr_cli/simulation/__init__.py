@@ -1,9 +1,10 @@
 """Simulation: Monte Carlo runs of a net under a controller (``gspnr simulate``).
 
 - :mod:`~gspnr_cli.simulation.tables`: the flat outcome tables, :class:`SimConfig`, :class:`RunData`;
-- :mod:`~gspnr_cli.simulation.engine`: the vectorized engine (all runs advance together) and the
-  batch runner (``--jobs``);
-- :mod:`~gspnr_cli.simulation.durations`: non-exponential delays, a clock per busy server;
+- :mod:`~gspnr_cli.simulation.engine`: the engine (a per-event loop, a :mod:`gspnr_cli.jit` kernel:
+  compiled for large simulations) and the batch runner (``--jobs``);
+- :mod:`~gspnr_cli.simulation.durations`: non-exponential delays, a clock per busy server (a
+  vectorized simulator, all runs advance together, and a reference loop);
 - :mod:`~gspnr_cli.simulation.simulate`: :func:`simulate`, which picks the engine;
 - :mod:`~gspnr_cli.simulation.statistics`: confidence intervals, summaries, time series.
 

@@ -20,8 +20,8 @@ Exponential transitions in the same run keep their memoryless race (exit rate = 
 effective rates).
 
 Two implementations of these semantics: :class:`Clocks` plugs into the vectorized simulator
-of :mod:`gspnr_cli.simulation.engine` (all active runs advance together; new clocks are sampled by
-inverse CDF from ``W`` uniforms per run per event of the run's batch stream), and
+:func:`_vector_group` (all active runs advance together, one numpy step per event; new clocks
+are sampled by inverse CDF from ``W`` uniforms per run per event of the run's batch stream), and
 :func:`run_group_durations` is a marking-level reference loop (one Python step per event).
 Both use only the per-batch random streams, so ``--jobs`` does not change results.
 """
@@ -38,7 +38,7 @@ import numpy as np
 from gspnr_cli.planning.mdp import MDP, WAIT_COPY
 from gspnr_cli.model.net import INFINITE, TIMED
 from gspnr_cli.planning.reachability import TANGIBLE, WAIT_FIRE, StateSpace
-from gspnr_cli.simulation.engine import _run_group
+from gspnr_cli.simulation.engine import _run_data
 from gspnr_cli.simulation.tables import (BATCH, BLOCK, F_DEAD, F_HOPELESS, F_MISSING, F_TARGET, F_ZENO, RunData,
                                         _missing_error, _zeno_error, sample_outcomes, sampling_keys)
 
@@ -445,7 +445,7 @@ def _max_new_clocks(ss: StateSpace, busy: np.ndarray, jpos: np.ndarray) -> int:
 
 class Clocks:
     """Per-server clocks of all active runs: absolute expiry times ``X`` and start order ``A``
-    (runs x NE x C; empty slots inf / -inf). Hooks called by :func:`gspnr_cli.simulation.engine._run_group`."""
+    (runs x NE x C; empty slots inf / -inf). Hooks called by :func:`_vector_group`."""
 
     def __init__(self, ct: ClockTables):
         self.ct = ct
@@ -587,4 +587,201 @@ def run_group_clocks(ct: ClockTables, cfg: Any, batches: list[int], places: tupl
                      progress: Callable[[int], None] | None = None):
     """The vectorized simulator with per-server clocks (all runs of ``batches`` together)."""
 
-    return _run_group(ct.tab, cfg, batches, places, progress, clock=Clocks(ct))
+    return _vector_group(ct.tab, cfg, batches, places, progress, Clocks(ct))
+
+
+def _vector_group(tab: Any, cfg: Any, batches: list[int], places: tuple[str, ...] | None,
+                  progress: Callable[[int], None] | None, clock: "Clocks") -> RunData:
+    """Simulate the runs of ``batches`` together (one numpy step per event of all active runs),
+    the per-server clocks ``clock`` deciding the timed events."""
+    R, H = cfg.runs, float(cfg.horizon)
+    sizes = [min(BATCH, R - b * BATCH) for b in batches]
+    n = int(sum(sizes))
+    T = tab.n_transitions
+    grid = cfg.grid_times
+    G = len(grid)
+    track = np.asarray(cfg.track, dtype=np.int64)
+    K = len(track)
+    tmap = np.full(T + 1, -1, dtype=np.int64)  # index T: 'no transition' (-1 wraps to the last)
+    tmap[track] = np.arange(K)
+    rngs = [np.random.Generator(np.random.PCG64(np.random.SeedSequence(cfg.seed, spawn_key=(b,))))
+            for b in batches]
+    batch_of = np.repeat(np.arange(len(batches)), sizes)
+    row_in_batch = np.concatenate([np.arange(k) for k in sizes]) if n else np.zeros(0, np.int64)
+    max_events = cfg.max_events if cfg.max_events is not None else np.iinfo(np.int64).max
+
+    o_time = np.zeros(n); o_reward = np.zeros(n); o_events = np.zeros(n, np.int64)
+    o_state = np.zeros(n, np.int64); o_hit = np.full(n, np.nan); o_missing = np.zeros(n, np.int64)
+    o_trunc = np.zeros(n, bool)
+    firings = np.zeros(n * T, np.int64); ftime = np.zeros(n * T)
+    g_state = np.zeros((n, G), np.int32); g_reward = np.zeros((n, G))
+    hist = np.zeros(n * K * (G + 1), np.int64) if K and G else np.zeros(0, np.int64)
+
+    # active runs (compacted arrays)
+    gid = np.arange(n)
+    s = np.zeros(n, np.int64); t = np.zeros(n); rew = np.zeros(n); ev = np.zeros(n, np.int64)
+    gi = np.zeros(n, np.int64)
+    gnext = np.full(n, grid[0] if G else np.inf)
+    U = np.zeros((BLOCK, n)); E = np.zeros((BLOCK, n))
+    buf_g: list[np.ndarray] = []; buf_k: list[np.ndarray] = []; buf_t: list[np.ndarray] = []
+    trace_parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    key, odst, otr, orew, guide = tab.key, tab.dst, tab.trans, tab.reward, tab.guide
+    inv_rate, rho, flags = tab.inv_rate, tab.rho, tab.flags
+
+    def flush() -> None:
+        if not buf_g:
+            return
+        bg = np.concatenate(buf_g); bk = np.concatenate(buf_k); bt = np.concatenate(buf_t)
+        buf_g.clear(); buf_k.clear(); buf_t.clear()
+        fired = bk >= 0
+        bg, bk, bt = bg[fired], bk[fired], bt[fired]
+        tr = otr[bk].astype(np.int64)
+        is_t = tr >= 0
+        if cfg.traces:
+            trace_parts.append((bg, bk, bt))
+        fg, ft, fti = bg[is_t], tr[is_t], bt[is_t]
+        flat = fg * T + ft
+        np.add.at(firings, flat, 1)
+        np.add.at(ftime, flat, fti)
+        if len(hist):
+            m = tmap[ft]
+            sel = m >= 0
+            if sel.any():
+                b = np.searchsorted(grid, fti[sel], side="left")
+                np.add.at(hist, (fg[sel] * K + m[sel]) * (G + 1) + b, 1)
+
+    grid_ext = np.concatenate([grid, [np.inf]])
+    g_state_f, g_reward_f = g_state.reshape(-1), g_reward.reshape(-1)  # flat views: 1-d scatters
+
+    def fill_grid(rows: np.ndarray, upto: np.ndarray, st: np.ndarray, r0: np.ndarray, t0: np.ndarray,
+                  accrue: bool) -> None:
+        """Grid points j >= gi[rows] with grid[j] < upto: state st, reward r0 (+ rho since t0)."""
+        hi = np.searchsorted(grid, upto, side="left")
+        lo = gi[rows]
+        cnt = hi - lo
+        if cnt.min(initial=2) == 1 and cnt.max(initial=0) == 1:  # the usual case: one point each
+            flat = gid[rows] * G + lo
+            g_state_f[flat] = tab.marking[st]
+            g_reward_f[flat] = r0 + rho[st] * (grid[lo] - t0) if accrue else r0
+            gi[rows] = hi
+            gnext[rows] = grid_ext[hi]
+            return
+        pos = cnt > 0
+        if not np.count_nonzero(pos):
+            return
+        rows, lo, cnt, st, r0, t0 = rows[pos], lo[pos], cnt[pos], st[pos], r0[pos], t0[pos]
+        rr = np.repeat(rows, cnt)
+        j = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
+        flat = gid[rr] * G + j
+        g_state_f[flat] = tab.marking[np.repeat(st, cnt)]
+        val = np.repeat(r0, cnt)
+        if accrue:
+            val = val + rho[np.repeat(st, cnt)] * (grid[j] - np.repeat(t0, cnt))
+        g_reward_f[flat] = val
+        gi[rows] = lo + cnt
+        gnext[rows] = grid_ext[lo + cnt]
+
+    def finish(mask: np.ndarray) -> None:
+        nonlocal gid, s, t, rew, ev, gi, gnext, U, E, batch_of, row_in_batch
+        rows = np.flatnonzero(mask)
+        if G:
+            fill_grid(rows, np.full(len(rows), np.inf), s[rows], rew[rows], t[rows], accrue=False)
+        g = gid[rows]
+        o_time[g] = t[rows]; o_reward[g] = rew[rows]; o_events[g] = ev[rows]; o_state[g] = s[rows]
+        keep = ~mask
+        gid, s, t, rew, ev, gi, gnext = gid[keep], s[keep], t[keep], rew[keep], ev[keep], gi[keep], gnext[keep]
+        U, E = U[:, keep], E[:, keep]
+        clock.compact(keep)
+        batch_of, row_in_batch = batch_of[keep], row_in_batch[keep]
+        if progress is not None:
+            progress(len(rows))
+
+    def check_entered(st: np.ndarray, entered: np.ndarray) -> np.ndarray | None:
+        """Handle flags of the states runs just entered; the mask of runs that stop (None: none)."""
+        nonlocal t
+        f = flags[st]
+        if not np.count_nonzero(f):
+            return None
+        f = np.where(entered, f, 0)
+        zeno = (f & F_ZENO) > 0
+        if zeno.any():
+            raise _zeno_error(cfg, tab, int(st[np.flatnonzero(zeno)[0]]), places)
+        miss = (f & F_MISSING) > 0
+        if miss.any():
+            if cfg.on_missing == "error":
+                raise _missing_error(cfg, tab, int(st[np.flatnonzero(miss)[0]]), places)
+            o_missing[gid[miss]] += 1
+        tgt = (f & F_TARGET) > 0
+        if tgt.any():
+            o_hit[gid[tgt]] = t[tgt]
+        dead = (f & F_DEAD) > 0
+        if dead.any() and math.isfinite(H):  # a dead marking stays until the horizon (no reward)
+            if G:
+                rows = np.flatnonzero(dead & ~tgt)
+                fill_grid(rows, np.full(len(rows), np.inf), st[rows], rew[rows], t[rows], accrue=False)
+            t = np.where(dead & ~tgt, H, t)  # a new array: the buffered firing times stay
+        stop = tgt | dead | ((f & F_HOPELESS) > 0)
+        return stop
+
+    clock.start(n, [(rngs[j], sizes[j], np.flatnonzero(batch_of == j)) for j in range(len(batches))], s)
+    stop0 = check_entered(s, np.ones(n, bool))
+    if stop0 is not None and stop0.any():
+        finish(stop0)
+    step = 0
+    while len(gid):
+        k = step % BLOCK
+        if k == 0:
+            flush()
+            _draw_block(rngs, sizes, batch_of, row_in_batch, U, E, clock)
+        kk = sample_outcomes(key, guide, s, U[k])
+        kk, tau = clock.choose(s, t, U[k], E[k], kk)
+        t1 = t + tau
+        over = t1 > H
+        if G:
+            cross = gnext < t1
+            if np.count_nonzero(cross):
+                rows = np.flatnonzero(cross)
+                fill_grid(rows, t1[rows], s[rows], rew[rows], t[rows], accrue=True)
+        r = rho[s]
+        if np.count_nonzero(over):
+            dt = np.where(over, H - t, tau)
+            rew += r * dt + np.where(over, 0.0, orew[kk])
+            kk = np.where(over, -1, kk)
+            s = np.where(over, s, odst[kk])
+            t = np.minimum(t1, H)
+            ev += ~over
+        else:
+            rew += r * tau + orew[kk]
+            s = odst[kk]
+            t = t1
+            ev += 1
+        buf_g.append(gid); buf_k.append(kk); buf_t.append(t1)
+        step += 1
+        clock.after(s, over, t, k, ev)
+        stop = check_entered(s, ~over)
+        stop = over if stop is None else stop | over
+        if cfg.max_events is not None and ev.max() >= max_events:
+            cap = ev >= max_events
+            o_trunc[gid[cap & ~stop]] = True
+            stop = stop | cap
+        if np.count_nonzero(stop):
+            finish(stop)
+    flush()
+
+    hist3 = hist.reshape(n, K, G + 1) if len(hist) else np.zeros((n, 0, G + 1), np.int64)
+    return _run_data(tab, cfg, batches, o_time, o_reward, o_events, o_state, o_hit, o_missing, o_trunc,
+                     firings.reshape(n, T), ftime.reshape(n, T), g_state, g_reward, hist3, trace_parts)
+
+
+def _draw_block(rngs: list, sizes: list[int], batch_of: np.ndarray, row_in_batch: np.ndarray,
+                U: np.ndarray, E: np.ndarray, clock: "Clocks") -> None:
+    """Fill ``U`` (uniforms) and ``E`` (standard exponentials), ``BLOCK`` events x active runs,
+    from each batch's own stream: row ``i`` of batch ``j`` always reads the same numbers, however
+    the batch's runs were compacted."""
+    for j in np.unique(batch_of):
+        draw_u = rngs[j].random((sizes[j], BLOCK))
+        draw_e = rngs[j].standard_exponential((sizes[j], BLOCK))
+        cols = np.flatnonzero(batch_of == j)
+        U[:, cols] = draw_u[row_in_batch[cols]].T
+        E[:, cols] = draw_e[row_in_batch[cols]].T
+        clock.refill(rngs[j], sizes[j], cols, row_in_batch[cols])

@@ -1,4 +1,4 @@
-"""Monte Carlo simulation of a net under a controller (``gspnr simulate``), vectorized over runs.
+"""Monte Carlo simulation of a net under a controller (``gspnr simulate``): a compiled per-event loop.
 
 Semantics (``docs/simulation.md``), on the states of the MDP the controller acts in:
 
@@ -13,240 +13,383 @@ Rewards accrue as ``solve`` defines them: place rewards per unit of time spent i
 markings and wait copies (not in dead ones), transition rewards on each firing.
 
 Speed: every outcome of every state (choice x transition) is one row of a flat table sorted
-by state, with the key ``state + cumulative probability``, so one ``searchsorted`` samples
-the next event of all active runs at once; one numpy step advances every active run by one
-event. Reproducibility: runs are cut into fixed batches of :data:`BATCH` runs; batch ``b``
-draws its random numbers from ``SeedSequence(seed, spawn_key=(b,))`` in blocks of
-:data:`BLOCK` events, so the numbers a run uses depend only on ``(seed, run)``, never on how
-runs are grouped into processes: ``jobs=2`` gives the same bytes as ``jobs=1``.
+by state, with the key ``state + cumulative probability`` and a guide table, so sampling the
+next event is a bucket lookup and (usually) no step. The per-event loop :func:`_advance` is a
+:mod:`gspnr_cli.jit` kernel: numba-compiled for large simulations, interpreted for small ones
+(same source, same bits), picked from the events a short pilot predicts.
+
+Reproducibility: runs are cut into fixed batches of :data:`BATCH` runs; batch ``b`` draws its
+random numbers from ``SeedSequence(seed, spawn_key=(b,))`` in blocks of :data:`BLOCK` events
+(``BATCH x BLOCK`` uniforms, then as many standard exponentials), one block per round while
+any of its runs is active; run ``i`` of the batch uses row ``i``, column ``e mod BLOCK`` at its
+``e``-th event. So the numbers a run uses depend only on ``(seed, run)``, never on how runs
+are grouped into processes or kernel calls: ``jobs=2`` gives the same bytes as ``jobs=1``.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 from typing import Any, Callable
 
 import numpy as np
 
-from gspnr_cli.simulation.tables import (BATCH, BLOCK, F_DEAD, F_HOPELESS, F_MISSING, F_TARGET, F_ZENO, RunData, SimConfig, Tables, _missing_error, _zeno_error, sample_outcomes)
+from gspnr_cli import jit
+from gspnr_cli.simulation.tables import (BATCH, BLOCK, F_DEAD, F_HOPELESS, F_MISSING, F_TARGET, F_ZENO, GUIDE,
+                                        RunData, SimConfig, Tables, _missing_error, _zeno_error)
 
+_NO_ERROR = np.iinfo(np.int64).max
+
+
+def _aligned(shape: tuple[int, int], dtype) -> np.ndarray:
+    """A zeroed C array whose rows start on 64-byte cache lines (rows of 64 bytes or a divisor)."""
+    nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    raw = np.zeros(nbytes + 64, np.uint8)
+    off = (-raw.ctypes.data) % 64
+    return raw[off:off + nbytes].view(dtype).reshape(shape)
+
+
+_PACKED: "weakref.WeakKeyDictionary[Any, tuple]" = weakref.WeakKeyDictionary()
+
+
+def packed(tab: Tables) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The tables as the kernel reads them, one cache line per state and four outcomes per line
+    (an event touches about two lines instead of eight arrays): ``srec_f`` (S, 8) float64 /
+    ``srec_i`` (S, 16) int32 views of the state records (``f[0]`` mean sojourn, ``f[1]`` place
+    reward rate, ``i[4]`` flags, ``i[5]`` marking, ``i[8:8 + GUIDE]`` guide), ``orec_f`` (K, 2) /
+    ``orec_i`` (K, 4) views of the outcome records (``f[0]`` key, ``i[2]`` dst, ``i[3]``
+    transition, T for the move to a wait copy) and ``treward`` (T + 1): the reward of an outcome by its transition (index T:
+    the move to a wait copy); the same numbers as ``tab``."""
+    try:
+        return _PACKED[tab]
+    except (KeyError, TypeError):
+        pass
+    S, K, T = len(tab.inv_rate), len(tab.key), tab.n_transitions
+    assert GUIDE <= 8 and int(tab.marking.max(initial=0)) < 2 ** 31
+    srec_i = _aligned((S, 16), np.int32)
+    srec_f = srec_i.view(np.float64)
+    srec_f[:, 0], srec_f[:, 1] = tab.inv_rate, tab.rho
+    srec_i[:, 4], srec_i[:, 5] = tab.flags, tab.marking
+    srec_i[:, 8:8 + GUIDE] = tab.guide.reshape(S, GUIDE)
+    orec_i = _aligned((K, 4), np.int32)
+    orec_f = orec_i.view(np.float64)
+    orec_f[:, 0] = tab.key
+    tidx = np.where(tab.trans >= 0, tab.trans, T)
+    orec_i[:, 2], orec_i[:, 3] = tab.dst, tidx
+    treward = np.zeros(T + 1)
+    treward[tidx] = tab.reward
+    if treward[tidx].tobytes() != np.asarray(tab.reward, np.float64).tobytes():  # pragma: no cover
+        raise ValueError("outcome rewards that are not a function of the transition")
+    out = (srec_f, srec_i, orec_f, orec_i, treward)
+    try:
+        _PACKED[tab] = out
+    except TypeError:  # pragma: no cover - not weakly referenceable
+        pass
+    return out
+
+
+@jit.kernel
+def _advance(lo, hi, U, E, s, t, rew, ev, gi, it, active,
+             srec_f, srec_i, orec_f, orec_i, treward, grid, tmap,
+             H, finite_h, max_events, miss_error, K, T, traces, ahead,
+             o_time, o_reward, o_events, o_state, o_hit, o_missing, o_trunc,
+             firings, ftime, g_state, g_reward, hist, tr_g, tr_k, tr_t, err, sink):
+    """Advance the active runs ``lo <= r < hi`` by up to one block of events each (``U[r]``,
+    ``E[r]``: the run's uniforms and exponentials; tables: :func:`packed`), in lockstep (event
+    ``c`` of every run, then ``c + 1``), so the memory accesses of different runs overlap.
+    Stopped runs get their outputs and ``active[r] = 0``; a zeno state (or a missing one with
+    ``miss_error``) stops the run and records ``(event, kind, run, state)`` in ``err`` if
+    earlier than what it holds. Returns the number of trace entries written to
+    ``tr_g/tr_k/tr_t`` (``traces`` only).
+
+    With ``ahead`` (compiled), run ``r`` first touches the state record of run ``r + 8`` and the
+    outcome record run ``r + 4`` will read (loads whose only use is ``sink``), so the cache
+    misses of several runs are in flight at once (1.3-1.5x faster on tables larger than the
+    caches; the interpreter gains nothing from it)."""
+    G = len(grid)
+    last = len(orec_f) - 1
+    nb = U.shape[1]
+    ntr = 0
+    touch = 0
+    for c in range(nb):
+        for r in range(lo, hi):
+            if ahead and r + 8 < hi:
+                touch ^= srec_i[s[r + 8], 8]
+                touch ^= orec_i[srec_i[s[r + 4], 8 + int(U[r + 4, c] * GUIDE)], 2]
+            if active[r] == 0:
+                continue
+            st = s[r]
+            u = U[r, c]
+            q = st + u
+            kk = srec_i[st, 8 + int(u * GUIDE)]
+            # the first outcome with key > q: usually at most one step past the bucket's start
+            # (two steps without branches, which the processor would mispredict)
+            kk += (kk < last) & (orec_f[kk, 0] <= q)
+            kk += (kk < last) & (orec_f[kk, 0] <= q)
+            while kk < last and orec_f[kk, 0] <= q:
+                kk += 1
+            t0 = t[r]
+            tau = E[r, c] * srec_f[st, 0]
+            t1 = t0 + tau
+            rw = rew[r]
+            g = gi[r]
+            if g < G and grid[g] < t1:  # grid points crossed: the state and reward there
+                ra = srec_f[st, 1]
+                mk = srec_i[st, 5]
+                while g < G and grid[g] < t1:
+                    g_state[r, g] = mk
+                    g_reward[r, g] = rw + ra * (grid[g] - t0)
+                    g += 1
+                gi[r] = g
+            stop = False
+            if t1 > H:  # the horizon comes first: accrue up to it, no event
+                rw += srec_f[st, 1] * (H - t0) + 0.0
+                tn = H
+                stop = True
+            else:
+                tr = orec_i[kk, 3]  # T: the move to a wait copy (no transition fires)
+                rw += srec_f[st, 1] * tau + treward[tr]
+                st = orec_i[kk, 2]
+                tn = t1
+                ev[r] += 1
+                firings[r, tr] += 1  # column T: no firing (dropped)
+                ftime[r, tr] += t1
+                if K > 0 and G > 0:
+                    m = tmap[tr]
+                    if m >= 0:
+                        hist[r, m, g] += 1
+                if traces:
+                    tr_g[ntr] = r
+                    tr_k[ntr] = kk
+                    tr_t[ntr] = t1
+                    ntr += 1
+                f = srec_i[st, 4]
+                if f != 0:
+                    step = it[r] + c
+                    if f & 16:  # zeno
+                        if step < err[0] or (step == err[0] and (err[1] > 0 or r < err[2])):
+                            err[0] = step
+                            err[1] = 0
+                            err[2] = r
+                            err[3] = st
+                        active[r] = 0
+                        continue
+                    if f & 8:  # missing
+                        if miss_error:
+                            if step < err[0] or (step == err[0] and err[1] == 1 and r < err[2]):
+                                err[0] = step
+                                err[1] = 1
+                                err[2] = r
+                                err[3] = st
+                            active[r] = 0
+                            continue
+                        o_missing[r] += 1
+                    if f & 2:  # target
+                        o_hit[r] = tn
+                        stop = True
+                    elif f & 1:  # dead: stays until the horizon (no reward)
+                        if finite_h:
+                            tn = H
+                        stop = True
+                    if f & 4:  # hopeless
+                        stop = True
+                if not stop and ev[r] >= max_events:
+                    o_trunc[r] = True
+                    stop = True
+            s[r] = st
+            t[r] = tn
+            rew[r] = rw
+            if stop:
+                g = gi[r]
+                mk = srec_i[st, 5]
+                while g < G:
+                    g_state[r, g] = mk
+                    g_reward[r, g] = rw
+                    g += 1
+                gi[r] = g
+                o_time[r] = tn
+                o_reward[r] = rw
+                o_events[r] = ev[r]
+                o_state[r] = st
+                active[r] = 0
+    for r in range(lo, hi):
+        it[r] += nb
+    sink[0] = touch
+    return ntr
+
+
+def _kernel_args(tab: Tables, cfg: SimConfig, n: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The (per-run state, outputs) arrays of a group of ``n`` runs."""
+    T, grid = tab.n_transitions, cfg.grid_times
+    G, K = len(grid), len(cfg.track)
+    st = {"s": np.zeros(n, np.int64), "t": np.zeros(n), "rew": np.zeros(n), "ev": np.zeros(n, np.int64),
+          "gi": np.zeros(n, np.int64), "it": np.zeros(n, np.int64), "active": np.ones(n, np.uint8)}
+    out = {"o_time": np.zeros(n), "o_reward": np.zeros(n), "o_events": np.zeros(n, np.int64),
+           "o_state": np.zeros(n, np.int64), "o_hit": np.full(n, np.nan), "o_missing": np.zeros(n, np.int64),
+           "o_trunc": np.zeros(n, bool), "firings": np.zeros((n, T + 1), np.int64), "ftime": np.zeros((n, T + 1)),
+           "g_state": np.zeros((n, G), np.int32), "g_reward": np.zeros((n, G)),
+           "hist": np.zeros((n, K if G else 0, G + 1), np.int64)}
+    return st, out
+
+
+class _Group:
+    """One group of runs (the batches of one process) and the kernel calls that advance them."""
+
+    def __init__(self, tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[str, ...] | None = None):
+        self.tab, self.cfg, self.batches, self.places = tab, cfg, batches, places
+        R = cfg.runs
+        self.sizes = [min(BATCH, R - b * BATCH) for b in batches]
+        self.start = np.concatenate([[0], np.cumsum(self.sizes)]).astype(np.int64)
+        n = self.n = int(self.start[-1])
+        self.rngs = [np.random.Generator(np.random.PCG64(np.random.SeedSequence(cfg.seed, spawn_key=(b,))))
+                     for b in batches]
+        self.U, self.E = np.zeros((n, BLOCK)), np.zeros((n, BLOCK))
+        self.st, self.out = _kernel_args(tab, cfg, n)
+        T = tab.n_transitions
+        tmap = np.full(T + 1, -1, dtype=np.int64)
+        tmap[np.asarray(cfg.track, dtype=np.int64)] = np.arange(len(cfg.track))
+        H = float(cfg.horizon)
+        max_events = cfg.max_events if cfg.max_events is not None else np.iinfo(np.int64).max
+        self.tables = (*packed(tab), cfg.grid_times, tmap, H, math.isfinite(H), np.int64(max_events),
+                       cfg.on_missing == "error", len(cfg.track), T, bool(cfg.traces))
+        cap = n * BLOCK if cfg.traces else 0
+        self.tr = (np.zeros(cap, np.int64), np.zeros(cap, np.int64), np.zeros(cap))
+        self.err = np.array([_NO_ERROR, 0, 0, 0], dtype=np.int64)
+        self.sink = np.zeros(1, np.int64)
+        self.trace_parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.events = 0
+
+    def enter_initial(self) -> None:
+        """The flags of the initial state (the same for every run)."""
+        tab, cfg, st, out = self.tab, self.cfg, self.st, self.out
+        f = int(tab.flags[0])
+        if f & F_ZENO:
+            raise _zeno_error(cfg, tab, 0, self.places)
+        if f & F_MISSING:
+            if cfg.on_missing == "error":
+                raise _missing_error(cfg, tab, 0, self.places)
+            out["o_missing"][:] += 1
+        tgt, dead = bool(f & F_TARGET), bool(f & F_DEAD)
+        if tgt:
+            out["o_hit"][:] = 0.0
+        if dead and not tgt and math.isfinite(cfg.horizon):
+            st["t"][:] = float(cfg.horizon)
+        if tgt or dead or f & F_HOPELESS:
+            out["g_state"][:] = tab.marking[0]
+            st["gi"][:] = out["g_state"].shape[1]
+            out["o_time"][:] = st["t"]
+            st["active"][:] = 0
+
+    def round(self, kernel: Callable, batches: range, lo: int = 0, hi: int | None = None) -> None:
+        """One block of events for the active runs of ``batches`` (positions in ``self.batches``),
+        or only of the runs ``lo <= r < hi`` of them."""
+        st, out, active = self.st, self.out, self.st["active"]
+        hi = int(self.start[batches.stop]) if hi is None else hi
+        for j in batches:
+            a, b = int(self.start[j]), int(self.start[j + 1])
+            if active[a:b].any():
+                self.rngs[j].random(out=self.U[a:b])
+                self.rngs[j].standard_exponential(out=self.E[a:b])
+        ev0 = int(st["ev"][lo:hi].sum())
+        ntr = kernel(lo, hi, self.U, self.E, st["s"], st["t"], st["rew"], st["ev"], st["gi"], st["it"], active,
+                     *self.tables, kernel is not _advance.py, out["o_time"], out["o_reward"], out["o_events"], out["o_state"], out["o_hit"],
+                     out["o_missing"], out["o_trunc"], out["firings"], out["ftime"], out["g_state"],
+                     out["g_reward"], out["hist"], *self.tr, self.err, self.sink)
+        self.events += int(st["ev"][lo:hi].sum()) - ev0
+        if ntr:
+            self.trace_parts.append(tuple(a[:ntr].copy() for a in self.tr))
+
+    def check_error(self) -> None:
+        if self.err[0] != _NO_ERROR:
+            kind, state = int(self.err[1]), int(self.err[3])
+            raise (_zeno_error if kind == 0 else _missing_error)(self.cfg, self.tab, state, self.places)
+
+    def result(self) -> RunData:
+        out = self.out
+        return _run_data(self.tab, self.cfg, self.batches, out["o_time"], out["o_reward"], out["o_events"],
+                         out["o_state"], out["o_hit"], out["o_missing"], out["o_trunc"],
+                         out["firings"][:, :-1].copy(), out["ftime"][:, :-1].copy(), out["g_state"], out["g_reward"], out["hist"], self.trace_parts)
+
+
+PILOT = 16  # runs of the pilot
+EVENT_UNITS = 4  # jit work units per event: an interpreted event costs about 4 steps of the other kernels' loops
+
+
+def estimate_events(tab: Tables, cfg: SimConfig) -> float:
+    """Events a simulation will take, extrapolated from one interpreted block of the first
+    :data:`PILOT` runs (a pilot whose results are thrown away)."""
+    g = _Group(tab, cfg, [0])
+    m = min(PILOT, g.n)
+    try:
+        g.enter_initial()
+        g.round(_advance.py, range(0, 1), 0, m)
+    except Exception:  # errors are reported by the real run
+        return 0.0
+    if g.events == 0:
+        return 0.0
+    R, H = cfg.runs, float(cfg.horizon)
+    done = g.st["active"][:m] == 0
+    per_run = g.events / m
+    if math.isfinite(H):
+        frac = float(np.where(done, 1.0, np.minimum(g.st["t"][:m], H) / H).sum()) / m  # stopped: complete
+        est = per_run / max(frac, 1e-12) * R
+    elif done.all():
+        est = per_run * R
+    else:
+        est = float("inf")
+    if cfg.max_events is not None:
+        est = min(est, float(cfg.max_events) * R)
+    return est
+
+
+def choose_kernel(tab: Tables, cfg: SimConfig) -> Callable:
+    """The event loop for this simulation: compiled (loaded before any worker forks) when the
+    pilot predicts enough events, interpreted otherwise."""
+    import os
+
+    mode = os.environ.get("GSPNR_JIT", "auto")
+    events = 0.0 if mode != "auto" else estimate_events(tab, cfg)
+    fn = _advance.for_work(EVENT_UNITS * events)
+    if fn is not _advance.py:  # compile or load from numba's cache now, once, on an empty range
+        g = _Group(tab, SimConfig(runs=1, horizon=cfg.horizon, grid=cfg.grid, track=cfg.track,
+                                  traces=cfg.traces, max_events=cfg.max_events, on_missing=cfg.on_missing), [0])
+        g.st["active"][:] = 0
+        g.round(fn, range(0, 1))
+    return fn
 
 
 def _run_group(tab: Tables, cfg: SimConfig, batches: list[int], places: tuple[str, ...] | None = None,
-               progress: Callable[[int], None] | None = None, clock: Any = None) -> RunData:
-    """Simulate the runs of ``batches`` together (one numpy step per event of all active runs).
-
-    ``clock``: the per-server clocks of non-exponential delays
-    (:class:`gspnr_cli.simulation.durations.Clocks`), which then decide the timed events.
-    """
-    R, H = cfg.runs, float(cfg.horizon)
-    sizes = [min(BATCH, R - b * BATCH) for b in batches]
-    n = int(sum(sizes))
-    T = tab.n_transitions
-    grid = cfg.grid_times
-    G = len(grid)
-    track = np.asarray(cfg.track, dtype=np.int64)
-    K = len(track)
-    tmap = np.full(T + 1, -1, dtype=np.int64)  # index T: 'no transition' (-1 wraps to the last)
-    tmap[track] = np.arange(K)
-    rngs = [np.random.Generator(np.random.PCG64(np.random.SeedSequence(cfg.seed, spawn_key=(b,))))
-            for b in batches]
-    batch_of = np.repeat(np.arange(len(batches)), sizes)
-    row_in_batch = np.concatenate([np.arange(k) for k in sizes]) if n else np.zeros(0, np.int64)
-    max_events = cfg.max_events if cfg.max_events is not None else np.iinfo(np.int64).max
-
-    o_time = np.zeros(n); o_reward = np.zeros(n); o_events = np.zeros(n, np.int64)
-    o_state = np.zeros(n, np.int64); o_hit = np.full(n, np.nan); o_missing = np.zeros(n, np.int64)
-    o_trunc = np.zeros(n, bool)
-    firings = np.zeros(n * T, np.int64); ftime = np.zeros(n * T)
-    g_state = np.zeros((n, G), np.int32); g_reward = np.zeros((n, G))
-    hist = np.zeros(n * K * (G + 1), np.int64) if K and G else np.zeros(0, np.int64)
-
-    # active runs (compacted arrays)
-    gid = np.arange(n)
-    s = np.zeros(n, np.int64); t = np.zeros(n); rew = np.zeros(n); ev = np.zeros(n, np.int64)
-    gi = np.zeros(n, np.int64)
-    gnext = np.full(n, grid[0] if G else np.inf)
-    U = np.zeros((BLOCK, n)); E = np.zeros((BLOCK, n))
-    buf_g: list[np.ndarray] = []; buf_k: list[np.ndarray] = []; buf_t: list[np.ndarray] = []
-    trace_parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    key, odst, otr, orew, guide = tab.key, tab.dst, tab.trans, tab.reward, tab.guide
-    inv_rate, rho, flags = tab.inv_rate, tab.rho, tab.flags
-
-    def flush() -> None:
-        if not buf_g:
-            return
-        bg = np.concatenate(buf_g); bk = np.concatenate(buf_k); bt = np.concatenate(buf_t)
-        buf_g.clear(); buf_k.clear(); buf_t.clear()
-        fired = bk >= 0
-        bg, bk, bt = bg[fired], bk[fired], bt[fired]
-        tr = otr[bk].astype(np.int64)
-        is_t = tr >= 0
-        if cfg.traces:
-            trace_parts.append((bg, bk, bt))
-        fg, ft, fti = bg[is_t], tr[is_t], bt[is_t]
-        flat = fg * T + ft
-        np.add.at(firings, flat, 1)
-        np.add.at(ftime, flat, fti)
-        if len(hist):
-            m = tmap[ft]
-            sel = m >= 0
-            if sel.any():
-                b = np.searchsorted(grid, fti[sel], side="left")
-                np.add.at(hist, (fg[sel] * K + m[sel]) * (G + 1) + b, 1)
-
-    grid_ext = np.concatenate([grid, [np.inf]])
-    g_state_f, g_reward_f = g_state.reshape(-1), g_reward.reshape(-1)  # flat views: 1-d scatters
-
-    def fill_grid(rows: np.ndarray, upto: np.ndarray, st: np.ndarray, r0: np.ndarray, t0: np.ndarray,
-                  accrue: bool) -> None:
-        """Grid points j >= gi[rows] with grid[j] < upto: state st, reward r0 (+ rho since t0)."""
-        hi = np.searchsorted(grid, upto, side="left")
-        lo = gi[rows]
-        cnt = hi - lo
-        if cnt.min(initial=2) == 1 and cnt.max(initial=0) == 1:  # the usual case: one point each
-            flat = gid[rows] * G + lo
-            g_state_f[flat] = tab.marking[st]
-            g_reward_f[flat] = r0 + rho[st] * (grid[lo] - t0) if accrue else r0
-            gi[rows] = hi
-            gnext[rows] = grid_ext[hi]
-            return
-        pos = cnt > 0
-        if not np.count_nonzero(pos):
-            return
-        rows, lo, cnt, st, r0, t0 = rows[pos], lo[pos], cnt[pos], st[pos], r0[pos], t0[pos]
-        rr = np.repeat(rows, cnt)
-        j = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
-        flat = gid[rr] * G + j
-        g_state_f[flat] = tab.marking[np.repeat(st, cnt)]
-        val = np.repeat(r0, cnt)
-        if accrue:
-            val = val + rho[np.repeat(st, cnt)] * (grid[j] - np.repeat(t0, cnt))
-        g_reward_f[flat] = val
-        gi[rows] = lo + cnt
-        gnext[rows] = grid_ext[lo + cnt]
-
-    def finish(mask: np.ndarray) -> None:
-        nonlocal gid, s, t, rew, ev, gi, gnext, U, E, batch_of, row_in_batch
-        rows = np.flatnonzero(mask)
-        if G:
-            fill_grid(rows, np.full(len(rows), np.inf), s[rows], rew[rows], t[rows], accrue=False)
-        g = gid[rows]
-        o_time[g] = t[rows]; o_reward[g] = rew[rows]; o_events[g] = ev[rows]; o_state[g] = s[rows]
-        keep = ~mask
-        gid, s, t, rew, ev, gi, gnext = gid[keep], s[keep], t[keep], rew[keep], ev[keep], gi[keep], gnext[keep]
-        U, E = U[:, keep], E[:, keep]
-        if clock is not None:
-            clock.compact(keep)
-        batch_of, row_in_batch = batch_of[keep], row_in_batch[keep]
-        if progress is not None:
-            progress(len(rows))
-
-    def check_entered(st: np.ndarray, entered: np.ndarray) -> np.ndarray | None:
-        """Handle flags of the states runs just entered; the mask of runs that stop (None: none)."""
-        nonlocal t
-        f = flags[st]
-        if not np.count_nonzero(f):
-            return None
-        f = np.where(entered, f, 0)
-        zeno = (f & F_ZENO) > 0
-        if zeno.any():
-            raise _zeno_error(cfg, tab, int(st[np.flatnonzero(zeno)[0]]), places)
-        miss = (f & F_MISSING) > 0
-        if miss.any():
-            if cfg.on_missing == "error":
-                raise _missing_error(cfg, tab, int(st[np.flatnonzero(miss)[0]]), places)
-            o_missing[gid[miss]] += 1
-        tgt = (f & F_TARGET) > 0
-        if tgt.any():
-            o_hit[gid[tgt]] = t[tgt]
-        dead = (f & F_DEAD) > 0
-        if dead.any() and math.isfinite(H):  # a dead marking stays until the horizon (no reward)
-            if G:
-                rows = np.flatnonzero(dead & ~tgt)
-                fill_grid(rows, np.full(len(rows), np.inf), st[rows], rew[rows], t[rows], accrue=False)
-            t = np.where(dead & ~tgt, H, t)  # a new array: the buffered firing times stay
-        stop = tgt | dead | ((f & F_HOPELESS) > 0)
-        return stop
-
-    if clock is not None:
-        clock.start(n, [(rngs[j], sizes[j], np.flatnonzero(batch_of == j)) for j in range(len(batches))], s)
-    stop0 = check_entered(s, np.ones(n, bool))
-    if stop0 is not None and stop0.any():
-        finish(stop0)
-    step = 0
-    while len(gid):
-        k = step % BLOCK
-        if k == 0:
-            flush()
-            _draw_block(rngs, sizes, batch_of, row_in_batch, U, E, clock)
-        kk = sample_outcomes(key, guide, s, U[k])
-        if clock is None:
-            tau = E[k] * inv_rate[s]
-        else:
-            kk, tau = clock.choose(s, t, U[k], E[k], kk)
-        t1 = t + tau
-        over = t1 > H
-        if G:
-            cross = gnext < t1
-            if np.count_nonzero(cross):
-                rows = np.flatnonzero(cross)
-                fill_grid(rows, t1[rows], s[rows], rew[rows], t[rows], accrue=True)
-        r = rho[s]
-        if np.count_nonzero(over):
-            dt = np.where(over, H - t, tau)
-            rew += r * dt + np.where(over, 0.0, orew[kk])
-            kk = np.where(over, -1, kk)
-            s = np.where(over, s, odst[kk])
-            t = np.minimum(t1, H)
-            ev += ~over
-        else:
-            rew += r * tau + orew[kk]
-            s = odst[kk]
-            t = t1
-            ev += 1
-        buf_g.append(gid); buf_k.append(kk); buf_t.append(t1)
-        step += 1
-        if clock is not None:
-            clock.after(s, over, t, k, ev)
-        stop = check_entered(s, ~over)
-        stop = over if stop is None else stop | over
-        if cfg.max_events is not None and ev.max() >= max_events:
-            cap = ev >= max_events
-            o_trunc[gid[cap & ~stop]] = True
-            stop = stop | cap
-        if np.count_nonzero(stop):
-            finish(stop)
-    flush()
-
-    return _run_data(tab, cfg, batches, o_time, o_reward, o_events, o_state, o_hit, o_missing, o_trunc,
-                     firings.reshape(n, T), ftime.reshape(n, T), g_state, g_reward, hist, K, trace_parts)
-
-
-def _draw_block(rngs: list, sizes: list[int], batch_of: np.ndarray, row_in_batch: np.ndarray,
-                U: np.ndarray, E: np.ndarray, clock: Any) -> None:
-    """Fill ``U`` (uniforms) and ``E`` (standard exponentials), ``BLOCK`` events x active runs,
-    from each batch's own stream: row ``i`` of batch ``j`` always reads the same numbers, however
-    the batch's runs were compacted."""
-    for j in np.unique(batch_of):
-        draw_u = rngs[j].random((sizes[j], BLOCK))
-        draw_e = rngs[j].standard_exponential((sizes[j], BLOCK))
-        cols = np.flatnonzero(batch_of == j)
-        U[:, cols] = draw_u[row_in_batch[cols]].T
-        E[:, cols] = draw_e[row_in_batch[cols]].T
-        if clock is not None:
-            clock.refill(rngs[j], sizes[j], cols, row_in_batch[cols])
+               progress: Callable[[int], None] | None = None, kernel: Callable | None = None) -> RunData:
+    """Simulate the runs of ``batches`` (``kernel``: the event loop, from :func:`choose_kernel`)."""
+    if kernel is None:
+        kernel = choose_kernel(tab, cfg)
+    g = _Group(tab, cfg, batches, places)
+    g.enter_initial()
+    active = g.st["active"]
+    left = int(active.sum())
+    if progress is not None and left < g.n:
+        progress(g.n - left)
+    everything = range(0, len(batches))
+    while left:
+        g.round(kernel, everything)
+        g.check_error()
+        now = int(np.count_nonzero(active))
+        if progress is not None and now < left:
+            progress(left - now)
+        left = now
+    return g.result()
 
 
 def _run_data(tab: Tables, cfg: SimConfig, batches: list[int], o_time, o_reward, o_events, o_state, o_hit,
-              o_missing, o_trunc, firings, ftime, g_state, g_reward, hist, K: int, trace_parts) -> RunData:
-    """The per-run outputs of one group as :class:`RunData` (tracked firings cumulated on the
-    grid, traces sorted by run)."""
-    n, G = len(o_time), g_state.shape[1]
+              o_missing, o_trunc, firings, ftime, g_state, g_reward, hist, trace_parts) -> RunData:
+    """The per-run outputs of one group as :class:`RunData` (``hist`` (runs, tracked or 0,
+    grid + 1): firings of tracked transitions per grid interval, cumulated here; traces sorted
+    by run)."""
+    n, G, K = len(o_time), g_state.shape[1], len(cfg.track)
     otr = tab.trans
     tracked = np.zeros((n, K, G), np.int32)
-    if len(hist):
-        tracked = np.cumsum(hist.reshape(n, K, G + 1)[:, :, :G], axis=2).astype(np.int32)
+    if hist.size:
+        tracked = np.cumsum(hist[:, :, :G], axis=2).astype(np.int32)
     traces = None
     if cfg.traces:
         if trace_parts:
@@ -300,7 +443,9 @@ def run_batches(engine: Callable, tables: Any, cfg: SimConfig, jobs: int = 1,
     """Run all batches with ``engine(tables, cfg, batches, places, progress)`` on ``jobs`` processes.
 
     Each batch's random stream is fixed by ``(seed, batch)``, so the result does not depend
-    on ``jobs``.
+    on ``jobs``. The batches are cut into ``jobs`` contiguous chunks; this process runs the
+    first while ``jobs - 1`` forked workers (which inherit the tables and the compiled kernel,
+    nothing is pickled but their results) run the others.
     """
     n_batches = -(-cfg.runs // BATCH)
     chunks = _chunks(n_batches, jobs)
@@ -309,16 +454,21 @@ def run_batches(engine: Callable, tables: Any, cfg: SimConfig, jobs: int = 1,
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
+    def runs_of(c: list[int]) -> int:
+        return int(sum(min(BATCH, cfg.runs - b * BATCH) for b in c))
+
     _WORK.update(engine=engine, tables=tables, cfg=cfg, places=places)
     try:
         ctx = mp.get_context("fork")
-        with ProcessPoolExecutor(max_workers=len(chunks), mp_context=ctx) as pool:
-            futures = [pool.submit(_worker, c) for c in chunks]
-            parts = []
-            for c, f in zip(chunks, futures):
+        with ProcessPoolExecutor(max_workers=len(chunks) - 1, mp_context=ctx) as pool:
+            futures = [pool.submit(_worker, c) for c in chunks[1:]]
+            parts = [_run_chunk(engine, tables, cfg, chunks[0], places, None)]
+            if progress is not None:
+                progress(runs_of(chunks[0]))
+            for c, f in zip(chunks[1:], futures):
                 parts.append(f.result())
                 if progress is not None:
-                    progress(int(sum(min(BATCH, cfg.runs - b * BATCH) for b in c)))
+                    progress(runs_of(c))
     finally:
         _WORK.clear()
     return RunData.concat(parts)

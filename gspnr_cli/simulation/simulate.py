@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, Callable
 
@@ -15,7 +16,7 @@ from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning.mdp import MDP
 from gspnr_cli.planning.reachability import StateSpace
 from gspnr_cli.simulation import durations as dmod
-from gspnr_cli.simulation.engine import _run_group, run_batches
+from gspnr_cli.simulation.engine import _run_group, choose_kernel, run_batches
 from gspnr_cli.simulation.tables import RunData, SimConfig, Tables, build_tables
 
 
@@ -47,4 +48,5 @@ def simulate(ss: StateSpace, mdp: MDP, controller: Controller, cfg: SimConfig, *
             return run_batches(dmod.run_group_durations, dt, cfg, jobs, places, progress)
         ct = dmod.build_clock_tables(tab, ss, mdp, durations)
         return run_batches(dmod.run_group_clocks, ct, cfg, jobs, places, progress)
-    return run_batches(_run_group, tab, cfg, jobs, places, progress)
+    engine = functools.partial(_run_group, kernel=choose_kernel(tab, cfg))  # chosen (and compiled) once
+    return run_batches(engine, tab, cfg, jobs, places, progress)
