@@ -184,8 +184,9 @@ def _configure_lra() -> None:
     _lra_configured = True
 
 
-def environment(precision: float = DEFAULT_PRECISION):
-    """A sound Storm environment with relative min-max and linear-equation precision ``precision``."""
+def environment(precision: float = DEFAULT_PRECISION, absolute: bool = False):
+    """A sound Storm environment with min-max and linear-equation precision ``precision``
+    (relative, or absolute with ``absolute``: the guarantee of our ``epsilon``)."""
     from stormpy import developer
 
     env = developer.EnvironmentBuilder.build_environment()  # from Storm's settings: picks up --lra:*
@@ -193,19 +194,19 @@ def environment(precision: float = DEFAULT_PRECISION):
     solver.force_soundness = True
     for part in (solver.min_max(), solver.native()):
         part.precision = _rational(precision)
-        part.relative_termination_criterion = True
+        part.relative_termination_criterion = not absolute
     return env
 
 
 def check(model, formula: str, n_states: int, row_start: np.ndarray | None = None,
-          precision: float = DEFAULT_PRECISION) -> StormResult:
+          precision: float = DEFAULT_PRECISION, absolute: bool = False) -> StormResult:
     """Model check ``formula`` on a Storm model; with ``row_start``, also Storm's scheduler."""
     import stormpy
     from stormpy import models
 
     if isinstance(model, models.SparseMA[float]):
         _configure_lra()
-    env = environment(precision)
+    env = environment(precision, absolute)
     prop = stormpy.parse_properties(formula)[0]
     want_scheduler = row_start is not None
     t0 = time.perf_counter()
@@ -239,9 +240,10 @@ def average_formula(maximize: bool = True) -> str:
 
 
 def storm_discounted(mdp: MDP, gamma: float = 0.99, maximize: bool = True,
-                     precision: float = DEFAULT_PRECISION) -> tuple[np.ndarray, float]:
+                     precision: float = DEFAULT_PRECISION, absolute: bool = False) -> tuple[np.ndarray, float]:
     """Storm's optimal discounted values (discount ``gamma`` per MDP step) and its solve time."""
-    r = check(to_storm(mdp), discounted_formula(gamma, maximize), mdp.n_states, precision=precision)
+    r = check(to_storm(mdp), discounted_formula(gamma, maximize), mdp.n_states, precision=precision,
+              absolute=absolute)
     return r.values, r.seconds
 
 

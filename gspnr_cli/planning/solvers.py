@@ -18,9 +18,12 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from gspnr_cli.errors import GspnrError
+from gspnr_cli.planning.sweeps import (average_sweeps, choice_values, discounted_sweeps, gauss_seidel_sweeps,
+                                       row_sums)
 from gspnr_cli.planning.mdp import MDP, maximal_end_components
 
 METHODS = ("value-iteration", "policy-iteration")
+OPERATORS = ("jacobi", "jacobi-selfloop-free", "gauss-seidel")  # the value-iteration chains that race
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,10 +116,9 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
     contracts fast, ``T'`` when self-loops dominate), so both iterate side by side for a short
     warm-up, after which only the one with the faster measured rate of ``width`` continues
     (either way the bound above is what stops it: the choice affects speed only).
-    ``iterations`` counts all Bellman sweeps of both. Each sweep is one in-place CSR product
-    into a preallocated ``Q`` (the matrices are scaled once) and the per-state optimum over
-    strided views (states renumbered internally by their number of choices, see
-    :class:`_Grouped`; values and ``Q`` are mapped back on return).
+    ``iterations`` counts all Bellman sweeps of both. Each sweep is one fused loop over the
+    MDP's CSR arrays in the state space's order (:mod:`~gspnr_cli.planning.sweeps`: products,
+    per-state optimum and the min/max of ``D`` in one pass; compiled for large models).
 
     Policy iteration evaluates each policy exactly (sparse LU) until it is stable.
     """
@@ -131,113 +133,59 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
     if n == 0:
         return Solution(np.zeros(0), np.zeros(0, dtype=np.int64), 0, 0.0, "discounted", "value-iteration",
                         maximize, params)
-    values, q, width, it = _vi_discounted(mdp, gamma, epsilon, maximize, max_iterations, progress)
-    choice = greedy(mdp, q, maximize)
+    values, choice, width, it = _vi_discounted(mdp, gamma, epsilon, maximize, max_iterations, progress)
     return Solution(values, choice, it, width, "discounted", "value-iteration", maximize, params)
-
-
-def _matvec_into():
-    """``f(A, x, y)``: ``y += A @ x`` in place (scipy's CSR kernel; a fallback otherwise)."""
-    try:
-        from scipy.sparse import _sparsetools
-
-        kernel = _sparsetools.csr_matvec
-
-        def f(A, x, y):
-            kernel(A.shape[0], A.shape[1], A.indptr, A.indices, A.data, x, y)
-    except (ImportError, AttributeError):  # pragma: no cover - private scipy API moved
-        def f(A, x, y):
-            y += A @ x
-    return f
-
-
-class _Grouped:
-    """States renumbered by their number of choices, so that the choices of all states with
-    ``c`` choices form one contiguous block of rows, stored choice-major: the j-th choices of
-    the block's states are one contiguous run. The per-state optimum is then ``c - 1``
-    vectorized ``maximum``s over contiguous slices (``reduceat`` loops per state; strided
-    slices, state-major, were 4x slower)."""
-
-    def __init__(self, row_start: np.ndarray):
-        cnt = np.diff(row_start)
-        n, nc = len(cnt), int(row_start[-1])
-        self.order = np.argsort(cnt, kind="stable")  # new state i is old state order[i]
-        self.pos = np.empty(n, dtype=np.int64)
-        self.pos[self.order] = np.arange(n)
-        cs = cnt[self.order]
-        start = np.concatenate([[0], np.cumsum(cs)]).astype(np.int64)
-        first = np.asarray(row_start[:-1], dtype=np.int64)[self.order]  # old first choice per new state
-        self.row_perm = np.empty(nc, dtype=np.int64)  # new choice row -> old choice row
-        self.blocks = []
-        for c in np.unique(cs):
-            a, b = int(np.searchsorted(cs, c, "left")), int(np.searchsorted(cs, c, "right"))
-            ra, rb = int(start[a]), int(start[b])
-            self.row_perm[ra:rb] = (first[a:b][None, :] + np.arange(c)[:, None]).ravel()
-            self.blocks.append((int(c), a, b, ra, rb))
-
-    def matrix(self, A: sp.csr_matrix) -> sp.csr_matrix:
-        B = A[self.row_perm]
-        return sp.csr_matrix((B.data, self.pos[B.indices].astype(B.indices.dtype), B.indptr), shape=B.shape)
-
-    def reduce(self, f, q: np.ndarray, out: np.ndarray) -> None:
-        for c, a, b, ra, rb in self.blocks:
-            o = out[a:b]
-            if c == 0:  # no choices (never built): value 0
-                o.fill(0.0)
-                continue
-            blk = q[ra:rb].reshape(c, b - a)  # row j: the j-th choices
-            if c == 1:
-                np.copyto(o, blk[0])
-                continue
-            f(blk[0], blk[1], out=o)
-            for j in range(2, c):
-                f(o, blk[j], out=o)
-
-    def values(self, v: np.ndarray) -> np.ndarray:
-        return v[self.pos]
-
-    def choices(self, q: np.ndarray) -> np.ndarray:
-        out = np.empty_like(q)
-        out[self.row_perm] = q
-        return out
 
 
 class _Chain:
     """Value iteration ``v <- S v`` for one operator (``S`` = ``T`` or ``T'``, see
-    :func:`solve_discounted`), with its McQueen width after each step."""
+    :func:`solve_discounted`) over the MDP's own CSR arrays: ``T`` scales each entry by
+    ``gamma``, ``T'`` skips self-loops and scales choice ``c``'s entries by ``gamma / (1 -
+    gamma d_c)`` and its reward by ``1 / (1 - gamma d_c)``; no matrix is copied. Jacobi sweeps
+    run in :func:`~gspnr_cli.planning.sweeps.discounted_sweeps`, Gauss-Seidel ones (``gs``) in
+    :func:`~gspnr_cli.planning.sweeps.gauss_seidel_sweeps`."""
 
-    WARMUP = 32  # sweeps of each operator before keeping only the faster one
+    WARMUP = 24  # sweeps of each chain before keeping only the fastest one
 
-    def __init__(self, A: sp.csr_matrix, r: np.ndarray, groups: _Grouped, maximize: bool, matvec):
-        self.groups, self.matvec = groups, matvec
-        self.A, self.r = groups.matrix(A), np.ascontiguousarray(r[groups.row_perm])
-        A = self.A
-        self.best = np.maximum if maximize else np.minimum
-        rowsum = abs(A) @ np.ones(A.shape[1])  # the per-choice contraction factors
-        b_lo, b_hi = float(rowsum.min()), float(rowsum.max())
+    def __init__(self, mdp: MDP, r: np.ndarray, scale: np.ndarray, skip_self: bool, maximize: bool,
+                 gs: bool = False):
+        P = mdp.P
+        self.mdp, self.gs = mdp, gs
+        self.args = (P.indptr, P.indices, P.data, mdp.row_start, np.ascontiguousarray(r, dtype=np.float64),
+                     np.ascontiguousarray(scale, dtype=np.float64), skip_self)
+        self.maximize = maximize
+        work = 500.0 * P.nnz
+        self.sweep = (gauss_seidel_sweeps if gs else discounted_sweeps).for_work(work)
+        self.values_of = choice_values.for_work(work)
+        rowsum = np.empty(len(r))
+        row_sums.for_work(work)(P.indptr, P.indices, P.data, mdp.row_start, self.args[5], skip_self, rowsum)
+        b_lo, b_hi = (float(rowsum.min()), float(rowsum.max())) if len(rowsum) else (0.0, 0.0)
         if not b_hi < 1.0:
             raise GspnrError(f"internal: discounted rows sum to {b_hi:g} >= 1")
         # f(b) = b / (1 - b), with a relative margin for the rounding of the bounds themselves
         self.f_lo = b_lo / (1.0 - b_lo) * (1.0 - 1e-12)
         self.f_hi = b_hi / (1.0 - b_hi) * (1.0 + 1e-12)
-        n = A.shape[1]
-        self.v, self.new, self.d = np.zeros(n), np.empty(n), np.empty(n)
-        self.q = np.empty(len(r))
+        n = mdp.n_states
+        self.v = np.zeros(n)
+        # Jacobi: the buffer written next; Gauss-Seidel: the choices of the last sweep
+        self.new = np.zeros(n, dtype=np.int64) if gs else np.empty(n)
         self.width, self.lo_off, self.hi_off = np.inf, 0.0, 0.0
         self.widths: list[float] = []
+        self._out = np.zeros(3)
 
-    def step(self) -> float:
-        np.copyto(self.q, self.r)
-        self.matvec(self.A, self.v, self.q)
-        self.groups.reduce(self.best, self.q, self.new)
-        np.subtract(self.new, self.v, out=self.d)
-        m, M = float(self.d.min()), float(self.d.max())
-        self.lo_off = m * (self.f_lo if m >= 0 else self.f_hi)
-        self.hi_off = M * (self.f_hi if M >= 0 else self.f_lo)
+    def run(self, sweeps: int, epsilon: float) -> int:
+        """Up to ``sweeps`` sweeps, stopping once ``width <= epsilon``; returns the count."""
+        if self.gs:
+            self.sweep(*self.args, self.maximize, self.v, self.new, sweeps, self.f_hi, epsilon, self._out)
+        else:
+            self.sweep(*self.args, self.maximize, self.v, self.new, sweeps, self.f_lo, self.f_hi, epsilon,
+                       self._out)
+        done, self.lo_off, self.hi_off = int(self._out[0]), float(self._out[1]), float(self._out[2])
+        if not self.gs and done % 2:  # the newest values are in ``new``
+            self.v, self.new = self.new, self.v
         self.width = self.hi_off - self.lo_off
-        self.v, self.new = self.new, self.v
         self.widths.append(self.width)
-        return self.width
+        return done
 
     def remaining(self, epsilon: float) -> float:
         """Sweeps still needed at the rate of ``width`` over the second half of the warm-up."""
@@ -251,51 +199,58 @@ class _Chain:
         return max(0.0, np.log(epsilon / w[-1]) / np.log(rate))
 
     def result(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """Midpoint values, Q of the last step (its greedy policy is covered), width."""
-        g = self.groups
-        return g.values(self.v) + 0.5 * (self.lo_off + self.hi_off), g.choices(self.q), float(self.width)
+        """Midpoint values, the last sweep's greedy choices (the policy the bound covers), width."""
+        values = self.v + 0.5 * (self.lo_off + self.hi_off)
+        if self.gs:
+            return values, self.new, float(self.width)
+        q = np.empty(len(self.args[4]))
+        self.values_of(*self.args, self.new, q)  # ``new`` holds the last sweep's input
+        return values, greedy(self.mdp, q, self.maximize), float(self.width)
 
 
-def _selfloop_free(P: sp.csr_matrix, choice_state: np.ndarray, reward: np.ndarray,
-                   gamma: float) -> tuple[sp.csr_matrix, np.ndarray]:
-    """The matrix and rewards of ``T'``: self-loops solved out, rows scaled by ``1/(1 - gamma d_c)``."""
-    nc = P.shape[0]
-    rows = np.repeat(np.arange(nc), np.diff(P.indptr))
-    data = np.asarray(P.data, dtype=np.float64)
-    loop = P.indices == choice_state[rows]
-    d = np.bincount(rows[loop], weights=data[loop], minlength=nc)
-    scale = gamma / (1.0 - gamma * d)
-    keep = ~loop
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows[keep], minlength=nc))]).astype(P.indptr.dtype)
-    A = sp.csr_matrix((data[keep] * scale[rows[keep]], P.indices[keep], indptr), shape=P.shape)
-    return A, np.asarray(reward, dtype=np.float64) / (1.0 - gamma * d)
+def _self_loops(mdp: MDP) -> np.ndarray:
+    """Per choice, its self-loop probability ``d_c = P[c, state(c)]`` (0 without one)."""
+    P = mdp.P
+    rows = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
+    loop = P.indices == mdp.choice_state[rows]
+    return np.bincount(rows[loop], weights=P.data[loop], minlength=P.shape[0])
 
 
 def _vi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
-                   progress) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """Value iteration with McQueen bounds on ``T`` and ``T'`` (see :func:`solve_discounted`):
-    ``(values, Q of the last step, width, sweeps)``."""
-    P = sp.csr_matrix(mdp.P)
-    groups = _Grouped(mdp.row_start)
-    matvec = _matvec_into()
-    chains = [_Chain(sp.csr_matrix((gamma * np.asarray(P.data, dtype=np.float64), P.indices, P.indptr),
-                                   shape=P.shape), np.asarray(mdp.reward, dtype=np.float64),
-                     groups, maximize, matvec)]
-    A, r = _selfloop_free(P, mdp.choice_state, mdp.reward, gamma)
-    if A.nnz < P.nnz:  # there are self-loops: T' differs from T
-        chains.append(_Chain(A, r, groups, maximize, matvec))
-    del A, r
+                   progress, operators: tuple[str, ...] = OPERATORS) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """Value iteration with McQueen bounds on ``T`` and ``T'``, Jacobi and Gauss-Seidel (see
+    :func:`solve_discounted`): ``(values, choice per state, width, sweeps)``. ``operators``
+    (tests) restricts the chains that race: ``jacobi`` (``T``), ``jacobi-selfloop-free``
+    (``T'``), ``gauss-seidel`` (``T'``, or ``T`` without self-loops)."""
+    reward = np.asarray(mdp.reward, dtype=np.float64)
+    d = _self_loops(mdp)
+    loops = bool((d > 0).any())
+    r1, s1 = (reward / (1.0 - gamma * d), gamma / (1.0 - gamma * d)) if loops else (reward, np.full(len(d), gamma))
+    del d
+    chains = []
+    if "jacobi" in operators:
+        chains.append(_Chain(mdp, reward, np.full(len(reward), gamma), False, maximize))
+    if "jacobi-selfloop-free" in operators and loops:  # without self-loops T' is T
+        chains.append(_Chain(mdp, r1, s1, True, maximize))
+    if "gauss-seidel" in operators:
+        chains.append(_Chain(mdp, r1, s1, loops, maximize, gs=True))
+    del r1, s1
     it = 0
-    while it < max_iterations:
+    while it < max_iterations and len(chains) > 1 and len(chains[0].widths) < _Chain.WARMUP:
         for c in chains:
-            it += 1
-            if c.step() <= epsilon:
+            it += c.run(1, epsilon)
+            if c.width <= epsilon:
                 return (*c.result(), it)
-        if len(chains) > 1 and len(chains[0].widths) >= _Chain.WARMUP:
-            chains = [min(chains, key=lambda c: c.remaining(epsilon))]
         if progress is not None and it % 50 < len(chains):
             progress(it, min(c.width for c in chains))
-    return (*min(chains, key=lambda c: c.width).result(), it)
+    c = chains[0] if len(chains) == 1 else min(chains, key=lambda c: c.remaining(epsilon))
+    while it < max_iterations:
+        it += c.run(min(50, max_iterations - it), epsilon)
+        if c.width <= epsilon:
+            break
+        if progress is not None:
+            progress(it, c.width)
+    return (*c.result(), it)
 
 
 def _pi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
@@ -704,30 +659,6 @@ def _group_starts(states: np.ndarray) -> np.ndarray:
     return np.flatnonzero(np.r_[True, states[1:] != states[:-1]]) if len(states) else np.zeros(0, dtype=np.int64)
 
 
-class _ZeroTimeLevel:
-    """The exact backup ``v[s] = opt_c (r_c + P_c v)`` of one level of zero-time states, with
-    their choices grouped by count, choice-major (:class:`_Grouped`): per sweep, one in-place
-    CSR product and contiguous maximums (``reduceat`` loops per state)."""
-
-    def __init__(self, mdp: MDP, rows: np.ndarray, matvec) -> None:
-        st = mdp.choice_state[rows]
-        starts = _group_starts(st)
-        self.groups = _Grouped(np.r_[starts, len(rows)])
-        perm = rows[self.groups.row_perm]
-        self.P = mdp.P[perm].tocsr()
-        self.r = np.asarray(mdp.reward[perm], dtype=np.float64)
-        self.target = st[starts][self.groups.order]  # the state of each grouped state
-        self.matvec = matvec
-        self.q, self.out = np.empty(len(rows)), np.empty(len(starts))
-
-    def sweep(self, f, v: np.ndarray) -> None:
-        self.q.fill(0.0)
-        self.matvec(self.P, v, self.q)
-        self.q += self.r  # (P v) + r, rounded as r + P @ v
-        self.groups.reduce(f, self.q, self.out)
-        v[self.target] = self.out
-
-
 def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iterations: int,
                          progress: Callable[[int, float], None] | None,
                          decomposition: tuple | None = None) -> Solution | None:
@@ -764,30 +695,30 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     scale = mdp.eta / eta2
     rt = scale * mdp.reward[t_rows]
     lv = [(mdp.P[r].tocsr(), mdp.reward[r], cs[r], r, _group_starts(cs[r])) for r in levels]
-    matvec = _matvec_into()
-    sweeps = [_ZeroTimeLevel(mdp, r, matvec) for r in levels]
     order = np.argsort(mec[timed], kind="stable")
     k = int(mec.max()) + 1 if (mec >= 0).any() else 0
     m_starts = _group_starts(mec[timed][order])
     ref = timed[order][m_starts]
     slot = np.full(k, -1, dtype=np.int64)  # MEC id -> its reference state's position in ref
     slot[mec[timed][order][m_starts]] = np.arange(len(m_starts))
+    z_rows = np.concatenate(levels) if levels else np.zeros(0, dtype=np.int64)
+    z_first = _group_starts(cs[z_rows])  # levels hold whole row groups, in backup order
     v = np.zeros(n)
     inner = np.full(n, -1, dtype=np.int64)
     inner[timed] = t_rows
+    lo, hi = np.empty(len(ref)), np.empty(len(ref))
+    P = mdp.P
+    args = (P.indptr, P.indices, P.data, cs[z_rows][z_first], np.r_[z_first, len(z_rows)].astype(np.int64),
+            z_rows.astype(np.int64), np.asarray(mdp.reward, dtype=np.float64), maximize, timed.astype(np.int64),
+            t_rows.astype(np.int64), slot[mec[timed]], np.ascontiguousarray(rt, dtype=np.float64), float(scale),
+            ref.astype(np.int64), v, np.empty(len(timed)), lo, hi)
+    kernel = average_sweeps.for_work(200.0 * (len(z_rows) + len(timed) + P.nnz))
+    out = np.zeros(2)
     it, span = 0, np.inf
     while True:
-        it += 1
-        for level in sweeps:
-            level.sweep(f, v)
-        x = v[timed]
-        new = rt + scale * (Pt @ v) + (1.0 - scale) * x
-        d = (new - x)[order]
-        lo, hi = np.minimum.reduceat(d, m_starts), np.maximum.reduceat(d, m_starts)
-        span = float(np.max(hi - lo, initial=0.0)) * eta2
-        v[timed] = new
-        v[timed] -= v[ref][slot[mec[timed]]] if len(timed) else 0.0
-        if progress is not None and it % 50 == 0:
+        kernel(*args, min(50, max_iterations - it), eta2, epsilon, out)
+        it, span = it + int(out[0]), float(out[1])
+        if progress is not None and span > epsilon:
             progress(it, span)
         if span <= epsilon or it >= max_iterations:
             break

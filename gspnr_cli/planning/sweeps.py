@@ -1,0 +1,210 @@
+"""Bellman sweeps over a row-group CSR MDP, one fused loop each (see :mod:`gspnr_cli.jit`).
+
+A sweep reads each non-zero once: per state, per choice ``c`` of its row group
+``row_start[s] : row_start[s+1]``, ``q_c = r_c + sum_k (P_k scale_c) v[j_k]`` (entries with
+``j_k == s`` skipped when ``skip_self``: the self-loop-free operator of
+:func:`~gspnr_cli.planning.solvers.solve_discounted`), the optimum over the group, and the
+running minimum and maximum of ``new - v``. States stay in the state space's breadth-first
+order (no renumbering, so the matrix keeps its locality). The sums run in the order and
+rounding of scipy's CSR product (``r`` first, then each entry), so the values match a
+``r + A @ v`` computed by scipy bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gspnr_cli import jit
+
+
+@jit.kernel
+def discounted_sweeps(indptr, indices, data, row_start, r, scale, skip_self, maximize, a, b, sweeps,
+                      f_lo, f_hi, epsilon, out):
+    """Up to ``sweeps`` Jacobi sweeps ``b <- S a``, ``a <- S b``, ... (buffers alternate).
+
+    After each sweep, with ``m``/``M`` the min/max of ``new - old``, the McQueen offsets are
+    ``lo = m f_lo`` (``m f_hi`` if ``m < 0``) and ``hi = M f_hi`` (``M f_lo`` if ``M < 0``); it
+    stops early once ``hi - lo <= epsilon``. Writes ``out = [sweeps done, lo, hi]``; the newest
+    values are in ``b`` when the count is odd, in ``a`` when even.
+    """
+    n = len(row_start) - 1
+    done = 0
+    lo = 0.0
+    hi = 0.0
+    for it in range(sweeps):
+        src, dst = (a, b) if it % 2 == 0 else (b, a)
+        m = np.inf
+        big = -np.inf
+        for s in range(n):
+            best = 0.0
+            first = True
+            for c in range(row_start[s], row_start[s + 1]):
+                acc = r[c]
+                f = scale[c]
+                for k in range(indptr[c], indptr[c + 1]):
+                    j = indices[k]
+                    if skip_self and j == s:
+                        continue
+                    acc += (data[k] * f) * src[j]
+                if first or (acc > best if maximize else acc < best):
+                    best = acc
+                    first = False
+            dst[s] = best
+            d = best - src[s]
+            if d < m:
+                m = d
+            if d > big:
+                big = d
+        done += 1
+        lo = m * (f_lo if m >= 0 else f_hi)
+        hi = big * (f_hi if big >= 0 else f_lo)
+        if hi - lo <= epsilon:
+            break
+    out[0] = done
+    out[1] = lo
+    out[2] = hi
+
+
+@jit.kernel
+def choice_values(indptr, indices, data, row_start, r, scale, skip_self, v, q):
+    """``q_c = r_c + sum_k (P_k scale_c) v[j_k]`` for every choice (the Q of one sweep)."""
+    n = len(row_start) - 1
+    for s in range(n):
+        for c in range(row_start[s], row_start[s + 1]):
+            acc = r[c]
+            f = scale[c]
+            for k in range(indptr[c], indptr[c + 1]):
+                j = indices[k]
+                if skip_self and j == s:
+                    continue
+                acc += (data[k] * f) * v[j]
+            q[c] = acc
+
+
+@jit.kernel
+def row_sums(indptr, indices, data, row_start, scale, skip_self, out):
+    """Per choice, ``sum_k |P_k scale_c|`` (self-loops skipped when ``skip_self``)."""
+    n = len(row_start) - 1
+    for s in range(n):
+        for c in range(row_start[s], row_start[s + 1]):
+            acc = 0.0
+            f = scale[c]
+            for k in range(indptr[c], indptr[c + 1]):
+                if skip_self and indices[k] == s:
+                    continue
+                acc += abs(data[k] * f)
+            out[c] = acc
+
+
+@jit.kernel
+def average_sweeps(indptr, indices, data, z_state, z_start, z_rows, r, maximize, t_state, t_row, t_mec,
+                   rt, scale, ref, v, new, lo, hi, sweeps, eta2, epsilon, out):
+    """Up to ``sweeps`` sweeps of relative value iteration (see ``_lra_value_iteration``).
+
+    Each sweep first solves the zero-time states ``z_state`` in their backup order (state
+    ``z_state[i]`` takes the optimum over the rows ``z_rows[z_start[i]:z_start[i+1]]`` of
+    ``(sum_k P_k v[j_k]) + r_c``, in place), then backs up every timed state ``t_state[i]``
+    through its row ``t_row[i]`` (``new = rt + scale (sum_k P_k v[j_k]) + (1 - scale) x``,
+    all from the values before this step), records per MEC ``t_mec[i]`` the min ``lo`` and max
+    ``hi`` of ``new - x``, and makes the values relative to each MEC's reference state
+    ``ref[m]``. Stops once ``eta2 * max(hi - lo) <= epsilon``; writes ``out = [sweeps, span]``.
+    """
+    nz = len(z_state)
+    nt = len(t_state)
+    nm = len(ref)
+    done = 0
+    span = np.inf
+    for _ in range(sweeps):
+        for i in range(nz):
+            best = 0.0
+            for p in range(z_start[i], z_start[i + 1]):
+                c = z_rows[p]
+                acc = 0.0
+                for k in range(indptr[c], indptr[c + 1]):
+                    acc += data[k] * v[indices[k]]
+                acc += r[c]
+                if p == z_start[i] or (acc > best if maximize else acc < best):
+                    best = acc
+            v[z_state[i]] = best
+        for m in range(nm):
+            lo[m] = np.inf
+            hi[m] = -np.inf
+        for i in range(nt):
+            c = t_row[i]
+            acc = 0.0
+            for k in range(indptr[c], indptr[c + 1]):
+                acc += data[k] * v[indices[k]]
+            x = v[t_state[i]]
+            y = rt[i] + scale * acc + (1.0 - scale) * x
+            new[i] = y
+            d = y - x
+            m = t_mec[i]
+            if d < lo[m]:
+                lo[m] = d
+            if d > hi[m]:
+                hi[m] = d
+        for i in range(nt):
+            v[t_state[i]] = new[i]
+        span = 0.0
+        for m in range(nm):
+            new[m] = v[ref[m]]  # reuse: the reference values (nm <= nt)
+            if hi[m] - lo[m] > span:
+                span = hi[m] - lo[m]
+        for i in range(nt):
+            v[t_state[i]] -= new[t_mec[i]]
+        span *= eta2
+        done += 1
+        if span <= epsilon:
+            break
+    out[0] = done
+    out[1] = span
+
+
+@jit.kernel
+def gauss_seidel_sweeps(indptr, indices, data, row_start, r, scale, skip_self, maximize, v, choice, sweeps,
+                        f_hi, epsilon, out):
+    """Up to ``sweeps`` Gauss-Seidel sweeps in place, states from last to first (breadth-first
+    numbering puts most successors after their predecessors, so most reads see this sweep's
+    values), recording each state's optimal choice of the last sweep in ``choice``.
+
+    With ``m``/``M`` the min/max over states of (value after - value before) in one sweep, the
+    offsets are ``lo = m f_hi`` if ``m < 0`` else 0 and ``hi = M f_hi`` if ``M > 0`` else 0
+    (``f_hi = b / (1 - b)``, ``b`` the largest row sum: see ``solve_discounted``). Stops once
+    ``hi - lo <= epsilon``; writes ``out = [sweeps done, lo, hi]``.
+    """
+    n = len(row_start) - 1
+    done = 0
+    lo = 0.0
+    hi = 0.0
+    for _ in range(sweeps):
+        m = np.inf
+        big = -np.inf
+        for s in range(n - 1, -1, -1):
+            best = 0.0
+            arg = row_start[s]
+            for c in range(row_start[s], row_start[s + 1]):
+                acc = r[c]
+                f = scale[c]
+                for k in range(indptr[c], indptr[c + 1]):
+                    j = indices[k]
+                    if skip_self and j == s:
+                        continue
+                    acc += (data[k] * f) * v[j]
+                if c == row_start[s] or (acc > best if maximize else acc < best):
+                    best = acc
+                    arg = c
+            d = best - v[s]
+            v[s] = best
+            choice[s] = arg
+            if d < m:
+                m = d
+            if d > big:
+                big = d
+        done += 1
+        lo = m * f_hi if m < 0 else 0.0
+        hi = big * f_hi if big > 0 else 0.0
+        if hi - lo <= epsilon:
+            break
+    out[0] = done
+    out[1] = lo
+    out[2] = hi
