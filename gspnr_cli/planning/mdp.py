@@ -74,17 +74,26 @@ def max_exit_rate(ss: StateSpace) -> float:
 
 def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: np.ndarray) -> np.ndarray:
     """Reward per unit of time earned by place rewards in each marking (only the rewarded
-    columns are read, a block of rows at a time: no float copy of the whole marking matrix)."""
+    columns are read, a block of rows at a time: no float copy of the whole marking matrix).
+
+    Per block, ``tokens @ per_token + min(tokens, 1) @ per_marked``; a product whose reward
+    vector is all zero is skipped (it adds only zeros: at most the sign of a zero rate
+    changes, which the caller's ``rate + transition rewards`` (never -0.0) washes out)."""
     n = markings.shape[0]
     rate = np.zeros(n)
     cols = np.flatnonzero((per_marked != 0) | (per_token != 0))
     if not len(cols):
         return rate
     marked, token = per_marked[cols], per_token[cols]
+    use_token, use_marked = bool(token.any()), bool(marked.any())
     step = max(1, 4_000_000 // len(cols))
     for a in range(0, n, step):
-        sub = markings[a:a + step, cols].astype(np.float64)
-        rate[a:a + step] = sub @ token + np.minimum(sub, 1.0) @ marked  # tokens are integers
+        sub = markings[a:a + step, cols].astype(np.float64)  # C order: the same products as ever
+        r = sub @ token if use_token else None
+        if use_marked:  # tokens are integers: min(tokens, 1) says "marked"
+            m = np.minimum(sub, 1.0, out=sub) @ marked
+            r = m if r is None else r + m
+        rate[a:a + step] = r
     return rate
 
 
