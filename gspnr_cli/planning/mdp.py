@@ -142,13 +142,15 @@ def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
     n_choices = int(row_start[-1])
     code = np.full(n_choices, WAIT, dtype=np.int32)
     reward, duration = np.zeros(n_choices), np.zeros(n_choices)
-    sizes, entries = [], []  # (choices, entries each); (choice of each entry, rank in it, column, prob)
+    # (choices, entries each); makers of (choice of each entry, rank in it, column, prob), called one
+    # at a time while P is filled, so the per-edge arrays of only one group exist at once
+    sizes, entries = [], []
 
     a_choice = row_start[src[act]] + _rank_in_group(src[act])
     code[a_choice] = trans[act]
     reward[a_choice] = net.transition_reward[trans[act]]
     sizes.append((a_choice, 1))
-    entries.append((a_choice, 0, ss.dst[act], 1.0))
+    entries.append(lambda: (a_choice, 0, ss.dst[act], 1.0))
 
     switch = row_start[:N] + n_act  # the random switch of a marking, where it has one
     r_w = net.weight[trans[rnd]]
@@ -157,17 +159,17 @@ def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
     reward[switch[rnd_states]] = np.bincount(src[rnd], weights=r_prob * net.transition_reward[trans[rnd]],
                                              minlength=N)[rnd_states]
     sizes.append((switch[rnd_states], np.bincount(src[rnd], minlength=N)[rnd_states]))
-    entries.append((switch[src[rnd]], _rank_in_group(src[rnd]), ss.dst[rnd], r_prob))
+    entries.append(lambda: (switch[src[rnd]], _rank_in_group(src[rnd]), ss.dst[rnd], r_prob))
 
     wait_choice = row_start[wait_src + 1] - 1  # the wait action of a vanishing marking: last
     sizes.append((wait_choice, 1))
-    entries.append((wait_choice, 0, copy_of[wait_src], 1.0))
+    entries.append(lambda: (wait_choice, 0, copy_of[wait_src], 1.0))
 
     dead = np.flatnonzero(kind == DEAD)
     code[row_start[dead]] = STAY
     duration[row_start[dead]] = 1.0 / eta
     sizes.append((row_start[dead], 1))
-    entries.append((row_start[dead], 0, dead, 1.0))
+    entries.append(lambda: (row_start[dead], 0, dead, 1.0))
 
     place_rate = None
     for states, owner, edges in ((np.flatnonzero(kind == TANGIBLE), None, tangible_edges),
@@ -178,6 +180,7 @@ def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
             size, ent = _uniformized(ss, states, owner, edges, eta, place_rate, row_start, reward, duration)
             sizes.append(size)
             entries += ent
+    del place_rate
     P = _csr(sizes, entries, n_choices, len(row_start) - 1)
     state_kind = np.concatenate([kind, np.full(len(wait_src), WAIT_COPY, dtype=np.uint8)])
     marking = np.concatenate([np.arange(N), wait_src]).astype(np.int64)
@@ -201,14 +204,18 @@ def _uniformized(ss: StateSpace, states: np.ndarray, owner: np.ndarray | None, e
     reward[choice] = (place_rate[states] + trew) / eta
     duration[choice] = 1.0 / eta
     k = np.bincount(src, minlength=N)[states]
-    e_choice = row_start[src if owner is None else owner[src]]
-    return (choice, k + 1), [(e_choice, _rank_in_group(src), ss.dst[edges], rate / eta),
-                             (choice, k, me, 1.0 - exit_rate / eta)]
+
+    def edge_entries() -> tuple:  # recomputed when P is filled (the same values), not kept until then
+        src = ss.src[edges]
+        rate = net.rate[ss.trans[edges]] * ss.mult[edges]
+        return row_start[src if owner is None else owner[src]], _rank_in_group(src), ss.dst[edges], rate / eta
+
+    return (choice, k + 1), [edge_entries, lambda: (choice, k, me, 1.0 - exit_rate / eta)]
 
 
 def _csr(sizes: list, entries: list, n_choices: int, n_states: int) -> sp.csr_matrix:
-    """``P`` from ``sizes`` ``(choices, entries each)`` and ``entries`` ``(choice of each entry,
-    its rank within the choice, column, probability)``: entries are written at their final
+    """``P`` from ``sizes`` ``(choices, entries each)`` and ``entries``, functions returning
+    ``(choice of each entry, its rank within the choice, column, probability)``: entries are written at their final
     positions, then each row's columns are sorted and duplicates (firings to one marking)
     merged."""
     n_entry = np.zeros(n_choices, dtype=np.int64)
@@ -219,9 +226,11 @@ def _csr(sizes: list, entries: list, n_choices: int, n_states: int) -> sp.csr_ma
     nnz = int(indptr[-1])
     idx_dtype = np.int32 if max(nnz, n_states) < 2**31 else np.int64
     indices, data = np.empty(nnz, dtype=idx_dtype), np.empty(nnz)
-    for e_choice, rank, col, prob in entries:
+    for make in entries:
+        e_choice, rank, col, prob = make()
         pos = indptr[e_choice] + rank
         indices[pos], data[pos] = col, prob
+        del e_choice, rank, col, prob, pos
     P = sp.csr_matrix((data, indices, indptr.astype(idx_dtype)), shape=(n_choices, n_states))
     P.sum_duplicates()
     P.eliminate_zeros()
