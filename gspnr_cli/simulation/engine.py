@@ -29,6 +29,7 @@ are grouped into processes or kernel calls: ``jobs=2`` gives the same bytes as `
 from __future__ import annotations
 
 import math
+import sys
 import weakref
 from typing import Any, Callable
 
@@ -313,6 +314,7 @@ class _Group:
 
 PILOT = 16  # runs of the pilot
 EVENT_UNITS = 4  # jit work units per event: an interpreted event costs about 4 steps of the other kernels' loops
+NUMBA_LOADED_FACTOR = 10  # ... and 10 times as many when numba is already imported (no import to pay)
 
 
 def estimate_events(tab: Tables, cfg: SimConfig) -> float:
@@ -349,7 +351,10 @@ def choose_kernel(tab: Tables, cfg: SimConfig) -> Callable:
 
     mode = os.environ.get("GSPNR_JIT", "auto")
     events = 0.0 if mode != "auto" else estimate_events(tab, cfg)
-    fn = _advance.for_work(EVENT_UNITS * events)
+    # the threshold weighs numba's import and cache load: once numba is imported (by another
+    # kernel), loading this one costs far less, and compiling pays off sooner
+    per_event = EVENT_UNITS * (NUMBA_LOADED_FACTOR if "numba" in sys.modules else 1)
+    fn = _advance.for_work(per_event * events)
     if fn is not _advance.py:  # compile or load from numba's cache now, once, on an empty range
         g = _Group(tab, SimConfig(runs=1, horizon=cfg.horizon, grid=cfg.grid, track=cfg.track,
                                   traces=cfg.traces, max_events=cfg.max_events, on_missing=cfg.on_missing), [0])
