@@ -7,7 +7,9 @@ peak RSS (MB) and GB per million markings.
 
 Cases are ``family:size``: ``grid:GxR`` (bench/grid_family.py), ``stress:NxR``
 (bench/stress_family.py), ``solar`` (models/solar_farm.yaml), ``fms:N`` and ``parallel:KxS``
-(bench/explore_families.py); ``--wait`` explores with the wait action. Example::
+(bench/explore_families.py); ``--wait`` explores with the wait action; ``--warm`` loads numba
+and the compiled kernels before the timed part (otherwise their ~0.4 s load and ~50-100 MB are
+in the explore column, as in a fresh ``gspnr`` process). Example::
 
     python bench/explore_scaling.py grid:4x3 grid:5x3 stress:10x3 solar fms:8 parallel:9x5
 """
@@ -54,10 +56,15 @@ def peak_rss_mb() -> float:
     return float("nan")
 
 
-def child(case: str, wait: bool, solve: bool) -> dict:
+def child(case: str, wait: bool, solve: bool, warm: bool) -> dict:
     from gspnr_cli.planning.mdp import build_mdp
     from gspnr_cli.planning.reachability import explore
 
+    if warm:  # load numba and the compiled kernels first: times and RSS growth without them
+        import os
+        os.environ["GSPNR_JIT"] = "always"
+        build_mdp(explore(make_net("parallel:2x3"), allow_wait=True))
+        del os.environ["GSPNR_JIT"]
     net = make_net(case)
     base = peak_rss_mb()
     t0 = time.perf_counter()
@@ -85,17 +92,18 @@ def main(argv: list[str] | None = None) -> None:
                                                  "parallel:9x5"])
     ap.add_argument("--wait", action="store_true")
     ap.add_argument("--solve", action="store_true")
+    ap.add_argument("--warm", action="store_true", help="load numba and the kernels before timing")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
-        print(json.dumps(child(a.child, a.wait, a.solve)))
+        print(json.dumps(child(a.child, a.wait, a.solve, a.warm)))
         return
     cols = ["case", "markings", "edges", "expl s", "expl M/s", "build s", "build M/s", "base MB", "expl MB",
             "build MB", "peak MB", "GB/M"] + (["solve s"] if a.solve else [])
     print(" ".join(f"{c:>11}" for c in cols))
     for case in a.cases:
         cmd = [sys.executable, __file__, "--child", case] + (["--wait"] if a.wait else []) + \
-            (["--solve"] if a.solve else [])
+            (["--solve"] if a.solve else []) + (["--warm"] if a.warm else [])
         p = subprocess.run(cmd, capture_output=True, text=True)
         if p.returncode != 0:
             print(f"{case}: failed:\n{p.stderr[-2000:]}")
