@@ -1,5 +1,5 @@
-"""Value-iteration sweeps: each operator's bound is sound on its own, compiled and interpreted
-kernels give the same bits, and the greedy policy of the last sweep is as good as the bound says.
+"""Value-iteration sweeps: the Gauss-Seidel bound is sound, compiled and interpreted kernels
+give the same bits, and the greedy policy of the last sweep is as good as the bound says.
 
 The reference is exact: policy iteration (a sparse LU solve per policy) for the optimum, and
 ``evaluate_discounted`` (one LU solve) for the value of the returned policy.
@@ -19,7 +19,7 @@ from gspnr_cli.errors import GspnrError
 from gspnr_cli.io import load_net
 from gspnr_cli.planning.mdp import build_mdp
 from gspnr_cli.planning.reachability import explore
-from gspnr_cli.planning.solvers import OPERATORS, _vi_discounted, evaluate_discounted, solve_average, solve_discounted
+from gspnr_cli.planning.solvers import evaluate_discounted, solve_average, solve_discounted
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from fms_family import fms_net  # noqa: E402
@@ -44,26 +44,26 @@ def _check_sound(mdp, values, choice, width, gamma, maximize, exact):
 
 
 @pytest.mark.parametrize("model", ["navigation", "cleaning", "grid3x2", "fms4", "stress3x2"])
-@pytest.mark.parametrize("operator", OPERATORS)
 @pytest.mark.parametrize("maximize", [True, False])
-def test_each_operator_is_sound(root, model, operator, maximize):
+@pytest.mark.parametrize("gamma", [0.95, 0.999])
+def test_gauss_seidel_bound_is_sound(root, model, maximize, gamma):
     mdp = build_mdp(explore(_models(root)[model]()))
-    exact = solve_discounted(mdp, gamma=0.95, maximize=maximize, method="policy-iteration").values
-    values, choice, width, it = _vi_discounted(mdp, 0.95, 1e-6, maximize, 100_000, None, (operator,))
-    assert it > 0
-    _check_sound(mdp, values, choice, width, 0.95, maximize, exact)
+    exact = solve_discounted(mdp, gamma=gamma, maximize=maximize, method="policy-iteration").values
+    sol = solve_discounted(mdp, gamma=gamma, maximize=maximize)
+    assert sol.iterations > 0
+    _check_sound(mdp, sol.values, sol.choice, sol.bound, gamma, maximize, exact)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
-@given(random_nets(), st.sampled_from(OPERATORS), st.booleans(), st.sampled_from([0.5, 0.9, 0.99]))
-def test_random_nets_each_operator_is_sound(net, operator, maximize, gamma):
+@settings(max_examples=80, deadline=None, suppress_health_check=list(HealthCheck))
+@given(random_nets(), st.booleans(), st.sampled_from([0.5, 0.9, 0.99]))
+def test_random_nets_bound_is_sound(net, maximize, gamma):
     try:
         mdp = build_mdp(explore(net, token_bound=6, max_states=2000))
     except GspnrError:
         return
     exact = solve_discounted(mdp, gamma=gamma, maximize=maximize, method="policy-iteration").values
-    values, choice, width, _ = _vi_discounted(mdp, gamma, 1e-6, maximize, 1_000_000, None, (operator,))
-    _check_sound(mdp, values, choice, width, gamma, maximize, exact)
+    sol = solve_discounted(mdp, gamma=gamma, maximize=maximize)
+    _check_sound(mdp, sol.values, sol.choice, sol.bound, gamma, maximize, exact)
 
 
 @pytest.mark.parametrize("objective", ["discounted", "average"])
@@ -78,9 +78,19 @@ def test_compiled_and_interpreted_sweeps_agree_bitwise(monkeypatch, objective):
     assert out[0] == out[1]
 
 
+def _plain_vi_sweeps(mdp, gamma: float, epsilon: float) -> int:
+    """Sweeps of plain (Jacobi) value iteration until the sup-norm rule guarantees ``epsilon``."""
+    v, it = np.zeros(mdp.n_states), 0
+    while True:
+        it += 1
+        new = np.maximum.reduceat(mdp.reward + gamma * (mdp.P @ v), mdp.row_start[:-1])
+        res, v = float(np.abs(new - v).max()), new
+        if 2 * gamma * res / (1 - gamma) <= epsilon:
+            return it
+
+
 def test_gauss_seidel_needs_fewer_sweeps_on_a_grid():
-    """The reason the chain exists: on a cyclic map, Gauss-Seidel in reverse breadth-first order
-    needs far fewer sweeps than Jacobi (counts, not seconds)."""
+    """Why Gauss-Seidel: on a cyclic map it needs several times fewer sweeps than plain value
+    iteration at the same guarantee (counts, not seconds)."""
     mdp = build_mdp(explore(grid_net(3, 2)))
-    its = {op: _vi_discounted(mdp, 0.99, 1e-6, True, 100_000, None, (op,))[3] for op in OPERATORS}
-    assert its["gauss-seidel"] < 0.6 * min(its["jacobi"], its["jacobi-selfloop-free"])
+    assert solve_discounted(mdp).iterations < 0.3 * _plain_vi_sweeps(mdp, 0.99, 1e-6)

@@ -18,12 +18,10 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.planning.sweeps import (average_sweeps, choice_values, discounted_sweeps, gauss_seidel_sweeps,
-                                       row_sums)
+from gspnr_cli.planning.sweeps import average_sweeps, gauss_seidel_sweeps, largest_row_sum, self_loops, unsigned
 from gspnr_cli.planning.mdp import MDP, maximal_end_components
 
 METHODS = ("value-iteration", "policy-iteration")
-OPERATORS = ("jacobi", "jacobi-selfloop-free", "gauss-seidel")  # the value-iteration chains that race
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,44 +79,41 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
                      progress: Callable[[int, float], None] | None = None) -> Solution:
     """Optimal discounted values; ``bound`` <= ``epsilon`` is guaranteed on return.
 
-    Value iteration runs on two operators with the same fixed point ``V*``:
+    Value iteration runs Gauss-Seidel sweeps of ``T'``, the Bellman operator ``T`` (``(T v)_s =
+    opt_c Q_c``, ``Q_c = r_c + gamma P_c v``) with self-loops solved out (uniformization gives
+    tangible states a large self-loop probability ``d_c = P_cs``): ``Q'_c = (r_c + gamma
+    sum_{j != s} P_cj v_j) / (1 - gamma d_c)``. ``V*`` is a fixed point of ``T'``: for the
+    optimal ``c``, ``V*_s = r_c + gamma d_c V*_s + ...`` rearranges to ``V*_s = Q'_c(V*)``, and
+    for every other ``c``, ``V*_s >= Q_c(V*)`` rearranges (``1 - gamma d_c > 0``) to ``V*_s >=
+    Q'_c(V*)``; likewise ``V_pi`` is the fixed point of ``T'_pi`` for a fixed policy ``pi``.
+    Each row ``A_c`` of ``T'``'s matrix is non-negative with row sum at most ``b`` (measured;
+    ``b <= gamma (1 - d_c) / (1 - gamma d_c) <= gamma < 1``).
 
-    - ``T``, the Bellman operator: ``(T v)_s = opt_c Q_c``, ``Q_c = r_c + gamma P_c v``;
-    - ``T'``, the same with self-loops solved out (uniformization gives tangible states a large
-      self-loop probability ``d_c = P_cs``): ``Q'_c = (r_c + gamma sum_{j != s} P_cj v_j) /
-      (1 - gamma d_c)``. ``V*`` is a fixed point of ``T'``: for the optimal ``c``, ``V*_s = r_c
-      + gamma d_c V*_s + ...`` rearranges to ``V*_s = Q'_c(V*)``, and for every other ``c``,
-      ``V*_s >= Q_c(V*)`` rearranges (``1 - gamma d_c > 0``) to ``V*_s >= Q'_c(V*)``; so for a
-      fixed policy ``pi``, ``V_pi`` is the fixed point of ``T'_pi``. ``T'`` contracts by the
-      largest row sum of its matrix, ``gamma (1 - d_c) / (1 - gamma d_c) <= gamma``.
+    A Gauss-Seidel sweep ``G`` updates the states one by one in place (last to first: the
+    breadth-first numbering puts most successors after their predecessors, so most reads see
+    this sweep's values). ``G`` is monotone, and for a constant ``c >= 0`` every state's
+    update moves by at most ``b c`` (its inputs moved by ``c`` or, updated before it, by at
+    most ``b c``): ``G(v + c) <= G v + b c``; and ``G(v + c) >= G v + b c`` for ``c < 0``. With
+    ``D = v_k - v_{k-1}`` over one sweep, ``m = min D``, ``M = max D``, induction gives
+    ``v_{k+j+1} - v_{k+j} <= b^j M`` (and ``>= b^j m`` when ``m < 0``, ``>= 0`` when ``m >=
+    0``, as ``G`` is monotone), so with ``f = b / (1 - b)``, for ``V*`` and for the policy
+    ``pi`` of the sweep's greedy choices (``G_pi v = G v``, and ``G_pi`` has the same
+    properties with fixed point ``V_pi``):
 
-    Both are monotone, and each choice's row ``A_c`` of the iteration matrix (``gamma P`` or
-    the scaled self-loop-free one) is non-negative with row sum in ``[b_lo, b_hi]``, measured
-    (``b_hi < 1``). Stopping uses two-sided (McQueen) bounds: with ``D = W - v`` for one step
-    ``W = S v`` (``S`` = ``T`` or ``T'``), ``m = min D``, ``M = max D``, the next difference is
-    ``A_c D`` for some choice ``c`` per state, which lies in ``[b m, b M]`` with ``b`` chosen
-    by sign (``m f(b_lo)`` if ``m >= 0`` else ``m f(b_hi)``; ``M f(b_hi)`` if ``M >= 0`` else
-    ``M f(b_lo)``); summing the geometric series (``f(b) = b / (1 - b)``) gives, for ``V*`` and
-    for the policy ``pi`` greedy in that step (``S_pi v = S v``, so the same induction holds
-    for ``S_pi``, whose fixed point is ``V_pi``):
+        L = v_k + min(m, 0) f  <=  V*, V_pi  <=  U = v_k + max(M, 0) f
 
-        L = W + m f(b_m)  <=  V*, V_pi  <=  U = W + M f(b_M)
+    (for ``V_pi`` only the side towards the optimum is needed). Iteration stops when ``width =
+    max(U - L) <= epsilon``; the values returned are ``(L + U) / 2``, within ``width / 2`` of
+    ``V*``, and the policy is within ``width`` of ``V*``; ``bound = width``. The plain rule
+    ``2 gamma r / (1 - gamma) <= epsilon``, ``r = max |D|``, implies ``width <= epsilon``. A
+    relative margin of 1e-12 on ``f`` covers the rounding of the bounds.
 
-    (for ``V_pi`` only the side towards the optimum, ``V_pi >= L`` when maximizing, ``V_pi
-    <= U`` when minimizing, is needed). Iteration stops when ``width = max(U - L) <=
-    epsilon``; the returned values are ``(L + U) / 2``, within ``width / 2`` of ``V*``, and the
-    greedy policy's value is within ``width`` of ``V*``; ``bound = width``. (For ``T``, rows of
-    ``P`` sum to 1, so ``b_lo = b_hi = gamma`` and this is McQueen's bound; the plain rule
-    ``2 gamma r / (1 - gamma) <= epsilon``, ``r = max |D|``, implies ``width <= epsilon``.)
-    A relative margin of 1e-12 on ``f`` covers the rounding of the bounds.
-
-    Which operator converges faster depends on the model (``T`` when the span of ``D``
-    contracts fast, ``T'`` when self-loops dominate), so both iterate side by side for a short
-    warm-up, after which only the one with the faster measured rate of ``width`` continues
-    (either way the bound above is what stops it: the choice affects speed only).
-    ``iterations`` counts all Bellman sweeps of both. Each sweep is one fused loop over the
-    MDP's CSR arrays in the state space's order (:mod:`~gspnr_cli.planning.sweeps`: products,
-    per-state optimum and the min/max of ``D`` in one pass; compiled for large models).
+    Compared with Jacobi sweeps of ``T`` with McQueen's two-sided bounds (the previous
+    method), this needs 2-5x fewer sweeps on every model family of ``bench/families.py`` and
+    within 4% as many on the one where McQueen's bounds shine (the stress family), so no race
+    between operators is run. Each sweep is one fused loop over the MDP's CSR arrays
+    (:func:`~gspnr_cli.planning.sweeps.gauss_seidel_sweeps`; compiled for large models); no
+    matrix is copied.
 
     Policy iteration evaluates each policy exactly (sparse LU) until it is stable.
     """
@@ -137,120 +132,37 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
     return Solution(values, choice, it, width, "discounted", "value-iteration", maximize, params)
 
 
-class _Chain:
-    """Value iteration ``v <- S v`` for one operator (``S`` = ``T`` or ``T'``, see
-    :func:`solve_discounted`) over the MDP's own CSR arrays: ``T`` scales each entry by
-    ``gamma``, ``T'`` skips self-loops and scales choice ``c``'s entries by ``gamma / (1 -
-    gamma d_c)`` and its reward by ``1 / (1 - gamma d_c)``; no matrix is copied. Jacobi sweeps
-    run in :func:`~gspnr_cli.planning.sweeps.discounted_sweeps`, Gauss-Seidel ones (``gs``) in
-    :func:`~gspnr_cli.planning.sweeps.gauss_seidel_sweeps`."""
-
-    WARMUP = 24  # sweeps of each chain before keeping only the fastest one
-
-    def __init__(self, mdp: MDP, r: np.ndarray, scale: np.ndarray, skip_self: bool, maximize: bool,
-                 gs: bool = False):
-        P = mdp.P
-        self.mdp, self.gs = mdp, gs
-        self.args = (P.indptr, P.indices, P.data, mdp.row_start, np.ascontiguousarray(r, dtype=np.float64),
-                     np.ascontiguousarray(scale, dtype=np.float64), skip_self)
-        self.maximize = maximize
-        work = 500.0 * P.nnz
-        self.sweep = (gauss_seidel_sweeps if gs else discounted_sweeps).for_work(work)
-        self.values_of = choice_values.for_work(work)
-        rowsum = np.empty(len(r))
-        row_sums.for_work(work)(P.indptr, P.indices, P.data, mdp.row_start, self.args[5], skip_self, rowsum)
-        b_lo, b_hi = (float(rowsum.min()), float(rowsum.max())) if len(rowsum) else (0.0, 0.0)
-        if not b_hi < 1.0:
-            raise GspnrError(f"internal: discounted rows sum to {b_hi:g} >= 1")
-        # f(b) = b / (1 - b), with a relative margin for the rounding of the bounds themselves
-        self.f_lo = b_lo / (1.0 - b_lo) * (1.0 - 1e-12)
-        self.f_hi = b_hi / (1.0 - b_hi) * (1.0 + 1e-12)
-        n = mdp.n_states
-        self.v = np.zeros(n)
-        # Jacobi: the buffer written next; Gauss-Seidel: the choices of the last sweep
-        self.new = np.zeros(n, dtype=np.int64) if gs else np.empty(n)
-        self.width, self.lo_off, self.hi_off = np.inf, 0.0, 0.0
-        self.widths: list[float] = []
-        self._out = np.zeros(3)
-
-    def run(self, sweeps: int, epsilon: float) -> int:
-        """Up to ``sweeps`` sweeps, stopping once ``width <= epsilon``; returns the count."""
-        if self.gs:
-            self.sweep(*self.args, self.maximize, self.v, self.new, sweeps, self.f_hi, epsilon, self._out)
-        else:
-            self.sweep(*self.args, self.maximize, self.v, self.new, sweeps, self.f_lo, self.f_hi, epsilon,
-                       self._out)
-        done, self.lo_off, self.hi_off = int(self._out[0]), float(self._out[1]), float(self._out[2])
-        if not self.gs and done % 2:  # the newest values are in ``new``
-            self.v, self.new = self.new, self.v
-        self.width = self.hi_off - self.lo_off
-        self.widths.append(self.width)
-        return done
-
-    def remaining(self, epsilon: float) -> float:
-        """Sweeps still needed at the rate of ``width`` over the second half of the warm-up."""
-        w = self.widths
-        h = len(w) // 2
-        if not (w[-1] > 0 and w[h] > 0 and np.isfinite(w[h])):
-            return 0.0
-        rate = (w[-1] / w[h]) ** (1.0 / (len(w) - 1 - h))
-        if rate >= 1.0:
-            return np.inf
-        return max(0.0, np.log(epsilon / w[-1]) / np.log(rate))
-
-    def result(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """Midpoint values, the last sweep's greedy choices (the policy the bound covers), width."""
-        values = self.v + 0.5 * (self.lo_off + self.hi_off)
-        if self.gs:
-            return values, self.new, float(self.width)
-        q = np.empty(len(self.args[4]))
-        self.values_of(*self.args, self.new, q)  # ``new`` holds the last sweep's input
-        return values, greedy(self.mdp, q, self.maximize), float(self.width)
-
-
-def _self_loops(mdp: MDP) -> np.ndarray:
-    """Per choice, its self-loop probability ``d_c = P[c, state(c)]`` (0 without one)."""
-    P = mdp.P
-    rows = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
-    loop = P.indices == mdp.choice_state[rows]
-    return np.bincount(rows[loop], weights=P.data[loop], minlength=P.shape[0])
-
-
 def _vi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
-                   progress, operators: tuple[str, ...] = OPERATORS) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """Value iteration with McQueen bounds on ``T`` and ``T'``, Jacobi and Gauss-Seidel (see
-    :func:`solve_discounted`): ``(values, choice per state, width, sweeps)``. ``operators``
-    (tests) restricts the chains that race: ``jacobi`` (``T``), ``jacobi-selfloop-free``
-    (``T'``), ``gauss-seidel`` (``T'``, or ``T`` without self-loops)."""
-    reward = np.asarray(mdp.reward, dtype=np.float64)
-    d = _self_loops(mdp)
+                   progress) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """Gauss-Seidel value iteration on ``T'`` with sound bounds (see :func:`solve_discounted`):
+    ``(values, choice per state, width, sweeps)``."""
+    P = mdp.P
+    idx = (unsigned(P.indptr), unsigned(P.indices), P.data, unsigned(mdp.row_start))
+    work = 100.0 * P.nnz
+    d = np.empty(P.shape[0])
+    self_loops.for_work(work)(*idx, d)
     loops = bool((d > 0).any())
-    r1, s1 = (reward / (1.0 - gamma * d), gamma / (1.0 - gamma * d)) if loops else (reward, np.full(len(d), gamma))
-    del d
-    chains = []
-    if "jacobi" in operators:
-        chains.append(_Chain(mdp, reward, np.full(len(reward), gamma), False, maximize))
-    if "jacobi-selfloop-free" in operators and loops:  # without self-loops T' is T
-        chains.append(_Chain(mdp, r1, s1, True, maximize))
-    if "gauss-seidel" in operators:
-        chains.append(_Chain(mdp, r1, s1, loops, maximize, gs=True))
-    del r1, s1
-    it = 0
-    while it < max_iterations and len(chains) > 1 and len(chains[0].widths) < _Chain.WARMUP:
-        for c in chains:
-            it += c.run(1, epsilon)
-            if c.width <= epsilon:
-                return (*c.result(), it)
-        if progress is not None and it % 50 < len(chains):
-            progress(it, min(c.width for c in chains))
-    c = chains[0] if len(chains) == 1 else min(chains, key=lambda c: c.remaining(epsilon))
+    d *= gamma
+    np.subtract(1.0, d, out=d)  # 1 - gamma d_c
+    r = np.asarray(mdp.reward, dtype=np.float64) / d
+    scale = np.divide(gamma, d, out=d)
+    args = (*idx, r, scale, loops)
+    b = largest_row_sum.for_work(work)(*idx, scale, loops) if len(r) else 0.0
+    if not b < 1.0:
+        raise GspnrError(f"internal: discounted rows sum to {b:g} >= 1")
+    f = b / (1.0 - b) * (1.0 + 1e-12)
+    v, choice, out = np.zeros(mdp.n_states), np.zeros(mdp.n_states, dtype=np.int64), np.zeros(3)
+    sweep = gauss_seidel_sweeps.for_work(work)
+    it, width, lo, hi = 0, np.inf, 0.0, 0.0
     while it < max_iterations:
-        it += c.run(min(50, max_iterations - it), epsilon)
-        if c.width <= epsilon:
+        sweep(*args, maximize, v, choice, min(50, max_iterations - it), f, epsilon, out)
+        it, lo, hi = it + int(out[0]), float(out[1]), float(out[2])
+        width = hi - lo
+        if width <= epsilon:
             break
         if progress is not None:
-            progress(it, c.width)
-    return (*c.result(), it)
+            progress(it, width)
+    return v + 0.5 * (lo + hi), choice, width, it
 
 
 def _pi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
@@ -708,10 +620,11 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     inner[timed] = t_rows
     lo, hi = np.empty(len(ref)), np.empty(len(ref))
     P = mdp.P
-    args = (P.indptr, P.indices, P.data, cs[z_rows][z_first], np.r_[z_first, len(z_rows)].astype(np.int64),
-            z_rows.astype(np.int64), np.asarray(mdp.reward, dtype=np.float64), maximize, timed.astype(np.int64),
-            t_rows.astype(np.int64), slot[mec[timed]], np.ascontiguousarray(rt, dtype=np.float64), float(scale),
-            ref.astype(np.int64), v, np.empty(len(timed)), lo, hi)
+    u = unsigned
+    args = (u(P.indptr), u(P.indices), P.data, u(cs[z_rows][z_first]), u(np.r_[z_first, len(z_rows)].astype(np.int64)),
+            u(z_rows.astype(np.int64)), np.asarray(mdp.reward, dtype=np.float64), maximize, u(timed.astype(np.int64)),
+            u(t_rows.astype(np.int64)), u(slot[mec[timed]]), np.ascontiguousarray(rt, dtype=np.float64), float(scale),
+            u(ref.astype(np.int64)), v, np.empty(len(timed)), lo, hi)
     kernel = average_sweeps.for_work(200.0 * (len(z_rows) + len(timed) + P.nnz))
     out = np.zeros(2)
     it, span = 0, np.inf

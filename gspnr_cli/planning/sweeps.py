@@ -1,13 +1,13 @@
 """Bellman sweeps over a row-group CSR MDP, one fused loop each (see :mod:`gspnr_cli.jit`).
 
-A sweep reads each non-zero once: per state, per choice ``c`` of its row group
+A sweep reads each non-zero once: per state ``s``, per choice ``c`` of its row group
 ``row_start[s] : row_start[s+1]``, ``q_c = r_c + sum_k (P_k scale_c) v[j_k]`` (entries with
 ``j_k == s`` skipped when ``skip_self``: the self-loop-free operator of
 :func:`~gspnr_cli.planning.solvers.solve_discounted`), the optimum over the group, and the
-running minimum and maximum of ``new - v``. States stay in the state space's breadth-first
-order (no renumbering, so the matrix keeps its locality). The sums run in the order and
-rounding of scipy's CSR product (``r`` first, then each entry), so the values match a
-``r + A @ v`` computed by scipy bit for bit.
+running minimum and maximum of the change of value, from which the caller's stopping bound
+follows. States keep the state space's breadth-first numbering (no renumbering, so the
+matrix keeps its locality); each sum starts from ``r_c`` and adds the entries in CSR order,
+as scipy's CSR product does. Callers pass index arrays through :func:`unsigned`.
 """
 
 from __future__ import annotations
@@ -17,74 +17,32 @@ import numpy as np
 from gspnr_cli import jit
 
 
-@jit.kernel
-def discounted_sweeps(indptr, indices, data, row_start, r, scale, skip_self, maximize, a, b, sweeps,
-                      f_lo, f_hi, epsilon, out):
-    """Up to ``sweeps`` Jacobi sweeps ``b <- S a``, ``a <- S b``, ... (buffers alternate).
-
-    After each sweep, with ``m``/``M`` the min/max of ``new - old``, the McQueen offsets are
-    ``lo = m f_lo`` (``m f_hi`` if ``m < 0``) and ``hi = M f_hi`` (``M f_lo`` if ``M < 0``); it
-    stops early once ``hi - lo <= epsilon``. Writes ``out = [sweeps done, lo, hi]``; the newest
-    values are in ``b`` when the count is odd, in ``a`` when even.
-    """
-    n = len(row_start) - 1
-    done = 0
-    lo = 0.0
-    hi = 0.0
-    for it in range(sweeps):
-        src, dst = (a, b) if it % 2 == 0 else (b, a)
-        m = np.inf
-        big = -np.inf
-        for s in range(n):
-            best = 0.0
-            first = True
-            for c in range(row_start[s], row_start[s + 1]):
-                acc = r[c]
-                f = scale[c]
-                for k in range(indptr[c], indptr[c + 1]):
-                    j = indices[k]
-                    if skip_self and j == s:
-                        continue
-                    acc += (data[k] * f) * src[j]
-                if first or (acc > best if maximize else acc < best):
-                    best = acc
-                    first = False
-            dst[s] = best
-            d = best - src[s]
-            if d < m:
-                m = d
-            if d > big:
-                big = d
-        done += 1
-        lo = m * (f_lo if m >= 0 else f_hi)
-        hi = big * (f_hi if big >= 0 else f_lo)
-        if hi - lo <= epsilon:
-            break
-    out[0] = done
-    out[1] = lo
-    out[2] = hi
+def unsigned(a: np.ndarray) -> np.ndarray:
+    """A non-negative index array viewed as unsigned (same bytes): compiled loops over unsigned
+    indices skip numba's negative-index wraparound, about a third of a sweep's time."""
+    a = np.ascontiguousarray(a)
+    return a.view(np.uint32 if a.dtype.itemsize == 4 else np.uint64)
 
 
 @jit.kernel
-def choice_values(indptr, indices, data, row_start, r, scale, skip_self, v, q):
-    """``q_c = r_c + sum_k (P_k scale_c) v[j_k]`` for every choice (the Q of one sweep)."""
+def self_loops(indptr, indices, data, row_start, out):
+    """Per choice ``c`` of state ``s``, its self-loop probability ``P[c, s]`` (0 without one;
+    rows hold each column once)."""
     n = len(row_start) - 1
     for s in range(n):
         for c in range(row_start[s], row_start[s + 1]):
-            acc = r[c]
-            f = scale[c]
+            d = 0.0
             for k in range(indptr[c], indptr[c + 1]):
-                j = indices[k]
-                if skip_self and j == s:
-                    continue
-                acc += (data[k] * f) * v[j]
-            q[c] = acc
+                if indices[k] == s:
+                    d = data[k]
+            out[c] = d
 
 
 @jit.kernel
-def row_sums(indptr, indices, data, row_start, scale, skip_self, out):
-    """Per choice, ``sum_k |P_k scale_c|`` (self-loops skipped when ``skip_self``)."""
+def largest_row_sum(indptr, indices, data, row_start, scale, skip_self):
+    """``max_c sum_k |P_k scale_c|`` over the choices (self-loops skipped when ``skip_self``)."""
     n = len(row_start) - 1
+    top = 0.0
     for s in range(n):
         for c in range(row_start[s], row_start[s + 1]):
             acc = 0.0
@@ -93,7 +51,9 @@ def row_sums(indptr, indices, data, row_start, scale, skip_self, out):
                 if skip_self and indices[k] == s:
                     continue
                 acc += abs(data[k] * f)
-            out[c] = acc
+            if acc > top:
+                top = acc
+    return top
 
 
 @jit.kernel
