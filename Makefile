@@ -59,10 +59,9 @@ test: $(TEST_STAMP) system-deps
 
 bench: $(TEST_STAMP)
 	$(BIN)/python bench/compose_scaling.py
-	$(BIN)/python bench/solve_scaling.py
-	$(BIN)/python bench/solve_scaling.py --family grid --sizes 4x3,5x3
-	$(BIN)/python -m gspnr_cli.interop.storm models/solar_farm.yaml --objective average
-	$(BIN)/python bench/simulate_events.py
+	$(BIN)/python bench/families.py
+	$(BIN)/python bench/simulate_events.py --runs 2048 --horizon 36000
+	$(BIN)/python bench/simulate_events.py --family grid --grid 4x3 --runs 1024 --horizon 20000 --no-durations
 	$(BIN)/python bench/execute_resources.py --seconds 30 --robots 2,5,10,20
 
 # The seed paper's solar-farm comparison (Section 3.6, Figure 15): GSPNR policies (discounted as

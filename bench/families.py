@@ -8,8 +8,11 @@ Families (each size runs in a fresh subprocess, so peak RSS is per size):
 - ``stress`` (:mod:`stress_family`, n locations x r robots on a line, the family the first
   solver was tuned on);
 - ``grid`` (:mod:`grid_family`, a G x G map, R robots, rewards on many places);
-- ``fms`` (:mod:`fms_family`, a manufacturing cell: many tokens per place, shared machines,
-  mostly vanishing markings);
+- ``fms`` (:func:`explore_families.fms_net`, a manufacturing cell after Ciardo's FMS: many
+  tokens per place, finite servers, priorities, an inhibitor arc, a weight-2 arc, random
+  switches, rewards on many places);
+- ``parallel`` (:func:`explore_families.parallel_net`, k independent rings side by side: many
+  places, few tokens, wide frontiers);
 - ``solar`` (``models/solar_farm.yaml``, the seed paper's mission).
 
 Per size: markings, MDP non-zeros, explore / build seconds and markings per second, our
@@ -40,8 +43,9 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 GAMMA, EPSILON = 0.99, 1e-6
-SIZES = {"stress": ["8x4", "12x4"], "grid": ["4x3", "5x3", "4x4"], "fms": ["20", "30"], "solar": ["-"]}
-QUICK = {"stress": ["8x4"], "grid": ["4x3"], "fms": ["20"], "solar": ["-"]}
+SIZES = {"stress": ["8x4", "12x4"], "grid": ["4x3", "5x3", "4x4"], "fms": ["8", "10", "13"],
+         "parallel": ["8x5", "9x5"], "solar": ["-"]}
+QUICK = {"stress": ["8x4"], "grid": ["4x3"], "fms": ["8"], "parallel": ["8x5"], "solar": ["-"]}
 
 
 def make_net(family: str, size: str):
@@ -54,9 +58,13 @@ def make_net(family: str, size: str):
 
         return grid_net(*map(int, size.split("x")))
     if family == "fms":
-        from fms_family import fms_net
+        from explore_families import fms_net
 
         return fms_net(int(size))
+    if family == "parallel":
+        from explore_families import parallel_net
+
+        return parallel_net(*map(int, size.split("x")))
     from gspnr_cli.io import load_net
 
     return load_net(str(ROOT / "models" / "solar_farm.yaml"))

@@ -22,7 +22,7 @@ from gspnr_cli.planning.reachability import explore
 from gspnr_cli.planning.solvers import evaluate_discounted, solve_average, solve_discounted
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from fms_family import fms_net  # noqa: E402
+from explore_families import fms_net  # noqa: E402
 from grid_family import grid_net  # noqa: E402
 from stress_family import stress_net  # noqa: E402
 from test_reachability import random_nets  # noqa: E402
@@ -31,7 +31,7 @@ from test_reachability import random_nets  # noqa: E402
 def _models(root: Path) -> dict:
     return {"navigation": lambda: load_net(str(root / "models" / "navigation.yaml")),
             "cleaning": lambda: load_net(str(root / "models" / "cleaning.yaml")),
-            "grid3x2": lambda: grid_net(3, 2), "fms4": lambda: fms_net(4), "stress3x2": lambda: stress_net(3, 2)}
+            "grid3x2": lambda: grid_net(3, 2), "fms2": lambda: fms_net(2), "stress3x2": lambda: stress_net(3, 2)}
 
 
 def _check_sound(mdp, values, choice, width, gamma, maximize, exact):
@@ -43,7 +43,7 @@ def _check_sound(mdp, values, choice, width, gamma, maximize, exact):
     assert gap.min() >= -tol and gap.max() <= width + tol  # the policy is within the width of optimal
 
 
-@pytest.mark.parametrize("model", ["navigation", "cleaning", "grid3x2", "fms4", "stress3x2"])
+@pytest.mark.parametrize("model", ["navigation", "cleaning", "grid3x2", "fms2", "stress3x2"])
 @pytest.mark.parametrize("maximize", [True, False])
 @pytest.mark.parametrize("gamma", [0.95, 0.999])
 def test_gauss_seidel_bound_is_sound(root, model, maximize, gamma):
@@ -68,7 +68,7 @@ def test_random_nets_bound_is_sound(net, maximize, gamma):
 
 @pytest.mark.parametrize("objective", ["discounted", "average"])
 def test_compiled_and_interpreted_sweeps_agree_bitwise(monkeypatch, objective):
-    mdp = build_mdp(explore(fms_net(6)))
+    mdp = build_mdp(explore(fms_net(3)))
     solve = solve_discounted if objective == "discounted" else solve_average
     out = []
     for mode in ("never", "always"):
