@@ -155,14 +155,17 @@ def _vi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_i
     sweep = gauss_seidel_sweeps.for_work(work)
     it, width, lo, hi = 0, np.inf, 0.0, 0.0
     while it < max_iterations:
-        sweep(*args, maximize, v, choice, min(50, max_iterations - it), f, epsilon, out)
+        sweep(*args, maximize, v, choice, False, min(50, max_iterations - it), f, epsilon, out)
         it, lo, hi = it + int(out[0]), float(out[1]), float(out[2])
         width = hi - lo
         if width <= epsilon:
             break
         if progress is not None:
             progress(it, width)
-    return v + 0.5 * (lo + hi), choice, width, it
+    # one more sweep records its greedy choices; its width is at most b times the last one's
+    sweep(*args, maximize, v, choice, True, 1, f, epsilon, out)
+    it, lo, hi = it + 1, float(out[1]), float(out[2])
+    return v + 0.5 * (lo + hi), choice, hi - lo, it
 
 
 def _pi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
@@ -621,8 +624,10 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     lo, hi = np.empty(len(ref)), np.empty(len(ref))
     P = mdp.P
     u = unsigned
+    Z = P[z_rows]  # the zero-time rows in backup order, read sequentially by each sweep
     args = (u(P.indptr), u(P.indices), P.data, u(cs[z_rows][z_first]), u(np.r_[z_first, len(z_rows)].astype(np.int64)),
-            u(z_rows.astype(np.int64)), np.asarray(mdp.reward, dtype=np.float64), maximize, u(timed.astype(np.int64)),
+            u(Z.indptr), u(Z.indices), Z.data, np.asarray(mdp.reward[z_rows], dtype=np.float64), maximize,
+            u(timed.astype(np.int64)),
             u(t_rows.astype(np.int64)), u(slot[mec[timed]]), np.ascontiguousarray(rt, dtype=np.float64), float(scale),
             u(ref.astype(np.int64)), v, np.empty(len(timed)), lo, hi)
     kernel = average_sweeps.for_work(200.0 * (len(z_rows) + len(timed) + P.nnz))

@@ -57,13 +57,14 @@ def largest_row_sum(indptr, indices, data, row_start, scale, skip_self):
 
 
 @jit.kernel
-def average_sweeps(indptr, indices, data, z_state, z_start, z_rows, r, maximize, t_state, t_row, t_mec,
-                   rt, scale, ref, v, new, lo, hi, sweeps, eta2, epsilon, out):
+def average_sweeps(indptr, indices, data, z_state, z_start, z_indptr, z_indices, z_data, z_r, maximize, t_state,
+                   t_row, t_mec, rt, scale, ref, v, new, lo, hi, sweeps, eta2, epsilon, out):
     """Up to ``sweeps`` sweeps of relative value iteration (see ``_lra_value_iteration``).
 
     Each sweep first solves the zero-time states ``z_state`` in their backup order (state
-    ``z_state[i]`` takes the optimum over the rows ``z_rows[z_start[i]:z_start[i+1]]`` of
-    ``(sum_k P_k v[j_k]) + r_c``, in place), then backs up every timed state ``t_state[i]``
+    ``z_state[i]`` takes the optimum over its rows ``z_start[i]:z_start[i+1]`` of ``(sum_k Z_k
+    v[j_k]) + z_r``, in place; ``Z`` holds those states' rows of ``P`` in that order, so the
+    sweep reads them sequentially), then backs up every timed state ``t_state[i]``
     through its row ``t_row[i]`` (``new = rt + scale (sum_k P_k v[j_k]) + (1 - scale) x``,
     all from the values before this step), records per MEC ``t_mec[i]`` the min ``lo`` and max
     ``hi`` of ``new - x``, and makes the values relative to each MEC's reference state
@@ -78,11 +79,10 @@ def average_sweeps(indptr, indices, data, z_state, z_start, z_rows, r, maximize,
         for i in range(nz):
             best = 0.0
             for p in range(z_start[i], z_start[i + 1]):
-                c = z_rows[p]
                 acc = 0.0
-                for k in range(indptr[c], indptr[c + 1]):
-                    acc += data[k] * v[indices[k]]
-                acc += r[c]
+                for k in range(z_indptr[p], z_indptr[p + 1]):
+                    acc += z_data[k] * v[z_indices[k]]
+                acc += z_r[p]
                 if p == z_start[i] or (acc > best if maximize else acc < best):
                     best = acc
             v[z_state[i]] = best
@@ -121,11 +121,11 @@ def average_sweeps(indptr, indices, data, z_state, z_start, z_rows, r, maximize,
 
 
 @jit.kernel
-def gauss_seidel_sweeps(indptr, indices, data, row_start, r, scale, skip_self, maximize, v, choice, sweeps,
-                        f_hi, epsilon, out):
+def gauss_seidel_sweeps(indptr, indices, data, row_start, r, scale, skip_self, maximize, v, choice, record,
+                        sweeps, f_hi, epsilon, out):
     """Up to ``sweeps`` Gauss-Seidel sweeps in place, states from last to first (breadth-first
     numbering puts most successors after their predecessors, so most reads see this sweep's
-    values), recording each state's optimal choice of the last sweep in ``choice``.
+    values); with ``record``, each state's optimal choice is written to ``choice``.
 
     With ``m``/``M`` the min/max over states of (value after - value before) in one sweep, the
     offsets are ``lo = m f_hi`` if ``m < 0`` else 0 and ``hi = M f_hi`` if ``M > 0`` else 0
@@ -155,7 +155,8 @@ def gauss_seidel_sweeps(indptr, indices, data, row_start, r, scale, skip_self, m
                     arg = c
             d = best - v[s]
             v[s] = best
-            choice[s] = arg
+            if record:
+                choice[s] = arg
             if d < m:
                 m = d
             if d > big:
