@@ -21,11 +21,15 @@ discounted solve (gamma 0.99, epsilon 1e-6, sound bound) and long-run average so
 MDP at the same guarantee (absolute precision 1e-6; Storm's conversion is not timed), a plain
 scipy value iteration (``P @ v`` + ``maximum.reduceat``, the sup-norm stopping rule), and the
 peak RSS of explore + build + our two solves (measured before Storm runs) in GB per million
-markings. The last lines say which targets hold (issue 12): solve <= Storm, exploration >= 2M
+markings (``GB/M``), and the same above the process's baseline (``base MB``: interpreter,
+numpy, scipy and numba loaded, before any model data; ``+GB/M``). The last lines say which targets hold (issue 12): solve <= Storm, exploration >= 2M
 markings/s, build at least as fast as exploration, <= 0.4 GB per million markings.
 
 Before the sizes, a warm-up child compiles (or, when numba's cache is warm, loads) the
-compiled kernels: its time is printed separately and not counted in any size.
+compiled kernels: its time is printed separately and not counted in any size. In each size's
+process, ``jit s`` is numba's import and code-generator start (``gspnr_cli.jit.warm_up``), a
+fixed cost a ``gspnr`` process pays once before its first compiled kernel, also kept out of
+the stage times; loading each kernel from the cache stays in them.
 """
 
 from __future__ import annotations
@@ -79,6 +83,13 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def current_rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return 0.0
+
+
 def baseline_vi(mdp) -> tuple[float, int]:
     """Plain value iteration: ``r + gamma P v`` and ``maximum.reduceat``, the sup-norm rule."""
     import numpy as np
@@ -102,7 +113,13 @@ def child(family: str, size: str, storm: bool) -> dict:
     from gspnr_cli.planning.reachability import explore
     from gspnr_cli.planning.solvers import solve_average, solve_discounted
 
+    from gspnr_cli import jit
+
     net = make_net(family, size)
+    t0 = time.perf_counter()
+    jit.warm_up()  # numba's import and code-generator start, paid once per process
+    load_s = time.perf_counter() - t0
+    base_mb = current_rss_mb()  # interpreter, numpy, scipy, numba: before any model data
     t0 = time.perf_counter()
     ss = explore(net)
     explore_s = time.perf_counter() - t0
@@ -116,8 +133,8 @@ def child(family: str, size: str, storm: bool) -> dict:
     avg = solve_average(mdp, epsilon=EPSILON)
     avg_s = time.perf_counter() - t0
     out = dict(family=family, size=size, markings=ss.n_states, states=mdp.n_states, nnz=int(mdp.P.nnz),
-               explore_s=explore_s, build_s=build_s, disc_s=disc_s, disc_it=disc.iterations, avg_s=avg_s,
-               avg_it=avg.iterations, avg_method=avg.method, rss_mb=peak_rss_mb())
+               load_s=load_s, explore_s=explore_s, build_s=build_s, disc_s=disc_s, disc_it=disc.iterations, avg_s=avg_s,
+               avg_it=avg.iterations, avg_method=avg.method, rss_mb=peak_rss_mb(), base_mb=base_mb)
     out["scipy_s"], out["scipy_it"] = baseline_vi(mdp)
     if storm:
         from gspnr_cli.interop import storm as sb
@@ -152,20 +169,21 @@ def have_stormpy() -> bool:
     return True
 
 
-COLS = ["family", "size", "markings", "nnz", "expl s", "mark/s", "build s", "disc s", "it", "storm s",
-        "ours/storm", "ours/scipy", "avg s", "it", "storm s", "ours/storm", "RSS MB", "GB/M"]
+COLS = ["family", "size", "markings", "nnz", "jit s", "expl s", "mark/s", "build s", "disc s", "it", "storm s",
+        "ours/storm", "ours/scipy", "avg s", "it", "storm s", "ours/storm", "RSS MB", "GB/M", "base MB", "+GB/M"]
 
 
 def row(d: dict) -> list[str]:
     na = "-"
     ratio = (lambda a, b: f"{d[a] / d[b]:.2f}" if b in d and d[b] > 0 else na)
-    return [d["family"], d["size"], str(d["markings"]), str(d["nnz"]), f"{d['explore_s']:.2f}",
+    return [d["family"], d["size"], str(d["markings"]), str(d["nnz"]), f"{d['load_s']:.2f}", f"{d['explore_s']:.2f}",
             f"{d['markings'] / max(d['explore_s'], 1e-9) / 1e6:.2f}M", f"{d['build_s']:.2f}", f"{d['disc_s']:.2f}",
             str(d["disc_it"]), f"{d['storm_disc_s']:.2f}" if "storm_disc_s" in d else na,
             ratio("disc_s", "storm_disc_s"), ratio("disc_s", "scipy_s"), f"{d['avg_s']:.2f}",
             str(d["avg_it"]) + ("" if d["avg_method"] == "value-iteration" else " (PI)"),
             f"{d['storm_avg_s']:.2f}" if "storm_avg_s" in d else na, ratio("avg_s", "storm_avg_s"),
-            f"{d['rss_mb']:.0f}", f"{d['rss_mb'] / 1024 / (d['markings'] / 1e6):.2f}"]
+            f"{d['rss_mb']:.0f}", f"{d['rss_mb'] / 1024 / (d['markings'] / 1e6):.2f}", f"{d['base_mb']:.0f}",
+            f"{(d['rss_mb'] - d['base_mb']) / 1024 / (d['markings'] / 1e6):.2f}"]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -230,6 +248,10 @@ def summarize(results: list[dict]) -> None:
         gbm, d = max(((d["rss_mb"] / 1024 / (d["markings"] / 1e6), d) for d in big), key=lambda x: x[0])
         print(f"memory: at most {gbm:.2f} GB per million markings ({d['family']} {d['size']}; target <= 0.4): "
               f"{verdict(gbm <= 0.4)}")
+        gbm, d = max((((d["rss_mb"] - d["base_mb"]) / 1024 / (d["markings"] / 1e6), d) for d in big),
+                     key=lambda x: x[0])
+        print(f"memory above the process baseline: at most {gbm:.2f} GB per million markings "
+              f"({d['family']} {d['size']})")
 
 
 if __name__ == "__main__":

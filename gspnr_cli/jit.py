@@ -53,3 +53,15 @@ class Kernel:
 def kernel(fn: Callable) -> Kernel:
     """Declare ``fn`` a kernel (see the module docstring)."""
     return Kernel(fn)
+
+
+@kernel
+def _noop(x):
+    return x + 1
+
+
+def warm_up() -> None:
+    """Import numba and initialize its code generator by loading one cached kernel: the fixed
+    cost (about 0.4-0.8 s) a process pays once before its first compiled kernel. Benchmarks call
+    it first so that the stages they time are not charged with it."""
+    _noop.compiled(1)
