@@ -603,13 +603,16 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     f = np.maximum if maximize else np.minimum
     timed = np.flatnonzero((mec >= 0) & ~zero)
     t_rows = mdp.row_start[timed]  # a timed state has one choice, internal when in a MEC
-    Pt = mdp.P[t_rows].tocsr()
-    stay = np.asarray(Pt[np.arange(len(timed)), timed]).ravel()
+    P = mdp.P
+    loops = np.empty(P.shape[0])
+    self_loops.for_work(10.0 * P.nnz)(unsigned(P.indptr), unsigned(P.indices), P.data, unsigned(mdp.row_start),
+                                      loops)
+    stay = loops[t_rows]
+    del loops
     top = float(np.max(mdp.eta * (1.0 - stay), initial=0.0))
     eta2 = min(mdp.eta, (1.0 + AVERAGE_APERIODICITY) * top) if top > 0 else mdp.eta
     scale = mdp.eta / eta2
     rt = scale * mdp.reward[t_rows]
-    lv = [(mdp.P[r].tocsr(), mdp.reward[r], cs[r], r, _group_starts(cs[r])) for r in levels]
     order = np.argsort(mec[timed], kind="stable")
     k = int(mec.max()) + 1 if (mec >= 0).any() else 0
     m_starts = _group_starts(mec[timed][order])
@@ -622,11 +625,11 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     inner = np.full(n, -1, dtype=np.int64)
     inner[timed] = t_rows
     lo, hi = np.empty(len(ref)), np.empty(len(ref))
-    P = mdp.P
     u = unsigned
     Z = P[z_rows]  # the zero-time rows in backup order, read sequentially by each sweep
+    z_r = np.asarray(mdp.reward[z_rows], dtype=np.float64)
     args = (u(P.indptr), u(P.indices), P.data, u(cs[z_rows][z_first]), u(np.r_[z_first, len(z_rows)].astype(np.int64)),
-            u(Z.indptr), u(Z.indices), Z.data, np.asarray(mdp.reward[z_rows], dtype=np.float64), maximize,
+            u(Z.indptr), u(Z.indices), Z.data, z_r, maximize,
             u(timed.astype(np.int64)),
             u(t_rows.astype(np.int64)), u(slot[mec[timed]]), np.ascontiguousarray(rt, dtype=np.float64), float(scale),
             u(ref.astype(np.int64)), v, np.empty(len(timed)), lo, hi)
@@ -640,9 +643,14 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
             progress(it, span)
         if span <= epsilon or it >= max_iterations:
             break
-    # greedy zero-time choices for the final values (first best row)
-    for P, r, st, rows, starts in lv:
-        q = r + P @ v
+    # greedy zero-time choices for the final values (first best row), level by level
+    del args
+    a = 0
+    for rows in levels:
+        b = a + len(rows)
+        r, st, starts = z_r[a:b], cs[rows], _group_starts(cs[rows])
+        q = r + Z[a:b] @ v
+        a = b
         best = f.reduceat(q, starts)
         size = np.diff(np.r_[starts, len(q)])
         good = np.abs(q - np.repeat(best, size)) <= np.repeat(1e-12 * (1.0 + np.abs(best)), size)
