@@ -134,24 +134,93 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
 
 def _vi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
                    progress) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """Gauss-Seidel value iteration on ``T'`` with sound bounds (see :func:`solve_discounted`):
-    ``(values, choice per state, width, sweeps)``."""
-    P = mdp.P
-    idx = (unsigned(P.indptr), unsigned(P.indices), P.data, unsigned(mdp.row_start))
+    """Value iteration on the MDP with its deterministic immediate states folded away
+    (:func:`_fold_deterministic`), then their values recovered: ``(values, choice, width,
+    sweeps)``. Folding changes no value: a folded state's value is ``R + G v[t]`` exactly, and
+    its error is ``G <= gamma`` times that of ``t``, so the bound holds for every state."""
+    fold = _fold_deterministic(mdp, gamma)
+    if fold is None:
+        return _gauss_seidel(mdp.P, mdp.row_start, mdp.reward, gamma, epsilon, maximize, max_iterations, progress)
+    keep, rows, P, row_start, reward, target, R, G = fold
+    values_k, choice_k, width, it = _gauss_seidel(P, row_start, reward, gamma, epsilon, maximize, max_iterations,
+                                                  progress)
+    values = np.empty(mdp.n_states)
+    values[keep] = values_k
+    gone = ~keep
+    values[gone] = R[gone] + G[gone] * values[target[gone]]
+    choice = mdp.row_start[:-1].copy()  # a folded state's only choice
+    choice[keep] = rows[choice_k]
+    return values, choice, width, it
+
+
+def _fold_deterministic(mdp: MDP, gamma: float):
+    """Fold the deterministic immediate states: one choice, no duration, one successor ``j !=
+    s`` (an action or a lone immediate firing). Such a state's value is ``r + gamma p v[j]``;
+    followed along chains (pointer doubling), ``v[s] = R[s] + G[s] v[t[s]]`` with ``t[s]`` the
+    first kept state. Every entry ``(c, j, p)`` of a kept choice into a folded ``j`` becomes
+    ``(c, t[j], p G[j])`` and adds ``gamma p R[j]`` to ``r_c``: the same values, each hop
+    still discounted by ``gamma`` (``G`` holds the chain's ``gamma^k``), rows summing to at
+    most 1. Returns ``None`` when nothing folds (or the chains do not end, a timeless trap).
+
+    Returns ``(keep[state], rows (kept choice -> original choice), P, row_start, reward,
+    target, R, G)`` of the folded MDP (states renumbered in their order)."""
+    P, n = mdp.P, mdp.n_states
+    first = mdp.row_start[:-1]
+    cnt = np.diff(mdp.row_start)
+    fold = (cnt == 1) & (mdp.duration[first] == 0) & (np.diff(P.indptr)[first] == 1)
+    succ = np.asarray(P.indices[P.indptr[first]], dtype=np.int64)
+    fold &= succ != np.arange(n)
+    if not fold.any():
+        return None
+    target = np.where(fold, succ, np.arange(n))
+    R = np.where(fold, mdp.reward[first], 0.0)
+    G = np.where(fold, gamma * P.data[P.indptr[first]], 1.0)
+    for _ in range(64):  # pointer doubling: chains of length up to 2^64
+        e = np.flatnonzero(fold & fold[target])
+        if not len(e):
+            break
+        te = target[e]
+        R[e], G[e], target[e] = R[e] + G[e] * R[te], G[e] * G[te], target[te]
+    else:
+        return None
+    keep = ~fold
+    new = np.cumsum(keep) - 1
+    cs = mdp.choice_state
+    rows = np.flatnonzero(keep[cs])
+    sub = P[rows]
+    col = sub.indices
+    folded = fold[col]
+    entry_row = np.repeat(np.arange(len(rows)), np.diff(sub.indptr))
+    reward = mdp.reward[rows] + gamma * np.bincount(entry_row, weights=np.where(folded, sub.data * R[col], 0.0),
+                                                    minlength=len(rows))
+    data = np.where(folded, sub.data * G[col], sub.data)
+    Pf = sp.csr_matrix((data, new[target[col]].astype(col.dtype), sub.indptr), shape=(len(rows), int(keep.sum())))
+    Pf.sum_duplicates()
+    row_start = np.r_[0, np.cumsum(cnt[keep])].astype(np.int64)
+    return keep, rows, Pf, row_start, reward, target, R, G
+
+
+def _gauss_seidel(P: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, gamma: float, epsilon: float,
+                  maximize: bool, max_iterations: int, progress) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """Gauss-Seidel value iteration on ``T'`` with sound bounds (see :func:`solve_discounted`)
+    for ``v = opt(reward + gamma P v)`` (rows of ``P`` sum to at most 1): ``(values, choice per
+    state, width, sweeps)``."""
+    n = len(row_start) - 1
+    idx = (unsigned(P.indptr), unsigned(P.indices), P.data, unsigned(row_start))
     work = 100.0 * P.nnz
     d = np.empty(P.shape[0])
     self_loops.for_work(work)(*idx, d)
     loops = bool((d > 0).any())
     d *= gamma
     np.subtract(1.0, d, out=d)  # 1 - gamma d_c
-    r = np.asarray(mdp.reward, dtype=np.float64) / d
+    r = np.asarray(reward, dtype=np.float64) / d
     scale = np.divide(gamma, d, out=d)
     args = (*idx, r, scale, loops)
     b = largest_row_sum.for_work(work)(*idx, scale, loops) if len(r) else 0.0
     if not b < 1.0:
         raise GspnrError(f"internal: discounted rows sum to {b:g} >= 1")
     f = b / (1.0 - b) * (1.0 + 1e-12)
-    v, choice, out = np.zeros(mdp.n_states), np.zeros(mdp.n_states, dtype=np.int64), np.zeros(3)
+    v, choice, out = np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros(3)
     sweep = gauss_seidel_sweeps.for_work(work)
     it, width, lo, hi = 0, np.inf, 0.0, 0.0
     while it < max_iterations:
