@@ -112,8 +112,11 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
     method), this needs 2-5x fewer sweeps on every model family of ``bench/families.py`` and
     within 4% as many on the one where McQueen's bounds shine (the stress family), so no race
     between operators is run. Each sweep is one fused loop over the MDP's CSR arrays
-    (:func:`~gspnr_cli.planning.sweeps.gauss_seidel_sweeps`; compiled for large models); no
-    matrix is copied.
+    (:func:`~gspnr_cli.planning.sweeps.gauss_seidel_sweeps`; compiled for large models).
+    Deterministic immediate states (one choice, one successor) are first folded into their
+    predecessors with their discount (:func:`_fold_deterministic`), which makes each sweep
+    cheaper where they are many (FMS-like nets, parallel rings) and changes no value; the
+    matrix is copied only then.
 
     Policy iteration evaluates each policy exactly (sparse LU) until it is stable.
     """
