@@ -3,9 +3,10 @@
 Every solver returns a :class:`Solution`: values per state, the chosen choice per state
 (deterministic, stationary), iterations, and ``bound``, a sound bound on
 ``max_s |value(s) - optimum(s)|`` computed from the last Bellman residual (not the paper's
-heuristic ``max |dV| < 0.01``). All Bellman steps are sparse matrix-vector products followed
-by a per-state optimum over row groups (vectorized maximums over choice-count blocks in the
-value iterations, ``reduceat`` elsewhere): linear in the non-zeros.
+heuristic ``max |dV| < 0.01``). Value iterations run their Bellman sweeps as fused loops over
+the MDP's CSR arrays (:mod:`~gspnr_cli.planning.sweeps`, compiled for large models); policy
+iteration and the exact evaluations use sparse products, ``reduceat`` over row groups and
+sparse LU. Everything is linear in the non-zeros per sweep or step.
 """
 
 from __future__ import annotations
