@@ -45,10 +45,6 @@ class Kernel:
             return self.compiled
         return self.py
 
-    def __call__(self, *args):
-        """Run compiled (for callers that know the work is large)."""
-        return self.for_work(THRESHOLD)(*args)
-
 
 def kernel(fn: Callable) -> Kernel:
     """Declare ``fn`` a kernel (see the module docstring)."""
