@@ -1,9 +1,16 @@
 """Compiled loops of the state-space exploration (:mod:`gspnr_cli.jit` kernels).
 
-The hash table of :class:`gspnr_cli.planning.reachability._Table` is probed key by key in
-one fused loop: a vectorized version needs several passes (gather, claim, re-read, compact)
-per probing round and a table four times the keys it holds; one loop needs a single probe
-per key on average and a table only twice as large.
+:func:`explore_rows` does all the work of a stretch of frontier rows in one call: the firings
+each row allows, their lookup in the hash table, the new markings, the hash check of the
+markings found and the edge arrays, written straight into the exploration's buffers (no
+per-firing arrays between steps). It works in batches of a few thousand firings, so the
+table probes of a batch run back to back (the memory accesses of independent probes
+overlap) while the batch's firings stay in cache.
+
+The hash table (see :class:`gspnr_cli.planning.reachability._Table`) is open addressing with
+linear probing: one 64-bit word per slot, the key's low 32 bits (0 replaced by 1) above a
+32-bit state index, the slot taken from the key's high bits; :func:`table_rehash` fills a
+larger one from the states' hashes.
 """
 
 from __future__ import annotations
@@ -14,56 +21,23 @@ from gspnr_cli import jit
 
 
 @jit.kernel
-def table_resolve(words, shift, keys, start, n_next, limit, state, new, n_new):
-    """Look up (or insert) ``keys[start:]`` in the open-addressing table ``words`` (linear
-    probing; slot = key >> ``shift``; a word is the key's low 32 bits, 0 replaced by 1, above
-    a 32-bit state index). A key not found gets state ``n_next`` (then ``n_next + 1``, ...) and
-    its batch index is written to ``new[n_new]``, ``new[n_new + 1]``, ... Stops before a key
-    when ``n_next`` reaches ``limit`` (the caller grows the table and calls again from there).
-    Writes ``state[i]`` for every key handled; returns ``(next key, n_next, n_new)``."""
-    low = np.uint64(0xFFFFFFFF)
-    high = np.uint64(0xFFFFFFFF00000000)
-    mask = np.uint64(len(words) - 1)
-    sh = np.uint64(shift)
-    one = np.uint64(1)
-    b32 = np.uint64(32)
-    i = start
-    n = len(keys)
-    while i < n and n_next < limit:
-        k = keys[i]
-        fp = k & low
-        if fp == 0:
-            fp = one
-        tag = fp << b32
-        slot = k >> sh
-        while True:
-            w = words[slot]
-            if w == 0:
-                words[slot] = tag | np.uint64(n_next)
-                state[i] = n_next
-                new[n_new] = i
-                n_new += 1
-                n_next += 1
-                break
-            if (w & high) == tag:
-                state[i] = np.int64(w & low)
-                break
-            slot = (slot + one) & mask
-        i += 1
-    return i, n_next, n_new
-
-
-@jit.kernel
-def table_insert(words, shift, keys):
-    """Insert distinct ``keys`` into an empty table ``words`` with values 0, 1, ... (their
-    positions): each at the first free slot from its home, no comparison of keys (a rehash)."""
+def table_rehash(words, shift, H1, n):
+    """Insert states ``0 .. n - 1`` (lookup key: their hash ``H1`` mixed) into the empty table
+    ``words`` with their indices as values: each at the first free slot from its home, no
+    comparison of keys (they are distinct)."""
     low = np.uint64(0xFFFFFFFF)
     mask = np.uint64(len(words) - 1)
     sh = np.uint64(shift)
     one = np.uint64(1)
     b32 = np.uint64(32)
-    for i in range(len(keys)):
-        k = keys[i]
+    c31 = np.uint64(31)
+    c29 = np.uint64(29)
+    golden = np.uint64(0x9E3779B97F4A7C15)
+    for i in range(n):
+        k = H1[i]
+        k = k ^ (k >> c31)
+        k = k * golden
+        k = k ^ (k >> c29)
         fp = k & low
         if fp == 0:
             fp = one
@@ -74,112 +48,194 @@ def table_insert(words, shift, keys):
 
 
 @jit.kernel
-def successors(F, F1, F2, start, anchor_ptr, anchor_t, n_in, in_place, in_weight, n_inh, inh_place,
-               inh_weight, no_input, immediate, action, priority, cap, delta_h1, delta_h2, allow_wait,
-               out0, kind, rows, ts, mult, flags, h1, h2, key, buf_t, buf_d):
-    """The firings the GSPN rules allow in markings ``F[start:]`` (hashes ``F1``, ``F2``), row
-    by row: ``kind[row]`` (0 tangible, 1 vanishing, 2 dead) and, per firing, sorted by row,
-    flag, transition: ``rows``, ``ts``, ``mult`` (min(enabling degree, ``cap``)), ``flags``
-    (1: a timed firing offered by the wait action, with ``allow_wait``), the successor's
-    hashes ``h1``, ``h2`` (parent's plus the transition's) and its table key (``h1`` mixed).
-    The enabled transitions of a row are those anchored at its marked places (``anchor_t``
-    by place through ``anchor_ptr``; their other inputs in ``in_place``/``in_weight`` slots
-    1.., inhibitors in ``inh_place``/``inh_weight``) and those without inputs. Stops before a
-    row whose firings might not fit in the outputs (from ``out0`` on); returns ``(next row,
-    end of the firings written)``. ``priority``: zeros when all immediate transitions share
-    one (then every enabled immediate one fires)."""
-    n, P = F.shape
+def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag, words, shift,
+                 start, stop, n_next, e, max_states, token_bound, info,
+                 anchor_ptr, anchor_t, n_in, in_place, in_weight, n_inh, inh_place, inh_weight, no_input,
+                 immediate, action, priority, cap, delta_h1, delta_h2, inc_ptr, inc_count, inc_place, inc_add,
+                 allow_wait, b_h1, b_h2, b_state, buf_t, buf_d, buf_p):
+    """Explore rows ``start .. stop - 1`` of the markings ``M`` (hashes ``H1``, ``H2``), in order.
+
+    Per row ``r``: ``kinds[r]`` (0 tangible, 1 vanishing, 2 dead) and its firings, sorted by
+    flag then transition (the enabled transitions are those anchored at its marked places,
+    ``anchor_t`` by place through ``anchor_ptr``, their other inputs in ``in_place`` /
+    ``in_weight`` slots 1.., inhibitors in ``inh_place`` / ``inh_weight``, and those without
+    inputs; immediate ones of the top ``priority`` pre-empt timed ones; with ``allow_wait`` a
+    vanishing row with an action and a timed transition enabled also offers its timed firings
+    with flag 1). Per firing, edge ``e`` (then ``e + 1``, ...): ``e_src`` (the row),
+    ``e_trans``, ``e_mult`` (min(enabling degree, ``cap``)), ``e_flag`` and ``e_dst``, the
+    state of the successor, whose hashes are the row's plus the transition's (``delta_h1``,
+    ``delta_h2``) and whose table key is its ``h1`` mixed. A key not in ``words`` is a new
+    state ``n_next`` (then ``n_next + 1``, ...): its marking (the row plus the transition's
+    ``inc_add``, in ``M``'s dtype, at places ``inc_place[inc_ptr[t]:][:inc_count[t]]``), hashes
+    and ``parent`` (its edge) are written. A key found whose ``h2`` differs from the state's
+    sets ``info[2] = 1`` (two markings merged); the first new marking with a place above
+    ``token_bound`` is recorded in ``info[0]`` (state), ``info[1]`` (place).
+
+    Stops before a row when its firings might not fit (``M`` / ``e_src`` capacity, or the
+    table three quarters full), and after a batch that took ``n_next`` past ``max_states``.
+    Returns ``(next row, n_next, e, most tokens in a new marking's changed place)``.
+    ``b_*`` are one batch's scratch (``b_h1``, ``b_h2``: the successors' hashes, ``b_state``
+    their states), ``buf_t`` / ``buf_d`` a row's (as long as the transitions), ``buf_p`` its
+    marked places (as long as the places)."""
+    P = M.shape[1]
     T = len(n_in)
-    room = len(rows)
+    B = len(b_state)
+    cap_s = len(H1)
+    cap_e = len(e_src)
+    limit = len(words) - len(words) // 4
+    low = np.uint64(0xFFFFFFFF)
+    high = np.uint64(0xFFFFFFFF00000000)
+    mask = np.uint64(len(words) - 1)
+    sh = np.uint64(shift)
+    one = np.uint64(1)
+    b32 = np.uint64(32)
     c31 = np.uint64(31)
     c29 = np.uint64(29)
     golden = np.uint64(0x9E3779B97F4A7C15)
-    out = out0
+    top = np.uint64(0)
+    bound = np.uint64(token_bound)
     r = start
-    while r < n:
-        if out + T > room:
-            break
-        m = 0  # enabled transitions of row r: buf_t[:m], degrees buf_d[:m]
-        for p in range(P):
-            tok = np.int64(F[r, p])
-            if tok == 0:
-                continue
-            for a in range(anchor_ptr[p], anchor_ptr[p + 1]):
-                t = anchor_t[a]
-                deg = tok // in_weight[0, t]
-                for k in range(1, n_in[t]):
-                    q = np.int64(F[r, in_place[k, t]]) // in_weight[k, t]
-                    if q < deg:
-                        deg = q
+    while r < stop and n_next <= max_states:
+        nb = 0  # phase 1: the firings of rows r.. into the batch
+        r0 = r
+        while r < stop and nb + T <= B and n_next + nb + T <= cap_s and e + nb + T <= cap_e \
+                and n_next + nb + T <= limit:
+            n_marked = 0  # the marked places of row r, buf_p[:n_marked] (no branch per place)
+            for p in range(P):
+                buf_p[n_marked] = p
+                n_marked += M[r, p] != 0
+            m = 0  # enabled transitions of row r: buf_t[:m], degrees buf_d[:m]
+            for j in range(n_marked):
+                p = buf_p[j]
+                tok = np.int64(M[r, p])
+                for a in range(anchor_ptr[p], anchor_ptr[p + 1]):
+                    t = anchor_t[a]
+                    deg = tok // in_weight[0, t]
+                    for k in range(1, n_in[t]):
+                        q = np.int64(M[r, in_place[k, t]]) // in_weight[k, t]
+                        if q < deg:
+                            deg = q
+                    for k in range(n_inh[t]):
+                        if np.int64(M[r, inh_place[k, t]]) >= inh_weight[k, t]:
+                            deg = 0
+                    if deg > 0:
+                        buf_t[m] = t
+                        buf_d[m] = deg
+                        m += 1
+            for j in range(len(no_input)):
+                t = no_input[j]
+                deg = 1
                 for k in range(n_inh[t]):
-                    if np.int64(F[r, inh_place[k, t]]) >= inh_weight[k, t]:
+                    if np.int64(M[r, inh_place[k, t]]) >= inh_weight[k, t]:
                         deg = 0
                 if deg > 0:
                     buf_t[m] = t
                     buf_d[m] = deg
                     m += 1
-        for j in range(len(no_input)):
-            t = no_input[j]
-            deg = 1
-            for k in range(n_inh[t]):
-                if np.int64(F[r, inh_place[k, t]]) >= inh_weight[k, t]:
-                    deg = 0
-            if deg > 0:
-                buf_t[m] = t
-                buf_d[m] = deg
-                m += 1
-        for i in range(1, m):  # insertion sort by transition (rows list few)
-            t = buf_t[i]
-            d = buf_d[i]
-            j = i - 1
-            while j >= 0 and buf_t[j] > t:
-                buf_t[j + 1] = buf_t[j]
-                buf_d[j + 1] = buf_d[j]
-                j -= 1
-            buf_t[j + 1] = t
-            buf_d[j + 1] = d
-        vanishing = False
-        has_timed = False
-        top = 0
-        for i in range(m):
-            t = buf_t[i]
-            if immediate[t]:
-                vanishing = True
-                if priority[t] > top:
-                    top = priority[t]
-            else:
-                has_timed = True
-        kind[r] = 1 if vanishing else (0 if has_timed else 2)
-        has_act = False
-        for i in range(m):  # the firings of flag 0
-            t = buf_t[i]
-            if vanishing:
-                ok = immediate[t] and priority[t] == top
-            else:
-                ok = not immediate[t]
-            if ok:
-                if action[t]:
-                    has_act = True
-                rows[out] = r
-                ts[out] = t
-                mult[out] = min(buf_d[i], cap[t])
-                flags[out] = 0
-                out += 1
-        if allow_wait and vanishing and has_act and has_timed:
-            for i in range(m):  # the wait action's timed firings: flag 1
+            for i in range(1, m):  # insertion sort by transition (rows list few)
                 t = buf_t[i]
-                if not immediate[t]:
-                    rows[out] = r
-                    ts[out] = t
-                    mult[out] = min(buf_d[i], cap[t])
-                    flags[out] = 1
-                    out += 1
-        r += 1
-    for i in range(out0, out):
-        h = F1[rows[i]] + delta_h1[ts[i]]
-        h1[i] = h
-        h2[i] = F2[rows[i]] + delta_h2[ts[i]]
-        h = h ^ (h >> c31)
-        h = h * golden
-        key[i] = h ^ (h >> c29)
-    return r, out
+                d = buf_d[i]
+                j = i - 1
+                while j >= 0 and buf_t[j] > t:
+                    buf_t[j + 1] = buf_t[j]
+                    buf_d[j + 1] = buf_d[j]
+                    j -= 1
+                buf_t[j + 1] = t
+                buf_d[j + 1] = d
+            vanishing = False
+            has_timed = False
+            best = 0
+            for i in range(m):
+                t = buf_t[i]
+                if immediate[t]:
+                    vanishing = True
+                    if priority[t] > best:
+                        best = priority[t]
+                else:
+                    has_timed = True
+            kinds[r] = 1 if vanishing else (0 if has_timed else 2)
+            has_act = False
+            n0 = nb
+            for i in range(m):  # the firings of flag 0
+                t = buf_t[i]
+                if vanishing:
+                    ok = immediate[t] and priority[t] == best
+                else:
+                    ok = not immediate[t]
+                if ok:
+                    if action[t]:
+                        has_act = True
+                    e_trans[e + nb] = t
+                    e_mult[e + nb] = min(buf_d[i], cap[t])
+                    e_flag[e + nb] = 0
+                    nb += 1
+            if allow_wait and vanishing and has_act and has_timed:
+                for i in range(m):  # the wait action's timed firings: flag 1
+                    t = buf_t[i]
+                    if not immediate[t]:
+                        e_trans[e + nb] = t
+                        e_mult[e + nb] = min(buf_d[i], cap[t])
+                        e_flag[e + nb] = 1
+                        nb += 1
+            for i in range(n0, nb):
+                e_src[e + i] = r
+                t = e_trans[e + i]
+                b_h1[i] = H1[r] + delta_h1[t]
+                b_h2[i] = H2[r] + delta_h2[t]
+            r += 1
+        nxt = n_next
+        acc = np.uint64(0)
+        for i in range(nb):  # phase 2: touch the batch's home slots (independent loads, many in flight), then
+            h = b_h1[i]
+            h = h ^ (h >> c31)
+            h = h * golden
+            acc ^= words[(h ^ (h >> c29)) >> sh]
+        b_state[0] = np.int64(acc & one)  # (keeps the loads; overwritten below)
+        for i in range(nb):  # look the batch's keys up, in order (new ones get the next states)
+            h = b_h1[i]
+            h = h ^ (h >> c31)
+            h = h * golden
+            k = h ^ (h >> c29)
+            fp = k & low
+            if fp == 0:
+                fp = one
+            tag = fp << b32
+            slot = k >> sh
+            while True:
+                w = words[slot]
+                if w == 0:
+                    words[slot] = tag | np.uint64(n_next)
+                    b_state[i] = n_next
+                    n_next += 1
+                    break
+                if (w & high) == tag:
+                    b_state[i] = np.int64(w & low)
+                    break
+                slot = (slot + one) & mask
+        for i in range(nb):  # phase 3: new markings, the hash check, the edges
+            s = b_state[i]
+            if s == nxt:  # new (a state found has a smaller index: it was numbered before)
+                nxt += 1
+                src = e_src[e]
+                t = e_trans[e]
+                for p in range(P):
+                    M[s, p] = M[src, p]
+                for k in range(inc_ptr[t], inc_ptr[t] + inc_count[t]):
+                    p = inc_place[k]
+                    M[s, p] = M[s, p] + inc_add[k]
+                    v = np.uint64(M[s, p])
+                    if v > top:
+                        top = v
+                    if v > bound and info[0] < 0:
+                        info[0] = s
+                        info[1] = p
+                H1[s] = b_h1[i]
+                H2[s] = b_h2[i]
+                parent[s] = e
+            elif H2[s] != b_h2[i]:
+                info[2] = 1
+            e_dst[e] = s
+            e += 1
+        if r == r0:
+            break
+    return r, n_next, e, top

@@ -15,9 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from gspnr_cli import jit
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.model.net import ACTION, RANDOM
-from gspnr_cli.planning.reachability import DEAD, FIRE, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace
+from gspnr_cli.planning.reachability import DEAD, FIRE, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace, kernel_units
 
 RANDOM_SWITCH, WAIT, STAY = -1, -2, -3
 WAIT_COPY = 3  # state kind of the copy state entered by the wait action
@@ -97,144 +98,271 @@ def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: 
     return rate
 
 
-def _rank_in_group(keys: np.ndarray) -> np.ndarray:
-    """For sorted ``keys``: the position of each element among the equal keys before it."""
-    n = len(keys)
-    idx = np.arange(n)
-    if n == 0:
-        return idx
-    start = np.empty(n, dtype=bool)
-    start[0] = True
-    np.not_equal(keys[1:], keys[:-1], out=start[1:])
-    return idx - np.maximum.accumulate(np.where(start, idx, 0))
-
-
 def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
     """The uniformized MDP of a state space (eta default: max exit rate + 1).
 
-    Built in one pass over the edges, which the state space keeps sorted by source, flag and
-    transition: each state's choices are laid out directly in their final order (actions by
-    transition, the random switch, then wait or stay) and each entry of ``P`` is written at
-    its place in the CSR arrays; no sort of choices or entries.
+    Built in two passes over the edges, which the state space keeps sorted by source, flag
+    and transition (:func:`_layout`, then :func:`_fill`, compiled or not by the work): each
+    state's choices are laid out directly in their final order (actions by transition, the
+    random switch, then wait or stay), then each choice's entries are written in column
+    order, firings to one marking merged; no sort of choices, no COO arrays.
     """
-    net, N = ss.net, ss.n_states
-    top = max_exit_rate(ss)
+    net, N, E = ss.net, ss.n_states, len(ss.src)
+    work = kernel_units(N + E)
+    kinds = np.asarray(net.kind, dtype=np.int64)
+    rate = np.asarray(net.rate, dtype=np.float64)
+    layout = np.zeros(N + 1, dtype=np.int64)
+    copy_of, wait_edge = np.empty(N, dtype=np.int64), np.empty(N, dtype=np.int64)
+    n_wait, nnz, top = _layout.for_work(work)(ss.kind, ss.src, ss.trans, ss.mult, ss.flag, kinds, rate,
+                                              layout, copy_of, wait_edge)
     if eta is None:
         eta = top + 1.0
     elif not eta > top:
         raise GspnrError(f"--eta {eta:g} must exceed the maximal exit rate {top:g}")
     eta = float(eta)
-    src, trans, kind = ss.src, ss.trans, ss.kind
-    van_fire = (ss.flag == FIRE) & (kind[src] == VANISHING)
-    act = np.flatnonzero(van_fire & (net.kind[trans] == ACTION))
-    rnd = np.flatnonzero(van_fire & (net.kind[trans] == RANDOM))
-    tangible_edges, wait_edges = (np.flatnonzero(sel) for sel in _timed_edges(ss))
-    wait_src = np.unique(src[wait_edges])  # each gets a wait copy: states N, N + 1, ...
-    copy_of = np.full(N, -1, dtype=np.int64)
-    copy_of[wait_src] = N + np.arange(len(wait_src))
-    n_act = np.bincount(src[act], minlength=N)
-    rnd_states = np.unique(src[rnd])
-    counts = np.where(kind == VANISHING, n_act + (copy_of >= 0), 1)
-    counts[rnd_states] += 1
-    row_start = np.zeros(N + len(wait_src) + 1, dtype=np.int64)
-    np.cumsum(counts, out=row_start[1:N + 1])
-    row_start[N + 1:] = row_start[N] + np.arange(1, len(wait_src) + 1)
-    n_choices = int(row_start[-1])
-    code = np.full(n_choices, WAIT, dtype=np.int32)
-    reward, duration = np.zeros(n_choices), np.zeros(n_choices)
-    # (choices, entries each); makers of (choice of each entry, rank in it, column, prob), called one
-    # at a time while P is filled, so the per-edge arrays of only one group exist at once
-    sizes, entries = [], []
-
-    a_choice = row_start[src[act]] + _rank_in_group(src[act])
-    code[a_choice] = trans[act]
-    reward[a_choice] = net.transition_reward[trans[act]]
-    sizes.append((a_choice, 1))
-    entries.append(lambda: (a_choice, 0, ss.dst[act], 1.0))
-
-    switch = row_start[:N] + n_act  # the random switch of a marking, where it has one
-    r_w = net.weight[trans[rnd]]
-    r_prob = r_w / np.bincount(src[rnd], weights=r_w, minlength=N)[src[rnd]]
-    code[switch[rnd_states]] = RANDOM_SWITCH
-    reward[switch[rnd_states]] = np.bincount(src[rnd], weights=r_prob * net.transition_reward[trans[rnd]],
-                                             minlength=N)[rnd_states]
-    sizes.append((switch[rnd_states], np.bincount(src[rnd], minlength=N)[rnd_states]))
-    entries.append(lambda: (switch[src[rnd]], _rank_in_group(src[rnd]), ss.dst[rnd], r_prob))
-
-    wait_choice = row_start[wait_src + 1] - 1  # the wait action of a vanishing marking: last
-    sizes.append((wait_choice, 1))
-    entries.append(lambda: (wait_choice, 0, copy_of[wait_src], 1.0))
-
-    dead = np.flatnonzero(kind == DEAD)
-    code[row_start[dead]] = STAY
-    duration[row_start[dead]] = 1.0 / eta
-    sizes.append((row_start[dead], 1))
-    entries.append(lambda: (row_start[dead], 0, dead, 1.0))
-
-    place_rate = None
-    for states, owner, edges in ((np.flatnonzero(kind == TANGIBLE), None, tangible_edges),
-                                 (wait_src, copy_of, wait_edges)):
-        if len(states):
-            if place_rate is None:
-                place_rate = _place_reward_rate(ss.markings, net.place_reward, net.place_reward_per_token)
-            size, ent = _uniformized(ss, states, owner, edges, eta, place_rate, row_start, reward, duration)
-            sizes.append(size)
-            entries += ent
+    wait_edge = wait_edge[:n_wait]
+    row_start = np.empty(N + n_wait + 1, dtype=np.int64)
+    row_start[:N + 1] = layout
+    del layout
+    row_start[N + 1:] = row_start[N] + np.arange(1, n_wait + 1)
+    n_choices, n_states = int(row_start[-1]), N + n_wait
+    place_rate = (_place_reward_rate(ss.markings, net.place_reward, net.place_reward_per_token)
+                  if n_wait or (ss.kind == TANGIBLE).any() else np.zeros(N))
+    del copy_of
+    P, code, reward, duration = _fill_choices(ss, kinds, rate, place_rate, eta, row_start, wait_edge,
+                                              n_choices, n_states, int(nnz), work)
     del place_rate
-    P = _csr(sizes, entries, n_choices, len(row_start) - 1)
-    state_kind = np.concatenate([kind, np.full(len(wait_src), WAIT_COPY, dtype=np.uint8)])
+    wait_src = ss.src[wait_edge] if n_wait else np.zeros(0, dtype=np.int64)
+    state_kind = np.concatenate([ss.kind, np.full(n_wait, WAIT_COPY, dtype=np.uint8)])
     marking = np.concatenate([np.arange(N), wait_src]).astype(np.int64)
     return MDP(P=P, row_start=row_start, reward=reward, duration=duration, code=code,
                state_kind=state_kind, marking=marking, eta=eta, n_markings=N)
 
 
-def _uniformized(ss: StateSpace, states: np.ndarray, owner: np.ndarray | None, edges: np.ndarray,
-                 eta: float, place_rate: np.ndarray, row_start: np.ndarray, reward: np.ndarray,
-                 duration: np.ndarray) -> tuple:
-    """The uniformized timed step of ``states`` (tangible markings, or vanishing ones through
-    their wait copies ``owner[state]``) over their timed ``edges``: sets the choice's reward
-    and duration; returns its size and entries (each edge with rate/eta, and the self loop)."""
-    net, src = ss.net, ss.src[edges]
-    N = ss.n_states
-    rate = net.rate[ss.trans[edges]] * ss.mult[edges]
-    exit_rate = np.bincount(src, weights=rate, minlength=N)[states]
-    trew = np.bincount(src, weights=rate * net.transition_reward[ss.trans[edges]], minlength=N)[states]
-    me = states if owner is None else owner[states]
-    choice = row_start[me]
-    reward[choice] = (place_rate[states] + trew) / eta
-    duration[choice] = 1.0 / eta
-    k = np.bincount(src, minlength=N)[states]
+def _fill_choices(ss: StateSpace, kinds: np.ndarray, rate: np.ndarray, place_rate: np.ndarray, eta: float,
+                  row_start: np.ndarray, wait_edge: np.ndarray, n_choices: int,
+                  n_states: int, nnz: int, work: float) -> tuple:
+    """``(P, code, reward, duration)`` by :func:`_fill`; ``nnz``: the entries before merging.
 
-    def edge_entries() -> tuple:  # recomputed when P is filled (the same values), not kept until then
-        src = ss.src[edges]
-        rate = net.rate[ss.trans[edges]] * ss.mult[edges]
-        return row_start[src if owner is None else owner[src]], _rank_in_group(src), ss.dst[edges], rate / eta
-
-    return (choice, k + 1), [edge_entries, lambda: (choice, k, me, 1.0 - exit_rate / eta)]
-
-
-def _csr(sizes: list, entries: list, n_choices: int, n_states: int) -> sp.csr_matrix:
-    """``P`` from ``sizes`` ``(choices, entries each)`` and ``entries``, functions returning
-    ``(choice of each entry, its rank within the choice, column, probability)``: entries are written at their final
-    positions, then each row's columns are sorted and duplicates (firings to one marking)
-    merged."""
-    n_entry = np.zeros(n_choices, dtype=np.int64)
-    for choices, count in sizes:
-        n_entry[choices] = count
-    indptr = np.zeros(n_choices + 1, dtype=np.int64)
-    np.cumsum(n_entry, out=indptr[1:])
-    nnz = int(indptr[-1])
+    Entries are merged as ``scipy.sparse``'s ``sum_duplicates`` does (its sort keeps the order
+    of equal columns in rows of up to 16 entries); a longer row with three firings or more to
+    one marking (rare) is left to scipy, for the whole matrix, so the sums match it bit for bit."""
+    net = ss.net
+    code = np.full(n_choices, WAIT, dtype=np.int32)
+    reward, duration = np.zeros(n_choices), np.zeros(n_choices)
     idx_dtype = np.int32 if max(nnz, n_states) < 2**31 else np.int64
+    indptr = np.empty(n_choices + 1, dtype=idx_dtype)
     indices, data = np.empty(nnz, dtype=idx_dtype), np.empty(nnz)
-    for make in entries:
-        e_choice, rank, col, prob = make()
-        pos = indptr[e_choice] + rank
-        indices[pos], data[pos] = col, prob
-        del e_choice, rank, col, prob, pos
-    P = sp.csr_matrix((data, indices, indptr.astype(idx_dtype)), shape=(n_choices, n_states))
-    P.sum_duplicates()
-    P.eliminate_zeros()
-    return P
+    run = _fill.for_work(work)
+    args = (ss.kind, ss.src, ss.trans, ss.dst, ss.mult, ss.flag, kinds, rate, np.asarray(net.weight, dtype=np.float64),
+            np.asarray(net.transition_reward, dtype=np.float64), place_rate, eta, row_start, wait_edge,
+            code, reward, duration, indptr, indices, data)
+    end = run(*args, True)
+    merged = end >= 0
+    if not merged:  # a long row with a duplicate group of 3 or more: scipy's order of summation
+        end = run(*args, False)
+    if end < nnz:
+        indices.resize(end, refcheck=False)
+        data.resize(end, refcheck=False)
+    P = sp.csr_matrix((data, indices, indptr), shape=(n_choices, n_states))
+    if not merged:
+        P.sum_duplicates()
+        P.eliminate_zeros()
+    return P, code, reward, duration
+
+
+@jit.kernel
+def _layout(kind, src, trans, mult, flag, kinds, rate, row_start, copy_of, wait_edge):
+    """The choices of each marking (edges sorted by source, flag, transition): writes the first
+    choice of each state ``row_start[s]`` (``row_start[N]``: the choices of all markings),
+    ``copy_of[s]`` (its wait copy ``N, N + 1, ...``, or -1) and, per wait copy, the first edge
+    of the wait action's timed firings ``wait_edge[j]``. Returns ``(wait copies, entries before
+    merging, largest exit rate of a tangible marking or a wait copy)`` (exit rates summed in edge
+    order, as ``np.bincount`` does)."""
+    N = len(kind)
+    E = len(src)
+    e = 0
+    c = 0
+    nnz = 0
+    w = 0
+    top = 0.0
+    for s in range(N):
+        row_start[s] = c
+        copy_of[s] = -1
+        n_act = 0
+        has_rnd = False
+        first_wait = -1
+        exit_rate = 0.0
+        k = 0
+        while e < E and src[e] == s:
+            t = trans[e]
+            if flag[e] == 1:
+                if first_wait < 0:
+                    first_wait = e
+                exit_rate += rate[t] * mult[e]
+            elif kind[s] == VANISHING:
+                if kinds[t] == ACTION:
+                    n_act += 1
+                elif kinds[t] == RANDOM:
+                    has_rnd = True
+            else:
+                exit_rate += rate[t] * mult[e]
+            k += 1
+            e += 1
+        if kind[s] == VANISHING:
+            c += n_act + (1 if has_rnd else 0)
+            nnz += k - (e - first_wait if first_wait >= 0 else 0)
+            if first_wait >= 0:
+                copy_of[s] = N + w
+                wait_edge[w] = first_wait
+                w += 1
+                c += 1
+                nnz += 1 + (e - first_wait) + 1
+                if exit_rate > top:
+                    top = exit_rate
+        else:
+            c += 1
+            nnz += k + 1
+            if kind[s] == TANGIBLE and exit_rate > top:
+                top = exit_rate
+    row_start[N] = c
+    return w, nnz, top
+
+
+@jit.kernel
+def _fill(kind, src, trans, dst, mult, flag, kinds, rate, weight, trew, place_rate, eta, row_start, wait_edge,
+          code, reward, duration, indptr, indices, data, merge):
+    """Write every choice (``code``, ``reward``, ``duration``; ``code`` preset to WAIT) and its
+    row of ``P`` (``indptr``, ``indices``, ``data``), state by state: markings ``0 .. N - 1``,
+    then the wait copies (``N + j``: the vanishing marking of edge ``wait_edge[j]``).
+
+    A vanishing marking: its action firings (one choice each: the transition, its reward, the
+    successor), its random switch (successors with probability weight / total weight, reward
+    their expected transition reward), its wait action (to its copy). A tangible marking or a
+    wait copy: the uniformized step over its timed firings (rate * mult / ``eta`` each, the
+    self loop 1 - exit rate / ``eta``; reward (place reward rate + transition reward rates) /
+    ``eta``, duration 1 / ``eta``). A dead marking: STAY (self loop, duration 1 / ``eta``). Sums
+    run in edge order, as ``np.bincount`` does. With ``merge``, each row's entries are sorted
+    by column (stably) and equal columns summed in that order, zeros dropped, as scipy's
+    ``sum_duplicates`` + ``eliminate_zeros`` do for rows of up to 16 entries; returns the
+    entries written, or -1 for a longer row with 3 or more entries in one column (scipy's
+    sort may reorder those: the caller asks for the raw entries, ``merge`` false, instead)."""
+    N = len(kind)
+    E = len(src)
+    dur = 1.0 / eta
+    e = 0
+    pos = 0
+    n_copy = 0
+    for s in range(len(row_start) - 1):
+        if s < N:
+            v = s
+            e0 = e
+            while e < E and src[e] == s:
+                e += 1
+            e1 = e
+            kd = kind[s]
+        else:
+            e0 = wait_edge[s - N]
+            v = src[e0]
+            e1 = e0
+            while e1 < E and src[e1] == v:
+                e1 += 1
+            kd = -1  # a wait copy
+        f_end = e0  # a vanishing marking's firings of flag 0 (then the wait action's)
+        n_act = 0
+        total = 0.0
+        if kd == VANISHING:
+            while f_end < e1 and flag[f_end] == 0:
+                t = trans[f_end]
+                if kinds[t] == ACTION:
+                    n_act += 1
+                elif kinds[t] == RANDOM:
+                    total += weight[t]
+                f_end += 1
+        ai = e0
+        for c in range(row_start[s], row_start[s + 1]):
+            start = pos
+            indptr[c] = pos
+            if kd == VANISHING:
+                if c - row_start[s] < n_act:  # the next action firing
+                    while kinds[trans[ai]] != ACTION:
+                        ai += 1
+                    t = trans[ai]
+                    code[c] = t
+                    reward[c] = trew[t]
+                    indices[pos] = dst[ai]
+                    data[pos] = 1.0
+                    pos += 1
+                    ai += 1
+                elif c == row_start[s + 1] - 1 and f_end < e1:  # the wait action
+                    indices[pos] = N + n_copy  # its copy: copies are numbered in marking order
+                    data[pos] = 1.0
+                    pos += 1
+                    n_copy += 1
+                else:  # the random switch
+                    code[c] = RANDOM_SWITCH
+                    rew = 0.0
+                    for i in range(e0, f_end):
+                        t = trans[i]
+                        if kinds[t] == RANDOM:
+                            prob = weight[t] / total
+                            rew += prob * trew[t]
+                            indices[pos] = dst[i]
+                            data[pos] = prob
+                            pos += 1
+                    reward[c] = rew
+            elif kd == DEAD:
+                code[c] = STAY
+                duration[c] = dur
+                indices[pos] = s
+                data[pos] = 1.0
+                pos += 1
+            else:  # tangible, or a wait copy: the uniformized timed step
+                exit_rate = 0.0
+                trate = 0.0
+                for i in range(e0, e1):
+                    t = trans[i]
+                    r = rate[t] * mult[i]
+                    exit_rate += r
+                    trate += r * trew[t]
+                    indices[pos] = dst[i]
+                    data[pos] = r / eta
+                    pos += 1
+                indices[pos] = s
+                data[pos] = 1.0 - exit_rate / eta
+                pos += 1
+                reward[c] = (place_rate[v] + trate) / eta
+                duration[c] = dur
+            if merge:  # sort the row by column (stable), sum equal columns, drop zeros
+                for i in range(start + 1, pos):
+                    col = indices[i]
+                    x = data[i]
+                    j = i - 1
+                    while j >= start and indices[j] > col:
+                        indices[j + 1] = indices[j]
+                        data[j + 1] = data[j]
+                        j -= 1
+                    indices[j + 1] = col
+                    data[j + 1] = x
+                out = start
+                i = start
+                while i < pos:
+                    col = indices[i]
+                    x = data[i]
+                    g = i
+                    i += 1
+                    while i < pos and indices[i] == col:
+                        x += data[i]
+                        i += 1
+                    if i - g >= 3 and pos - start > 16:
+                        return -1
+                    if x != 0.0:
+                        indices[out] = col
+                        data[out] = x
+                        out += 1
+                pos = out
+    indptr[len(indptr) - 1] = pos
+    return pos
 
 
 def maximal_end_components(mdp: MDP, allowed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

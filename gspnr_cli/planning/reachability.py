@@ -16,6 +16,7 @@ See ``docs/semantics.md`` section 4.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from typing import Callable
 
@@ -23,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from gspnr_cli import jit
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning import explore_kernels
 from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, TIMED, Net
@@ -117,7 +119,7 @@ class _Arcs:
         self.inc_value = inc.data.astype(np.int64)
         self.incidence = inc
         self._sparse_tables(net, pre, inh, counts)
-        self._buffers: list | None = None  # successors' outputs, reused
+        self._inc_add: dict = {}  # incidence values by markings' dtype (inc_add)
 
     def _sparse_tables(self, net: Net, pre: sp.csr_matrix, inh: sp.csr_matrix, counts: np.ndarray) -> None:
         """Tables for :meth:`enabled`: each transition with inputs is *anchored* at its first
@@ -159,109 +161,57 @@ class _Arcs:
         # the kernel's priorities: all alike (0) when one level, so every enabled immediate one fires
         self.kernel_priority = np.zeros(T, dtype=np.int64) if self.single_priority else self.priority
 
-    def successors(self, F: np.ndarray, F1: np.ndarray, F2: np.ndarray, *, allow_wait: bool,
-                   delta_h1: np.ndarray, delta_h2: np.ndarray, work: float) -> tuple:
-        """The firings the GSPN rules allow in the markings ``F`` (hashes ``F1``, ``F2``):
-        ``(kind per marking, rows, transitions, mult, flags, h1, h2, lookup key)``, sorted by
-        row, flag, transition, in one pass over the rows (:func:`explore_kernels.successors`,
-        compiled or not by ``work``)."""
-        n, T = len(F), len(self.cap)
-        run = explore_kernels.successors.for_work(work)
-        kind = np.empty(n, dtype=np.uint8)
-        out = self._scratch(4 * n + T)
-        buf_t, buf_d = np.empty(T, dtype=np.intp), np.empty(T, dtype=np.int64)
-        r, end = 0, 0
-        while True:
-            with np.errstate(over="ignore"):  # the hashes wrap around (uint64), as meant
-                r, end = run(F, F1, F2, r, self.anchor_ptr, self.anchor_t, self.n_in, self.in_place, self.in_weight,
-                             self.n_inh, self.inh_place, self.inh_weight, self.no_input, self.immediate,
-                             self.action, self.kernel_priority, self.cap, delta_h1, delta_h2, allow_wait, end,
-                             kind, *out, buf_t, buf_d)
-            if r == n:
-                break
-            out = self._scratch(len(out[0]) + max(len(out[0]) // 2, 4 * (n - r) + T))  # ~4 firings a row left
-        rows, ts, mult, flags, h1, h2, key = (x[:end] for x in out)
-        return kind, rows, ts, mult, flags, h1, h2, key
+    def kernel_tables(self) -> tuple:
+        """The net's arrays :func:`explore_kernels.explore_rows` reads, in its argument order
+        (up to the incidence values, which depend on the markings' dtype)."""
+        return (self.anchor_ptr, self.anchor_t, self.n_in, self.in_place, self.in_weight, self.n_inh,
+                self.inh_place, self.inh_weight, self.no_input, self.immediate, self.action,
+                self.kernel_priority, self.cap)
 
-    _SCRATCH = (np.intp, np.intp, np.int64, np.uint8, np.uint64, np.uint64, np.uint64)
-
-    def _scratch(self, size: int) -> list:
-        """The successors' output buffers, at least ``size`` long: kept from one call to the next
-        (memory already touched is reused; the caller consumes a call's outputs before the next)."""
-        have = self._buffers
-        if have is None or len(have[0]) < size:
-            if have is not None:
-                size = max(size, len(have[0]) * 3 // 2)
-            keep = 0 if have is None else len(have[0])
-            grown = [np.empty(size, dtype=dt) for dt in self._SCRATCH]
-            for g, h in zip(grown, have or ()):
-                g[:keep] = h
-            self._buffers = have = grown
-        return have
-
-    def fire_into(self, F: np.ndarray, rows: np.ndarray, ts: np.ndarray, out: np.ndarray) -> None:
-        """Write the markings reached by firing ``ts[i]`` in ``F[rows[i]]`` into ``out``. Only
-        the places a transition changes are touched (its row of the incidence matrix); the
-        caller makes sure the dtype cannot overflow (unsigned wrap-around makes the removal
-        of tokens exact)."""
-        np.take(F, rows, axis=0, out=out, mode="clip")
-        if not len(ts):
-            return
-        W = out.shape[1]
-        cnt = self.inc_count[ts]
-        ends = np.cumsum(cnt)
-        offs = np.repeat(self.inc_ptr[ts] - (ends - cnt), cnt) + np.arange(int(ends[-1]))
-        flat = out.reshape(-1)
-        flat[np.repeat(np.arange(len(ts), dtype=np.intp) * W, cnt) + self.inc_place[offs]] += \
-            self.inc_value[offs].astype(out.dtype)
+    def inc_add(self, dtype) -> np.ndarray:
+        """The incidence values cast to the markings' unsigned ``dtype`` (removals wrap around,
+        so adding them is exact whenever the result fits)."""
+        if dtype not in self._inc_add:
+            self._inc_add[dtype] = self.inc_value.astype(dtype)
+        return self._inc_add[dtype]
 
 
 _MAX_INDEX = 1 << 31  # state indices must fit in 31 bits (int32 edge arrays)
 
 
 class _Table:
-    """Open-addressing hash table (linear probing, load <= 1/2): 64-bit key -> state index.
+    """Open-addressing hash table (linear probing, load <= 3/4): 64-bit key -> state index.
 
     One 64-bit word per slot, so a probe is one memory access: the key's low 32 bits (its
     fingerprint, never 0) above a 32-bit value; the slot comes from the key's high bits. Two
     keys alike in both are taken for one marking, which the caller's second hash catches.
-    ``resolve`` handles a whole batch of keys, duplicates included, key by key in batch order
-    (one compiled loop, :func:`explore_kernels.table_resolve`), so every group of equal keys
-    is represented by its first occurrence, which gets the next state index. The table keeps
-    no keys: ``keys_of(n)`` gives back those of states ``0 .. n - 1`` when it grows.
+    :func:`explore_kernels.explore_rows` probes and fills ``words`` (new keys get the next
+    state indices); the table keeps no keys: :meth:`grow` rehashes states ``0 .. n - 1`` from
+    their hashes ``H1`` (key = ``H1`` mixed).
     """
 
-    def __init__(self, keys_of: Callable[[int], np.ndarray], bits: int = 16) -> None:
-        self.keys_of = keys_of
+    def __init__(self, bits: int = 16) -> None:
         self.bits = bits
         self.words = np.zeros(1 << bits, dtype=np.uint64)
-        self.n = 0
 
-    def _grow(self, n_old: int, batch_new: np.ndarray, work: float) -> None:
-        """Rehash into a table twice as large: the states before the batch (``keys_of``), then
-        the batch's new keys so far, in index order."""
-        self.bits += 1
+    @property
+    def shift(self) -> int:
+        return 64 - self.bits
+
+    def room(self) -> int:
+        """How many states the table holds before it must grow."""
+        return len(self.words) - len(self.words) // 4
+
+    def grow(self, H1: np.ndarray, n: int, need: int, work: float) -> None:
+        """Rehash states ``0 .. n - 1`` into a table large enough for ``need`` states."""
+        while (1 << self.bits) - (1 << self.bits) // 4 < need:
+            self.bits += 1
+        if self.bits >= 64 - 32:  # pragma: no cover - the slot needs the key's high bits
+            raise GspnrError("hash table too large")
+        self.words = None  # free the old table first
         self.words = np.zeros(1 << self.bits, dtype=np.uint64)
-        keys = np.concatenate([self.keys_of(n_old), batch_new])
-        explore_kernels.table_insert.for_work(work)(self.words, 64 - self.bits, keys)
-
-    def resolve(self, keys: np.ndarray, work: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(state, new)``: the state index of each key, and the batch indices of the keys not
-        seen before (first occurrences, in batch order), which get the next state indices."""
-        n = len(keys)
-        if self.n + n >= _MAX_INDEX:
-            raise GspnrError(f"more than {_MAX_INDEX - 1:,} markings: beyond what exploration indexes")
-        run = explore_kernels.table_resolve.for_work(work)
-        state = np.empty(n, dtype=np.int64)
-        new = np.empty(n, dtype=np.intp)
-        i, n_new, n_old = 0, 0, self.n
-        while True:
-            i, n_next, n_new = run(self.words, 64 - self.bits, keys, i, self.n, len(self.words) // 2,
-                                   state, new, n_new)
-            self.n = int(n_next)
-            if i == n:
-                return state, new[:n_new]
-            self._grow(n_old, keys[new[:n_new]], work)
+        with np.errstate(over="ignore"):  # the key mixing wraps around (uint64), as meant
+            explore_kernels.table_rehash.for_work(work)(self.words, self.shift, H1, n)
 
 
 class _HashCollision(Exception):
@@ -297,13 +247,19 @@ class _Hasher:
                 out.append(h)
         return out[0], out[1]
 
-    @staticmethod
-    def mix(x: np.ndarray) -> np.ndarray:
-        with np.errstate(over="ignore"):
-            x = x ^ (x >> np.uint64(31))
-            x *= np.uint64(0x9E3779B97F4A7C15)
-            x ^= x >> np.uint64(29)
-        return x
+
+EARLY = 5_000  # inner-loop steps from which a job runs compiled once numba is loaded
+
+
+def kernel_units(steps: float) -> float:
+    """The work units (:meth:`jit.Kernel.for_work`) of a job of about ``steps`` inner-loop
+    steps, counting the work to come as a few times that: compiling pays once it outweighs
+    numba's import; once numba is loaded (by an earlier job, e.g. this exploration's first
+    compiled call), only the kernel's cache load is left to pay, so any job of :data:`EARLY`
+    steps or more runs compiled."""
+    if steps >= EARLY and "numba" in sys.modules:
+        return float(jit.THRESHOLD)
+    return 4.0 * steps
 
 
 def explore(net: Net, *, allow_wait: bool = False, max_states: int = DEFAULT_MAX_STATES,
@@ -329,115 +285,182 @@ def explore(net: Net, *, allow_wait: bool = False, max_states: int = DEFAULT_MAX
 def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
              progress: Callable[[int, int], None] | None, seed: int) -> StateSpace:
     arcs = _Arcs(net)
-    P, T = net.n_places, net.n_transitions
+    P = net.n_places
     hasher = _Hasher(P, seed)
     init = net.initial.astype(np.int64)[None, :]
     top = int(init.max(initial=0))
     if top > token_bound:
         raise GspnrError(f"initial marking exceeds --token-bound {token_bound}")
-    delta_h1, delta_h2 = hasher.linear_rows(arcs.incidence)
-    # all markings so far, in a dtype in which no firing can overflow (widened as tokens grow)
-    M = _Growable(_smallest_uint(top + arcs.max_gain), P)
-    M.append(init)
-    f1, f2 = hasher.linear(init)
-    H1, H2 = _Growable(np.uint64), _Growable(np.uint64)  # both hashes of every marking
-    H1.append(f1)
-    H2.append(f2)
-    table = _Table(lambda n: hasher.mix(H1.a[:n]))
-    table.resolve(hasher.mix(f1), 0)
-    idx_dtype = np.int32 if max_states < 2**31 - 1 else np.int64
-    kinds = _Growable(np.uint8)
-    e_src, e_dst = _Growable(idx_dtype), _Growable(idx_dtype)
-    e_trans, e_mult, e_flag = _Growable(np.int32), _Growable(np.int32), _Growable(np.uint8)
-    parent = _Growable(np.int64)
-    parent.append(np.array([-1]))
+    ex = _Exploration(net, arcs, hasher, allow_wait, _smallest_uint(top + arcs.max_gain),
+                      np.int32 if max_states < 2**31 - 1 else np.int64)
+    ex.start(init)
     levels = 0
-    # inner-loop steps so far; the work to come is a few times that (kernels compiled or not)
-    work = 0
     lo, hi = 0, 1  # the frontier: states lo .. hi - 1
-    chunk = max(1, 32_000_000 // max(1, P + T))  # rows per step: bounds the per-step arrays
+    chunk = max(1, 32_000_000 // max(1, P + net.n_transitions))  # rows between the checks below
     while lo < hi:
         levels += 1
         for a in range(lo, hi, chunk):
-            b = min(a + chunk, hi)
-            work += (P + T) * (b - a)
-            kind, rows, ts, mult, flags, h1, h2, key = arcs.successors(
-                M.a[a:b], H1.a[a:b], H2.a[a:b], allow_wait=allow_wait,
-                delta_h1=delta_h1, delta_h2=delta_h2, work=4 * work)
-            kinds.append(kind)
-            if len(rows) == 0:
-                continue
-            work += len(key)
-            state, new = table.resolve(key, 4 * work)  # new: first occurrences, so numbering is BFS
-            n_states = M.n
-            if n_states + len(new) > max_states:
+            n_before = ex.n
+            if top + arcs.max_gain > np.iinfo(ex.M.a.dtype).max:
+                ex.M.widen(_smallest_uint(top + arcs.max_gain))
+            if top > 2**31 - 1 and ex.e_mult.a.dtype == np.int32:
+                ex.e_mult.widen(np.int64)  # an enabling degree might not fit (narrowed back if none)
+            chunk_top = ex.run(a, min(a + chunk, hi), min(max_states, _MAX_INDEX - 1), token_bound)
+            if ex.n >= _MAX_INDEX:
+                raise GspnrError(f"more than {_MAX_INDEX - 1:,} markings: beyond what exploration indexes")
+            if ex.n > max_states:
                 raise GspnrError(f"more than --max-states {max_states} reachable markings "
-                                 f"(explored {n_states} so far, {levels} levels); raise --max-states "
+                                 f"(explored {n_before} so far, {levels} levels); raise --max-states "
                                  f"or simplify the model")
-            if top + arcs.max_gain > np.iinfo(M.a.dtype).max:
-                M.widen(_smallest_uint(top + arcs.max_gain))
-            M.reserve(len(new))
-            out = M.a[n_states:n_states + len(new)]
-            arcs.fire_into(M.a[a:b], rows[new], ts[new], out)
-            new_top = int(out.max()) if out.size else 0
-            if new_top > token_bound:
-                r, p = np.argwhere(out > token_bound)[0]
-                at = int(new[r])
-                steps = _path_steps(net, e_src, e_trans, parent, a + int(rows[at]))
-                raise GspnrError(f"place '{_short(net.places[p])}' exceeds --token-bound {token_bound} "
-                                 f"(the net looks unbounded); reached after "
-                                 f"{_steps_text(steps + [net.transitions[int(ts[at])]])}")
-            top = max(top, new_top)
-            M.n += len(new)
-            H1.append(h1[new])
-            H2.append(h2[new])
-            if not np.array_equal(H2.a[state], h2):  # a merge of two markings that h1 confuses
+            if ex.info[0] >= 0:
+                raise ex.token_error(token_bound)
+            top = max(top, chunk_top)
+            if ex.info[2]:  # a merge of two markings that h1 confuses
                 raise _HashCollision
-            parent.append(e_src.n + new)
-            if mult.dtype.itemsize >= 4 and e_mult.a.dtype == np.int32 and int(mult.max()) > 2**31 - 1:
-                e_mult.widen(np.int64)  # more than 2**31 tokens in an input place
-            e_src.append(a + rows)
-            e_trans.append(ts)
-            e_dst.append(state)
-            e_mult.append(mult)
-            e_flag.append(flags)
         if progress is not None:
-            progress(M.n, levels)
-        lo, hi = hi, M.n
-    markings = M.finish()
-    if _smallest_uint(top) != markings.dtype:
-        markings = markings.astype(_smallest_uint(top))
-    return StateSpace(
-        net=net, markings=markings, kind=kinds.finish(), src=e_src.finish(), trans=e_trans.finish(),
-        dst=e_dst.finish(), mult=e_mult.finish(), flag=e_flag.finish(), parent=parent.finish(),
-        allow_wait=allow_wait, levels=levels)
+            progress(ex.n, levels)
+        lo, hi = hi, ex.n
+    return ex.finish(levels, top)
+
+
+class _Exploration:
+    """The buffers of an exploration, filled by :func:`explore_kernels.explore_rows`: per state
+    its marking ``M``, hashes ``H1``, ``H2``, kind and parent edge (``n`` states so far), per
+    edge its source, transition, destination, multiplicity and flag (``e`` so far), the hash
+    table, and the kernel's batch scratch."""
+
+    BATCH = 4096  # firings per batch of the kernel (plus one row's worth)
+    INTERPRETED_ROWS = 256  # rows per call of the interpreted kernel (the choice is made again after)
+
+    def __init__(self, net: Net, arcs: _Arcs, hasher: _Hasher, allow_wait: bool, dtype, idx_dtype) -> None:
+        self.net, self.arcs, self.allow_wait = net, arcs, allow_wait
+        self.T = net.n_transitions
+        self.delta_h1, self.delta_h2 = hasher.linear_rows(arcs.incidence)
+        self.hasher = hasher
+        self.M = _Growable(dtype, net.n_places)
+        self.H1, self.H2 = _Growable(np.uint64), _Growable(np.uint64)
+        self.kinds, self.parent = _Growable(np.uint8), _Growable(np.int64)
+        self.e_src, self.e_dst = _Growable(idx_dtype), _Growable(idx_dtype)
+        self.e_trans, self.e_mult, self.e_flag = _Growable(np.int32), _Growable(np.int32), _Growable(np.uint8)
+        self.table = _Table()
+        self.info = np.array([-1, -1, 0], dtype=np.int64)  # first state over the bound, its place; merge seen
+        B = self.BATCH + self.T
+        self.scratch = (np.empty(B, dtype=np.uint64), np.empty(B, dtype=np.uint64), np.empty(B, dtype=np.int64),
+                        np.empty(self.T, dtype=np.intp), np.empty(self.T, dtype=np.int64),
+                        np.empty(net.n_places, dtype=np.intp))
+        self.n = self.e = 0
+        self.work = 0  # inner-loop steps so far; the work to come is a few times that (compiled or not)
+
+    @property
+    def states(self) -> tuple:
+        return self.M, self.H1, self.H2, self.kinds, self.parent
+
+    @property
+    def edges(self) -> tuple:
+        return self.e_src, self.e_trans, self.e_dst, self.e_mult, self.e_flag
+
+    def start(self, init: np.ndarray) -> None:
+        """State 0: the initial marking ``init`` (one row)."""
+        for g in self.states:
+            g.ensure(1)
+        self.M.a[0] = init[0]
+        f1, f2 = self.hasher.linear(init)
+        self.H1.a[0], self.H2.a[0], self.parent.a[0] = f1[0], f2[0], -1
+        self.n = 1
+        self.table.grow(self.H1.a, 1, 1, 0)
+
+    def run(self, a: int, b: int, max_states: int, token_bound: int) -> int:
+        """Explore rows ``a .. b - 1`` (growing the buffers and the table as needed); stops early
+        past ``max_states`` states. Returns the most tokens a place of a new marking holds."""
+        self.info[:] = (-1, -1, 0)
+        arcs, T, P = self.arcs, self.T, self.M.a.shape[1]
+        tables = arcs.kernel_tables()
+        inc = (arcs.inc_ptr, arcs.inc_count, arcs.inc_place, arcs.inc_add(self.M.a.dtype))
+        bound = min(max(token_bound, 0), 2**64 - 1)
+        top, r = 0, a
+        while r < b and self.n <= max_states:
+            run = explore_kernels.explore_rows.for_work(kernel_units(self.work))
+            # interpreted: a few rows at a time, so that the compiled kernel takes over once it pays
+            stop = min(b, r + self.INTERPRETED_ROWS) if run is explore_kernels.explore_rows.py else b
+            self.work += (P + T) * (stop - r)
+            e0 = self.e
+            with np.errstate(over="ignore"):  # the hashes and token removals wrap around (uint64), as meant
+                r, self.n, self.e, t = run(*(g.a for g in self.states), *(g.a for g in self.edges),
+                                           self.table.words, self.table.shift, r, stop, self.n, self.e, max_states,
+                                           np.uint64(bound), self.info, *tables, self.delta_h1, self.delta_h2, *inc,
+                                           self.allow_wait, *self.scratch)
+            top = max(top, int(t))
+            self.work += self.e - e0
+            if r < stop and self.n <= max_states:
+                self._grow()
+        return top
+
+    def _grow(self) -> None:
+        """Make room for the next row's firings (the kernel stopped before it)."""
+        n, e, T = self.n, self.e, self.T
+        grew = False
+        if n + T > len(self.H1.a):
+            for g in self.states:
+                g.ensure(n + T)
+            grew = True
+        if e + T > len(self.e_src.a):
+            for g in self.edges:
+                g.ensure(e + T)
+            grew = True
+        if n + T > self.table.room():
+            self.table.grow(self.H1.a, n, n + T, kernel_units(self.work))
+            grew = True
+        if not grew:  # pragma: no cover - the kernel stops only for want of room
+            raise RuntimeError("exploration made no progress")
+
+    def token_error(self, token_bound: int) -> GspnrError:
+        """The error for the first new marking over ``token_bound`` (``info``): its place and path."""
+        s, p = int(self.info[0]), int(self.info[1])
+        edge = int(self.parent.a[s])
+        src, trans = self.e_src.a[:self.e], self.e_trans.a[:self.e]
+        steps = _path_steps(self.net, src, trans, self.parent.a[:self.n], int(src[edge]))
+        return GspnrError(f"place '{_short(self.net.places[p])}' exceeds --token-bound {token_bound} "
+                          f"(the net looks unbounded); reached after "
+                          f"{_steps_text(steps + [self.net.transitions[int(trans[edge])]])}")
+
+    def finish(self, levels: int, top: int) -> StateSpace:
+        """The state space: the buffers trimmed (markings in the smallest dtype for ``top``)."""
+        n, e = self.n, self.e
+        self.H1 = self.H2 = self.table = None  # free them before trimming the rest
+        markings = self.M.finish(n)
+        if _smallest_uint(top) != markings.dtype:
+            markings = markings.astype(_smallest_uint(top))
+        mult = self.e_mult.finish(e)
+        if mult.dtype == np.int64 and int(mult.max(initial=0)) <= 2**31 - 1:
+            mult = mult.astype(np.int32)  # widened for nothing: as if never widened
+        return StateSpace(
+            net=self.net, markings=markings, kind=self.kinds.finish(n), src=self.e_src.finish(e),
+            trans=self.e_trans.finish(e), dst=self.e_dst.finish(e), mult=mult, flag=self.e_flag.finish(e),
+            parent=self.parent.finish(n), allow_wait=self.allow_wait, levels=levels)
 
 
 class _Growable:
-    """An array that grows along its first axis by reallocation in place (``ndarray.resize``):
-    large buffers are remapped, so growing neither copies nor touches again what is already
-    written, and the result is the buffer itself, trimmed. A view of the buffer must not be
-    used after a call that may grow it."""
+    """A buffer that grows along its first axis by reallocation in place (``ndarray.resize``):
+    large buffers are remapped, so growing does not copy what is already written (numpy zeroes
+    the new part), and the result is the buffer itself, trimmed. A view of the buffer must not
+    be used after a call that may grow it."""
+
+    GROWTH = 1.25  # capacity factor per growth: the unused tail stays below a quarter
 
     def __init__(self, dtype, width: int | None = None, capacity: int = 1024) -> None:
         self.a = np.zeros((capacity,) if width is None else (capacity, width), dtype=dtype)
-        self.n = 0
 
-    def reserve(self, extra: int) -> None:
-        need = self.n + extra
+    def ensure(self, need: int) -> None:
+        """Capacity for at least ``need`` rows."""
         if need > len(self.a):
-            self.a.resize((max(need, len(self.a) * 3 // 2),) + self.a.shape[1:], refcheck=False)
-
-    def append(self, x: np.ndarray) -> None:
-        self.reserve(len(x))
-        self.a[self.n:self.n + len(x)] = x
-        self.n += len(x)
+            self.a.resize((max(need, int(len(self.a) * self.GROWTH)),) + self.a.shape[1:], refcheck=False)
 
     def widen(self, dtype) -> None:
         self.a = self.a.astype(dtype)
 
-    def finish(self) -> np.ndarray:
-        self.a.resize((self.n,) + self.a.shape[1:], refcheck=False)
+    def finish(self, n: int) -> np.ndarray:
+        """The first ``n`` rows (the buffer itself, trimmed)."""
+        self.a.resize((n,) + self.a.shape[1:], refcheck=False)
         return self.a
 
 
@@ -448,9 +471,9 @@ def _smallest_uint(top: int):
     raise GspnrError(f"{top} tokens in a place: beyond 64 bits")  # pragma: no cover
 
 
-def _path_steps(net: Net, e_src: _Growable, e_trans: _Growable, parent: _Growable, state: int) -> list[str]:
-    """The transitions of the BFS path from the initial marking to ``state`` (during exploration)."""
-    src, trans, par = e_src.a[:e_src.n], e_trans.a[:e_trans.n], parent.a[:parent.n]
+def _path_steps(net: Net, src: np.ndarray, trans: np.ndarray, par: np.ndarray, state: int) -> list[str]:
+    """The transitions of the BFS path from the initial marking to ``state`` (during exploration:
+    the edges' sources and transitions, the states' parent edges so far)."""
     steps = []
     while state != 0 and state < len(par):
         e = int(par[state])
