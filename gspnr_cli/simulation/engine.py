@@ -13,10 +13,14 @@ Rewards accrue as ``solve`` defines them: place rewards per unit of time spent i
 markings and wait copies (not in dead ones), transition rewards on each firing.
 
 Speed: every outcome of every state (choice x transition) is one row of a flat table sorted
-by state, with the key ``state + cumulative probability`` and a guide table, so sampling the
-next event is a bucket lookup and (usually) no step. The per-event loop :func:`_advance` is a
-:mod:`gspnr_cli.jit` kernel: numba-compiled for large simulations, interpreted for small ones
-(same source, same bits), picked from the events a short pilot predicts.
+by state, with the key ``state + cumulative probability``, repacked (:func:`packed`) so that a
+state with at most three outcomes (most of them) holds them in its own 64-byte record (an event
+reads one line) and the others a guide table into the outcome records (a bucket lookup and
+usually no step). The per-event loop :func:`_advance` is a :mod:`gspnr_cli.jit` kernel:
+numba-compiled for large simulations, interpreted for small ones (same source, same bits),
+picked from the events a short pilot predicts. Compiled, it advances the runs in groups of
+:data:`GROUP`, finding the outcomes of all of a group's runs in tight loops before doing the
+rest of their events, so the cache misses of different runs overlap.
 
 Reproducibility: runs are cut into fixed batches of :data:`BATCH` runs; batch ``b`` draws its
 random numbers from ``SeedSequence(seed, spawn_key=(b,))`` in blocks of :data:`BLOCK` events
@@ -40,6 +44,7 @@ from gspnr_cli.simulation.tables import (BATCH, BLOCK, F_DEAD, F_HOPELESS, F_MIS
                                         RunData, SimConfig, Tables, _missing_error, _zeno_error)
 
 _NO_ERROR = np.iinfo(np.int64).max
+GROUP = 64  # runs the compiled kernel advances together through a block
 
 
 def _aligned(shape: tuple[int, int], dtype) -> np.ndarray:
@@ -51,31 +56,49 @@ def _aligned(shape: tuple[int, int], dtype) -> np.ndarray:
 
 
 _PACKED: "weakref.WeakKeyDictionary[Any, tuple]" = weakref.WeakKeyDictionary()
+F_GUIDE = 256  # state-record bit (above the F_* flags): the state's outcomes are found by its guide
 
 
 def packed(tab: Tables) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The tables as the kernel reads them, one cache line per state and four outcomes per line
-    (an event touches about two lines instead of eight arrays): ``srec_f`` (S, 8) float64 /
-    ``srec_i`` (S, 16) int32 views of the state records (``f[0]`` mean sojourn, ``f[1]`` place
-    reward rate, ``i[4]`` flags, ``i[5]`` marking, ``i[8:8 + GUIDE]`` guide), ``orec_f`` (K, 2) /
-    ``orec_i`` (K, 4) views of the outcome records (``f[0]`` key, ``i[2]`` dst, ``i[3]``
-    transition, T for the move to a wait copy) and ``treward`` (T + 1): the reward of an outcome by its transition (index T:
-    the move to a wait copy); the same numbers as ``tab``."""
+    """The tables as the kernel reads them, one 64-byte cache line per state: ``srec_f`` (S, 8)
+    float64 / ``srec_i`` (S, 16) int32 views of the state records, ``orec_f`` (K, 2) / ``orec_i``
+    (K, 4) views of the outcome records (four per line: ``f[0]`` key, ``i[2]`` dst, ``i[3]``
+    transition, T for the move to a wait copy) and ``treward`` (T + 1): the reward of an outcome
+    by its transition (index T: the move to a wait copy); the same numbers as ``tab``.
+
+    A state record holds ``f[0]`` mean sojourn, ``f[1]`` place reward rate, ``i[4]`` flags,
+    ``i[5]`` marking, and either (1 to 3 outcomes, most states) the outcomes themselves:
+    ``f[3]``, ``f[4]`` the keys of all but the last (``inf`` past them), ``i[10 + 2 j]``,
+    ``i[11 + 2 j]`` dst and transition of outcome ``j``, so an event reads one line; or (the
+    bit :data:`F_GUIDE` in ``i[4]``) the guide ``i[8:8 + GUIDE]`` into the outcome records."""
     try:
         return _PACKED[tab]
     except (KeyError, TypeError):
         pass
     S, K, T = len(tab.inv_rate), len(tab.key), tab.n_transitions
     assert GUIDE <= 8 and int(tab.marking.max(initial=0)) < 2 ** 31
+    tidx = np.where(tab.trans >= 0, tab.trans, T).astype(np.int32)
     srec_i = _aligned((S, 16), np.int32)
     srec_f = srec_i.view(np.float64)
     srec_f[:, 0], srec_f[:, 1] = tab.inv_rate, tab.rho
-    srec_i[:, 4], srec_i[:, 5] = tab.flags, tab.marking
-    srec_i[:, 8:8 + GUIDE] = tab.guide.reshape(S, GUIDE)
+    counts = np.bincount(tab.outcome_state, minlength=S)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    inline = (counts >= 1) & (counts <= 3)
+    srec_i[:, 4] = tab.flags.astype(np.int32) | np.where(inline, 0, F_GUIDE)
+    srec_i[:, 5] = tab.marking
+    guided = np.flatnonzero(~inline)
+    srec_i[guided, 8:8 + GUIDE] = tab.guide.reshape(S, GUIDE)[guided]
+    ins, n0 = np.flatnonzero(inline), start[inline]
+    n = counts[inline]
+    for j in range(3):
+        if j < 2:
+            srec_f[ins, 3 + j] = np.where(j < n - 1, tab.key[np.minimum(n0 + j, K - 1)], np.inf)
+        has = j < n
+        srec_i[ins[has], 10 + 2 * j] = tab.dst[n0[has] + j]
+        srec_i[ins[has], 11 + 2 * j] = tidx[n0[has] + j]
     orec_i = _aligned((K, 4), np.int32)
     orec_f = orec_i.view(np.float64)
     orec_f[:, 0] = tab.key
-    tidx = np.where(tab.trans >= 0, tab.trans, T)
     orec_i[:, 2], orec_i[:, 3] = tab.dst, tidx
     treward = np.zeros(T + 1)
     treward[tidx] = tab.reward
@@ -97,122 +120,194 @@ def _advance(lo, hi, U, E, s, t, rew, ev, gi, it, active,
              firings, ftime, g_state, g_reward, hist, tr_g, tr_k, tr_t, err, sink):
     """Advance the active runs ``lo <= r < hi`` by up to one block of events each (``U[r]``,
     ``E[r]``: the run's uniforms and exponentials; tables: :func:`packed`), in lockstep (event
-    ``c`` of every run, then ``c + 1``), so the memory accesses of different runs overlap.
-    Stopped runs get their outputs and ``active[r] = 0``; a zeno state (or a missing one with
-    ``miss_error``) stops the run and records ``(event, kind, run, state)`` in ``err`` if
-    earlier than what it holds. Returns the number of trace entries written to
+    ``c`` of every run, then ``c + 1``). Stopped runs get their outputs and ``active[r] = 0``; a
+    zeno state (or a missing one with ``miss_error``) stops the run and records ``(event, kind,
+    run, state)`` in ``err`` if earlier than what it holds (the least in that order, whatever
+    order the runs are processed in). Returns the number of trace entries written to
     ``tr_g/tr_k/tr_t`` (``traces`` only).
 
-    With ``ahead`` (compiled), run ``r`` first touches the state record of run ``r + 8`` and the
-    outcome record run ``r + 4`` will read (loads whose only use is ``sink``), so the cache
-    misses of several runs are in flight at once (1.3-1.5x faster on tables larger than the
-    caches; the interpreter gains nothing from it)."""
+    The outcome of run ``r``'s event is the first one with key > ``s[r] + u``: in a record
+    with its outcomes, the count of its keys <= ``s + u`` (all keys of earlier states are <= s,
+    its last one is s + 1); with the guide, from the bucket's first candidate, one or two
+    steps; when ``s + u`` rounds up to ``s + 1``, or with ``traces`` (which record the outcome
+    index), a binary search over all keys. All give the same outcome.
+
+    With ``ahead`` (compiled), runs go in groups of :data:`GROUP` through the block, and per
+    event a first tight loop finds the outcome of every run of the group and touches its next
+    state's record (a load whose only use is ``sink``): the cache misses of many runs are in
+    flight at once, and the loop that does the rest finds its lines in cache. Runs do not
+    interact, so the grouping changes no result."""
     G = len(grid)
     last = len(orec_f) - 1
     nb = U.shape[1]
     ntr = 0
     touch = 0
-    for c in range(nb):
-        for r in range(lo, hi):
-            if ahead and r + 8 < hi:
-                touch ^= srec_i[s[r + 8], 8]
-                touch ^= orec_i[srec_i[s[r + 4], 8 + int(U[r + 4, c] * GUIDE)], 2]
-            if active[r] == 0:
-                continue
-            st = s[r]
-            u = U[r, c]
-            q = st + u
-            kk = srec_i[st, 8 + int(u * GUIDE)]
-            # the first outcome with key > q: usually at most one step past the bucket's start
-            # (two steps without branches, which the processor would mispredict)
-            kk += (kk < last) & (orec_f[kk, 0] <= q)
-            kk += (kk < last) & (orec_f[kk, 0] <= q)
-            while kk < last and orec_f[kk, 0] <= q:
-                kk += 1
-            t0 = t[r]
-            tau = E[r, c] * srec_f[st, 0]
-            t1 = t0 + tau
-            rw = rew[r]
-            g = gi[r]
-            if g < G and grid[g] < t1:  # grid points crossed: the state and reward there
-                ra = srec_f[st, 1]
-                mk = srec_i[st, 5]
-                while g < G and grid[g] < t1:
-                    g_state[r, g] = mk
-                    g_reward[r, g] = rw + ra * (grid[g] - t0)
-                    g += 1
-                gi[r] = g
-            stop = False
-            if t1 > H:  # the horizon comes first: accrue up to it, no event
-                rw += srec_f[st, 1] * (H - t0) + 0.0
-                tn = H
-                stop = True
-            else:
-                tr = orec_i[kk, 3]  # T: the move to a wait copy (no transition fires)
-                rw += srec_f[st, 1] * tau + treward[tr]
-                st = orec_i[kk, 2]
-                tn = t1
-                ev[r] += 1
-                firings[r, tr] += 1  # column T: no firing (dropped)
-                ftime[r, tr] += t1
-                if K > 0 and G > 0:
-                    m = tmap[tr]
-                    if m >= 0:
-                        hist[r, m, g] += 1
-                if traces:
-                    tr_g[ntr] = r
-                    tr_k[ntr] = kk
-                    tr_t[ntr] = t1
-                    ntr += 1
-                f = srec_i[st, 4]
-                if f != 0:
-                    step = it[r] + c
-                    if f & 16:  # zeno
-                        if step < err[0] or (step == err[0] and (err[1] > 0 or r < err[2])):
-                            err[0] = step
-                            err[1] = 0
-                            err[2] = r
-                            err[3] = st
-                        active[r] = 0
-                        continue
-                    if f & 8:  # missing
-                        if miss_error:
-                            if step < err[0] or (step == err[0] and err[1] == 1 and r < err[2]):
+    step_r = GROUP if ahead else max(hi - lo, 1)
+    nbuf = step_r if ahead else 0
+    kb = np.zeros(nbuf, np.int64)  # per run of the group: outcome index (searched ones only),
+    db = np.zeros(nbuf, np.int64)  # next state (always a valid state index: touched even when stale),
+    tb = np.zeros(nbuf, np.int64)  # transition (T: the move to a wait copy)
+    pb = np.zeros(nbuf, np.int64)  # the runs whose outcome is searched
+    for g0 in range(lo, hi, step_r):
+        g1 = min(g0 + step_r, hi)
+        for c in range(nb):
+            npend = 0
+            # compiled (ahead): three tight loops find the outcomes of the group's runs first
+            # (interpreted: empty ranges, the last loop finds them)
+            for r in range(g0, g1 if ahead else g0):
+                if active[r] == 0:
+                    continue
+                st = s[r]
+                q = st + U[r, c]
+                fl = srec_i[st, 4]
+                if (fl & 256) == 0 and q < st + 1.0 and not traces:  # the outcomes in the record
+                    j = int(srec_f[st, 3] <= q) + int(srec_f[st, 4] <= q)
+                    tb[r - g0] = srec_i[st, 11 + 2 * j]
+                    db[r - g0] = srec_i[st, 10 + 2 * j]
+                else:  # searched in the next loop (F_GUIDE: from the guide's bucket; -1: binary search)
+                    kb[r - g0] = srec_i[st, 8 + int(U[r, c] * GUIDE)] if fl & 256 else -1
+                    pb[npend] = r
+                    npend += 1
+            for i in range(npend):  # one outcome record (or a binary search) each, overlapped
+                r = pb[i]
+                st = s[r]
+                q = st + U[r, c]
+                kk = kb[r - g0]
+                if kk >= 0:
+                    kk += (kk < last) & (orec_f[kk, 0] <= q)
+                    kk += (kk < last) & (orec_f[kk, 0] <= q)
+                    while kk < last and orec_f[kk, 0] <= q:
+                        kk += 1
+                else:
+                    kk = 0
+                    k1 = last
+                    while kk < k1:
+                        mid = (kk + k1) >> 1
+                        if orec_f[mid, 0] <= q:
+                            kk = mid + 1
+                        else:
+                            k1 = mid
+                kb[r - g0] = kk
+                db[r - g0] = orec_i[kk, 2]
+                tb[r - g0] = orec_i[kk, 3]
+            for r in range(g0, g1 if ahead else g0):  # the next states' records, overlapped
+                touch ^= srec_i[db[r - g0], 4]
+            for r in range(g0, g1):  # the events
+                if active[r] == 0:
+                    continue
+                st = s[r]
+                kk = 0
+                if ahead:
+                    kk = kb[r - g0]
+                    nx = db[r - g0]
+                    tr = tb[r - g0]
+                else:
+                    q = st + U[r, c]
+                    fl = srec_i[st, 4]
+                    if (fl & 256) == 0 and q < st + 1.0 and not traces:
+                        j = int(srec_f[st, 3] <= q) + int(srec_f[st, 4] <= q)
+                        nx = srec_i[st, 10 + 2 * j]
+                        tr = srec_i[st, 11 + 2 * j]
+                    else:
+                        if fl & 256:
+                            kk = srec_i[st, 8 + int(U[r, c] * GUIDE)]
+                            while kk < last and orec_f[kk, 0] <= q:
+                                kk += 1
+                        else:
+                            kk = 0
+                            k1 = last
+                            while kk < k1:
+                                mid = (kk + k1) >> 1
+                                if orec_f[mid, 0] <= q:
+                                    kk = mid + 1
+                                else:
+                                    k1 = mid
+                        nx = orec_i[kk, 2]
+                        tr = orec_i[kk, 3]
+                t0 = t[r]
+                tau = E[r, c] * srec_f[st, 0]
+                t1 = t0 + tau
+                rw = rew[r]
+                g = gi[r]
+                if g < G and grid[g] < t1:  # grid points crossed: the state and reward there
+                    ra = srec_f[st, 1]
+                    mk = srec_i[st, 5]
+                    while g < G and grid[g] < t1:
+                        g_state[r, g] = mk
+                        g_reward[r, g] = rw + ra * (grid[g] - t0)
+                        g += 1
+                    gi[r] = g
+                stop = False
+                if t1 > H:  # the horizon comes first: accrue up to it, no event
+                    rw += srec_f[st, 1] * (H - t0) + 0.0
+                    tn = H
+                    stop = True
+                else:
+                    # tr: T for the move to a wait copy (no transition fires)
+                    rw += srec_f[st, 1] * tau + treward[tr]
+                    st = nx
+                    tn = t1
+                    ev[r] += 1
+                    firings[r, tr] += 1  # column T: no firing (dropped)
+                    ftime[r, tr] += t1
+                    if K > 0 and G > 0:
+                        m = tmap[tr]
+                        if m >= 0:
+                            hist[r, m, g] += 1
+                    if traces:
+                        tr_g[ntr] = r
+                        tr_k[ntr] = kk
+                        tr_t[ntr] = t1
+                        ntr += 1
+                    f = srec_i[st, 4]
+                    if f != 0:
+                        step = it[r] + c
+                        if f & 16:  # zeno
+                            if step < err[0] or (step == err[0] and (err[1] > 0 or r < err[2])):
                                 err[0] = step
-                                err[1] = 1
+                                err[1] = 0
                                 err[2] = r
                                 err[3] = st
                             active[r] = 0
                             continue
-                        o_missing[r] += 1
-                    if f & 2:  # target
-                        o_hit[r] = tn
+                        if f & 8:  # missing
+                            if miss_error:
+                                if step < err[0] or (step == err[0] and err[1] == 1 and r < err[2]):
+                                    err[0] = step
+                                    err[1] = 1
+                                    err[2] = r
+                                    err[3] = st
+                                active[r] = 0
+                                continue
+                            o_missing[r] += 1
+                        if f & 2:  # target
+                            o_hit[r] = tn
+                            stop = True
+                        elif f & 1:  # dead: stays until the horizon (no reward)
+                            if finite_h:
+                                tn = H
+                            stop = True
+                        if f & 4:  # hopeless
+                            stop = True
+                    if not stop and ev[r] >= max_events:
+                        o_trunc[r] = True
                         stop = True
-                    elif f & 1:  # dead: stays until the horizon (no reward)
-                        if finite_h:
-                            tn = H
-                        stop = True
-                    if f & 4:  # hopeless
-                        stop = True
-                if not stop and ev[r] >= max_events:
-                    o_trunc[r] = True
-                    stop = True
-            s[r] = st
-            t[r] = tn
-            rew[r] = rw
-            if stop:
-                g = gi[r]
-                mk = srec_i[st, 5]
-                while g < G:
-                    g_state[r, g] = mk
-                    g_reward[r, g] = rw
-                    g += 1
-                gi[r] = g
-                o_time[r] = tn
-                o_reward[r] = rw
-                o_events[r] = ev[r]
-                o_state[r] = st
-                active[r] = 0
+                s[r] = st
+                t[r] = tn
+                rew[r] = rw
+                if stop:
+                    g = gi[r]
+                    mk = srec_i[st, 5]
+                    while g < G:
+                        g_state[r, g] = mk
+                        g_reward[r, g] = rw
+                        g += 1
+                    gi[r] = g
+                    o_time[r] = tn
+                    o_reward[r] = rw
+                    o_events[r] = ev[r]
+                    o_state[r] = st
+                    active[r] = 0
     for r in range(lo, hi):
         it[r] += nb
     sink[0] = touch
@@ -229,7 +324,7 @@ def _kernel_args(tab: Tables, cfg: SimConfig, n: int) -> tuple[dict[str, Any], d
            "o_state": np.zeros(n, np.int64), "o_hit": np.full(n, np.nan), "o_missing": np.zeros(n, np.int64),
            "o_trunc": np.zeros(n, bool), "firings": np.zeros((n, T + 1), np.int64), "ftime": np.zeros((n, T + 1)),
            "g_state": np.zeros((n, G), np.int32), "g_reward": np.zeros((n, G)),
-           "hist": np.zeros((n, K if G else 0, G + 1), np.int64)}
+           "hist": np.zeros((n, K if G else 0, G + 1), np.int32)}
     return st, out
 
 
@@ -284,17 +379,24 @@ class _Group:
     def round(self, kernel: Callable, batches: range, lo: int = 0, hi: int | None = None) -> None:
         """One block of events for the active runs of ``batches`` (positions in ``self.batches``),
         or only of the runs ``lo <= r < hi`` of them."""
-        st, out, active = self.st, self.out, self.st["active"]
+        active = self.st["active"]
         hi = int(self.start[batches.stop]) if hi is None else hi
         for j in batches:
             a, b = int(self.start[j]), int(self.start[j + 1])
             if active[a:b].any():
                 self.rngs[j].random(out=self.U[a:b])
                 self.rngs[j].standard_exponential(out=self.E[a:b])
+        self.step(kernel, lo, hi)
+
+    def step(self, kernel: Callable, lo: int, hi: int, ahead: bool | None = None) -> None:
+        """One call of ``kernel`` (:func:`_advance`) on the runs ``lo <= r < hi`` with the numbers in
+        ``self.U``, ``self.E``; ``ahead`` (default: when compiled) its grouped mode."""
+        st, out, active = self.st, self.out, self.st["active"]
+        ahead = kernel is not _advance.py if ahead is None else ahead
         ev0 = int(st["ev"][lo:hi].sum())
         ntr = kernel(lo, hi, self.U, self.E, st["s"], st["t"], st["rew"], st["ev"], st["gi"], st["it"], active,
-                     *self.tables, kernel is not _advance.py, out["o_time"], out["o_reward"], out["o_events"], out["o_state"], out["o_hit"],
-                     out["o_missing"], out["o_trunc"], out["firings"], out["ftime"], out["g_state"],
+                     *self.tables, ahead, out["o_time"], out["o_reward"], out["o_events"], out["o_state"],
+                     out["o_hit"], out["o_missing"], out["o_trunc"], out["firings"], out["ftime"], out["g_state"],
                      out["g_reward"], out["hist"], *self.tr, self.err, self.sink)
         self.events += int(st["ev"][lo:hi].sum()) - ev0
         if ntr:
@@ -394,7 +496,7 @@ def _run_data(tab: Tables, cfg: SimConfig, batches: list[int], o_time, o_reward,
     otr = tab.trans
     tracked = np.zeros((n, K, G), np.int32)
     if hist.size:
-        tracked = np.cumsum(hist[:, :, :G], axis=2).astype(np.int32)
+        tracked = np.cumsum(hist[:, :, :G], axis=2, dtype=np.int32)  # mod 2 ** 32 either way
     traces = None
     if cfg.traces:
         if trace_parts:
