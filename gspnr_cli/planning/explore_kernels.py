@@ -239,3 +239,36 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
         if r == r0:
             break
     return r, n_next, e, top
+
+
+@jit.kernel
+def spread_safety(kind, src, dst, flag, safe, max_sweeps):
+    """Mark ``safe`` the vanishing markings (``kind`` 1) from which time can pass: those with a
+    firing (flag 0) to a non-vanishing marking or a wait action (a firing of flag 1), then,
+    sweep after sweep over the edges from the last (breadth-first numbering puts most
+    successors after their sources, so one sweep settles most), those with a firing to a safe
+    marking. Returns how many vanishing markings are left unsafe once a sweep changes nothing
+    (0: no timeless trap), or -1 when ``max_sweeps`` sweeps did not settle it."""
+    E = len(src)
+    left = 0
+    for s in range(len(kind)):
+        if kind[s] == 1:
+            left += 1
+    for e in range(E):
+        s = src[e]
+        if kind[s] == 1 and not safe[s] and (flag[e] == 1 or kind[dst[e]] != 1):
+            safe[s] = True
+            left -= 1
+    for _ in range(max_sweeps):
+        if left == 0:
+            return 0
+        changed = False
+        for e in range(E - 1, -1, -1):
+            s = src[e]
+            if flag[e] == 0 and kind[s] == 1 and not safe[s] and safe[dst[e]]:
+                safe[s] = True
+                left -= 1
+                changed = True
+        if not changed:
+            return left
+    return left if left == 0 else -1

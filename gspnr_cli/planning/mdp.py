@@ -79,7 +79,10 @@ def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: 
 
     Per block, ``tokens @ per_token + min(tokens, 1) @ per_marked``; a product whose reward
     vector is all zero is skipped (it adds only zeros: at most the sign of a zero rate
-    changes, which the caller's ``rate + transition rewards`` (never -0.0) washes out)."""
+    changes, which the caller's ``rate + transition rewards`` (never -0.0) washes out). The
+    products are BLAS's, whose sums depend on the block's shape and memory order, so the blocks
+    are as ever: ``markings[a:a + step, cols]`` as floats, in the order numpy's indexing gives
+    (column-major); :func:`_gather_columns` fills them, reusing one buffer."""
     n = markings.shape[0]
     rate = np.zeros(n)
     cols = np.flatnonzero((per_marked != 0) | (per_token != 0))
@@ -88,14 +91,36 @@ def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: 
     marked, token = per_marked[cols], per_token[cols]
     use_token, use_marked = bool(token.any()), bool(marked.any())
     step = max(1, 4_000_000 // len(cols))
+    probe = np.zeros((3, 3), dtype=markings.dtype)[0:2, np.array([0, 2])].astype(np.float64)
+    order = "F" if probe.flags.f_contiguous else "C"
+    gather = _gather_columns.for_work(kernel_units(min(n, step) * len(cols)))
+    buf = None
     for a in range(0, n, step):
-        sub = markings[a:a + step, cols].astype(np.float64)  # C order: the same products as ever
+        rows = min(step, n - a)
+        if buf is None or len(buf) != rows:
+            buf = None
+            buf = np.empty((rows, len(cols)), order=order)
+        sub = buf
+        gather(markings, a, cols, sub)
         r = sub @ token if use_token else None
         if use_marked:  # tokens are integers: min(tokens, 1) says "marked"
             m = np.minimum(sub, 1.0, out=sub) @ marked
             r = m if r is None else r + m
         rate[a:a + step] = r
     return rate
+
+
+@jit.kernel
+def _gather_columns(markings, start, cols, out):
+    """``out[i, j] = markings[start + i, cols[j]]`` as floats, for the rows of ``out``: 256 rows
+    at a time, column by column (``out`` is column-major; the rows' tokens stay in cache)."""
+    n = out.shape[0]
+    for a in range(0, n, 256):
+        b = min(a + 256, n)
+        for j in range(len(cols)):
+            c = cols[j]
+            for i in range(a, b):
+                out[i, j] = markings[start + i, c]
 
 
 def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:

@@ -503,35 +503,18 @@ def _steps_text(steps: list[str]) -> str:
 def _check_traps(ss: StateSpace, max_rounds: int = 64) -> None:
     """Raise on a timeless trap: a closed set of vanishing markings (no policy can leave).
 
-    Fast path: a vanishing marking is safe when a firing leads from it to a non-vanishing
-    marking (or it offers the wait action), or to a safe marking; safety spreads backwards
-    over the vanishing firings for as many rounds as the longest vanishing chain. Markings
-    left unsafe cannot reach time passing: their closed SCCs are the traps
-    (:func:`_raise_trap`, also used when the chains are longer than ``max_rounds``).
+    Fast path (:func:`explore_kernels.spread_safety`): a vanishing marking is safe when a
+    firing leads from it to a non-vanishing marking (or it offers the wait action), or to a
+    safe marking; safety spreads backwards over the vanishing firings, sweep after sweep (at
+    most ``max_rounds``). Markings left unsafe cannot reach time passing: their closed SCCs are
+    the traps (:func:`_raise_trap`, also used when the sweeps did not settle).
     """
-    van = ss.kind == VANISHING
-    if not van.any():
+    if not (ss.kind == VANISHING).any():
         return
-    fire = ss.flag == FIRE
-    s, d = ss.src[fire], ss.dst[fire]
-    keep = van[s]
-    s, d = s[keep], d[keep]
     safe = np.zeros(ss.n_states, dtype=bool)
-    safe[s[~van[d]]] = True
-    if ss.allow_wait:
-        safe[ss.src[ss.flag == WAIT_FIRE]] = True
-    keep = ~safe[s]
-    s, d = s[keep], d[keep]
-    for _ in range(max_rounds):
-        hit = safe[d]
-        if not hit.any():
-            if (van & ~safe).any():
-                _raise_trap(ss)
-            return
-        safe[s[hit]] = True
-        keep = ~safe[s]
-        s, d = s[keep], d[keep]
-    _raise_trap(ss)
+    run = explore_kernels.spread_safety.for_work(kernel_units(len(ss.src)))
+    if run(ss.kind, ss.src, ss.dst, ss.flag, safe, max_rounds) != 0:
+        _raise_trap(ss)
 
 
 def _raise_trap(ss: StateSpace) -> None:
