@@ -331,3 +331,77 @@ def _mdp_matches_reference(ss):
             assert r1 == pytest.approx(r2, abs=1e-12) and d1 == pytest.approx(d2, abs=1e-15)
             s2 = {j: p for j, p in s2.items() if p != 0}
             assert set(s1) == set(s2) and all(s1[j] == pytest.approx(s2[j], abs=1e-12) for j in s2)
+
+
+def _mdp_arrays(mdp):
+    return [(k, getattr(mdp, k)) for k in ("row_start", "reward", "duration", "code", "state_kind", "marking")] + \
+        [("P.data", mdp.P.data), ("P.indices", mdp.P.indices), ("P.indptr", mdp.P.indptr)]
+
+
+def _same_mdp(a, b):
+    assert a.P.shape == b.P.shape and a.eta == b.eta
+    for (k, x), (_, y) in zip(_mdp_arrays(a), _mdp_arrays(b)):
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), k
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_nets(), st.booleans())
+def test_mdp_rows_are_merged_as_scipy_merges_them(net, wait):
+    """build_mdp merges each row's entries itself (stable sort by column, equal columns summed
+    in order, zeros dropped); scipy's sum_duplicates + eliminate_zeros on the raw rows give the
+    same bits."""
+    from gspnr_cli.planning.mdp import _build_mdp
+
+    try:
+        ss = explore(net, allow_wait=wait, check_traps=False, token_bound=6, max_states=3000)
+    except GspnrError:
+        return
+    _same_mdp(build_mdp(ss), _build_mdp(ss, None, merge=False))
+
+
+def test_long_rows_with_many_firings_to_one_marking_are_left_to_scipy():
+    """A tangible marking with 20 timed firings, 18 of them back to itself (rates 1/3, so the
+    order of the sums shows): a row of more than 16 entries with one column 19 times, which
+    scipy's sort may reorder; the kernel hands it to scipy and the bits are scipy's."""
+    from gspnr_cli.planning import mdp as M
+
+    loops = [TransitionDef(f"s{i}", "timed", rate=1.0 / 3.0 + i) for i in range(18)]
+    net = net_of([("p", 1), ("q", 0)], loops + [TransitionDef("go", "timed", rate=0.7),
+                                                TransitionDef("back", "timed", rate=0.1)],
+                 [("p", f"s{i}", "in") for i in range(18)] + [("p", f"s{i}", "out") for i in range(18)]
+                 + [("p", "go", "in"), ("q", "go", "out"), ("q", "back", "in"), ("p", "back", "out")])
+    ss = explore(net)
+    got = build_mdp(ss)
+    _same_mdp(got, M._build_mdp(ss, None, merge=False))
+    row = got.P.getrow(int(got.row_start[0]))
+    assert row.indices.tolist() == [0, 1]
+    assert row.data.sum() == pytest.approx(1.0, abs=1e-12)
+    assert row.data[1] == pytest.approx(0.7 / got.eta, rel=1e-12)
+
+
+def _explored(net, wait, mode):
+    import os
+
+    old = os.environ.get("GSPNR_JIT")
+    os.environ["GSPNR_JIT"] = mode
+    try:
+        ss = explore(net, allow_wait=wait, token_bound=700, max_states=1500)
+        mdp = build_mdp(ss)
+    except GspnrError as e:
+        return str(e)
+    finally:
+        if old is None:
+            del os.environ["GSPNR_JIT"]
+        else:
+            os.environ["GSPNR_JIT"] = old
+    return [(k, a.dtype, a.tobytes()) for k, a in
+            [(k, getattr(ss, k)) for k in ("markings", "kind", "src", "trans", "dst", "mult", "flag", "parent")]
+            + _mdp_arrays(mdp)]
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(wide_nets(), st.booleans())
+def test_compiled_and_interpreted_kernels_agree_on_wide_nets(net, wait):
+    """The exploration and MDP kernels, interpreted and compiled, on nets whose markings widen
+    past 8 bits, hit the token bound or the state limit: the same arrays, or the same error."""
+    assert _explored(net, wait, "never") == _explored(net, wait, "always")

@@ -132,6 +132,12 @@ def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
     random switch, then wait or stay), then each choice's entries are written in column
     order, firings to one marking merged; no sort of choices, no COO arrays.
     """
+    return _build_mdp(ss, eta, merge=True)
+
+
+def _build_mdp(ss: StateSpace, eta: float | None, merge: bool) -> MDP:
+    """:func:`build_mdp`; without ``merge``, each row's entries are left to scipy to sort and
+    merge (the slow way, the same bits: tests compare the two)."""
     net, N, E = ss.net, ss.n_states, len(ss.src)
     work = kernel_units(N + E)
     kinds = np.asarray(net.kind, dtype=np.int64)
@@ -155,7 +161,7 @@ def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
                   if n_wait or (ss.kind == TANGIBLE).any() else np.zeros(N))
     del copy_of
     P, code, reward, duration = _fill_choices(ss, kinds, rate, place_rate, eta, row_start, wait_edge,
-                                              n_choices, n_states, int(nnz), work)
+                                              n_choices, n_states, int(nnz), work, merge)
     del place_rate
     wait_src = ss.src[wait_edge] if n_wait else np.zeros(0, dtype=np.int64)
     state_kind = np.concatenate([ss.kind, np.full(n_wait, WAIT_COPY, dtype=np.uint8)])
@@ -166,7 +172,7 @@ def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
 
 def _fill_choices(ss: StateSpace, kinds: np.ndarray, rate: np.ndarray, place_rate: np.ndarray, eta: float,
                   row_start: np.ndarray, wait_edge: np.ndarray, n_choices: int,
-                  n_states: int, nnz: int, work: float) -> tuple:
+                  n_states: int, nnz: int, work: float, merge: bool = True) -> tuple:
     """``(P, code, reward, duration)`` by :func:`_fill`; ``nnz``: the entries before merging.
 
     Entries are merged as ``scipy.sparse``'s ``sum_duplicates`` does (its sort keeps the order
@@ -182,9 +188,9 @@ def _fill_choices(ss: StateSpace, kinds: np.ndarray, rate: np.ndarray, place_rat
     args = (ss.kind, ss.src, ss.trans, ss.dst, ss.mult, ss.flag, kinds, rate, np.asarray(net.weight, dtype=np.float64),
             np.asarray(net.transition_reward, dtype=np.float64), place_rate, eta, row_start, wait_edge,
             code, reward, duration, indptr, indices, data)
-    end = run(*args, True)
-    merged = end >= 0
-    if not merged:  # a long row with a duplicate group of 3 or more: scipy's order of summation
+    end = run(*args, merge)
+    merged = merge and end >= 0
+    if merge and not merged:  # a long row with a duplicate group of 3 or more: scipy's order of summation
         end = run(*args, False)
     if end < nnz:
         indices.resize(end, refcheck=False)
