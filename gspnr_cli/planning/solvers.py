@@ -19,8 +19,11 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.planning.sweeps import average_sweeps, gauss_seidel_sweeps, largest_row_sum, self_loops, unsigned
-from gspnr_cli.planning.mdp import MDP, maximal_end_components
+from gspnr_cli.planning.sweeps import (average_sweeps, gauss_seidel_sweeps, largest_row_sum, self_loops, unsigned,
+                                      zero_time_greedy)
+from gspnr_cli.planning import graphs
+from gspnr_cli.planning.graphs import _index_dtype
+from gspnr_cli.planning.mdp import MDP
 
 METHODS = ("value-iteration", "policy-iteration")
 
@@ -267,25 +270,14 @@ def _pi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_i
 
 # --- end components, quotient, total and long-run average ----------------------------------------
 
-def _attractor(mdp: MDP, internal: np.ndarray, target: np.ndarray, choice: np.ndarray) -> None:
+def _attractor(mdp: MDP, internal: np.ndarray, target: np.ndarray, choice: np.ndarray,
+               cs: np.ndarray | None = None) -> None:
     """Within end components, make every state of ``~target`` (in an EC) pick an internal choice
-    that reaches ``target`` with probability 1 (positive progress each layer). In place."""
-    cs = mdp.choice_state
-    coo = mdp.P.tocoo()
-    keep = internal[coo.row]
-    e_c, e_d = coo.row[keep], coo.col[keep]
-    done = target.copy()
-    n = mdp.n_states
-    while True:
-        hit = done[e_d] & ~done[cs[e_c]]
-        if not hit.any():
-            break
-        cand = e_c[hit]
-        best = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
-        np.minimum.at(best, cs[cand], cand)
-        new = best < np.iinfo(np.int64).max
-        choice[new] = best[new]
-        done |= new
+    that reaches ``target`` with probability 1 (positive progress each layer; the smallest
+    choice of the first layer a state joins). In place (:func:`graphs.attractor`); ``cs``:
+    ``mdp.choice_state`` when the caller has it."""
+    cs = mdp.choice_state if cs is None else cs
+    graphs.attractor(mdp.P.indptr, mdp.P.indices, cs, mdp.n_states, internal, target, choice)
 
 
 def _quotient(mdp: MDP, mec: np.ndarray, internal: np.ndarray, leave_reward: np.ndarray,
@@ -369,7 +361,7 @@ def _expand(mdp: MDP, mec: np.ndarray, internal: np.ndarray, node: np.ndarray, o
                                              mdp.row_start[:-1])
         choice[in_stay] = first_internal[in_stay]
         target |= in_stay
-    _attractor(mdp, internal, target, choice)
+    _attractor(mdp, internal, target, choice, cs)
     assert (choice >= 0).all(), "internal: quotient policy does not cover every state"
     return choice
 
@@ -486,10 +478,19 @@ def _state_text(s: int, describe: Callable[[int], str] | None) -> str:
     return f"marking {describe(s)}" if describe is not None else f"MDP state {s}"
 
 
-def _end_components(mdp: MDP, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _end_components(mdp: MDP, allowed: np.ndarray, cs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Maximal end components of the sub-MDP of the ``allowed`` choices: ``(label[state]`` (-1
     outside), ``internal[choice])`` (:func:`~gspnr_cli.planning.mdp.maximal_end_components`)."""
-    return maximal_end_components(mdp, allowed)
+    return maximal_end_components(mdp, allowed, cs)
+
+
+def maximal_end_components(mdp: MDP, allowed: np.ndarray | None = None,
+                           cs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Maximal end components of ``mdp`` (or of the sub-MDP of the ``allowed`` choices):
+    ``(mec[state], internal[choice])``, see :func:`graphs.end_components` (``cs``:
+    ``mdp.choice_state`` when the caller has it)."""
+    cs = mdp.choice_state if cs is None else cs
+    return graphs.end_components(mdp.P.indptr, mdp.P.indices, mdp.row_start, cs, allowed)
 
 
 def _time_divergence(mdp: MDP, maximize: bool, describe: Callable[[int], str] | None = None):
@@ -516,32 +517,28 @@ def _time_divergence(mdp: MDP, maximize: bool, describe: Callable[[int], str] | 
        to time-divergent policies (a new zero-time loop would need a positive mean reward in
        the optimizer's favour), and its fixed point bounds every time-divergent policy.
     """
-    from scipy.sparse.csgraph import breadth_first_order
-
     n = mdp.n_states
     cs = mdp.choice_state
     timed = mdp.duration > 0
     if n:
-        # 1. backward reachability of the timed choices' states, from a super source n
-        coo = mdp.P.tocoo()
-        src = np.concatenate([coo.col, np.full(int(timed.sum()), n)])
-        dst = np.concatenate([cs[coo.row], cs[timed]])
-        g = sp.csr_matrix((np.ones(len(src), dtype=np.int8), (src, dst)), shape=(n + 1, n + 1))
-        seen = np.zeros(n + 1, dtype=bool)
-        seen[breadth_first_order(g, n, directed=True, return_predecessors=False)] = True
+        # 1. the states from which a timed choice can be reached
+        has_timed = np.zeros(n, dtype=bool)
+        has_timed[cs[timed]] = True
+        seen = graphs.can_reach(mdp.P.indptr, mdp.P.indices, cs, n, has_timed)
+        del has_timed
         if not seen[:n].all():
             s = int(np.flatnonzero(~seen[:n])[0])
             raise GspnrError(f"long-run average is undefined: from {_state_text(s, describe)} time can "
                              f"never pass (every policy loops through immediate choices forever, a "
                              f"timeless trap)")
-    mec, internal = maximal_end_components(mdp)
+    mec, internal = maximal_end_components(mdp, cs=cs)
     k = int(mec.max()) + 1 if (mec >= 0).any() else 0
     has_timed = np.zeros(k, dtype=bool)
     has_timed[mec[cs[internal & timed]]] = True
     leave = ~has_timed
     # 3. zero-time end components inside MECs with timed steps
     in_leave = _leave_states(mec, leave)
-    zlabel, zinternal = _end_components(mdp, internal & ~timed & ~in_leave[cs])
+    zlabel, zinternal = _end_components(mdp, internal & ~timed & ~in_leave[cs], cs)
     rows = np.flatnonzero(zinternal)
     r = mdp.reward[rows]
     if len(rows) and ((r > 0).any() if maximize else (r < 0).any()):
@@ -613,33 +610,22 @@ def _pi_average(mdp: MDP, maximize: bool, epsilon: float, max_iterations: int) -
 AVERAGE_APERIODICITY = 0.1  # timed steps re-uniformized at (1 + this) x the largest exit rate
 
 
-def _zero_time_levels(mdp: MDP, internal: np.ndarray, zero: np.ndarray) -> list[np.ndarray] | None:
+def _zero_time_levels(mdp: MDP, internal: np.ndarray, zero: np.ndarray, cs: np.ndarray) -> np.ndarray | None:
     """Internal choice rows of the zero-time (vanishing) MEC states in backup order.
 
     Level k holds the rows of the states whose internal choices lead only to timed states and
     to states of earlier levels, so one sweep over the levels solves the zero-time part
-    exactly. ``None`` when the internal zero-time choices form a cycle.
+    exactly. The rows of level 0, then those of level 1, ..., each level's in increasing
+    order (whole row groups); ``None`` when the internal zero-time choices form a cycle.
+    ``cs``: ``mdp.choice_state``.
     """
-    cs = mdp.choice_state
     rows = np.flatnonzero(internal & zero[cs])
-    sub = mdp.P[rows].tocoo()
-    e_src, e_dst = cs[rows[sub.row]], sub.col
-    keep = zero[e_dst]
-    e_src, e_dst = e_src[keep], e_dst[keep]
-    n = mdp.n_states
-    todo = np.zeros(n, dtype=bool)
-    todo[cs[rows]] = True
-    pending = np.bincount(e_src, minlength=n)
-    levels = []
-    ready = todo & (pending == 0)
-    while ready.any():
-        levels.append(rows[ready[cs[rows]]])
-        todo &= ~ready
-        hit = ready[e_dst]
-        pending -= np.bincount(e_src[hit], minlength=n)
-        e_src, e_dst = e_src[~hit], e_dst[~hit]
-        ready = todo & (pending == 0)
-    return None if todo.any() else levels
+    level = graphs.topological_levels(mdp.P.indptr, mdp.P.indices, cs, mdp.n_states, rows, zero)
+    if level is None:
+        return None
+    lv = level[cs[rows]]
+    del level
+    return rows[np.argsort(lv, kind="stable")]
 
 
 def _group_starts(states: np.ndarray) -> np.ndarray:
@@ -670,10 +656,9 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     mec, internal, leave = decomposition if decomposition is not None else _time_divergence(mdp, maximize)
     in_leave = _leave_states(mec, leave)
     zero = mdp.duration[mdp.row_start[:-1]] == 0 if n else np.zeros(0, dtype=bool)
-    levels = _zero_time_levels(mdp, internal & ~in_leave[cs], zero)
-    if levels is None:
+    z_rows = _zero_time_levels(mdp, internal & ~in_leave[cs], zero, cs)
+    if z_rows is None:
         return None
-    f = np.maximum if maximize else np.minimum
     timed = np.flatnonzero((mec >= 0) & ~zero)
     t_rows = mdp.row_start[timed]  # a timed state has one choice, internal when in a MEC
     P = mdp.P
@@ -692,8 +677,10 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     ref = timed[order][m_starts]
     slot = np.full(k, -1, dtype=np.int64)  # MEC id -> its reference state's position in ref
     slot[mec[timed][order][m_starts]] = np.arange(len(m_starts))
-    z_rows = np.concatenate(levels) if levels else np.zeros(0, dtype=np.int64)
-    z_first = _group_starts(cs[z_rows])  # levels hold whole row groups, in backup order
+    z_first = np.r_[_group_starts(cs[z_rows]), len(z_rows)]  # levels hold whole row groups, in backup order
+    z_state = cs[z_rows[z_first[:-1]]]
+    del cs, order, m_starts, in_leave, zero  # the iteration holds only what it reads
+    z_rows = z_rows.astype(_index_dtype(mdp.n_choices))
     v = np.zeros(n)
     inner = np.full(n, -1, dtype=np.int64)
     inner[timed] = t_rows
@@ -701,12 +688,13 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     u = unsigned
     Z = P[z_rows]  # the zero-time rows in backup order, read sequentially by each sweep
     z_r = np.asarray(mdp.reward[z_rows], dtype=np.float64)
-    args = (u(P.indptr), u(P.indices), P.data, u(cs[z_rows][z_first]), u(np.r_[z_first, len(z_rows)].astype(np.int64)),
-            u(Z.indptr), u(Z.indices), Z.data, z_r, maximize,
-            u(timed.astype(np.int64)),
-            u(t_rows.astype(np.int64)), u(slot[mec[timed]]), np.ascontiguousarray(rt, dtype=np.float64), float(scale),
-            u(ref.astype(np.int64)), v, np.empty(len(timed)), lo, hi)
-    kernel = average_sweeps.for_work(200.0 * (len(z_rows) + len(timed) + P.nnz))
+    z_state, z_first = u(z_state), u(z_first)
+    args = (u(P.indptr), u(P.indices), P.data, z_state, z_first, u(Z.indptr), u(Z.indices), Z.data, z_r, maximize,
+            u(np.asarray(timed, dtype=np.int64)), u(np.asarray(t_rows, dtype=np.int64)), u(slot[mec[timed]]),
+            np.ascontiguousarray(rt, dtype=np.float64), float(scale), u(np.asarray(ref, dtype=np.int64)), v,
+            np.empty(len(timed)), lo, hi)
+    work = 200.0 * (len(z_rows) + len(timed) + P.nnz)
+    kernel = average_sweeps.for_work(work)
     out = np.zeros(2)
     it, span = 0, np.inf
     while True:
@@ -716,22 +704,14 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
             progress(it, span)
         if span <= epsilon or it >= max_iterations:
             break
-    # greedy zero-time choices for the final values (first best row), level by level
     del args
-    a = 0
-    for rows in levels:
-        b = a + len(rows)
-        r, st, starts = z_r[a:b], cs[rows], _group_starts(cs[rows])
-        q = r + Z[a:b] @ v
-        a = b
-        best = f.reduceat(q, starts)
-        size = np.diff(np.r_[starts, len(q)])
-        good = np.abs(q - np.repeat(best, size)) <= np.repeat(1e-12 * (1.0 + np.abs(best)), size)
-        inner[st[starts]] = np.minimum.reduceat(np.where(good, rows, mdp.n_choices), starts)
-        v[st[starts]] = best
+    # greedy zero-time choices for the final values (first best row), in backup order
+    zero_time_greedy.for_work(work / 100.0)(u(Z.indptr), u(Z.indices), Z.data, z_r, u(z_rows), z_state, z_first,
+                                            maximize, v, inner)
+    del Z, z_r, z_rows, z_state, z_first
     gain = np.zeros(k)
     if len(timed):
-        gain[mec[timed][order][m_starts]] = eta2 * (lo + hi) / 2.0
+        gain[mec[ref]] = eta2 * (lo + hi) / 2.0
     Q, row_start, reward, origin, node = _quotient(mdp, mec, internal, np.zeros(mdp.n_choices), gain, ~leave)
     start = _stay_or_first(origin, row_start)
     val, qchoice, _, _ = _pi_transient(Q, row_start, reward, maximize, start)

@@ -169,3 +169,35 @@ def gauss_seidel_sweeps(indptr, indices, data, row_start, r, scale, skip_self, m
     out[0] = done
     out[1] = lo
     out[2] = hi
+
+
+@jit.kernel
+def zero_time_greedy(z_ptr, z_idx, z_data, z_r, z_rows, z_state, z_first, maximize, v, inner):
+    """The zero-time states' greedy choices for the values ``v`` of the timed states, in backup
+    order: state ``z_state[g]`` owns the rows ``z_first[g] : z_first[g + 1]`` of the compact
+    copy ``z_ptr``/``z_idx``/``z_data`` (rewards ``z_r``, original choice indices ``z_rows``).
+    Per row ``q = r + (sum of P_k v[j_k] in CSR order from 0.0)`` (scipy's product, the same
+    bits); the state's ``best`` is the optimum of its rows (the first of equals), its choice
+    the first row within ``1e-12 (1 + |best|)`` of it, written to ``inner[state]``, and
+    ``v[state] = best``. States read the values of states before them in backup order only."""
+    for g in range(len(z_state)):
+        s = z_state[g]
+        a = z_first[g]
+        b = z_first[g + 1]
+        best = 0.0
+        for i in range(a, b):
+            acc = 0.0
+            for k in range(z_ptr[i], z_ptr[i + 1]):
+                acc += z_data[k] * v[z_idx[k]]
+            q = z_r[i] + acc
+            if i == a or (q > best if maximize else q < best):
+                best = q
+        tol = 1e-12 * (1.0 + abs(best))
+        for i in range(a, b):
+            acc = 0.0
+            for k in range(z_ptr[i], z_ptr[i + 1]):
+                acc += z_data[k] * v[z_idx[k]]
+            if abs((z_r[i] + acc) - best) <= tol:
+                inner[s] = z_rows[i]
+                break
+        v[s] = best
