@@ -143,7 +143,8 @@ def test_every_lookup_picks_the_first_key_above(grid, compiled):
 def test_packed_tables_hold_the_same_numbers(grid):
     net, sub = grid
     tab = build_tables(sub.states, sub.mdp, sub.controller)
-    srec_f, srec_i, orec_f, orec_i, treward = packed(tab)
+    srec_f, srec_i, orec_f, orec_i, treward, guide = packed(tab)
+    assert guide.tobytes() == tab.guide.tobytes() and guide.shape == (tab.n_states, 8)
     assert srec_f.ctypes.data % 64 == 0 and srec_f.strides[0] == 64
     assert srec_f[:, 0].tobytes() == tab.inv_rate.tobytes() and srec_f[:, 1].tobytes() == tab.rho.tobytes()
     assert np.array_equal(srec_i[:, 4] & 255, tab.flags) and np.array_equal(srec_i[:, 5], tab.marking)

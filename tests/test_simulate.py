@@ -223,6 +223,54 @@ def _same(a, b) -> bool:
         all(np.array_equal(a.traces[k], b.traces[k]) for k in a.traces)
 
 
+class _Unpicklable(Exception):
+    def __reduce__(self):
+        raise TypeError("no pickling")
+
+
+def test_worker_processes_hand_back_errors_and_stop():
+    """--jobs: an error in a forked worker's chunk is raised here; an error in this process's
+    chunk stops the workers at once (none is left behind)."""
+    import os
+    import time
+
+    from gspnr_cli.simulation.engine import run_batches
+
+    cfg = SimConfig(runs=4 * 64, horizon=1.0)  # 4 batches: chunks [0, 1] here, [2, 3] forked
+
+    def children() -> set[int]:
+        out = set()
+        for d in os.listdir("/proc") if os.path.isdir("/proc") else ():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == os.getpid():
+                        out.add(int(d))
+            except (OSError, ValueError, IndexError):
+                pass
+        return out
+
+    before = children()
+
+    def fails_in(batch, exc=GspnrError, slow=None):
+        def engine(tables, cfg, batches, places, progress):
+            if slow in batches:
+                time.sleep(60)
+            if batch in batches:
+                raise exc(f"boom in batch {batch}")
+            return None
+        return engine
+
+    with pytest.raises(GspnrError, match="boom in batch 3"):
+        run_batches(fails_in(3), None, cfg, jobs=2)
+    with pytest.raises(RuntimeError, match="boom in batch 2"):
+        run_batches(fails_in(2, _Unpicklable), None, cfg, jobs=2)
+    t0 = time.perf_counter()
+    with pytest.raises(GspnrError, match="boom in batch 0"):
+        run_batches(fails_in(0, slow=3), None, cfg, jobs=2)
+    assert time.perf_counter() - t0 < 30
+    assert children() <= before  # no worker left, not even a zombie
+
+
 def test_seeds_and_jobs_reproducible(root):
     net = load_net(str(root / "models" / "navigation.yaml"))
     sub = load_controllers(["random"], net)[0]

@@ -59,12 +59,13 @@ _PACKED: "weakref.WeakKeyDictionary[Any, tuple]" = weakref.WeakKeyDictionary()
 F_GUIDE = 256  # state-record bit (above the F_* flags): the state's outcomes are found by its guide
 
 
-def packed(tab: Tables) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def packed(tab: Tables) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The tables as the kernel reads them, one 64-byte cache line per state: ``srec_f`` (S, 8)
     float64 / ``srec_i`` (S, 16) int32 views of the state records, ``orec_f`` (K, 2) / ``orec_i``
     (K, 4) views of the outcome records (four per line: ``f[0]`` key, ``i[2]`` dst, ``i[3]``
-    transition, T for the move to a wait copy) and ``treward`` (T + 1): the reward of an outcome
-    by its transition (index T: the move to a wait copy); the same numbers as ``tab``.
+    transition, T for the move to a wait copy), ``treward`` (T + 1): the reward of an outcome
+    by its transition (index T: the move to a wait copy) and ``guide`` (S, GUIDE) the guide
+    table of every state (the interpreted kernel's); the same numbers as ``tab``.
 
     A state record holds ``f[0]`` mean sojourn, ``f[1]`` place reward rate, ``i[4]`` flags,
     ``i[5]`` marking, and either (1 to 3 outcomes, most states) the outcomes themselves:
@@ -104,7 +105,7 @@ def packed(tab: Tables) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
     treward[tidx] = tab.reward
     if treward[tidx].tobytes() != np.asarray(tab.reward, np.float64).tobytes():  # pragma: no cover
         raise ValueError("outcome rewards that are not a function of the transition")
-    out = (srec_f, srec_i, orec_f, orec_i, treward)
+    out = (srec_f, srec_i, orec_f, orec_i, treward, np.ascontiguousarray(tab.guide.reshape(S, GUIDE)))
     try:
         _PACKED[tab] = out
     except TypeError:  # pragma: no cover - not weakly referenceable
@@ -114,7 +115,7 @@ def packed(tab: Tables) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
 
 @jit.kernel
 def _advance(lo, hi, U, E, s, t, rew, ev, gi, it, active,
-             srec_f, srec_i, orec_f, orec_i, treward, grid, tmap,
+             srec_f, srec_i, orec_f, orec_i, treward, guide, grid, tmap,
              H, finite_h, max_events, miss_error, K, T, traces, ahead,
              o_time, o_reward, o_events, o_state, o_hit, o_missing, o_trunc,
              firings, ftime, g_state, g_reward, hist, tr_g, tr_k, tr_t, err, sink):
@@ -130,7 +131,8 @@ def _advance(lo, hi, U, E, s, t, rew, ev, gi, it, active,
     with its outcomes, the count of its keys <= ``s + u`` (all keys of earlier states are <= s,
     its last one is s + 1); with the guide, from the bucket's first candidate, one or two
     steps; when ``s + u`` rounds up to ``s + 1``, or with ``traces`` (which record the outcome
-    index), a binary search over all keys. All give the same outcome.
+    index), a binary search over all keys; interpreted, the guide of every state (``guide``), the
+    fewest Python steps. All give the same outcome.
 
     With ``ahead`` (compiled), runs go in groups of :data:`GROUP` through the block, and per
     event a first tight loop finds the outcome of every run of the group and touches its next
@@ -196,34 +198,18 @@ def _advance(lo, hi, U, E, s, t, rew, ev, gi, it, active,
                 if active[r] == 0:
                     continue
                 st = s[r]
-                kk = 0
                 if ahead:
                     kk = kb[r - g0]
                     nx = db[r - g0]
                     tr = tb[r - g0]
-                else:
-                    q = st + U[r, c]
-                    fl = srec_i[st, 4]
-                    if (fl & 256) == 0 and q < st + 1.0 and not traces:
-                        j = int(srec_f[st, 3] <= q) + int(srec_f[st, 4] <= q)
-                        nx = srec_i[st, 10 + 2 * j]
-                        tr = srec_i[st, 11 + 2 * j]
-                    else:
-                        if fl & 256:
-                            kk = srec_i[st, 8 + int(U[r, c] * GUIDE)]
-                            while kk < last and orec_f[kk, 0] <= q:
-                                kk += 1
-                        else:
-                            kk = 0
-                            k1 = last
-                            while kk < k1:
-                                mid = (kk + k1) >> 1
-                                if orec_f[mid, 0] <= q:
-                                    kk = mid + 1
-                                else:
-                                    k1 = mid
-                        nx = orec_i[kk, 2]
-                        tr = orec_i[kk, 3]
+                else:  # interpreted: from the guide's bucket (fewest Python steps)
+                    u = U[r, c]
+                    q = st + u
+                    kk = guide[st, int(u * GUIDE)]
+                    while kk < last and orec_f[kk, 0] <= q:
+                        kk += 1
+                    nx = orec_i[kk, 2]
+                    tr = orec_i[kk, 3]
                 t0 = t[r]
                 tau = E[r, c] * srec_f[st, 0]
                 t1 = t0 + tau
@@ -518,14 +504,6 @@ def _run_data(tab: Tables, cfg: SimConfig, batches: list[int], o_time, o_reward,
 
 # ------------------------------------------------------------------ parallel runs
 
-_WORK: dict[str, Any] = {}
-
-
-def _worker(batches: list[int]) -> RunData:
-    w = _WORK
-    return _run_chunk(w["engine"], w["tables"], w["cfg"], batches, w["places"], None)
-
-
 def _run_chunk(engine: Callable, tables: Any, cfg: SimConfig, batches: list[int],
                places: tuple[str, ...] | None, progress: Callable[[int], None] | None) -> RunData:
     """The batches of one process, in groups of at most ``tables.max_group_runs`` runs (to bound
@@ -544,6 +522,59 @@ def _chunks(n_batches: int, jobs: int) -> list[list[int]]:
     return [list(range(bounds[i], bounds[i + 1])) for i in range(jobs) if bounds[i + 1] > bounds[i]]
 
 
+def _fork(job: Callable[[], Any]) -> tuple[int, int]:
+    """Run ``job()`` in a forked child (which inherits everything: tables, compiled kernel) that
+    writes its pickled result, or the exception it raised, to a pipe: (pid, read end)."""
+    import os
+    import pickle
+
+    rfd, wfd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child (coverage does not follow it)
+        code = 0
+        try:
+            os.close(rfd)
+            try:
+                msg = (True, job())
+            except BaseException as e:  # noqa: BLE001 - handed to the parent
+                msg = (False, e)
+            try:
+                data = pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL)
+            except Exception as e:  # noqa: BLE001 - an exception that does not pickle
+                data = pickle.dumps((False, RuntimeError(f"simulation worker: {msg[1]!r} ({e})")))
+            with os.fdopen(wfd, "wb") as f:
+                f.write(data)
+        except BaseException:  # noqa: BLE001
+            code = 1
+        finally:
+            os._exit(code)
+    os.close(wfd)
+    return pid, rfd
+
+
+def _collect(pid: int, rfd: int) -> Any:
+    """The result of a :func:`_fork` child (its exception raised here)."""
+    import os
+    import pickle
+
+    import signal
+
+    data = None
+    try:
+        with os.fdopen(rfd, "rb") as f:
+            data = f.read()
+    finally:
+        if data is None:  # interrupted: stop the child
+            os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    if not data:
+        raise RuntimeError("a simulation worker process died")
+    ok, value = pickle.loads(data)
+    if not ok:
+        raise value
+    return value
+
+
 def run_batches(engine: Callable, tables: Any, cfg: SimConfig, jobs: int = 1,
                 places: tuple[str, ...] | None = None,
                 progress: Callable[[int], None] | None = None) -> RunData:
@@ -551,31 +582,37 @@ def run_batches(engine: Callable, tables: Any, cfg: SimConfig, jobs: int = 1,
 
     Each batch's random stream is fixed by ``(seed, batch)``, so the result does not depend
     on ``jobs``. The batches are cut into ``jobs`` contiguous chunks; this process runs the
-    first while ``jobs - 1`` forked workers (which inherit the tables and the compiled kernel,
-    nothing is pickled but their results) run the others.
+    first while ``jobs - 1`` forked children (which inherit the tables and the compiled kernel,
+    nothing is pickled but their results, sent back through a pipe) run the others.
     """
+    import os
+    import signal
+
     n_batches = -(-cfg.runs // BATCH)
     chunks = _chunks(n_batches, jobs)
     if len(chunks) <= 1:
         return _run_chunk(engine, tables, cfg, chunks[0] if chunks else [], places, progress)
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
 
     def runs_of(c: list[int]) -> int:
         return int(sum(min(BATCH, cfg.runs - b * BATCH) for b in c))
 
-    _WORK.update(engine=engine, tables=tables, cfg=cfg, places=places)
+    children: list[tuple[int, int]] = []
     try:
-        ctx = mp.get_context("fork")
-        with ProcessPoolExecutor(max_workers=len(chunks) - 1, mp_context=ctx) as pool:
-            futures = [pool.submit(_worker, c) for c in chunks[1:]]
-            parts = [_run_chunk(engine, tables, cfg, chunks[0], places, None)]
+        for c in chunks[1:]:
+            children.append(_fork(lambda c=c: _run_chunk(engine, tables, cfg, c, places, None)))
+        parts = [_run_chunk(engine, tables, cfg, chunks[0], places, None)]
+        if progress is not None:
+            progress(runs_of(chunks[0]))
+        while children:
+            parts.append(_collect(*children.pop(0)))
             if progress is not None:
-                progress(runs_of(chunks[0]))
-            for c, f in zip(chunks[1:], futures):
-                parts.append(f.result())
-                if progress is not None:
-                    progress(runs_of(c))
+                progress(runs_of(chunks[len(parts) - 1]))
     finally:
-        _WORK.clear()
+        for pid, rfd in children:  # after an error: stop the others
+            try:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                os.close(rfd)
+            except OSError:  # pragma: no cover
+                pass
     return RunData.concat(parts)
