@@ -22,8 +22,11 @@ MDP at the same guarantee (absolute precision 1e-6; Storm's conversion is not ti
 scipy value iteration (``P @ v`` + ``maximum.reduceat``, the sup-norm stopping rule), and the
 peak RSS of explore + build + our two solves (measured before Storm runs) in GB per million
 markings (``GB/M``), and the same above the process's baseline (``base MB``: interpreter,
-numpy, scipy and numba loaded, before any model data; ``+GB/M``). The last lines say which targets hold (issue 12): solve <= Storm, exploration >= 2M
-markings/s, build at least as fast as exploration, <= 0.4 GB per million markings.
+numpy, scipy and numba loaded, before any model data; ``+GB/M``); ``data GB/M`` is the
+resident memory above the baseline as the solvers start (the state space and the MDP, plus
+what the allocator kept), and ``peak in`` the stage that set the peak. The last lines say
+which targets hold (issue 12): solve <= Storm, exploration >= 2M markings/s, build at least as
+fast as exploration, <= 0.4 GB per million markings.
 
 Before the sizes, a warm-up child compiles (or, when numba's cache is warm, loads) the
 compiled kernels: its time is printed separately and not counted in any size. In each size's
@@ -83,6 +86,15 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def reset_peak() -> None:
+    """Start a new peak-RSS window (Linux: ``/proc/self/clear_refs``; elsewhere the peak is the
+    process's)."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        pass
+
+
 def current_rss_mb() -> float:
     for line in Path("/proc/self/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
@@ -120,21 +132,25 @@ def child(family: str, size: str, storm: bool) -> dict:
     jit.warm_up()  # numba's import and code-generator start, paid once per process
     load_s = time.perf_counter() - t0
     base_mb = current_rss_mb()  # interpreter, numpy, scipy, numba: before any model data
-    t0 = time.perf_counter()
-    ss = explore(net)
-    explore_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    mdp = build_mdp(ss)
-    build_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    disc = solve_discounted(mdp, gamma=GAMMA, epsilon=EPSILON)
-    disc_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    avg = solve_average(mdp, epsilon=EPSILON)
-    avg_s = time.perf_counter() - t0
+    stage_mb = {}
+
+    def timed(name, fn):
+        reset_peak()
+        t0 = time.perf_counter()
+        result = fn()
+        seconds = time.perf_counter() - t0
+        stage_mb[name] = peak_rss_mb()
+        return result, seconds
+
+    ss, explore_s = timed("explore", lambda: explore(net))
+    mdp, build_s = timed("build", lambda: build_mdp(ss))
+    data_mb = current_rss_mb()  # the state space and the MDP, as the solvers start
+    disc, disc_s = timed("disc", lambda: solve_discounted(mdp, gamma=GAMMA, epsilon=EPSILON))
+    avg, avg_s = timed("avg", lambda: solve_average(mdp, epsilon=EPSILON))
     out = dict(family=family, size=size, markings=ss.n_states, states=mdp.n_states, nnz=int(mdp.P.nnz),
                load_s=load_s, explore_s=explore_s, build_s=build_s, disc_s=disc_s, disc_it=disc.iterations, avg_s=avg_s,
-               avg_it=avg.iterations, avg_method=avg.method, rss_mb=peak_rss_mb(), base_mb=base_mb)
+               avg_it=avg.iterations, avg_method=avg.method, rss_mb=max(stage_mb.values()), base_mb=base_mb,
+               data_mb=data_mb, peak_stage=max(stage_mb, key=stage_mb.get))
     out["scipy_s"], out["scipy_it"] = baseline_vi(mdp)
     if storm:
         from gspnr_cli.interop import storm as sb
@@ -170,7 +186,8 @@ def have_stormpy() -> bool:
 
 
 COLS = ["family", "size", "markings", "nnz", "jit s", "expl s", "mark/s", "build s", "disc s", "it", "storm s",
-        "ours/storm", "ours/scipy", "avg s", "it", "storm s", "ours/storm", "RSS MB", "GB/M", "base MB", "+GB/M"]
+        "ours/storm", "ours/scipy", "avg s", "it", "storm s", "ours/storm", "RSS MB", "GB/M", "base MB", "+GB/M", "data GB/M",
+        "peak in"]
 
 
 def row(d: dict) -> list[str]:
@@ -183,7 +200,8 @@ def row(d: dict) -> list[str]:
             str(d["avg_it"]) + ("" if d["avg_method"] == "value-iteration" else " (PI)"),
             f"{d['storm_avg_s']:.2f}" if "storm_avg_s" in d else na, ratio("avg_s", "storm_avg_s"),
             f"{d['rss_mb']:.0f}", f"{d['rss_mb'] / 1024 / (d['markings'] / 1e6):.2f}", f"{d['base_mb']:.0f}",
-            f"{(d['rss_mb'] - d['base_mb']) / 1024 / (d['markings'] / 1e6):.2f}"]
+            f"{(d['rss_mb'] - d['base_mb']) / 1024 / (d['markings'] / 1e6):.2f}",
+            f"{(d['data_mb'] - d['base_mb']) / 1024 / (d['markings'] / 1e6):.2f}", d["peak_stage"]]
 
 
 def main(argv: list[str] | None = None) -> None:
