@@ -14,9 +14,10 @@ from scipy.sparse.csgraph import connected_components
 from gspnr_cli.planning import graphs
 
 
-def random_mdp(seed: int, n: int):
+def random_mdp(seed: int, n: int, forward: bool = False):
     """A random row-group MDP: 1-3 choices per state, 1-3 successors per choice (self-loops and
-    repeated targets on purpose)."""
+    repeated targets on purpose); ``forward``: successors only after their state (acyclic but
+    for the last state's self-loops)."""
     rng = np.random.default_rng(seed)
     k = rng.integers(1, 4, size=n)
     row_start = np.r_[0, np.cumsum(k)].astype(np.int64)
@@ -27,6 +28,8 @@ def random_mdp(seed: int, n: int):
     near = cs[rows] + rng.integers(-2, 3, size=len(rows))  # mostly local: cycles and chains both
     far = rng.integers(0, n, size=len(rows))
     cols = np.where(rng.random(len(rows)) < 0.8, np.clip(near, 0, n - 1), far)
+    if forward:
+        cols = np.minimum(cs[rows] + 1 + rng.integers(0, 4, size=len(rows)), n - 1)
     P = sp.csr_matrix((rng.random(len(rows)) + 0.1, (rows, cols)), shape=(m, n))
     P.sum_duplicates()
     P.sort_indices()
@@ -139,6 +142,19 @@ def test_graph_kernels_match_references(seed, n):
     assert (got_l is None) == (want_l is None)
     if want_l is not None:
         np.testing.assert_array_equal(got_l, want_l)
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
+@given(st.integers(0, 2**32 - 1), st.integers(2, 40))
+def test_backup_levels_of_acyclic_rows(seed, n):
+    P, row_start, cs, rng = random_mdp(seed, n, forward=True)
+    inner = rng.random(n) < 0.7
+    inner[-1] = False  # the last state's self-loops stay outside
+    rows = np.flatnonzero(inner[cs])
+    got = graphs.topological_levels(P.indptr, P.indices, cs, n, rows, inner)
+    want = reference_levels(P, cs, n, rows, inner)
+    assert want is not None and got is not None
+    np.testing.assert_array_equal(got, want)
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
