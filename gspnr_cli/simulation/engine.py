@@ -79,31 +79,35 @@ def packed(tab: Tables) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
     S, K, T = len(tab.inv_rate), len(tab.key), tab.n_transitions
     assert GUIDE <= 8 and int(tab.marking.max(initial=0)) < 2 ** 31
     tidx = np.where(tab.trans >= 0, tab.trans, T).astype(np.int32)
+    counts = np.bincount(tab.outcome_state, minlength=S)
+    start = np.zeros(S, np.int64)
+    np.cumsum(counts[:-1], out=start[1:])
+    inline = (counts >= 1) & (counts <= 3)
     srec_i = _aligned((S, 16), np.int32)
     srec_f = srec_i.view(np.float64)
     srec_f[:, 0], srec_f[:, 1] = tab.inv_rate, tab.rho
-    counts = np.bincount(tab.outcome_state, minlength=S)
-    start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-    inline = (counts >= 1) & (counts <= 3)
     srec_i[:, 4] = tab.flags.astype(np.int32) | np.where(inline, 0, F_GUIDE)
     srec_i[:, 5] = tab.marking
-    guided = np.flatnonzero(~inline)
-    srec_i[guided, 8:8 + GUIDE] = tab.guide.reshape(S, GUIDE)[guided]
-    ins, n0 = np.flatnonzero(inline), start[inline]
-    n = counts[inline]
+    # i[6:16]: the outcomes (inline records) or the guide in i[8:16]; unused words 0
+    own = np.zeros((S, 10), np.int32)
+    own_f = own.view(np.float64)
     for j in range(3):
+        k = np.minimum(start + j, max(K - 1, 0))
+        has = j < counts
         if j < 2:
-            srec_f[ins, 3 + j] = np.where(j < n - 1, tab.key[np.minimum(n0 + j, K - 1)], np.inf)
-        has = j < n
-        srec_i[ins[has], 10 + 2 * j] = tab.dst[n0[has] + j]
-        srec_i[ins[has], 11 + 2 * j] = tidx[n0[has] + j]
+            own_f[:, j] = np.where(j < counts - 1, tab.key[k] if K else 0.0, np.inf)
+        own[:, 4 + 2 * j] = np.where(has, tab.dst[k] if K else 0, 0)
+        own[:, 5 + 2 * j] = np.where(has, tidx[k] if K else 0, 0)
+    guide = np.zeros((S, 10), np.int32)
+    guide[:, 2:2 + GUIDE] = tab.guide.reshape(S, GUIDE)
+    srec_i[:, 6:16] = np.where(inline[:, None], own, guide)
     orec_i = _aligned((K, 4), np.int32)
     orec_f = orec_i.view(np.float64)
     orec_f[:, 0] = tab.key
     orec_i[:, 2], orec_i[:, 3] = tab.dst, tidx
     treward = np.zeros(T + 1)
     treward[tidx] = tab.reward
-    if treward[tidx].tobytes() != np.asarray(tab.reward, np.float64).tobytes():  # pragma: no cover
+    if not np.array_equal(treward[tidx].view(np.int64), np.asarray(tab.reward, np.float64).view(np.int64)):  # pragma: no cover
         raise ValueError("outcome rewards that are not a function of the transition")
     out = (srec_f, srec_i, orec_f, orec_i, treward, np.ascontiguousarray(tab.guide.reshape(S, GUIDE)))
     try:
