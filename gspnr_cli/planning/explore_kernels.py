@@ -7,10 +7,11 @@ per-firing arrays between steps). It works in batches of a few thousand firings,
 table probes of a batch run back to back (the memory accesses of independent probes
 overlap) while the batch's firings stay in cache.
 
-The hash table (see :class:`gspnr_cli.planning.reachability._Table`) is open addressing with
-linear probing: one 64-bit word per slot, the key's low 32 bits (0 replaced by 1) above a
-32-bit state index, the slot taken from the key's high bits; :func:`table_rehash` fills a
-larger one from the states' hashes.
+The hash table is open addressing with linear probing (load <= 3/4): one 64-bit word per
+slot, so a probe is one memory access: the key's low 32 bits (its fingerprint, 0 replaced by
+1) above a 32-bit state index, the slot taken from the key's high bits. Two keys alike in
+both are taken for one marking, which the second hash catches. The table keeps no keys: when
+it grows, the states' keys are recomputed from their hashes ``H1``.
 """
 
 from __future__ import annotations
@@ -21,34 +22,7 @@ from gspnr_cli import jit
 
 
 @jit.kernel
-def table_rehash(words, shift, H1, n):
-    """Insert states ``0 .. n - 1`` (lookup key: their hash ``H1`` mixed) into the empty table
-    ``words`` with their indices as values: each at the first free slot from its home, no
-    comparison of keys (they are distinct)."""
-    low = np.uint64(0xFFFFFFFF)
-    mask = np.uint64(len(words) - 1)
-    sh = np.uint64(shift)
-    one = np.uint64(1)
-    b32 = np.uint64(32)
-    c31 = np.uint64(31)
-    c29 = np.uint64(29)
-    golden = np.uint64(0x9E3779B97F4A7C15)
-    for i in range(n):
-        k = H1[i]
-        k = k ^ (k >> c31)
-        k = k * golden
-        k = k ^ (k >> c29)
-        fp = k & low
-        if fp == 0:
-            fp = one
-        slot = k >> sh
-        while words[slot] != 0:
-            slot = (slot + one) & mask
-        words[slot] = (fp << b32) | np.uint64(i)
-
-
-@jit.kernel
-def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag, words, shift,
+def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag, words,
                  start, stop, n_next, e, max_states, token_bound, info,
                  anchor_ptr, anchor_t, n_in, in_place, in_weight, n_inh, inh_place, inh_weight, no_input,
                  immediate, action, priority, cap, delta_h1, delta_h2, inc_ptr, inc_count, inc_place, inc_add,
@@ -71,9 +45,11 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
     sets ``info[2] = 1`` (two markings merged); the first new marking with a place above
     ``token_bound`` is recorded in ``info[0]`` (state), ``info[1]`` (place).
 
-    Stops before a row when its firings might not fit (``M`` / ``e_src`` capacity, or the
-    table three quarters full), and after a batch that took ``n_next`` past ``max_states``.
-    Returns ``(next row, n_next, e, most tokens in a new marking's changed place)``.
+    Stops before a row when its firings might not fit (``M`` / ``e_src`` capacity), and after a
+    batch that took ``n_next`` past ``max_states``. Before a batch that might fill ``words``
+    past 3/4 (or an empty one: the first call), the states so far are rehashed into a table
+    large enough (a power of 2, at least 2**16). Returns ``(next row, n_next, e, most tokens in
+    a new marking's changed place, the table)``.
     ``b_*`` are one batch's scratch (``b_h1``, ``b_h2``: the successors' hashes, ``b_state``
     their states), ``buf_t`` / ``buf_d`` a row's (as long as the transitions), ``buf_p`` its
     marked places (as long as the places)."""
@@ -82,11 +58,8 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
     B = len(b_state)
     cap_s = len(H1)
     cap_e = len(e_src)
-    limit = len(words) - len(words) // 4
     low = np.uint64(0xFFFFFFFF)
     high = np.uint64(0xFFFFFFFF00000000)
-    mask = np.uint64(len(words) - 1)
-    sh = np.uint64(shift)
     one = np.uint64(1)
     b32 = np.uint64(32)
     c31 = np.uint64(31)
@@ -94,12 +67,41 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
     golden = np.uint64(0x9E3779B97F4A7C15)
     top = np.uint64(0)
     bound = np.uint64(token_bound)
+    size = len(words)
+    bits = 0
+    while (1 << bits) < size:
+        bits += 1
+    mask = np.uint64(max(size, 1) - 1)
+    sh = np.uint64(64 - bits)
+    limit = size - size // 4
     r = start
     while r < stop and n_next <= max_states:
+        if n_next + B > limit:  # a batch might fill the table past 3/4: rehash states 0 .. n_next - 1 into a larger one
+            size = max(size, 1 << 16)
+            while n_next + B > size - size // 4:
+                size *= 2
+            bits = 0
+            while (1 << bits) < size:
+                bits += 1
+            words = np.zeros(size, dtype=np.uint64)
+            mask = np.uint64(size - 1)
+            sh = np.uint64(64 - bits)
+            limit = size - size // 4
+            for i in range(n_next):  # each at the first free slot from its home (keys are distinct)
+                h = H1[i]
+                h = h ^ (h >> c31)
+                h = h * golden
+                k = h ^ (h >> c29)
+                fp = k & low
+                if fp == 0:
+                    fp = one
+                slot = k >> sh
+                while words[slot] != 0:
+                    slot = (slot + one) & mask
+                words[slot] = (fp << b32) | np.uint64(i)
         nb = 0  # phase 1: the firings of rows r.. into the batch
         r0 = r
-        while r < stop and nb + T <= B and n_next + nb + T <= cap_s and e + nb + T <= cap_e \
-                and n_next + nb + T <= limit:
+        while r < stop and nb + T <= B and n_next + nb + T <= cap_s and e + nb + T <= cap_e:
             n_marked = 0  # the marked places of row r, buf_p[:n_marked] (no branch per place)
             for p in range(P):
                 buf_p[n_marked] = p
@@ -238,7 +240,7 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
             e += 1
         if r == r0:
             break
-    return r, n_next, e, top
+    return r, n_next, e, top, words
 
 
 @jit.kernel

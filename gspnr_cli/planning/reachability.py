@@ -179,41 +179,6 @@ class _Arcs:
 _MAX_INDEX = 1 << 31  # state indices must fit in 31 bits (int32 edge arrays)
 
 
-class _Table:
-    """Open-addressing hash table (linear probing, load <= 3/4): 64-bit key -> state index.
-
-    One 64-bit word per slot, so a probe is one memory access: the key's low 32 bits (its
-    fingerprint, never 0) above a 32-bit value; the slot comes from the key's high bits. Two
-    keys alike in both are taken for one marking, which the caller's second hash catches.
-    :func:`explore_kernels.explore_rows` probes and fills ``words`` (new keys get the next
-    state indices); the table keeps no keys: :meth:`grow` rehashes states ``0 .. n - 1`` from
-    their hashes ``H1`` (key = ``H1`` mixed).
-    """
-
-    def __init__(self, bits: int = 16) -> None:
-        self.bits = bits
-        self.words = np.zeros(1 << bits, dtype=np.uint64)
-
-    @property
-    def shift(self) -> int:
-        return 64 - self.bits
-
-    def room(self) -> int:
-        """How many states the table holds before it must grow."""
-        return len(self.words) - len(self.words) // 4
-
-    def grow(self, H1: np.ndarray, n: int, need: int, work: float) -> None:
-        """Rehash states ``0 .. n - 1`` into a table large enough for ``need`` states."""
-        while (1 << self.bits) - (1 << self.bits) // 4 < need:
-            self.bits += 1
-        if self.bits >= 64 - 32:  # pragma: no cover - the slot needs the key's high bits
-            raise GspnrError("hash table too large")
-        self.words = None  # free the old table first
-        self.words = np.zeros(1 << self.bits, dtype=np.uint64)
-        with np.errstate(over="ignore"):  # the key mixing wraps around (uint64), as meant
-            explore_kernels.table_rehash.for_work(work)(self.words, self.shift, H1, n)
-
-
 class _HashCollision(Exception):
     pass
 
@@ -325,11 +290,12 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
 
 class _Exploration:
     """The buffers of an exploration, filled by :func:`explore_kernels.explore_rows`: per state
-    its marking ``M``, hashes ``H1``, ``H2``, kind and parent edge (``n`` states so far), per
-    edge its source, transition, destination, multiplicity and flag (``e`` so far), the hash
-    table, and the kernel's batch scratch."""
+    its marking ``M``, hashes ``H1``, ``H2`` (the lookup key is ``H1`` mixed), kind and parent
+    edge (``n`` states so far), per edge its source, transition, destination, multiplicity and
+    flag (``e`` so far), the hash table ``words`` and the kernel's batch scratch."""
 
-    BATCH = 4096  # firings per batch of the kernel (plus one row's worth)
+    BATCH = 2048  # firings per batch of the kernel (plus one row's worth)
+    CAPACITY = 1 << 15  # states the buffers start with (4 times as many edges): zeros not touched until used
     INTERPRETED_ROWS = 256  # rows per call of the interpreted kernel (the choice is made again after)
 
     def __init__(self, net: Net, arcs: _Arcs, hasher: _Hasher, allow_wait: bool, dtype, idx_dtype) -> None:
@@ -337,12 +303,14 @@ class _Exploration:
         self.T = net.n_transitions
         self.delta_h1, self.delta_h2 = hasher.linear_rows(arcs.incidence)
         self.hasher = hasher
-        self.M = _Growable(dtype, net.n_places)
-        self.H1, self.H2 = _Growable(np.uint64), _Growable(np.uint64)
-        self.kinds, self.parent = _Growable(np.uint8), _Growable(np.int64)
-        self.e_src, self.e_dst = _Growable(idx_dtype), _Growable(idx_dtype)
-        self.e_trans, self.e_mult, self.e_flag = _Growable(np.int32), _Growable(np.int32), _Growable(np.uint8)
-        self.table = _Table()
+        ns, ne = self.CAPACITY, 4 * self.CAPACITY
+        self.M = _Growable(dtype, net.n_places, capacity=ns)
+        self.H1, self.H2 = _Growable(np.uint64, capacity=ns), _Growable(np.uint64, capacity=ns)
+        self.kinds, self.parent = _Growable(np.uint8, capacity=ns), _Growable(np.int64, capacity=ns)
+        self.e_src, self.e_dst = _Growable(idx_dtype, capacity=ne), _Growable(idx_dtype, capacity=ne)
+        self.e_trans, self.e_mult = _Growable(np.int32, capacity=ne), _Growable(np.int32, capacity=ne)
+        self.e_flag = _Growable(np.uint8, capacity=ne)
+        self.words = np.zeros(0, dtype=np.uint64)  # the hash table (see explore_rows), built by the kernel
         self.info = np.array([-1, -1, 0], dtype=np.int64)  # first state over the bound, its place; merge seen
         B = self.BATCH + self.T
         self.scratch = (np.empty(B, dtype=np.uint64), np.empty(B, dtype=np.uint64), np.empty(B, dtype=np.int64),
@@ -367,7 +335,6 @@ class _Exploration:
         f1, f2 = self.hasher.linear(init)
         self.H1.a[0], self.H2.a[0], self.parent.a[0] = f1[0], f2[0], -1
         self.n = 1
-        self.table.grow(self.H1.a, 1, 1, 0)
 
     def run(self, a: int, b: int, max_states: int, token_bound: int) -> int:
         """Explore rows ``a .. b - 1`` (growing the buffers and the table as needed); stops early
@@ -385,10 +352,10 @@ class _Exploration:
             self.work += (P + T) * (stop - r)
             e0 = self.e
             with np.errstate(over="ignore"):  # the hashes and token removals wrap around (uint64), as meant
-                r, self.n, self.e, t = run(*(g.a for g in self.states), *(g.a for g in self.edges),
-                                           self.table.words, self.table.shift, r, stop, self.n, self.e, max_states,
-                                           np.uint64(bound), self.info, *tables, self.delta_h1, self.delta_h2, *inc,
-                                           self.allow_wait, *self.scratch)
+                r, self.n, self.e, t, self.words = run(
+                    *(g.a for g in self.states), *(g.a for g in self.edges), self.words, r, stop, self.n, self.e,
+                    max_states, np.uint64(bound), self.info, *tables, self.delta_h1, self.delta_h2, *inc,
+                    self.allow_wait, *self.scratch)
             top = max(top, int(t))
             self.work += self.e - e0
             if r < stop and self.n <= max_states:
@@ -407,9 +374,6 @@ class _Exploration:
             for g in self.edges:
                 g.ensure(e + T)
             grew = True
-        if n + T > self.table.room():
-            self.table.grow(self.H1.a, n, n + T, kernel_units(self.work))
-            grew = True
         if not grew:  # pragma: no cover - the kernel stops only for want of room
             raise RuntimeError("exploration made no progress")
 
@@ -426,7 +390,7 @@ class _Exploration:
     def finish(self, levels: int, top: int) -> StateSpace:
         """The state space: the buffers trimmed (markings in the smallest dtype for ``top``)."""
         n, e = self.n, self.e
-        self.H1 = self.H2 = self.table = None  # free them before trimming the rest
+        self.H1 = self.H2 = self.words = None  # free them before trimming the rest
         markings = self.M.finish(n)
         if _smallest_uint(top) != markings.dtype:
             markings = markings.astype(_smallest_uint(top))
