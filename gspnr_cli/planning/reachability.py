@@ -1,15 +1,16 @@
-"""Reachable markings: breadth-first exploration vectorized over whole frontiers.
+"""Reachable markings: breadth-first exploration, one compiled pass over each stretch of rows.
 
-Each BFS level computes, for all frontier markings at once, the enabling degrees of the
-transitions that can be enabled (each is anchored at one input place, so the work is per
-marked place rather than per transition), keeps the transitions allowed by the GSPN rules (immediate
-transitions of the highest enabled priority pre-empt timed ones), and deduplicates the
-successors against all markings seen so far in a vectorized open-addressing hash table keyed
+For each frontier marking, in order, :func:`explore_kernels.explore_rows` finds the enabling
+degrees of the transitions that can be enabled (each is anchored at one input place, so the
+work is per marked place rather than per transition), keeps the transitions allowed by the
+GSPN rules (immediate transitions of the highest enabled priority pre-empt timed ones), and
+looks the successors up among all markings seen so far in an open-addressing hash table keyed
 by a 64-bit linear hash (successor hash = parent hash + transition hash, no pass over the
 places), checked by a second independent 64-bit hash; only new successors are materialized,
 written straight into the one buffer that holds all markings (in the smallest unsigned dtype
-in which no firing can overflow; a frontier is a range of its rows). State numbering is
-breadth-first and does not depend on the hash: same net, same numbering.
+in which no firing can overflow; a frontier is a range of its rows), and the edges straight
+into theirs. State numbering is breadth-first and does not depend on the hash: same net,
+same numbering.
 
 See ``docs/semantics.md`` section 4.
 """
