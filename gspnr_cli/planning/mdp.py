@@ -142,10 +142,9 @@ def _build_mdp(ss: StateSpace, eta: float | None, merge: bool) -> MDP:
     work = kernel_units(N + E)
     kinds = np.asarray(net.kind, dtype=np.int64)
     rate = np.asarray(net.rate, dtype=np.float64)
-    layout = np.zeros(N + 1, dtype=np.int64)
-    copy_of, wait_edge = np.empty(N, dtype=np.int64), np.empty(N, dtype=np.int64)
+    layout, wait_edge = np.zeros(N + 1, dtype=np.int64), np.empty(N, dtype=np.int64)
     n_wait, nnz, top = _layout.for_work(work)(ss.kind, ss.src, ss.trans, ss.mult, ss.flag, kinds, rate,
-                                              layout, copy_of, wait_edge)
+                                              layout, wait_edge)
     if eta is None:
         eta = top + 1.0
     elif not eta > top:
@@ -159,7 +158,6 @@ def _build_mdp(ss: StateSpace, eta: float | None, merge: bool) -> MDP:
     n_choices, n_states = int(row_start[-1]), N + n_wait
     place_rate = (_place_reward_rate(ss.markings, net.place_reward, net.place_reward_per_token)
                   if n_wait or (ss.kind == TANGIBLE).any() else np.zeros(N))
-    del copy_of
     P, code, reward, duration = _fill_choices(ss, kinds, rate, place_rate, eta, row_start, wait_edge,
                                               n_choices, n_states, int(nnz), work, merge)
     del place_rate
@@ -203,11 +201,11 @@ def _fill_choices(ss: StateSpace, kinds: np.ndarray, rate: np.ndarray, place_rat
 
 
 @jit.kernel
-def _layout(kind, src, trans, mult, flag, kinds, rate, row_start, copy_of, wait_edge):
+def _layout(kind, src, trans, mult, flag, kinds, rate, row_start, wait_edge):
     """The choices of each marking (edges sorted by source, flag, transition): writes the first
-    choice of each state ``row_start[s]`` (``row_start[N]``: the choices of all markings),
-    ``copy_of[s]`` (its wait copy ``N, N + 1, ...``, or -1) and, per wait copy, the first edge
-    of the wait action's timed firings ``wait_edge[j]``. Returns ``(wait copies, entries before
+    choice of each state ``row_start[s]`` (``row_start[N]``: the choices of all markings) and,
+    per wait copy (``N, N + 1, ...``, one per vanishing marking that offers the wait action, in
+    marking order), the first edge of the wait action's timed firings ``wait_edge[j]``. Returns ``(wait copies, entries before
     merging, largest exit rate of a tangible marking or a wait copy)`` (exit rates summed in edge
     order, as ``np.bincount`` does)."""
     N = len(kind)
@@ -219,7 +217,6 @@ def _layout(kind, src, trans, mult, flag, kinds, rate, row_start, copy_of, wait_
     top = 0.0
     for s in range(N):
         row_start[s] = c
-        copy_of[s] = -1
         n_act = 0
         has_rnd = False
         first_wait = -1
@@ -244,7 +241,6 @@ def _layout(kind, src, trans, mult, flag, kinds, rate, row_start, copy_of, wait_
             c += n_act + (1 if has_rnd else 0)
             nnz += k - (e - first_wait if first_wait >= 0 else 0)
             if first_wait >= 0:
-                copy_of[s] = N + w
                 wait_edge[w] = first_wait
                 w += 1
                 c += 1
