@@ -668,6 +668,7 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     stay = loops[t_rows]
     del loops
     top = float(np.max(mdp.eta * (1.0 - stay), initial=0.0))
+    del stay
     eta2 = min(mdp.eta, (1.0 + AVERAGE_APERIODICITY) * top) if top > 0 else mdp.eta
     scale = mdp.eta / eta2
     rt = scale * mdp.reward[t_rows]
@@ -682,14 +683,13 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     del cs, order, m_starts, in_leave, zero  # the iteration holds only what it reads
     z_rows = z_rows.astype(_index_dtype(mdp.n_choices))
     v = np.zeros(n)
-    inner = np.full(n, -1, dtype=np.int64)
-    inner[timed] = t_rows
     lo, hi = np.empty(len(ref)), np.empty(len(ref))
     u = unsigned
-    Z = P[z_rows]  # the zero-time rows in backup order, read sequentially by each sweep
+    z_ptr, z_idx, z_data, z_unit = _compact_rows(P, z_rows)  # read sequentially by each sweep
     z_r = np.asarray(mdp.reward[z_rows], dtype=np.float64)
     z_state, z_first = u(z_state), u(z_first)
-    args = (u(P.indptr), u(P.indices), P.data, z_state, z_first, u(Z.indptr), u(Z.indices), Z.data, z_r, maximize,
+    zero_args = (u(z_ptr), u(z_idx), z_data, z_unit)
+    args = (u(P.indptr), u(P.indices), P.data, z_state, z_first, *zero_args, z_r, maximize,
             u(np.asarray(timed, dtype=np.int64)), u(np.asarray(t_rows, dtype=np.int64)), u(slot[mec[timed]]),
             np.ascontiguousarray(rt, dtype=np.float64), float(scale), u(np.asarray(ref, dtype=np.int64)), v,
             np.empty(len(timed)), lo, hi)
@@ -706,9 +706,10 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
             break
     del args
     # greedy zero-time choices for the final values (first best row), in backup order
-    zero_time_greedy.for_work(work / 100.0)(u(Z.indptr), u(Z.indices), Z.data, z_r, u(z_rows), z_state, z_first,
-                                            maximize, v, inner)
-    del Z, z_r, z_rows, z_state, z_first
+    inner = np.full(n, -1, dtype=np.int64)
+    inner[timed] = t_rows
+    zero_time_greedy.for_work(work / 100.0)(*zero_args, z_r, u(z_rows), z_state, z_first, maximize, v, inner)
+    del zero_args, z_ptr, z_idx, z_data, z_r, z_rows, z_state, z_first
     gain = np.zeros(k)
     if len(timed):
         gain[mec[ref]] = eta2 * (lo + hi) / 2.0
@@ -718,6 +719,19 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     choice = _expand(mdp, mec, internal, node, origin, qchoice, inner)
     return Solution(val[node], choice, it, span, "average", "value-iteration", maximize,
                     {"epsilon": epsilon, "eta_vi": eta2})
+
+
+def _compact_rows(P: sp.csr_matrix, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """The ``rows`` of ``P`` in their order: ``(indptr, indices, data, unit)``; when every row is
+    one entry of probability 1 (``unit``: actions and lone immediate firings), only the
+    successors, one per row (indptr and data empty)."""
+    counts = np.diff(P.indptr)[rows]
+    if len(rows) and (counts == 1).all():
+        first = P.indptr[rows]
+        if (P.data[first] == 1.0).all():
+            return np.zeros(0, dtype=P.indptr.dtype), P.indices[first], np.zeros(0), True
+    Z = P[rows]
+    return Z.indptr, Z.indices, Z.data, False
 
 
 def _stay_or_first(origin: np.ndarray, row_start: np.ndarray) -> np.ndarray:

@@ -57,14 +57,16 @@ def largest_row_sum(indptr, indices, data, row_start, scale, skip_self):
 
 
 @jit.kernel
-def average_sweeps(indptr, indices, data, z_state, z_start, z_indptr, z_indices, z_data, z_r, maximize, t_state,
-                   t_row, t_mec, rt, scale, ref, v, new, lo, hi, sweeps, eta2, epsilon, out):
+def average_sweeps(indptr, indices, data, z_state, z_start, z_indptr, z_indices, z_data, z_unit, z_r, maximize,
+                   t_state, t_row, t_mec, rt, scale, ref, v, new, lo, hi, sweeps, eta2, epsilon, out):
     """Up to ``sweeps`` sweeps of relative value iteration (see ``_lra_value_iteration``).
 
     Each sweep first solves the zero-time states ``z_state`` in their backup order (state
     ``z_state[i]`` takes the optimum over its rows ``z_start[i]:z_start[i+1]`` of ``(sum_k Z_k
     v[j_k]) + z_r``, in place; ``Z`` holds those states' rows of ``P`` in that order, so the
-    sweep reads them sequentially), then backs up every timed state ``t_state[i]``
+    sweep reads them sequentially; ``z_unit``: every row is one entry of probability 1, row
+    ``p``'s successor ``z_indices[p]``, and ``z_indptr``, ``z_data`` are not read: the same
+    bits, as ``0.0 + 1.0 x == 0.0 + x``), then backs up every timed state ``t_state[i]``
     through its row ``t_row[i]`` (``new = rt + scale (sum_k P_k v[j_k]) + (1 - scale) x``,
     all from the values before this step), records per MEC ``t_mec[i]`` the min ``lo`` and max
     ``hi`` of ``new - x``, and makes the values relative to each MEC's reference state
@@ -80,8 +82,11 @@ def average_sweeps(indptr, indices, data, z_state, z_start, z_indptr, z_indices,
             best = 0.0
             for p in range(z_start[i], z_start[i + 1]):
                 acc = 0.0
-                for k in range(z_indptr[p], z_indptr[p + 1]):
-                    acc += z_data[k] * v[z_indices[k]]
+                if z_unit:
+                    acc += v[z_indices[p]]
+                else:
+                    for k in range(z_indptr[p], z_indptr[p + 1]):
+                        acc += z_data[k] * v[z_indices[k]]
                 acc += z_r[p]
                 if p == z_start[i] or (acc > best if maximize else acc < best):
                     best = acc
@@ -172,10 +177,11 @@ def gauss_seidel_sweeps(indptr, indices, data, row_start, r, scale, skip_self, m
 
 
 @jit.kernel
-def zero_time_greedy(z_ptr, z_idx, z_data, z_r, z_rows, z_state, z_first, maximize, v, inner):
+def zero_time_greedy(z_ptr, z_idx, z_data, z_unit, z_r, z_rows, z_state, z_first, maximize, v, inner):
     """The zero-time states' greedy choices for the values ``v`` of the timed states, in backup
     order: state ``z_state[g]`` owns the rows ``z_first[g] : z_first[g + 1]`` of the compact
-    copy ``z_ptr``/``z_idx``/``z_data`` (rewards ``z_r``, original choice indices ``z_rows``).
+    copy ``z_ptr``/``z_idx``/``z_data`` (rewards ``z_r``, original choice indices ``z_rows``;
+    ``z_unit`` as in :func:`average_sweeps`).
     Per row ``q = r + (sum of P_k v[j_k] in CSR order from 0.0)`` (scipy's product, the same
     bits); the state's ``best`` is the optimum of its rows (the first of equals), its choice
     the first row within ``1e-12 (1 + |best|)`` of it, written to ``inner[state]``, and
@@ -187,16 +193,22 @@ def zero_time_greedy(z_ptr, z_idx, z_data, z_r, z_rows, z_state, z_first, maximi
         best = 0.0
         for i in range(a, b):
             acc = 0.0
-            for k in range(z_ptr[i], z_ptr[i + 1]):
-                acc += z_data[k] * v[z_idx[k]]
+            if z_unit:
+                acc += v[z_idx[i]]
+            else:
+                for k in range(z_ptr[i], z_ptr[i + 1]):
+                    acc += z_data[k] * v[z_idx[k]]
             q = z_r[i] + acc
             if i == a or (q > best if maximize else q < best):
                 best = q
         tol = 1e-12 * (1.0 + abs(best))
         for i in range(a, b):
             acc = 0.0
-            for k in range(z_ptr[i], z_ptr[i + 1]):
-                acc += z_data[k] * v[z_idx[k]]
+            if z_unit:
+                acc += v[z_idx[i]]
+            else:
+                for k in range(z_ptr[i], z_ptr[i + 1]):
+                    acc += z_data[k] * v[z_idx[k]]
             if abs((z_r[i] + acc) - best) <= tol:
                 inner[s] = z_rows[i]
                 break
