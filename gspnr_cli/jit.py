@@ -5,7 +5,8 @@ calls to other kernels), decorated with :func:`kernel`. ``k.for_work(units)`` re
 compiled function (``numba.njit(cache=True)``: compiled once per machine, then loaded from
 numba's cache) when ``units`` reaches :data:`THRESHOLD`, and the same source run by the
 interpreter otherwise, so small models never pay numba's import and cache load (~0.4 s) and
-large ones never run a Python loop per state. Both run the same operations in the same order
+large ones never run a Python loop per state; once a process has loaded numba, jobs from
+:data:`EARLY` units run compiled too (a cached kernel loads in a few milliseconds). Both run the same operations in the same order
 on IEEE doubles (no ``fastmath``), so they return the same bits; ``tests/test_jit.py`` checks it.
 
 ``GSPNR_JIT=always`` / ``never`` overrides the choice (tests and benchmarks); the default is
@@ -15,9 +16,11 @@ on IEEE doubles (no ``fastmath``), so they return the same bits; ``tests/test_ji
 from __future__ import annotations
 
 import os
+import sys
 from typing import Callable
 
 THRESHOLD = 200_000  # work units (inner-loop steps) from which compiling pays off
+EARLY = 5_000  # ... once numba is loaded (by an earlier kernel): only the cache load is left to pay
 
 
 class Kernel:
@@ -37,11 +40,12 @@ class Kernel:
         return self._compiled
 
     def for_work(self, units: float) -> Callable:
-        """The function to call for a job of about ``units`` inner-loop steps."""
+        """The function to call for a job of about ``units`` inner-loop steps: compiled from
+        :data:`THRESHOLD` units, or from :data:`EARLY` once this process has loaded numba."""
         mode = os.environ.get("GSPNR_JIT", "auto")
         if mode == "never":
             return self.py
-        if mode == "always" or units >= THRESHOLD:
+        if mode == "always" or units >= THRESHOLD or (units >= EARLY and "numba" in sys.modules):
             return self.compiled
         return self.py
 
