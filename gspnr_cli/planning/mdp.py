@@ -94,33 +94,32 @@ def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: 
     probe = np.zeros((3, 3), dtype=markings.dtype)[0:2, np.array([0, 2])].astype(np.float64)
     order = "F" if probe.flags.f_contiguous else "C"
     gather = _gather_columns.for_work(kernel_units(min(n, step) * len(cols)))
-    buf = None
+    flat = np.empty(min(n, step) * len(cols))  # one buffer for every block (its first part for the last)
     for a in range(0, n, step):
         rows = min(step, n - a)
-        if buf is None or len(buf) != rows:
-            buf = None
-            buf = np.empty((rows, len(cols)), order=order)
-        sub = buf
-        gather(markings, a, cols, sub)
+        sub = flat[:rows * len(cols)].reshape((rows, len(cols)), order=order)
+        gather(markings, a, cols, sub, not use_token)  # min(tokens, 1) at once when only that is used
         r = sub @ token if use_token else None
         if use_marked:  # tokens are integers: min(tokens, 1) says "marked"
-            m = np.minimum(sub, 1.0, out=sub) @ marked
+            m = (np.minimum(sub, 1.0, out=sub) if use_token else sub) @ marked
             r = m if r is None else r + m
         rate[a:a + step] = r
     return rate
 
 
 @jit.kernel
-def _gather_columns(markings, start, cols, out):
-    """``out[i, j] = markings[start + i, cols[j]]`` as floats, for the rows of ``out``: 256 rows
-    at a time, column by column (``out`` is column-major; the rows' tokens stay in cache)."""
+def _gather_columns(markings, start, cols, out, clip):
+    """``out[i, j] = markings[start + i, cols[j]]`` as floats (with ``clip``, at most 1), for the
+    rows of ``out``: 256 rows at a time, column by column (``out`` is column-major; the rows'
+    tokens stay in cache)."""
     n = out.shape[0]
     for a in range(0, n, 256):
         b = min(a + 256, n)
         for j in range(len(cols)):
             c = cols[j]
             for i in range(a, b):
-                out[i, j] = markings[start + i, c]
+                x = markings[start + i, c]
+                out[i, j] = min(x, 1) if clip else x
 
 
 def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
