@@ -17,7 +17,6 @@ See ``docs/semantics.md`` section 4.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 from typing import Callable
 
@@ -25,7 +24,6 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from gspnr_cli import jit
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning import explore_kernels
 from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, TIMED, Net
@@ -214,17 +212,10 @@ class _Hasher:
         return out[0], out[1]
 
 
-EARLY = 5_000  # inner-loop steps from which a job runs compiled once numba is loaded
-
-
 def kernel_units(steps: float) -> float:
     """The work units (:meth:`jit.Kernel.for_work`) of a job of about ``steps`` inner-loop
-    steps, counting the work to come as a few times that: compiling pays once it outweighs
-    numba's import; once numba is loaded (by an earlier job, e.g. this exploration's first
-    compiled call), only the kernel's cache load is left to pay, so any job of :data:`EARLY`
-    steps or more runs compiled."""
-    if steps >= EARLY and "numba" in sys.modules:
-        return float(jit.THRESHOLD)
+    steps, counting the work to come as a few times that (the kernels then run compiled once
+    that pays for numba's import, or, once numba is loaded, for a kernel's cache load)."""
     return 4.0 * steps
 
 
