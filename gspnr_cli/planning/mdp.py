@@ -18,6 +18,7 @@ import scipy.sparse as sp
 from gspnr_cli import jit
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.model.net import ACTION, RANDOM
+from gspnr_cli.planning import graphs
 from gspnr_cli.planning.reachability import DEAD, FIRE, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace, kernel_units
 
 RANDOM_SWITCH, WAIT, STAY = -1, -2, -3
@@ -391,53 +392,15 @@ def _fill(kind, src, trans, dst, mult, flag, kinds, rate, weight, trew, place_ra
     return pos
 
 
-def maximal_end_components(mdp: MDP, allowed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def maximal_end_components(mdp: MDP, allowed: np.ndarray | None = None,
+                           cs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Maximal end components: ``(mec[state], internal[choice])``.
 
     ``mec[s]`` is the MEC id of state ``s`` (-1 when ``s`` is in none; ids 0..k-1 by smallest
     state); ``internal[c]`` says that choice ``c`` stays inside its state's MEC with probability
     1. With ``allowed`` (a mask over choices), those of the sub-MDP of the allowed choices.
-    Iterated SCC decomposition, removing choices that can leave their SCC, until stable.
+    Iterated SCC decomposition over the CSR arrays (:func:`graphs.end_components`); ``cs``:
+    ``mdp.choice_state`` when the caller has it.
     """
-    from scipy.sparse.csgraph import connected_components
-
-    n = mdp.n_states
-    cs = mdp.choice_state
-    coo = mdp.P.tocoo()
-    e_choice, e_dst = coo.row, coo.col
-    if allowed is None:
-        alive_choice = np.ones(mdp.n_choices, dtype=bool)
-        alive_state = np.ones(n, dtype=bool)
-    else:
-        alive_choice = np.asarray(allowed, dtype=bool).copy()
-        alive_state = np.zeros(n, dtype=bool)
-        alive_state[cs[alive_choice]] = True
-    label = np.full(n, -1, dtype=np.int64)
-    while alive_choice.any():
-        keep = alive_choice[e_choice]
-        g = sp.csr_matrix((np.ones(int(keep.sum()), dtype=np.int8), (cs[e_choice[keep]], e_dst[keep])),
-                          shape=(n, n))
-        _, label = connected_components(g, directed=True, connection="strong")
-        label = np.where(alive_state, label, -1)
-        leaves = (label[e_dst] != label[cs[e_choice]]) | ~alive_state[e_dst]
-        bad = np.zeros(mdp.n_choices, dtype=bool)
-        bad[e_choice[leaves]] = True
-        bad &= alive_choice
-        # a choice with no entries (none here: every row sums to 1) would be bad too
-        if not bad.any():
-            break
-        alive_choice &= ~bad
-        has = np.zeros(n, dtype=bool)
-        has[cs[alive_choice]] = True
-        alive_state &= has
-    mec = np.where(alive_state, label, -1)
-    # renumber MECs 0..k-1 by their smallest state
-    ids = np.unique(mec[mec >= 0])
-    if len(ids):
-        first = np.full(ids.max() + 1, n, dtype=np.int64)
-        np.minimum.at(first, mec[mec >= 0], np.flatnonzero(mec >= 0))
-        order = np.argsort(first[ids], kind="stable")
-        remap = np.full(ids.max() + 1, -1, dtype=np.int64)
-        remap[ids[order]] = np.arange(len(ids))
-        mec = np.where(mec >= 0, remap[np.maximum(mec, 0)], -1)
-    return mec, alive_choice & (mec[cs] >= 0)
+    cs = mdp.choice_state if cs is None else cs
+    return graphs.end_components(mdp.P.indptr, mdp.P.indices, mdp.row_start, cs, allowed)

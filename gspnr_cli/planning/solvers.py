@@ -23,7 +23,7 @@ from gspnr_cli.planning.sweeps import (average_sweeps, gauss_seidel_sweeps, larg
                                       zero_time_greedy)
 from gspnr_cli.planning import graphs
 from gspnr_cli.planning.graphs import _index_dtype
-from gspnr_cli.planning.mdp import MDP
+from gspnr_cli.planning.mdp import MDP, maximal_end_components
 
 METHODS = ("value-iteration", "policy-iteration")
 
@@ -482,15 +482,6 @@ def _end_components(mdp: MDP, allowed: np.ndarray, cs: np.ndarray | None = None)
     """Maximal end components of the sub-MDP of the ``allowed`` choices: ``(label[state]`` (-1
     outside), ``internal[choice])`` (:func:`~gspnr_cli.planning.mdp.maximal_end_components`)."""
     return maximal_end_components(mdp, allowed, cs)
-
-
-def maximal_end_components(mdp: MDP, allowed: np.ndarray | None = None,
-                           cs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Maximal end components of ``mdp`` (or of the sub-MDP of the ``allowed`` choices):
-    ``(mec[state], internal[choice])``, see :func:`graphs.end_components` (``cs``:
-    ``mdp.choice_state`` when the caller has it)."""
-    cs = mdp.choice_state if cs is None else cs
-    return graphs.end_components(mdp.P.indptr, mdp.P.indices, mdp.row_start, cs, allowed)
 
 
 def _time_divergence(mdp: MDP, maximize: bool, describe: Callable[[int], str] | None = None):
