@@ -212,10 +212,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--quick", action="store_true", help="one small size per family")
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
-    storm = not a.no_storm and have_stormpy()
-    if a.child:
-        print(json.dumps(child(a.child[0], a.child[1], storm)))
+    if a.child:  # the parent checked for stormpy: importing it here would count in the baseline
+        print(json.dumps(child(a.child[0], a.child[1], not a.no_storm)))
         return
+    storm = not a.no_storm and have_stormpy()
     sizes = dict(QUICK if a.quick else SIZES)
     for spec in a.sizes:
         fam, _, lst = spec.partition("=")
