@@ -26,7 +26,7 @@ from scipy.sparse.csgraph import connected_components
 
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning import explore_kernels
-from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, TIMED, Net
+from gspnr_cli.model.net import ACTION, INFINITE, TIMED, Net
 
 TANGIBLE, VANISHING, DEAD = 0, 1, 2
 STATE_KIND_NAMES = ("tangible", "vanishing", "dead")
@@ -94,7 +94,6 @@ class _Arcs:
         self.in_p = pre.indices.astype(np.intp)
         self.in_w = pre.data.astype(np.int64)
         counts = np.diff(pre.indptr)
-        self.has_input = counts > 0
         inh = net.inhibit.tocsr()
         self.inh_rows = np.repeat(np.arange(T), np.diff(inh.indptr))
         self.inh_p = inh.indices.astype(np.intp)
@@ -106,7 +105,6 @@ class _Arcs:
         self.timed = net.kind == TIMED
         self.immediate = ~self.timed
         self.action = net.kind == ACTION
-        self.random = net.kind == RANDOM
         self.priority = np.where(self.immediate, net.priority, 0).astype(np.int64)
         self.single_priority = len(np.unique(self.priority[self.immediate])) <= 1
         inc = sp.csr_matrix(net.incidence, copy=True)
@@ -121,7 +119,7 @@ class _Arcs:
         self._inc_add: dict = {}  # incidence values by markings' dtype (inc_add)
 
     def _sparse_tables(self, net: Net, pre: sp.csr_matrix, inh: sp.csr_matrix, counts: np.ndarray) -> None:
-        """Tables for :meth:`enabled`: each transition with inputs is *anchored* at its first
+        """Tables for the exploration kernel: each transition with inputs is *anchored* at its first
         input place (it can only be enabled where that place is marked); its input arcs and
         its inhibitor arcs are listed by slot (``in_place[k, t]``: the k-th input place of t,
         slot 0 being the anchor)."""
@@ -133,7 +131,6 @@ class _Arcs:
         order = np.argsort(anchor[with_in], kind="stable")
         self.anchor_t = with_in[order]
         self.anchor_ptr = np.concatenate([[0], np.cumsum(np.bincount(anchor[with_in], minlength=P))]).astype(np.intp)
-        self.anchor_cnt = np.diff(self.anchor_ptr)
         self.no_input = np.flatnonzero(counts == 0)
         self.n_in = counts.astype(np.intp)
         k_in = int(counts.max(initial=0))
@@ -150,12 +147,6 @@ class _Arcs:
         islot = np.arange(len(self.inh_p)) - np.repeat(inh.indptr[:-1], self.n_inh)
         self.inh_place[islot, self.inh_rows] = self.inh_p
         self.inh_weight[islot, self.inh_rows] = self.inh_w
-        self.unit_anchor = bool((self.in_weight[0] == 1).all()) if k_in else True
-        self.max_weight = int(self.in_w.max(initial=1))
-        # does enabled() list each row's pairs in transition order already (anchors in that order)?
-        self.in_order = not len(self.no_input) and bool((np.diff(self.anchor_t) > 0).all())
-        # can a transition anchored at a marked place still be disabled?
-        self.may_disable = k_in > 1 or k_inh > 0 or not self.unit_anchor
         self.max_gain = int(max(self.inc_value.max(initial=0), 0))  # most tokens a firing adds to a place
         # the kernel's priorities: all alike (0) when one level, so every enabled immediate one fires
         self.kernel_priority = np.zeros(T, dtype=np.int64) if self.single_priority else self.priority
