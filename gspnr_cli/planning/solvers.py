@@ -699,7 +699,9 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     # greedy zero-time choices for the final values (first best row), in backup order
     inner = np.full(n, -1, dtype=np.int64)
     inner[timed] = t_rows
-    zero_time_greedy.for_work(work / 100.0)(*zero_args, z_r, u(z_rows), z_state, z_first, maximize, v, inner)
+    widest = int(np.diff(z_first).max(initial=0))
+    zero_time_greedy.for_work(work / 100.0)(*zero_args, z_r, u(z_rows), z_state, z_first, maximize, v, inner,
+                                            np.empty(widest))
     del zero_args, z_ptr, z_idx, z_data, z_r, z_rows, z_state, z_first
     gain = np.zeros(k)
     if len(timed):

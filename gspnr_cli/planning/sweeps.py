@@ -177,15 +177,16 @@ def gauss_seidel_sweeps(indptr, indices, data, row_start, r, scale, skip_self, m
 
 
 @jit.kernel
-def zero_time_greedy(z_ptr, z_idx, z_data, z_unit, z_r, z_rows, z_state, z_first, maximize, v, inner):
+def zero_time_greedy(z_ptr, z_idx, z_data, z_unit, z_r, z_rows, z_state, z_first, maximize, v, inner, q):
     """The zero-time states' greedy choices for the values ``v`` of the timed states, in backup
     order: state ``z_state[g]`` owns the rows ``z_first[g] : z_first[g + 1]`` of the compact
     copy ``z_ptr``/``z_idx``/``z_data`` (rewards ``z_r``, original choice indices ``z_rows``;
     ``z_unit`` as in :func:`average_sweeps`).
     Per row ``q = r + (sum of P_k v[j_k] in CSR order from 0.0)`` (scipy's product, the same
-    bits); the state's ``best`` is the optimum of its rows (the first of equals), its choice
-    the first row within ``1e-12 (1 + |best|)`` of it, written to ``inner[state]``, and
-    ``v[state] = best``. States read the values of states before them in backup order only."""
+    bits; ``q``: scratch for the most rows a state has); the state's ``best`` is the optimum
+    of its rows (the first of equals), its choice the first row within ``1e-12 (1 + |best|)``
+    of it, written to ``inner[state]``, and ``v[state] = best``. States read the values of
+    states before them in backup order only."""
     for g in range(len(z_state)):
         s = z_state[g]
         a = z_first[g]
@@ -198,18 +199,12 @@ def zero_time_greedy(z_ptr, z_idx, z_data, z_unit, z_r, z_rows, z_state, z_first
             else:
                 for k in range(z_ptr[i], z_ptr[i + 1]):
                     acc += z_data[k] * v[z_idx[k]]
-            q = z_r[i] + acc
-            if i == a or (q > best if maximize else q < best):
-                best = q
+            q[i - a] = z_r[i] + acc
+            if i == a or (q[i - a] > best if maximize else q[i - a] < best):
+                best = q[i - a]
         tol = 1e-12 * (1.0 + abs(best))
         for i in range(a, b):
-            acc = 0.0
-            if z_unit:
-                acc += v[z_idx[i]]
-            else:
-                for k in range(z_ptr[i], z_ptr[i + 1]):
-                    acc += z_data[k] * v[z_idx[k]]
-            if abs((z_r[i] + acc) - best) <= tol:
+            if abs(q[i - a] - best) <= tol:
                 inner[s] = z_rows[i]
                 break
         v[s] = best
