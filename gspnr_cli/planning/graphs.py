@@ -45,7 +45,7 @@ def _reverse_fill(indptr, indices, keep, rev_ptr, rev_choice):
     rev_ptr[0] = 0
 
 
-def _index_dtype(n: int):
+def index_dtype(n: int):
     """The smallest signed dtype for indices below ``n`` (and -1): per-state work arrays in int32."""
     return np.int32 if n < 2**31 - 1 else np.int64
 
@@ -88,7 +88,7 @@ def can_reach(indptr: np.ndarray, indices: np.ndarray, choice_state: np.ndarray,
     probability, i.e. whether a path of choice entries leads there."""
     rev_ptr, rev_choice = reverse_entries(indptr, indices, np.ones(len(choice_state), dtype=bool), n)
     seen = np.asarray(seeds, dtype=bool).copy()
-    queue = np.empty(n, dtype=_index_dtype(n))
+    queue = np.empty(n, dtype=index_dtype(n))
     start = np.flatnonzero(seen)
     queue[:len(start)] = start
     _backward_closure.for_work(4.0 * len(rev_choice) + n)(rev_ptr, unsigned(rev_choice), unsigned(choice_state), seen,
@@ -134,12 +134,12 @@ def attractor(indptr: np.ndarray, indices: np.ndarray, choice_state: np.ndarray,
     states of ``target`` and those that cannot reach it are left alone."""
     rev_ptr, rev_choice = reverse_entries(indptr, indices, keep, n)
     done = np.asarray(target, dtype=bool).copy()
-    frontier = np.empty(n, dtype=_index_dtype(n))
+    frontier = np.empty(n, dtype=index_dtype(n))
     start = np.flatnonzero(done)
     frontier[:len(start)] = start
-    big = _index_dtype(len(choice_state))
+    big = index_dtype(len(choice_state))
     best = np.full(n, np.iinfo(big).max, dtype=big)
-    touched = np.empty(n, dtype=_index_dtype(n))
+    touched = np.empty(n, dtype=index_dtype(n))
     _attractor_layers.for_work(4.0 * len(rev_choice) + n)(rev_ptr, unsigned(rev_choice), unsigned(choice_state), done,
                                                          choice, frontier, len(start), best, np.iinfo(big).max, touched)
 
@@ -200,7 +200,7 @@ def topological_levels(indptr: np.ndarray, indices: np.ndarray, choice_state: np
     owns = np.zeros(n, dtype=bool)
     owns[choice_state[rows]] = True
     level = np.full(n, -1, dtype=np.int64)
-    frontier = np.empty(n, dtype=_index_dtype(n))
+    frontier = np.empty(n, dtype=index_dtype(n))
     start = np.flatnonzero(owns & (pending == 0))
     frontier[:len(start)] = start
     _kahn_levels.for_work(work)(rev_ptr, unsigned(rev_choice), cs, inner, pending, level, frontier, len(start))
@@ -329,10 +329,10 @@ def end_components(indptr: np.ndarray, indices: np.ndarray, row_start: np.ndarra
         alive_choice = np.asarray(allowed, dtype=bool).copy()
         alive_state = np.zeros(n, dtype=bool)
         alive_state[choice_state[alive_choice]] = True
-    small = _index_dtype(n)
+    small = index_dtype(n)
     label, index, low, stack, call_s = (np.empty(n, dtype=small) for _ in range(5))
     on_stack = np.empty(n, dtype=bool)
-    call_c, call_k = np.empty(n, dtype=_index_dtype(n_choices)), np.empty(n, dtype=_index_dtype(len(indices) + 1))
+    call_c, call_k = np.empty(n, dtype=index_dtype(n_choices)), np.empty(n, dtype=index_dtype(len(indices) + 1))
     run = _mec_round.for_work(8.0 * len(indices) + 4.0 * n)
     ip, ix, rs = np.ascontiguousarray(indptr), np.ascontiguousarray(indices), np.ascontiguousarray(row_start, dtype=np.int64)
     while alive_choice.any():

@@ -22,7 +22,7 @@ from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning.sweeps import (average_sweeps, gauss_seidel_sweeps, largest_row_sum, self_loops, unsigned,
                                       zero_time_greedy)
 from gspnr_cli.planning import graphs
-from gspnr_cli.planning.graphs import _index_dtype
+from gspnr_cli.planning.graphs import index_dtype
 from gspnr_cli.planning.mdp import MDP, maximal_end_components
 
 METHODS = ("value-iteration", "policy-iteration")
@@ -672,7 +672,7 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     z_first = np.r_[_group_starts(cs[z_rows]), len(z_rows)]  # levels hold whole row groups, in backup order
     z_state = cs[z_rows[z_first[:-1]]]
     del cs, order, m_starts, in_leave, zero  # the iteration holds only what it reads
-    z_rows = z_rows.astype(_index_dtype(mdp.n_choices))
+    z_rows = z_rows.astype(index_dtype(mdp.n_choices))
     v = np.zeros(n)
     lo, hi = np.empty(len(ref)), np.empty(len(ref))
     u = unsigned
