@@ -50,17 +50,22 @@ def index_dtype(n: int):
     return np.int32 if n < 2**31 - 1 else np.int64
 
 
+def choice_states(row_start: np.ndarray) -> np.ndarray:
+    """Per choice, the state owning it (``MDP.choice_state``) in the smallest index dtype."""
+    n = len(row_start) - 1
+    return np.repeat(np.arange(n, dtype=index_dtype(n)), np.diff(row_start))
+
+
 def reverse_entries(indptr: np.ndarray, indices: np.ndarray, keep: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """The entries of the ``keep`` choices by successor state: ``(rev_ptr[n + 1], rev_choice)``,
     the choices with an entry into ``d`` being ``rev_choice[rev_ptr[d] : rev_ptr[d + 1]]``
-    (int32 when the choices fit, one per entry)."""
+    (int32 when the entries and choices fit, one per entry)."""
     keep = np.ascontiguousarray(keep, dtype=bool)
-    m = int(np.diff(indptr)[keep].sum()) if len(keep) else 0
-    rev_ptr = np.zeros(n + 1, dtype=np.int64)
-    work = 2.0 * m + len(keep)
+    rev_ptr = np.zeros(n + 1, dtype=index_dtype(len(indices) + 1))
+    work = 2.0 * len(indices) + len(keep)
     ip, ix = unsigned(indptr), unsigned(indices)
     _reverse_count.for_work(work)(ip, ix, keep, rev_ptr)
-    rev_choice = np.empty(m, dtype=np.int32 if len(keep) < 2**31 else np.int64)
+    rev_choice = np.empty(int(rev_ptr[n]), dtype=index_dtype(len(keep)))
     _reverse_fill.for_work(work)(ip, ix, keep, rev_ptr, rev_choice)
     return rev_ptr, rev_choice
 
@@ -191,7 +196,7 @@ def topological_levels(indptr: np.ndarray, indices: np.ndarray, choice_state: np
     keep = np.zeros(len(choice_state), dtype=bool)
     keep[rows] = True
     rev_ptr, rev_choice = reverse_entries(indptr, indices, keep, n)
-    pending = np.zeros(n, dtype=np.int64)
+    pending = np.zeros(n, dtype=index_dtype(len(indices) + 1))
     cs = unsigned(choice_state)
     work = 4.0 * len(rev_choice) + n
     inner = np.ascontiguousarray(inner, dtype=bool)
@@ -199,7 +204,7 @@ def topological_levels(indptr: np.ndarray, indices: np.ndarray, choice_state: np
                                pending)
     owns = np.zeros(n, dtype=bool)
     owns[choice_state[rows]] = True
-    level = np.full(n, -1, dtype=np.int64)
+    level = np.full(n, -1, dtype=index_dtype(n))
     frontier = np.empty(n, dtype=index_dtype(n))
     start = np.flatnonzero(owns & (pending == 0))
     frontier[:len(start)] = start

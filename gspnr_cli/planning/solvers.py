@@ -19,9 +19,10 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.planning.sweeps import (average_sweeps, gauss_seidel_sweeps, largest_row_sum, self_loops, unsigned,
-                                      zero_time_greedy)
+from gspnr_cli.planning.sweeps import (average_sweeps, gauss_seidel_sweeps, largest_row_sum, row_self_loops,
+                                      self_loops, unsigned, zero_time_greedy)
 from gspnr_cli.planning import graphs
+from gspnr_cli.planning.folding import fold_deterministic
 from gspnr_cli.planning.graphs import index_dtype
 from gspnr_cli.planning.mdp import MDP, maximal_end_components
 
@@ -118,9 +119,9 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
     between operators is run. Each sweep is one fused loop over the MDP's CSR arrays
     (:func:`~gspnr_cli.planning.sweeps.gauss_seidel_sweeps`; compiled for large models).
     Deterministic immediate states (one choice, one successor) are first folded into their
-    predecessors with their discount (:func:`_fold_deterministic`), which makes each sweep
-    cheaper where they are many (FMS-like nets, parallel rings) and changes no value; the
-    matrix is copied only then.
+    predecessors with their discount (:func:`~gspnr_cli.planning.folding.fold_deterministic`),
+    which makes each sweep cheaper where they are many (FMS-like nets, parallel rings) and
+    changes no value; the matrix is copied only then.
 
     Policy iteration evaluates each policy exactly (sparse LU) until it is stable.
     """
@@ -142,69 +143,18 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
 def _vi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
                    progress) -> tuple[np.ndarray, np.ndarray, float, int]:
     """Value iteration on the MDP with its deterministic immediate states folded away
-    (:func:`_fold_deterministic`), then their values recovered: ``(values, choice, width,
-    sweeps)``. Folding changes no value: a folded state's value is ``R + G v[t]`` exactly, and
+    (:func:`~gspnr_cli.planning.folding.fold_deterministic`), then their values recovered:
+    ``(values, choice, width, sweeps)``. Folding changes no value: a folded state's value is ``R + G v[t]`` exactly, and
     its error is ``G <= gamma`` times that of ``t``, so the bound holds for every state."""
-    fold = _fold_deterministic(mdp, gamma)
+    fold = fold_deterministic(mdp, gamma)
     if fold is None:
         return _gauss_seidel(mdp.P, mdp.row_start, mdp.reward, gamma, epsilon, maximize, max_iterations, progress)
-    keep, rows, P, row_start, reward, target, R, G = fold
-    values_k, choice_k, width, it = _gauss_seidel(P, row_start, reward, gamma, epsilon, maximize, max_iterations,
-                                                  progress)
-    values = np.empty(mdp.n_states)
-    values[keep] = values_k
-    gone = ~keep
-    values[gone] = R[gone] + G[gone] * values[target[gone]]
+    values_k, choice_k, width, it = _gauss_seidel(fold.P, fold.row_start, fold.reward, gamma, epsilon, maximize,
+                                                  max_iterations, progress)
+    values = fold.values(values_k)
     choice = mdp.row_start[:-1].copy()  # a folded state's only choice
-    choice[keep] = rows[choice_k]
+    choice[fold.keep] = fold.rows[choice_k]
     return values, choice, width, it
-
-
-def _fold_deterministic(mdp: MDP, gamma: float):
-    """Fold the deterministic immediate states: one choice, no duration, one successor ``j !=
-    s`` (an action or a lone immediate firing). Such a state's value is ``r + gamma p v[j]``;
-    followed along chains (pointer doubling), ``v[s] = R[s] + G[s] v[t[s]]`` with ``t[s]`` the
-    first kept state. Every entry ``(c, j, p)`` of a kept choice into a folded ``j`` becomes
-    ``(c, t[j], p G[j])`` and adds ``gamma p R[j]`` to ``r_c``: the same values, each hop
-    still discounted by ``gamma`` (``G`` holds the chain's ``gamma^k``), rows summing to at
-    most 1. Returns ``None`` when nothing folds (or the chains do not end, a timeless trap).
-
-    Returns ``(keep[state], rows (kept choice -> original choice), P, row_start, reward,
-    target, R, G)`` of the folded MDP (states renumbered in their order)."""
-    P, n = mdp.P, mdp.n_states
-    first = mdp.row_start[:-1]
-    cnt = np.diff(mdp.row_start)
-    fold = (cnt == 1) & (mdp.duration[first] == 0) & (np.diff(P.indptr)[first] == 1)
-    succ = np.asarray(P.indices[P.indptr[first]], dtype=np.int64)
-    fold &= succ != np.arange(n)
-    if not fold.any():
-        return None
-    target = np.where(fold, succ, np.arange(n))
-    R = np.where(fold, mdp.reward[first], 0.0)
-    G = np.where(fold, gamma * P.data[P.indptr[first]], 1.0)
-    for _ in range(64):  # pointer doubling: chains of length up to 2^64
-        e = np.flatnonzero(fold & fold[target])
-        if not len(e):
-            break
-        te = target[e]
-        R[e], G[e], target[e] = R[e] + G[e] * R[te], G[e] * G[te], target[te]
-    else:
-        return None
-    keep = ~fold
-    new = np.cumsum(keep) - 1
-    cs = mdp.choice_state
-    rows = np.flatnonzero(keep[cs])
-    sub = P[rows]
-    col = sub.indices
-    folded = fold[col]
-    entry_row = np.repeat(np.arange(len(rows)), np.diff(sub.indptr))
-    reward = mdp.reward[rows] + gamma * np.bincount(entry_row, weights=np.where(folded, sub.data * R[col], 0.0),
-                                                    minlength=len(rows))
-    data = np.where(folded, sub.data * G[col], sub.data)
-    Pf = sp.csr_matrix((data, new[target[col]].astype(col.dtype), sub.indptr), shape=(len(rows), int(keep.sum())))
-    Pf.sum_duplicates()
-    row_start = np.r_[0, np.cumsum(cnt[keep])].astype(np.int64)
-    return keep, rows, Pf, row_start, reward, target, R, G
 
 
 def _gauss_seidel(P: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, gamma: float, epsilon: float,
@@ -280,10 +230,11 @@ def _attractor(mdp: MDP, internal: np.ndarray, target: np.ndarray, choice: np.nd
     graphs.attractor(mdp.P.indptr, mdp.P.indices, cs, mdp.n_states, internal, target, choice)
 
 
-def _quotient(mdp: MDP, mec: np.ndarray, internal: np.ndarray, leave_reward: np.ndarray,
+def _quotient(mdp: MDP, mec: np.ndarray, internal: np.ndarray, leave_reward: np.ndarray | None,
               stay_reward: np.ndarray, stay: np.ndarray | None = None):
     """MECs collapsed: (Q, row_start, reward, origin choice (-1 = stay), node_of_state).
 
+    ``leave_reward[c]``: the reward of leaving choice ``c`` (``None``: 0 for every choice).
     ``stay[m]`` (default: every MEC) says whether MEC ``m`` gets a stay row; a MEC without
     one must be left (its node has only its leaving choices)."""
     n = mdp.n_states
@@ -295,12 +246,12 @@ def _quotient(mdp: MDP, mec: np.ndarray, internal: np.ndarray, leave_reward: np.
     node[transient] = np.arange(n_tr)
     node[~transient] = n_tr + mec[~transient]
     n_nodes = n_tr + k
-    cs = mdp.choice_state
     leaving = np.flatnonzero(~internal)
-    lnode = node[cs[leaving]]
+    lnode = node[graphs.choice_states(mdp.row_start)[leaving]]
     rows_node = np.concatenate([lnode, n_tr + stays])
     origin = np.concatenate([leaving, np.full(len(stays), -1)])
-    reward = np.concatenate([leave_reward[leaving], stay_reward[stays]])
+    left = leave_reward[leaving] if leave_reward is not None else np.zeros(len(leaving))
+    reward = np.concatenate([left, stay_reward[stays]])
     order = np.argsort(rows_node, kind="stable")
     rows_node, origin, reward = rows_node[order], origin[order], reward[order]
     sub = mdp.P[origin[origin >= 0]].tocoo()
@@ -347,11 +298,10 @@ def _expand(mdp: MDP, mec: np.ndarray, internal: np.ndarray, node: np.ndarray, o
     target = np.zeros(n, dtype=bool)
     picked = origin[qchoice]  # per node: an original choice, or -1 (stay)
     leave = picked >= 0
-    cs = mdp.choice_state
+    cs = graphs.choice_states(mdp.row_start)
     choice[cs[picked[leave]]] = picked[leave]
     target[cs[picked[leave]]] = True
-    stay_nodes = np.flatnonzero(~leave)
-    in_stay = np.isin(node, stay_nodes) & (mec >= 0)
+    in_stay = ~leave[node] & (mec >= 0)
     if inner is not None:  # the recurrent support of each MEC's optimal inner policy
         sup = in_stay & (inner >= 0)
         choice[sup] = inner[sup]
@@ -361,7 +311,9 @@ def _expand(mdp: MDP, mec: np.ndarray, internal: np.ndarray, node: np.ndarray, o
                                              mdp.row_start[:-1])
         choice[in_stay] = first_internal[in_stay]
         target |= in_stay
-    _attractor(mdp, internal, target, choice, cs)
+    del in_stay
+    if not (target | (mec < 0)).all():  # only MEC states have internal choices to attract by
+        _attractor(mdp, internal, target, choice, cs)
     assert (choice >= 0).all(), "internal: quotient policy does not cover every state"
     return choice
 
@@ -509,7 +461,7 @@ def _time_divergence(mdp: MDP, maximize: bool, describe: Callable[[int], str] | 
        the optimizer's favour), and its fixed point bounds every time-divergent policy.
     """
     n = mdp.n_states
-    cs = mdp.choice_state
+    cs = graphs.choice_states(mdp.row_start)
     timed = mdp.duration > 0
     if n:
         # 1. the states from which a timed choice can be reached
@@ -643,7 +595,7 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     form cycles (the caller falls back to policy iteration).
     """
     n = mdp.n_states
-    cs = mdp.choice_state
+    cs = graphs.choice_states(mdp.row_start)
     mec, internal, leave = decomposition if decomposition is not None else _time_divergence(mdp, maximize)
     in_leave = _leave_states(mec, leave)
     zero = mdp.duration[mdp.row_start[:-1]] == 0 if n else np.zeros(0, dtype=bool)
@@ -653,11 +605,10 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     timed = np.flatnonzero((mec >= 0) & ~zero)
     t_rows = mdp.row_start[timed]  # a timed state has one choice, internal when in a MEC
     P = mdp.P
-    loops = np.empty(P.shape[0])
-    self_loops.for_work(10.0 * P.nnz)(unsigned(P.indptr), unsigned(P.indices), P.data, unsigned(mdp.row_start),
-                                      loops)
-    stay = loops[t_rows]
-    del loops
+    stay = np.empty(len(t_rows))
+    row_self_loops.for_work(10.0 * len(t_rows))(unsigned(P.indptr), unsigned(P.indices), P.data,
+                                                unsigned(np.asarray(t_rows, dtype=np.int64)),
+                                                unsigned(np.asarray(timed, dtype=np.int64)), stay)
     top = float(np.max(mdp.eta * (1.0 - stay), initial=0.0))
     del stay
     eta2 = min(mdp.eta, (1.0 + AVERAGE_APERIODICITY) * top) if top > 0 else mdp.eta
@@ -706,7 +657,7 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     gain = np.zeros(k)
     if len(timed):
         gain[mec[ref]] = eta2 * (lo + hi) / 2.0
-    Q, row_start, reward, origin, node = _quotient(mdp, mec, internal, np.zeros(mdp.n_choices), gain, ~leave)
+    Q, row_start, reward, origin, node = _quotient(mdp, mec, internal, None, gain, ~leave)
     start = _stay_or_first(origin, row_start)
     val, qchoice, _, _ = _pi_transient(Q, row_start, reward, maximize, start)
     choice = _expand(mdp, mec, internal, node, origin, qchoice, inner)

@@ -39,6 +39,19 @@ def self_loops(indptr, indices, data, row_start, out):
 
 
 @jit.kernel
+def row_self_loops(indptr, indices, data, rows, states, out):
+    """``out[i] = P[rows[i], states[i]]`` (0 without that entry; rows hold each column once)."""
+    for i in range(len(rows)):
+        c = rows[i]
+        s = states[i]
+        d = 0.0
+        for k in range(indptr[c], indptr[c + 1]):
+            if indices[k] == s:
+                d = data[k]
+        out[i] = d
+
+
+@jit.kernel
 def largest_row_sum(indptr, indices, data, row_start, scale, skip_self):
     """``max_c sum_k |P_k scale_c|`` over the choices (self-loops skipped when ``skip_self``)."""
     n = len(row_start) - 1
