@@ -47,6 +47,14 @@ class StateSpace:
     servers, min(enabling degree, servers), so the effective rate is ``rate * mult``;
     immediate firings: 1), ``flag`` (FIRE, or WAIT_FIRE for the timed firings a vanishing
     marking offers through the wait action, present only with ``allow_wait``).
+
+    Dtypes, decided per net as small as the values allow (the values do not depend on them;
+    cast before arithmetic that could overflow them): ``markings`` the smallest unsigned
+    integer holding the most tokens of a place; ``src`` / ``dst`` int32 (int64 only when
+    ``max_states`` reaches 2**31 - 1); ``trans`` the smallest signed integer holding the
+    largest transition index (int8 below 128 transitions, int16 below 32768); ``mult`` the
+    smallest unsigned integer holding the largest multiplicity (uint8 usually); ``parent``
+    int32 (int64 only past 2**31 - 1 edges); ``kind`` and ``flag`` uint8.
     """
 
     net: Net
@@ -102,6 +110,7 @@ class _Arcs:
         # per transition, the most firings that proceed at once: servers (timed), 1 (immediate)
         self.cap = np.where(net.kind == TIMED, np.where(self.servers == INFINITE, np.iinfo(np.int64).max,
                                                         self.servers), 1).astype(np.int64)
+        self.max_cap = int(self.cap.max(initial=1))
         self.timed = net.kind == TIMED
         self.immediate = ~self.timed
         self.action = net.kind == ACTION
@@ -150,6 +159,11 @@ class _Arcs:
         self.max_gain = int(max(self.inc_value.max(initial=0), 0))  # most tokens a firing adds to a place
         # the kernel's priorities: all alike (0) when one level, so every enabled immediate one fires
         self.kernel_priority = np.zeros(T, dtype=np.int64) if self.single_priority else self.priority
+
+    def max_mult(self, top: int) -> int:
+        """A bound on the multiplicities of the firings of markings with at most ``top`` tokens
+        in a place: min(enabling degree <= ``top``, servers), 1 for transitions without inputs."""
+        return max(1, min(top, self.max_cap))
 
     def kernel_tables(self) -> tuple:
         """The net's arrays :func:`explore_kernels.explore_rows` reads, in its argument order
@@ -240,7 +254,7 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
     if top > token_bound:
         raise GspnrError(f"initial marking exceeds --token-bound {token_bound}")
     ex = _Exploration(net, arcs, hasher, allow_wait, _smallest_uint(top + arcs.max_gain),
-                      np.int32 if max_states < 2**31 - 1 else np.int64)
+                      np.int32 if max_states < 2**31 - 1 else np.int64, _smallest_uint(arcs.max_mult(top)))
     ex.start(init)
     levels = 0
     lo, hi = 0, 1  # the frontier: states lo .. hi - 1
@@ -251,8 +265,8 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
             n_before = ex.n
             if top + arcs.max_gain > np.iinfo(ex.M.a.dtype).max:
                 ex.M.widen(_smallest_uint(top + arcs.max_gain))
-            if top > 2**31 - 1 and ex.e_mult.a.dtype == np.int32:
-                ex.e_mult.widen(np.int64)  # an enabling degree might not fit (narrowed back if none)
+            if arcs.max_mult(top) > np.iinfo(ex.e_mult.a.dtype).max:
+                ex.e_mult.widen(_smallest_uint(arcs.max_mult(top)))  # a multiplicity might not fit
             chunk_top = ex.run(a, min(a + chunk, hi), min(max_states, _MAX_INDEX - 1), token_bound)
             if ex.n >= _MAX_INDEX:
                 raise GspnrError(f"more than {_MAX_INDEX - 1:,} markings: beyond what exploration indexes")
@@ -281,7 +295,8 @@ class _Exploration:
     CAPACITY = 1 << 15  # states the buffers start with (4 times as many edges): zeros not touched until used
     INTERPRETED_ROWS = 256  # rows per call of the interpreted kernel (the choice is made again after)
 
-    def __init__(self, net: Net, arcs: _Arcs, hasher: _Hasher, allow_wait: bool, dtype, idx_dtype) -> None:
+    def __init__(self, net: Net, arcs: _Arcs, hasher: _Hasher, allow_wait: bool, dtype, idx_dtype,
+                 mult_dtype) -> None:
         self.net, self.arcs, self.allow_wait = net, arcs, allow_wait
         self.T = net.n_transitions
         self.delta_h1, self.delta_h2 = hasher.linear_rows(arcs.incidence)
@@ -289,9 +304,10 @@ class _Exploration:
         ns, ne = self.CAPACITY, 4 * self.CAPACITY
         self.M = _Growable(dtype, net.n_places, capacity=ns)
         self.H1, self.H2 = _Growable(np.uint64, capacity=ns), _Growable(np.uint64, capacity=ns)
-        self.kinds, self.parent = _Growable(np.uint8, capacity=ns), _Growable(np.int64, capacity=ns)
+        self.kinds, self.parent = _Growable(np.uint8, capacity=ns), _Growable(np.int32, capacity=ns)
         self.e_src, self.e_dst = _Growable(idx_dtype, capacity=ne), _Growable(idx_dtype, capacity=ne)
-        self.e_trans, self.e_mult = _Growable(np.int32, capacity=ne), _Growable(np.int32, capacity=ne)
+        self.e_trans = _Growable(_smallest_int(self.T - 1), capacity=ne)
+        self.e_mult = _Growable(mult_dtype, capacity=ne)
         self.e_flag = _Growable(np.uint8, capacity=ne)
         self.words = np.zeros(0, dtype=np.uint64)  # the hash table (see explore_rows), built by the kernel
         self.info = np.array([-1, -1, 0], dtype=np.int64)  # first state over the bound, its place; merge seen
@@ -356,6 +372,8 @@ class _Exploration:
         if e + T > len(self.e_src.a):
             for g in self.edges:
                 g.ensure(e + T)
+            if len(self.e_src.a) > _MAX_INDEX - 1 and self.parent.a.dtype == np.int32:
+                self.parent.widen(np.int64)  # edge indices might not fit (narrowed back if none)
             grew = True
         if not grew:  # pragma: no cover - the kernel stops only for want of room
             raise RuntimeError("exploration made no progress")
@@ -371,19 +389,23 @@ class _Exploration:
                           f"{_steps_text(steps + [self.net.transitions[int(trans[edge])]])}")
 
     def finish(self, levels: int, top: int) -> StateSpace:
-        """The state space: the buffers trimmed (markings in the smallest dtype for ``top``)."""
+        """The state space: the buffers trimmed (markings in the smallest dtype for ``top``, the
+        multiplicities for the largest one, parent edges in int32 when they fit)."""
         n, e = self.n, self.e
         self.H1 = self.H2 = self.words = None  # free them before trimming the rest
         markings = self.M.finish(n)
         if _smallest_uint(top) != markings.dtype:
             markings = markings.astype(_smallest_uint(top))
         mult = self.e_mult.finish(e)
-        if mult.dtype == np.int64 and int(mult.max(initial=0)) <= 2**31 - 1:
-            mult = mult.astype(np.int32)  # widened for nothing: as if never widened
+        if _smallest_uint(int(mult.max(initial=1))) != mult.dtype:
+            mult = mult.astype(_smallest_uint(int(mult.max(initial=1))))  # widened for nothing, or a loose bound
+        parent = self.parent.finish(n)
+        if parent.dtype == np.int64 and e <= _MAX_INDEX - 1:
+            parent = parent.astype(np.int32)
         return StateSpace(
             net=self.net, markings=markings, kind=self.kinds.finish(n), src=self.e_src.finish(e),
             trans=self.e_trans.finish(e), dst=self.e_dst.finish(e), mult=mult, flag=self.e_flag.finish(e),
-            parent=self.parent.finish(n), allow_wait=self.allow_wait, levels=levels)
+            parent=parent, allow_wait=self.allow_wait, levels=levels)
 
 
 class _Growable:
@@ -416,6 +438,14 @@ def _smallest_uint(top: int):
         if top <= np.iinfo(dt).max:
             return dt
     raise GspnrError(f"{top} tokens in a place: beyond 64 bits")  # pragma: no cover
+
+
+def _smallest_int(top: int):
+    """The smallest signed integer dtype holding 0 .. ``top``."""
+    for dt in (np.int8, np.int16, np.int32):
+        if top <= np.iinfo(dt).max:
+            return dt
+    return np.int64
 
 
 def _path_steps(net: Net, src: np.ndarray, trans: np.ndarray, par: np.ndarray, state: int) -> list[str]:
