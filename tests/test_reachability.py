@@ -203,8 +203,10 @@ def test_random_nets_match_reference(net, wait):
     ss = _matches_reference(net, wait, token_bound=6, max_states=3000)
     if ss is None:
         return
-    # the fast trap check (backward spreading of "time can pass") agrees with the SCC one
-    from gspnr_cli.planning.reachability import _check_traps, _raise_trap
+    # the fast trap check (backward spreading of "time can pass") agrees with the SCC one, in
+    # both forms (numpy below TRAP_KERNEL_EDGES edges, the kernel above)
+    from gspnr_cli.planning import explore_kernels
+    from gspnr_cli.planning.reachability import _check_traps, _raise_trap, _unsafe_left
 
     def raises(check) -> bool:
         try:
@@ -214,6 +216,36 @@ def test_random_nets_match_reference(net, wait):
         return False
 
     assert raises(_check_traps) == raises(_raise_trap) == raises(lambda s: _check_traps(s, max_rounds=0))
+    kernel_left = explore_kernels.spread_safety.py(ss.kind, ss.src, ss.dst, ss.flag,
+                                                    np.zeros(ss.n_states, dtype=bool), 64)
+    numpy_left = _unsafe_left(ss, 64)  # the same fixed point when both settle (-1: not settled)
+    assert numpy_left == kernel_left or -1 in (numpy_left, kernel_left)
+    assert numpy_left != 0 or not raises(_raise_trap)
+
+
+@pytest.mark.parametrize("kernel", [False, True])
+def test_trap_check_long_immediate_chain(kernel, monkeypatch):
+    """200 immediate steps before time passes (more than the check's rounds): no trap; the same
+    chain closed into a loop of immediate firings is one, with the vectorized check and the
+    kernel (from TRAP_KERNEL_EDGES edges, set to 0 here) alike."""
+    from gspnr_cli.planning import reachability
+
+    if kernel:
+        monkeypatch.setattr(reachability, "TRAP_KERNEL_EDGES", 0)
+    n = 200
+
+    def chain(closed: bool):
+        arcs = [("c", "step", "in"), ("c", "step", "out"), ("k", "step", "out"), ("k", "step", "inhibitor", n),
+                ("k", "tick", "in", n), ("c", "tick", "in")]
+        trans = [("step", "random"), TransitionDef("tick", "timed", rate=1.0)]
+        if closed:  # at n, an immediate reset instead of the timed tick
+            trans[1] = TransitionDef("tick", "random", weight=1.0)
+            arcs += [("c", "tick", "out")]
+        return net_of([("c", 1), ("k", 0)], trans, arcs)
+
+    assert explore(chain(False)).n_states == n + 2
+    with pytest.raises(GspnrError, match="timeless trap"):
+        explore(chain(True))
 
 
 def test_hash_collisions_are_detected_and_retried(root, monkeypatch):

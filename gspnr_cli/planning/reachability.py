@@ -292,7 +292,7 @@ class _Exploration:
     flag (``e`` so far), the hash table ``words`` and the kernel's batch scratch."""
 
     BATCH = 2048  # firings per batch of the kernel (plus one row's worth)
-    CAPACITY = 1 << 15  # states the buffers start with (4 times as many edges): zeros not touched until used
+    CAPACITY = 1 << 17  # states the buffers start with (4 times as many edges): zeros not touched until used
     INTERPRETED_ROWS = 256  # rows per call of the interpreted kernel (the choice is made again after)
 
     def __init__(self, net: Net, arcs: _Arcs, hasher: _Hasher, allow_wait: bool, dtype, idx_dtype,
@@ -477,21 +477,56 @@ def _steps_text(steps: list[str]) -> str:
     return f"{head} -> … -> {tail} ({n:,} steps; the first {PATH_ENDS} and last {PATH_ENDS} shown)"
 
 
+TRAP_KERNEL_EDGES = 1_000_000  # edges from which the trap check runs compiled (below, numpy beats the kernel's load)
+
+
 def _check_traps(ss: StateSpace, max_rounds: int = 64) -> None:
     """Raise on a timeless trap: a closed set of vanishing markings (no policy can leave).
 
-    Fast path (:func:`explore_kernels.spread_safety`): a vanishing marking is safe when a
-    firing leads from it to a non-vanishing marking (or it offers the wait action), or to a
-    safe marking; safety spreads backwards over the vanishing firings, sweep after sweep (at
-    most ``max_rounds``). Markings left unsafe cannot reach time passing: their closed SCCs are
-    the traps (:func:`_raise_trap`, also used when the sweeps did not settle).
+    Fast path: a vanishing marking is safe when a firing leads from it to a non-vanishing
+    marking (or it offers the wait action), or to a safe marking; safety spreads backwards over
+    the vanishing firings, round after round (at most ``max_rounds``), vectorized
+    (:func:`_unsafe_left`) or, from :data:`TRAP_KERNEL_EDGES` edges, compiled
+    (:func:`explore_kernels.spread_safety`). Markings left unsafe cannot reach time passing:
+    their closed SCCs are the traps (:func:`_raise_trap`, also used when the rounds did not
+    settle).
     """
     if not (ss.kind == VANISHING).any():
         return
-    safe = np.zeros(ss.n_states, dtype=bool)
-    run = explore_kernels.spread_safety.for_work(kernel_units(len(ss.src)))
-    if run(ss.kind, ss.src, ss.dst, ss.flag, safe, max_rounds) != 0:
+    if len(ss.src) < TRAP_KERNEL_EDGES:
+        left = _unsafe_left(ss, max_rounds)
+    else:
+        safe = np.zeros(ss.n_states, dtype=bool)
+        run = explore_kernels.spread_safety.for_work(kernel_units(len(ss.src)))
+        left = run(ss.kind, ss.src, ss.dst, ss.flag, safe, max_rounds)
+    if left != 0:
         _raise_trap(ss)
+
+
+def _unsafe_left(ss: StateSpace, max_rounds: int) -> int:
+    """The vanishing markings :func:`_check_traps` leaves unsafe, by numpy: the firings that
+    let time pass mark their sources, then each round the vanishing firings (flag FIRE) from
+    unsafe markings to safe ones mark theirs, over the firings still undecided. Returns how
+    many are left unsafe (0: no trap), or -1 when ``max_rounds`` rounds did not settle it."""
+    src, dst = ss.src, ss.dst
+    esc = ss.kind[dst] != VANISHING
+    esc |= ss.flag != FIRE
+    safe = np.zeros(ss.n_states, dtype=bool)
+    safe[src[esc]] = True
+    unsafe = ss.kind == VANISHING
+    unsafe &= ~safe
+    if not unsafe.any():
+        return 0
+    undecided = np.flatnonzero(unsafe[src] & ~esc)  # vanishing firings between vanishing markings
+    s, d = src[undecided], dst[undecided]
+    for _ in range(max_rounds):
+        hit = safe[d]
+        if not hit.any():
+            return int(np.count_nonzero(unsafe & ~safe))
+        safe[s[hit]] = True
+        keep = ~safe[s]
+        s, d = s[keep], d[keep]
+    return -1 if len(s) and safe[d].any() else int(np.count_nonzero(unsafe & ~safe))
 
 
 def _raise_trap(ss: StateSpace) -> None:
