@@ -11,7 +11,8 @@ The hash table is open addressing with linear probing (load <= 3/4): one 64-bit 
 slot, so a probe is one memory access: the key's low 32 bits (its fingerprint, 0 replaced by
 1) above a 32-bit state index, the slot taken from the key's high bits. Two keys alike in
 both are taken for one marking, which the second hash catches. The table keeps no keys: when
-it grows, the states' keys are recomputed from their hashes ``H1``.
+it grows (the caller allocates the larger table: kernels allocate nothing, which keeps
+their cache loads short), the states' keys are recomputed from their hashes ``H1``.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from gspnr_cli import jit
 
 
 @jit.kernel
-def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag, words,
+def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag, words, in_table,
                  start, stop, n_next, e, max_states, token_bound, info,
                  anchor_ptr, anchor_t, n_in, in_place, in_weight, n_inh, inh_place, inh_weight, no_input,
                  immediate, action, priority, cap, delta_h1, delta_h2, inc_ptr, inc_count, inc_place, inc_add,
@@ -45,11 +46,12 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
     sets ``info[2] = 1`` (two markings merged); the first new marking with a place above
     ``token_bound`` is recorded in ``info[0]`` (state), ``info[1]`` (place).
 
-    Stops before a row when its firings might not fit (``M`` / ``e_src`` capacity), and after a
-    batch that took ``n_next`` past ``max_states``. Before a batch that might fill ``words``
-    past 3/4 (or an empty one: the first call), the states so far are rehashed into a table
-    large enough (a power of 2, at least 2**16). Returns ``(next row, n_next, e, most tokens in
-    a new marking's changed place, the table)``.
+    ``words`` (a power of 2 long) holds states ``0 .. in_table - 1``: the states from
+    ``in_table`` to ``n_next - 1`` are inserted first (all of them into a new, zeroed table).
+    Stops before a row when its firings might not fit (``M`` / ``e_src`` capacity), before a
+    batch that might fill ``words`` past 3/4 (the caller then gives a larger table: see
+    :func:`table_size`), and after a batch that took ``n_next`` past ``max_states``. Returns
+    ``(next row, n_next, e, most tokens in a new marking's changed place)``.
     ``b_*`` are one batch's scratch (``b_h1``, ``b_h2``: the successors' hashes, ``b_state``
     their states), ``buf_t`` / ``buf_d`` a row's (as long as the transitions), ``buf_p`` its
     marked places (as long as the places)."""
@@ -71,34 +73,25 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
     bits = 0
     while (1 << bits) < size:
         bits += 1
-    mask = np.uint64(max(size, 1) - 1)
+    mask = np.uint64(size - 1)
     sh = np.uint64(64 - bits)
     limit = size - size // 4
+    for i in range(in_table, n_next):  # each at the first free slot from its home (keys are distinct)
+        h = H1[i]
+        h = h ^ (h >> c31)
+        h = h * golden
+        k = h ^ (h >> c29)
+        fp = k & low
+        if fp == 0:
+            fp = one
+        slot = k >> sh
+        while words[slot] != 0:
+            slot = (slot + one) & mask
+        words[slot] = (fp << b32) | np.uint64(i)
     r = start
     while r < stop and n_next <= max_states:
-        if n_next + B > limit:  # a batch might fill the table past 3/4: rehash states 0 .. n_next - 1 into a larger one
-            size = max(size, 1 << 16)
-            while n_next + B > size - size // 4:
-                size *= 2
-            bits = 0
-            while (1 << bits) < size:
-                bits += 1
-            words = np.zeros(size, dtype=np.uint64)
-            mask = np.uint64(size - 1)
-            sh = np.uint64(64 - bits)
-            limit = size - size // 4
-            for i in range(n_next):  # each at the first free slot from its home (keys are distinct)
-                h = H1[i]
-                h = h ^ (h >> c31)
-                h = h * golden
-                k = h ^ (h >> c29)
-                fp = k & low
-                if fp == 0:
-                    fp = one
-                slot = k >> sh
-                while words[slot] != 0:
-                    slot = (slot + one) & mask
-                words[slot] = (fp << b32) | np.uint64(i)
+        if n_next + B > limit:  # a batch might fill the table past 3/4: the caller gives a larger one
+            break
         nb = 0  # phase 1: the firings of rows r.. into the batch
         r0 = r
         while r < stop and nb + T <= B and n_next + nb + T <= cap_s and e + nb + T <= cap_e:
@@ -240,7 +233,19 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
             e += 1
         if r == r0:
             break
-    return r, n_next, e, top, words
+    return r, n_next, e, top
+
+
+def table_size(n: int, batch: int, size: int = 0) -> int:
+    """The hash table size :func:`explore_rows` needs to go on from ``n`` states with batches of
+    up to ``batch`` firings: ``size`` if a batch fits below 3/4 load, else the smallest power
+    of 2 (at least 2**16, doubling ``size``) where it does."""
+    if n + batch <= size - size // 4:
+        return size
+    size = max(size, 1 << 16)
+    while n + batch > size - size // 4:
+        size *= 2
+    return size
 
 
 @jit.kernel

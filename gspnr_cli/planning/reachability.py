@@ -309,7 +309,8 @@ class _Exploration:
         self.e_trans = _Growable(_smallest_int(self.T - 1), capacity=ne)
         self.e_mult = _Growable(mult_dtype, capacity=ne)
         self.e_flag = _Growable(np.uint8, capacity=ne)
-        self.words = np.zeros(0, dtype=np.uint64)  # the hash table (see explore_rows), built by the kernel
+        self.words = np.zeros(0, dtype=np.uint64)  # the hash table (see explore_rows)
+        self.in_table = 0  # the states in it: 0 .. in_table - 1
         self.info = np.array([-1, -1, 0], dtype=np.int64)  # first state over the bound, its place; merge seen
         B = self.BATCH + self.T
         self.scratch = (np.empty(B, dtype=np.uint64), np.empty(B, dtype=np.uint64), np.empty(B, dtype=np.int64),
@@ -334,6 +335,7 @@ class _Exploration:
         f1, f2 = self.hasher.linear(init)
         self.H1.a[0], self.H2.a[0], self.parent.a[0] = f1[0], f2[0], -1
         self.n = 1
+        self._grow_table()
 
     def run(self, a: int, b: int, max_states: int, token_bound: int) -> int:
         """Explore rows ``a .. b - 1`` (growing the buffers and the table as needed); stops early
@@ -351,20 +353,31 @@ class _Exploration:
             self.work += (P + T) * (stop - r)
             e0 = self.e
             with np.errstate(over="ignore"):  # the hashes and token removals wrap around (uint64), as meant
-                r, self.n, self.e, t, self.words = run(
-                    *(g.a for g in self.states), *(g.a for g in self.edges), self.words, r, stop, self.n, self.e,
+                r, self.n, self.e, t = run(
+                    *(g.a for g in self.states), *(g.a for g in self.edges), self.words, self.in_table, r, stop,
+                    self.n, self.e,
                     max_states, np.uint64(bound), self.info, *tables, self.delta_h1, self.delta_h2, *inc,
                     self.allow_wait, *self.scratch)
+            self.in_table = self.n
             top = max(top, int(t))
             self.work += self.e - e0
             if r < stop and self.n <= max_states:
                 self._grow()
         return top
 
+    def _grow_table(self) -> bool:
+        """A larger hash table, when the next batch might fill it past 3/4 (the kernel fills it)."""
+        size = explore_kernels.table_size(self.n, len(self.scratch[2]), len(self.words))
+        if size == len(self.words):
+            return False
+        self.words = None  # free the old one first
+        self.words, self.in_table = np.zeros(size, dtype=np.uint64), 0
+        return True
+
     def _grow(self) -> None:
         """Make room for the next row's firings (the kernel stopped before it)."""
         n, e, T = self.n, self.e, self.T
-        grew = False
+        grew = self._grow_table()
         if n + T > len(self.H1.a):
             for g in self.states:
                 g.ensure(n + T)
