@@ -155,6 +155,10 @@ def test_backup_levels_of_acyclic_rows(seed, n):
     want = reference_levels(P, cs, n, rows, inner)
     assert want is not None and got is not None
     np.testing.assert_array_equal(got, want)
+    for dtype in (np.int32, np.int64):  # the rows in backup order: a stable sort by level
+        order = graphs.rows_by_level(rows.astype(dtype), got, cs)
+        assert order.dtype == dtype
+        np.testing.assert_array_equal(order, rows[np.argsort(got[cs[rows]], kind="stable")])
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -164,6 +168,7 @@ def test_compiled_and_interpreted_graph_kernels_agree(monkeypatch, seed):
     target = rng.random(n) < 0.05
     inner = rng.random(n) < 0.3
     rows = np.flatnonzero(inner[cs])
+    levels = rng.integers(0, 5, size=n)
     out = {}
     for mode in ("never", "always"):
         monkeypatch.setenv("GSPNR_JIT", mode)
@@ -171,7 +176,8 @@ def test_compiled_and_interpreted_graph_kernels_agree(monkeypatch, seed):
         graphs.attractor(P.indptr, P.indices, cs, n, np.ones(m, dtype=bool), target, choice)
         out[mode] = (*graphs.end_components(P.indptr, P.indices, row_start, cs),
                      graphs.can_reach(P.indptr, P.indices, cs, n, target), choice,
-                     graphs.topological_levels(P.indptr, P.indices, cs, n, rows, inner))
+                     graphs.topological_levels(P.indptr, P.indices, cs, n, rows, inner),
+                     graphs.rows_by_level(rows, levels, cs))
     for a, b in zip(out["never"], out["always"]):
         np.testing.assert_array_equal(a, b)
     assert (out["never"][0] >= 0).any()  # the random MDP does have end components

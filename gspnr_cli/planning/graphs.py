@@ -200,8 +200,7 @@ def topological_levels(indptr: np.ndarray, indices: np.ndarray, choice_state: np
     cs = unsigned(choice_state)
     work = 4.0 * len(rev_choice) + n
     inner = np.ascontiguousarray(inner, dtype=bool)
-    _count_into.for_work(work)(unsigned(indptr), unsigned(indices), unsigned(np.asarray(rows, dtype=np.int64)), cs, inner,
-                               pending)
+    _count_into.for_work(work)(unsigned(indptr), unsigned(indices), unsigned(rows), cs, inner, pending)
     owns = np.zeros(n, dtype=bool)
     owns[choice_state[rows]] = True
     level = np.full(n, -1, dtype=index_dtype(n))
@@ -210,6 +209,31 @@ def topological_levels(indptr: np.ndarray, indices: np.ndarray, choice_state: np
     frontier[:len(start)] = start
     _kahn_levels.for_work(work)(rev_ptr, unsigned(rev_choice), cs, inner, pending, level, frontier, len(start))
     return None if (level[owns] < 0).any() else level
+
+
+def rows_by_level(rows: np.ndarray, level: np.ndarray, choice_state: np.ndarray) -> np.ndarray:
+    """``rows`` (increasing choice indices) grouped by their state's ``level`` (from
+    :func:`topological_levels`), level 0 first, each level's rows in their order: a stable
+    counting sort, in the rows' dtype."""
+    out = np.empty(len(rows), dtype=rows.dtype)
+    levels = int(level.max()) + 1 if len(level) else 0
+    start = np.zeros(levels + 1, dtype=np.int64)
+    _bucket_rows.for_work(2.0 * len(rows))(unsigned(rows), level, unsigned(choice_state), start, out)
+    return out
+
+
+@jit.kernel
+def _bucket_rows(rows, level, choice_state, start, out):
+    """Counting sort of ``rows`` by ``level[choice_state[row]]`` into ``out`` (stable; ``start``
+    zeroed, one slot per level and one more)."""
+    for i in range(len(rows)):
+        start[level[choice_state[rows[i]]] + 1] += 1
+    for k in range(len(start) - 1):
+        start[k + 1] += start[k]
+    for i in range(len(rows)):
+        k = level[choice_state[rows[i]]]
+        out[start[k]] = rows[i]
+        start[k] += 1
 
 
 @jit.kernel

@@ -20,7 +20,7 @@ import scipy.sparse.linalg as spla
 
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning.sweeps import (average_sweeps, gauss_seidel_sweeps, largest_row_sum, row_self_loops,
-                                      self_loops, unsigned, zero_time_greedy)
+                                      self_loops, unit_successors, unsigned, zero_time_greedy)
 from gspnr_cli.planning import graphs
 from gspnr_cli.planning.folding import fold_deterministic
 from gspnr_cli.planning.graphs import index_dtype
@@ -247,7 +247,7 @@ def _quotient(mdp: MDP, mec: np.ndarray, internal: np.ndarray, leave_reward: np.
     node[~transient] = n_tr + mec[~transient]
     n_nodes = n_tr + k
     leaving = np.flatnonzero(~internal)
-    lnode = node[graphs.choice_states(mdp.row_start)[leaving]]
+    lnode = node[_owner(mdp, leaving)]
     rows_node = np.concatenate([lnode, n_tr + stays])
     origin = np.concatenate([leaving, np.full(len(stays), -1)])
     left = leave_reward[leaving] if leave_reward is not None else np.zeros(len(leaving))
@@ -298,9 +298,10 @@ def _expand(mdp: MDP, mec: np.ndarray, internal: np.ndarray, node: np.ndarray, o
     target = np.zeros(n, dtype=bool)
     picked = origin[qchoice]  # per node: an original choice, or -1 (stay)
     leave = picked >= 0
-    cs = graphs.choice_states(mdp.row_start)
-    choice[cs[picked[leave]]] = picked[leave]
-    target[cs[picked[leave]]] = True
+    owner = _owner(mdp, picked[leave])
+    choice[owner] = picked[leave]
+    target[owner] = True
+    del owner
     in_stay = ~leave[node] & (mec >= 0)
     if inner is not None:  # the recurrent support of each MEC's optimal inner policy
         sup = in_stay & (inner >= 0)
@@ -313,7 +314,7 @@ def _expand(mdp: MDP, mec: np.ndarray, internal: np.ndarray, node: np.ndarray, o
         target |= in_stay
     del in_stay
     if not (target | (mec < 0)).all():  # only MEC states have internal choices to attract by
-        _attractor(mdp, internal, target, choice, cs)
+        _attractor(mdp, internal, target, choice, graphs.choice_states(mdp.row_start))
     assert (choice >= 0).all(), "internal: quotient policy does not cover every state"
     return choice
 
@@ -562,13 +563,11 @@ def _zero_time_levels(mdp: MDP, internal: np.ndarray, zero: np.ndarray, cs: np.n
     order (whole row groups); ``None`` when the internal zero-time choices form a cycle.
     ``cs``: ``mdp.choice_state``.
     """
-    rows = np.flatnonzero(internal & zero[cs])
+    rows = np.flatnonzero(internal & zero[cs]).astype(index_dtype(mdp.n_choices))
     level = graphs.topological_levels(mdp.P.indptr, mdp.P.indices, cs, mdp.n_states, rows, zero)
     if level is None:
         return None
-    lv = level[cs[rows]]
-    del level
-    return rows[np.argsort(lv, kind="stable")]
+    return graphs.rows_by_level(rows, level, cs)
 
 
 def _group_starts(states: np.ndarray) -> np.ndarray:
@@ -602,13 +601,12 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     z_rows = _zero_time_levels(mdp, internal & ~in_leave[cs], zero, cs)
     if z_rows is None:
         return None
-    timed = np.flatnonzero((mec >= 0) & ~zero)
-    t_rows = mdp.row_start[timed]  # a timed state has one choice, internal when in a MEC
+    timed = np.flatnonzero((mec >= 0) & ~zero).astype(index_dtype(n))
+    t_rows = mdp.row_start[timed].astype(index_dtype(mdp.n_choices))  # one choice, internal when in a MEC
     P = mdp.P
     stay = np.empty(len(t_rows))
     row_self_loops.for_work(10.0 * len(t_rows))(unsigned(P.indptr), unsigned(P.indices), P.data,
-                                                unsigned(np.asarray(t_rows, dtype=np.int64)),
-                                                unsigned(np.asarray(timed, dtype=np.int64)), stay)
+                                                unsigned(t_rows), unsigned(timed), stay)
     top = float(np.max(mdp.eta * (1.0 - stay), initial=0.0))
     del stay
     eta2 = min(mdp.eta, (1.0 + AVERAGE_APERIODICITY) * top) if top > 0 else mdp.eta
@@ -618,22 +616,22 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     k = int(mec.max()) + 1 if (mec >= 0).any() else 0
     m_starts = _group_starts(mec[timed][order])
     ref = timed[order][m_starts]
-    slot = np.full(k, -1, dtype=np.int64)  # MEC id -> its reference state's position in ref
+    slot = np.full(k, -1, dtype=index_dtype(n))  # MEC id -> its reference state's position in ref
     slot[mec[timed][order][m_starts]] = np.arange(len(m_starts))
-    z_first = np.r_[_group_starts(cs[z_rows]), len(z_rows)]  # levels hold whole row groups, in backup order
+    z_first = np.r_[_group_starts(cs[z_rows]), len(z_rows)].astype(index_dtype(len(z_rows) + 1))  # whole row groups
     z_state = cs[z_rows[z_first[:-1]]]
     del cs, order, m_starts, in_leave, zero  # the iteration holds only what it reads
-    z_rows = z_rows.astype(index_dtype(mdp.n_choices))
     v = np.zeros(n)
     lo, hi = np.empty(len(ref)), np.empty(len(ref))
     u = unsigned
     z_ptr, z_idx, z_data, z_unit = _compact_rows(P, z_rows)  # read sequentially by each sweep
     z_r = np.asarray(mdp.reward[z_rows], dtype=np.float64)
+    if not z_r.any():  # no reward on zero-time choices: none to add (the same bits)
+        z_r = np.zeros(0)
     z_state, z_first = u(z_state), u(z_first)
     zero_args = (u(z_ptr), u(z_idx), z_data, z_unit)
     args = (u(P.indptr), u(P.indices), P.data, z_state, z_first, *zero_args, z_r, maximize,
-            u(np.asarray(timed, dtype=np.int64)), u(np.asarray(t_rows, dtype=np.int64)), u(slot[mec[timed]]),
-            np.ascontiguousarray(rt, dtype=np.float64), float(scale), u(np.asarray(ref, dtype=np.int64)), v,
+            u(timed), u(t_rows), u(slot[mec[timed]]), np.ascontiguousarray(rt, dtype=np.float64), float(scale), u(ref), v,
             np.empty(len(timed)), lo, hi)
     work = 200.0 * (len(z_rows) + len(timed) + P.nnz)
     kernel = average_sweeps.for_work(work)
@@ -653,9 +651,9 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     widest = int(np.diff(z_first).max(initial=0))
     zero_time_greedy.for_work(work / 100.0)(*zero_args, z_r, u(z_rows), z_state, z_first, maximize, v, inner,
                                             np.empty(widest))
-    del zero_args, z_ptr, z_idx, z_data, z_r, z_rows, z_state, z_first
+    del zero_args, z_ptr, z_idx, z_data, z_r, z_rows, z_state, z_first, v, rt, slot, timed, t_rows
     gain = np.zeros(k)
-    if len(timed):
+    if len(ref):
         gain[mec[ref]] = eta2 * (lo + hi) / 2.0
     Q, row_start, reward, origin, node = _quotient(mdp, mec, internal, None, gain, ~leave)
     start = _stay_or_first(origin, row_start)
@@ -669,13 +667,18 @@ def _compact_rows(P: sp.csr_matrix, rows: np.ndarray) -> tuple[np.ndarray, np.nd
     """The ``rows`` of ``P`` in their order: ``(indptr, indices, data, unit)``; when every row is
     one entry of probability 1 (``unit``: actions and lone immediate firings), only the
     successors, one per row (indptr and data empty)."""
-    counts = np.diff(P.indptr)[rows]
-    if len(rows) and (counts == 1).all():
-        first = P.indptr[rows]
-        if (P.data[first] == 1.0).all():
-            return np.zeros(0, dtype=P.indptr.dtype), P.indices[first], np.zeros(0), True
+    succ = np.empty(len(rows), dtype=P.indices.dtype)
+    if len(rows) and unit_successors.for_work(2.0 * len(rows))(unsigned(P.indptr), unsigned(P.indices), P.data,
+                                                               unsigned(rows), unsigned(succ)):
+        return np.zeros(0, dtype=P.indptr.dtype), succ, np.zeros(0), True
+    del succ
     Z = P[rows]
     return Z.indptr, Z.indices, Z.data, False
+
+
+def _owner(mdp: MDP, choices: np.ndarray) -> np.ndarray:
+    """The state of each of ``choices`` (a few of them: no per-choice array is built)."""
+    return np.searchsorted(mdp.row_start, choices, side="right") - 1
 
 
 def _stay_or_first(origin: np.ndarray, row_start: np.ndarray) -> np.ndarray:

@@ -52,6 +52,19 @@ def row_self_loops(indptr, indices, data, rows, states, out):
 
 
 @jit.kernel
+def unit_successors(indptr, indices, data, rows, out):
+    """``out[i]``: the successor of row ``rows[i]`` when every such row is one entry of
+    probability 1; returns whether they all are (``out`` is partly written otherwise)."""
+    for i in range(len(rows)):
+        c = rows[i]
+        k = indptr[c]
+        if indptr[c + 1] - k != 1 or data[k] != 1.0:
+            return False
+        out[i] = indices[k]
+    return True
+
+
+@jit.kernel
 def largest_row_sum(indptr, indices, data, row_start, scale, skip_self):
     """``max_c sum_k |P_k scale_c|`` over the choices (self-loops skipped when ``skip_self``)."""
     n = len(row_start) - 1
@@ -79,7 +92,8 @@ def average_sweeps(indptr, indices, data, z_state, z_start, z_indptr, z_indices,
     v[j_k]) + z_r``, in place; ``Z`` holds those states' rows of ``P`` in that order, so the
     sweep reads them sequentially; ``z_unit``: every row is one entry of probability 1, row
     ``p``'s successor ``z_indices[p]``, and ``z_indptr``, ``z_data`` are not read: the same
-    bits, as ``0.0 + 1.0 x == 0.0 + x``), then backs up every timed state ``t_state[i]``
+    bits, as ``0.0 + 1.0 x == 0.0 + x``; ``z_r`` empty: every such reward is 0, not added, the
+    same bits again, as a sum started from ``0.0`` is never ``-0.0``), then backs up every timed state ``t_state[i]``
     through its row ``t_row[i]`` (``new = rt + scale (sum_k P_k v[j_k]) + (1 - scale) x``,
     all from the values before this step), records per MEC ``t_mec[i]`` the min ``lo`` and max
     ``hi`` of ``new - x``, and makes the values relative to each MEC's reference state
@@ -88,6 +102,7 @@ def average_sweeps(indptr, indices, data, z_state, z_start, z_indptr, z_indices,
     nz = len(z_state)
     nt = len(t_state)
     nm = len(ref)
+    has_r = len(z_r) > 0
     done = 0
     span = np.inf
     for _ in range(sweeps):
@@ -100,7 +115,8 @@ def average_sweeps(indptr, indices, data, z_state, z_start, z_indptr, z_indices,
                 else:
                     for k in range(z_indptr[p], z_indptr[p + 1]):
                         acc += z_data[k] * v[z_indices[k]]
-                acc += z_r[p]
+                if has_r:
+                    acc += z_r[p]
                 if p == z_start[i] or (acc > best if maximize else acc < best):
                     best = acc
             v[z_state[i]] = best
@@ -194,12 +210,13 @@ def zero_time_greedy(z_ptr, z_idx, z_data, z_unit, z_r, z_rows, z_state, z_first
     """The zero-time states' greedy choices for the values ``v`` of the timed states, in backup
     order: state ``z_state[g]`` owns the rows ``z_first[g] : z_first[g + 1]`` of the compact
     copy ``z_ptr``/``z_idx``/``z_data`` (rewards ``z_r``, original choice indices ``z_rows``;
-    ``z_unit`` as in :func:`average_sweeps`).
+    ``z_unit`` and an empty ``z_r`` as in :func:`average_sweeps`).
     Per row ``q = r + (sum of P_k v[j_k] in CSR order from 0.0)`` (scipy's product, the same
     bits; ``q``: scratch for the most rows a state has); the state's ``best`` is the optimum
     of its rows (the first of equals), its choice the first row within ``1e-12 (1 + |best|)``
     of it, written to ``inner[state]``, and ``v[state] = best``. States read the values of
     states before them in backup order only."""
+    has_r = len(z_r) > 0
     for g in range(len(z_state)):
         s = z_state[g]
         a = z_first[g]
@@ -212,7 +229,7 @@ def zero_time_greedy(z_ptr, z_idx, z_data, z_unit, z_r, z_rows, z_state, z_first
             else:
                 for k in range(z_ptr[i], z_ptr[i + 1]):
                     acc += z_data[k] * v[z_idx[k]]
-            q[i - a] = z_r[i] + acc
+            q[i - a] = z_r[i] + acc if has_r else acc
             if i == a or (q[i - a] > best if maximize else q[i - a] < best):
                 best = q[i - a]
         tol = 1e-12 * (1.0 + abs(best))
