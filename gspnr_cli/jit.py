@@ -42,12 +42,18 @@ class Kernel:
     def for_work(self, units: float) -> Callable:
         """The function to call for a job of about ``units`` inner-loop steps: compiled from
         :data:`THRESHOLD` units, or from :data:`EARLY` once this process has loaded numba."""
-        mode = os.environ.get("GSPNR_JIT", "auto")
-        if mode == "never":
-            return self.py
-        if mode == "always" or units >= THRESHOLD or (units >= EARLY and "numba" in sys.modules):
-            return self.compiled
-        return self.py
+        return self.compiled if units >= compiles_from() else self.py
+
+
+def compiles_from() -> float:
+    """The work units from which :meth:`Kernel.for_work` returns the compiled function, now
+    (``inf``: never; a job run in steps can stop interpreting once it gets there)."""
+    mode = os.environ.get("GSPNR_JIT", "auto")
+    if mode == "never":
+        return float("inf")
+    if mode == "always":
+        return 0.0
+    return EARLY if "numba" in sys.modules else THRESHOLD
 
 
 def kernel(fn: Callable) -> Kernel:

@@ -38,3 +38,13 @@ def test_for_work_picks_by_size(monkeypatch):
     assert _dot_max.for_work(1e12) is _dot_max.py
     monkeypatch.setenv("GSPNR_JIT", "always")
     assert _dot_max.for_work(1) is _dot_max.compiled
+
+
+def test_compiles_from_is_where_for_work_switches(monkeypatch):
+    for mode, expected in (("never", float("inf")), ("always", 0.0)):
+        monkeypatch.setenv("GSPNR_JIT", mode)
+        assert jit.compiles_from() == expected
+    monkeypatch.setenv("GSPNR_JIT", "auto")
+    edge = jit.compiles_from()
+    assert edge in (jit.EARLY, jit.THRESHOLD)
+    assert _dot_max.for_work(edge) is _dot_max.compiled and _dot_max.for_work(edge - 1) is _dot_max.py

@@ -105,9 +105,13 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
                 tok = np.int64(M[r, p])
                 for a in range(anchor_ptr[p], anchor_ptr[p + 1]):
                     t = anchor_t[a]
-                    deg = tok // in_weight[0, t]
+                    w = in_weight[0, t]
+                    deg = tok if w == 1 else tok // w  # (most arcs weigh 1: no division)
                     for k in range(1, n_in[t]):
-                        q = np.int64(M[r, in_place[k, t]]) // in_weight[k, t]
+                        w = in_weight[k, t]
+                        q = np.int64(M[r, in_place[k, t]])
+                        if w != 1:
+                            q = q // w
                         if q < deg:
                             deg = q
                     for k in range(n_inh[t]):

@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from gspnr_cli import jit
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning import explore_kernels
 from gspnr_cli.model.net import ACTION, INFINITE, TIMED, Net
@@ -348,8 +349,9 @@ class _Exploration:
         top, r = 0, a
         while r < b and self.n <= max_states:
             run = explore_kernels.explore_rows.for_work(kernel_units(self.work))
-            # interpreted: a few rows at a time, so that the compiled kernel takes over once it pays
-            stop = min(b, r + self.INTERPRETED_ROWS) if run is explore_kernels.explore_rows.py else b
+            # interpreted: a few rows at a time, no more than the work left until the compiled
+            # kernel pays, so that it takes over then
+            stop = min(b, r + self._interpreted_rows()) if run is explore_kernels.explore_rows.py else b
             self.work += (P + T) * (stop - r)
             e0 = self.e
             with np.errstate(over="ignore"):  # the hashes and token removals wrap around (uint64), as meant
@@ -364,6 +366,13 @@ class _Exploration:
             if r < stop and self.n <= max_states:
                 self._grow()
         return top
+
+    def _interpreted_rows(self) -> int:
+        """Rows for the next call of the interpreted kernel: up to :data:`INTERPRETED_ROWS`, fewer
+        when the work so far is close to that from which the kernel runs compiled."""
+        steps = jit.compiles_from() / kernel_units(1.0) - self.work  # steps left until then
+        per_row = self.M.a.shape[1] + self.T
+        return int(min(self.INTERPRETED_ROWS, max(1.0, np.ceil(steps / max(per_row, 1)))))
 
     def _grow_table(self) -> bool:
         """A larger hash table, when the next batch might fill it past 3/4 (the kernel fills it)."""
