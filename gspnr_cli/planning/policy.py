@@ -74,7 +74,11 @@ class Policy:
 
 
 def from_solution(net: Net, ss: StateSpace, mdp: MDP, sol: Solution, params: dict[str, Any]) -> Policy:
-    markings = ss.markings[mdp.marking]
+    """The policy of ``sol``; its markings are the state space's own array (not a copy) when the
+    MDP has no wait copies (its states are the markings, in order)."""
+    n = ss.n_states
+    same = len(mdp.marking) == n and bool((mdp.marking == np.arange(n)).all())
+    markings = ss.markings if same else ss.markings[mdp.marking]
     return Policy(
         markings=np.ascontiguousarray(markings),
         kind=mdp.state_kind.astype(np.uint8),
