@@ -74,6 +74,9 @@ def max_exit_rate(ss: StateSpace) -> float:
     return top
 
 
+BLOCK = (1_000_000, 4_000_000)  # floats per block of place-reward columns: 1/16 of the work, within these
+
+
 def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: np.ndarray) -> np.ndarray:
     """Reward per unit of time earned by place rewards in each marking (only the rewarded
     columns are read, a block of rows at a time: no float copy of the whole marking matrix).
@@ -91,7 +94,7 @@ def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: 
         return rate
     marked, token = per_marked[cols], per_token[cols]
     use_token, use_marked = bool(token.any()), bool(marked.any())
-    step = max(1, 4_000_000 // len(cols))
+    step = max(1, min(max(n * len(cols) // 16, BLOCK[0]), BLOCK[1]) // len(cols))  # small models: a small buffer
     probe = np.zeros((3, 3), dtype=markings.dtype)[0:2, np.array([0, 2])].astype(np.float64)
     order = "F" if probe.flags.f_contiguous else "C"
     gather = _gather_columns.for_work(kernel_units(min(n, step) * len(cols)))
