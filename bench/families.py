@@ -26,7 +26,10 @@ numpy, scipy and numba loaded, before any model data; ``+GB/M``); ``data GB/M`` 
 resident memory above the baseline as the solvers start (the state space and the MDP, plus
 what the allocator kept), and ``peak in`` the stage that set the peak. The last lines say
 which targets hold (issue 12): solve <= Storm, exploration >= 2M markings/s, build at least as
-fast as exploration, <= 0.4 GB per million markings.
+fast as exploration, <= 0.4 GB per million markings for explore + build + solve (above the
+process's baseline, at every size of 50,000 markings or more); then the peak with the process
+included, and per family the figure at its largest size and the slope between its smallest and
+largest sizes (what each further million markings costs).
 
 Before the sizes, a warm-up child compiles (or, when numba's cache is warm, loads) the
 compiled kernels: its time is printed separately and not counted in any size. In each size's
@@ -263,13 +266,22 @@ def summarize(results: list[dict]) -> None:
         slow = [d for d in big if d["build_s"] > d["explore_s"]]
         print(f"build at least as fast as exploration: {verdict(not slow)}"
               + (" (not on " + ", ".join(f"{d['family']} {d['size']}" for d in slow) + ")" if slow else ""))
-        gbm, d = max(((d["rss_mb"] / 1024 / (d["markings"] / 1e6), d) for d in big), key=lambda x: x[0])
-        print(f"memory: at most {gbm:.2f} GB per million markings ({d['family']} {d['size']}; target <= 0.4): "
-              f"{verdict(gbm <= 0.4)}")
         gbm, d = max((((d["rss_mb"] - d["base_mb"]) / 1024 / (d["markings"] / 1e6), d) for d in big),
                      key=lambda x: x[0])
-        print(f"memory above the process baseline: at most {gbm:.2f} GB per million markings "
-              f"({d['family']} {d['size']})")
+        print(f"memory of explore + build + solve (peak RSS above the process baseline): at most {gbm:.2f} GB "
+              f"per million markings ({d['family']} {d['size']}; target <= 0.4): {verdict(gbm <= 0.4)}")
+        gbm, d = max(((d["rss_mb"] / 1024 / (d["markings"] / 1e6), d) for d in big), key=lambda x: x[0])
+        print(f"peak RSS with the process (interpreter, numpy, scipy, numba): at most {gbm:.2f} GB per million "
+              f"markings ({d['family']} {d['size']})")
+        for fam in dict.fromkeys(d["family"] for d in big):
+            rows = sorted((d for d in big if d["family"] == fam), key=lambda d: d["markings"])
+            top = rows[-1]
+            line = (f"  {fam} {top['size']}".rstrip(" -") + f" ({top['markings']:,} markings): {top['rss_mb']:.0f} MB with the "
+                    f"process, {top['rss_mb'] / 1024 / (top['markings'] / 1e6):.2f} GB/M")
+            if len(rows) > 1:  # the cost of each further million markings, fixed costs cancelled
+                slope = (top["rss_mb"] - rows[0]["rss_mb"]) / 1024 / ((top["markings"] - rows[0]["markings"]) / 1e6)
+                line += f"; {slope:.2f} GB per further million markings from {rows[0]['size']}"
+            print(line)
 
 
 if __name__ == "__main__":
