@@ -1,9 +1,11 @@
 """Folding deterministic immediate states (:mod:`gspnr_cli.planning.folding`): the kernel's
 folded matrix equals scipy's (``sum_duplicates``) bit for bit, compiled and interpreted, long
-rows with repeated columns included; and the folded chain has the full chain's values
-(exact linear solves of both)."""
+rows with repeated columns included (there scipy's way is taken); and the folded chain has
+the full chain's values (exact linear solves of both)."""
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import pytest
@@ -67,9 +69,24 @@ def same_bits(a: folding.Fold, b: folding.Fold) -> None:
 def test_kernel_matches_scipy(seed, n, gamma):
     mdp = chain_mdp(seed, n)
     ref = folding.fold_deterministic(mdp, gamma, merge=False)
-    got = folding.fold_deterministic(mdp, gamma)
+    old = os.environ.get("GSPNR_JIT")
+    os.environ["GSPNR_JIT"] = "always"  # the kernel, not scipy's way, however small the MDP
+    try:
+        got = folding.fold_deterministic(mdp, gamma)
+    finally:
+        os.environ.pop("GSPNR_JIT") if old is None else os.environ.__setitem__("GSPNR_JIT", old)
     assert ref is not None and got is not None  # deterministic chains end (they lead forward)
     same_bits(got, ref)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_interpreted_kernel_matches_compiled(monkeypatch, seed):
+    """The kernel's Python source, run by the interpreter, writes what its compiled twin does."""
+    monkeypatch.setenv("GSPNR_JIT", "always")
+    mdp = chain_mdp(seed, 120)
+    compiled = folding.fold_deterministic(mdp, 0.9)
+    monkeypatch.setattr(folding._fold_rows, "for_work", lambda units: folding._fold_rows.py)
+    same_bits(folding.fold_deterministic(mdp, 0.9), compiled)
 
 
 @pytest.mark.parametrize("wide", [17, 40])

@@ -55,8 +55,9 @@ class Fold:
 
 def fold_deterministic(mdp: MDP, gamma: float, merge: bool = True) -> Fold | None:
     """:class:`Fold` of ``mdp`` for discount ``gamma``, or ``None`` when nothing folds (or the
-    chains do not end: a timeless trap). Without ``merge``, the folded matrix is built by
-    scipy (the reference the tests compare with)."""
+    chains do not end: a timeless trap). The folded matrix is written by :func:`_fold_rows`
+    when it runs compiled, by scipy otherwise or without ``merge`` (the same bits; the tests
+    compare the two)."""
     P, n = mdp.P, mdp.n_states
     first = mdp.row_start[:-1]
     cnt = np.diff(mdp.row_start)
@@ -81,7 +82,8 @@ def fold_deterministic(mdp: MDP, gamma: float, merge: bool = True) -> Fold | Non
     new = (np.cumsum(keep) - 1).astype(index_dtype(n))
     rows = np.flatnonzero(keep[choice_states(mdp.row_start)]).astype(index_dtype(len(mdp.reward)))
     row_start = np.r_[0, np.cumsum(cnt[keep])].astype(np.int64)
-    built = _fold_kernel(mdp, gamma, fold, new, target, R, G, rows) if merge else None
+    compiled = 4.0 * mdp.P.nnz >= jit.compiles_from()  # interpreted, scipy's vector passes are faster
+    built = _fold_kernel(mdp, gamma, fold, new, target, R, G, rows) if merge and compiled else None
     if built is None:
         built = _fold_scipy(mdp, gamma, fold, new, target, R, G, rows)
     Pf, reward = built

@@ -215,6 +215,8 @@ def rows_by_level(rows: np.ndarray, level: np.ndarray, choice_state: np.ndarray)
     """``rows`` (increasing choice indices) grouped by their state's ``level`` (from
     :func:`topological_levels`), level 0 first, each level's rows in their order: a stable
     counting sort, in the rows' dtype."""
+    if 2.0 * len(rows) < jit.compiles_from():  # interpreted: numpy's sort is faster
+        return rows[np.argsort(level[choice_state[rows]], kind="stable")]
     out = np.empty(len(rows), dtype=rows.dtype)
     levels = int(level.max()) + 1 if len(level) else 0
     start = np.zeros(levels + 1, dtype=np.int64)

@@ -18,6 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from gspnr_cli import jit
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning.sweeps import (average_sweeps, gauss_seidel_sweeps, largest_row_sum, row_self_loops,
                                       self_loops, unit_successors, unsigned, zero_time_greedy)
@@ -667,11 +668,16 @@ def _compact_rows(P: sp.csr_matrix, rows: np.ndarray) -> tuple[np.ndarray, np.nd
     """The ``rows`` of ``P`` in their order: ``(indptr, indices, data, unit)``; when every row is
     one entry of probability 1 (``unit``: actions and lone immediate firings), only the
     successors, one per row (indptr and data empty)."""
-    succ = np.empty(len(rows), dtype=P.indices.dtype)
-    if len(rows) and unit_successors.for_work(2.0 * len(rows))(unsigned(P.indptr), unsigned(P.indices), P.data,
-                                                               unsigned(rows), unsigned(succ)):
-        return np.zeros(0, dtype=P.indptr.dtype), succ, np.zeros(0), True
-    del succ
+    if 2.0 * len(rows) < jit.compiles_from():  # interpreted: numpy's passes are faster
+        first = P.indptr[rows]
+        if len(rows) and (P.indptr[rows + 1] - first == 1).all() and (P.data[first] == 1.0).all():
+            return np.zeros(0, dtype=P.indptr.dtype), P.indices[first], np.zeros(0), True
+    else:
+        succ = np.empty(len(rows), dtype=P.indices.dtype)
+        if len(rows) and unit_successors.for_work(2.0 * len(rows))(unsigned(P.indptr), unsigned(P.indices), P.data,
+                                                                   unsigned(rows), unsigned(succ)):
+            return np.zeros(0, dtype=P.indptr.dtype), succ, np.zeros(0), True
+        del succ
     Z = P[rows]
     return Z.indptr, Z.indices, Z.data, False
 
