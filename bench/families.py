@@ -276,8 +276,9 @@ def summarize(results: list[dict]) -> None:
         for fam in dict.fromkeys(d["family"] for d in big):
             rows = sorted((d for d in big if d["family"] == fam), key=lambda d: d["markings"])
             top = rows[-1]
-            line = (f"  {fam} {top['size']}".rstrip(" -") + f" ({top['markings']:,} markings): {top['rss_mb']:.0f} MB with the "
-                    f"process, {top['rss_mb'] / 1024 / (top['markings'] / 1e6):.2f} GB/M")
+            name = f"{fam} {top['size']}".rstrip(" -")
+            line = (f"  {name} ({top['markings']:,} markings): {top['rss_mb']:.0f} MB with the process, "
+                    f"{top['rss_mb'] / 1024 / (top['markings'] / 1e6):.2f} GB/M")
             if len(rows) > 1:  # the cost of each further million markings, fixed costs cancelled
                 slope = (top["rss_mb"] - rows[0]["rss_mb"]) / 1024 / ((top["markings"] - rows[0]["markings"]) / 1e6)
                 line += f"; {slope:.2f} GB per further million markings from {rows[0]['size']}"

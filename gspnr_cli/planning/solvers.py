@@ -145,8 +145,9 @@ def _vi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_i
                    progress) -> tuple[np.ndarray, np.ndarray, float, int]:
     """Value iteration on the MDP with its deterministic immediate states folded away
     (:func:`~gspnr_cli.planning.folding.fold_deterministic`), then their values recovered:
-    ``(values, choice, width, sweeps)``. Folding changes no value: a folded state's value is ``R + G v[t]`` exactly, and
-    its error is ``G <= gamma`` times that of ``t``, so the bound holds for every state."""
+    ``(values, choice, width, sweeps)``. Folding changes no value: a folded state's value is
+    ``R + G v[t]`` exactly, and its error is ``G <= gamma`` times that of ``t``, so the bound
+    holds for every state."""
     fold = fold_deterministic(mdp, gamma)
     if fold is None:
         return _gauss_seidel(mdp.P, mdp.row_start, mdp.reward, gamma, epsilon, maximize, max_iterations, progress)
@@ -632,8 +633,8 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     z_state, z_first = u(z_state), u(z_first)
     zero_args = (u(z_ptr), u(z_idx), z_data, z_unit)
     args = (u(P.indptr), u(P.indices), P.data, z_state, z_first, *zero_args, z_r, maximize,
-            u(timed), u(t_rows), u(slot[mec[timed]]), np.ascontiguousarray(rt, dtype=np.float64), float(scale), u(ref), v,
-            np.empty(len(timed)), lo, hi)
+            u(timed), u(t_rows), u(slot[mec[timed]]), np.ascontiguousarray(rt, dtype=np.float64), float(scale),
+            u(ref), v, np.empty(len(timed)), lo, hi)
     work = 200.0 * (len(z_rows) + len(timed) + P.nnz)
     kernel = average_sweeps.for_work(work)
     out = np.zeros(2)
