@@ -93,8 +93,8 @@ def average_sweeps(indptr, indices, data, z_state, z_start, z_indptr, z_indices,
     sweep reads them sequentially; ``z_unit``: every row is one entry of probability 1, row
     ``p``'s successor ``z_indices[p]``, and ``z_indptr``, ``z_data`` are not read: the same
     bits, as ``0.0 + 1.0 x == 0.0 + x``; ``z_r`` empty: every such reward is 0, not added, the
-    same bits again, as a sum started from ``0.0`` is never ``-0.0``), then backs up every timed state ``t_state[i]``
-    through its row ``t_row[i]`` (``new = rt + scale (sum_k P_k v[j_k]) + (1 - scale) x``,
+    same bits again, as a sum started from ``0.0`` is never ``-0.0``), then backs up every
+    timed state ``t_state[i]`` through its row ``t_row[i]`` (``new = rt + scale (sum_k P_k v[j_k]) + (1 - scale) x``,
     all from the values before this step), records per MEC ``t_mec[i]`` the min ``lo`` and max
     ``hi`` of ``new - x``, and makes the values relative to each MEC's reference state
     ``ref[m]``. Stops once ``eta2 * max(hi - lo) <= epsilon``; writes ``out = [sweeps, span]``.
