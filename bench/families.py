@@ -167,14 +167,19 @@ def child(family: str, size: str, storm: bool) -> dict:
 
 
 def warm_up() -> float:
-    """Seconds to compile (cold numba cache) or load (warm) every kernel, on a small model."""
+    """Seconds to compile (cold numba cache) or load (warm) every kernel the sizes run, on a
+    small model (the state space's integer widths are those of every family here)."""
     code = ("import sys; sys.path[:0] = [%r, %r]\n"
             "from stress_family import stress_net\n"
+            "from gspnr_cli.planning import reachability\n"
+            "reachability.TRAP_KERNEL_EDGES = 0  # the trap check's kernel too (large sizes run it)\n"
             "from gspnr_cli.planning.reachability import explore\n"
             "from gspnr_cli.planning.mdp import build_mdp\n"
             "from gspnr_cli.planning.solvers import solve_average, solve_discounted\n"
-            "mdp = build_mdp(explore(stress_net(3, 2)))\n"
-            "solve_discounted(mdp); solve_average(mdp)\n") % (str(ROOT), str(ROOT / "bench"))
+            "from explore_families import fms_net\n"
+            "for net in (stress_net(3, 2), fms_net(2)):  # fms: deterministic immediate states to fold\n"
+            "    mdp = build_mdp(explore(net))\n"
+            "    solve_discounted(mdp); solve_average(mdp)\n") % (str(ROOT), str(ROOT / "bench"))
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "GSPNR_JIT": "always"})
     return time.perf_counter() - t0

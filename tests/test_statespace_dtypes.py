@@ -38,7 +38,7 @@ def test_small_net_small_dtypes():
                  [TransitionDef("go", "timed", rate=1.0, servers=2), TransitionDef("back", "action")],
                  [("a", "go", "in"), ("b", "go", "out"), ("b", "back", "in"), ("a", "back", "out")])
     ss = explore(net, allow_wait=True)
-    assert (ss.trans.dtype, ss.mult.dtype, ss.parent.dtype) == (np.int8, np.uint8, np.int32)
+    assert (ss.trans.dtype, ss.mult.dtype, ss.parent.dtype) == (np.int16, np.uint8, np.int32)
     assert (ss.src.dtype, ss.dst.dtype, ss.flag.dtype, ss.kind.dtype) == (np.int32, np.int32, np.uint8, np.uint8)
     assert ss.parent[0] == -1 and ss.mult.max() == 2
     _same_mdp(ss)
@@ -67,7 +67,7 @@ def test_loose_bound_narrowed_to_the_largest_multiplicity():
 
 
 def test_many_transitions_keep_a_wide_trans():
-    for T, dtype in ((128, np.int8), (129, np.int16), (32768, np.int16), (32769, np.int32)):
+    for T, dtype in ((128, np.int16), (129, np.int16), (32768, np.int16), (32769, np.int32)):
         net = net_of([("p", 1)], [TransitionDef(f"t{j}", "timed", rate=1.0 + j) for j in range(T)],
                      [("p", f"t{j}", "in") for j in range(T)] + [("p", f"t{j}", "out") for j in range(T)])
         ss = explore(net)

@@ -52,9 +52,9 @@ class StateSpace:
     Dtypes, decided per net as small as the values allow (the values do not depend on them;
     cast before arithmetic that could overflow them): ``markings`` the smallest unsigned
     integer holding the most tokens of a place; ``src`` / ``dst`` int32 (int64 only when
-    ``max_states`` reaches 2**31 - 1); ``trans`` the smallest signed integer holding the
-    largest transition index (int8 below 128 transitions, int16 below 32768); ``mult`` the
-    smallest unsigned integer holding the largest multiplicity (uint8 usually); ``parent``
+    ``max_states`` reaches 2**31 - 1); ``trans`` int16 (int32 from 32768 transitions: one
+    compiled variant of the edge kernels for almost every net); ``mult`` the smallest unsigned
+    integer holding the largest multiplicity (uint8 usually); ``parent``
     int32 (int64 only past 2**31 - 1 edges); ``kind`` and ``flag`` uint8.
     """
 
@@ -463,8 +463,10 @@ def _smallest_uint(top: int):
 
 
 def _smallest_int(top: int):
-    """The smallest signed integer dtype holding 0 .. ``top``."""
-    for dt in (np.int8, np.int16, np.int32):
+    """The smallest signed integer dtype holding 0 .. ``top``, int16 at least: int8 would save a
+    byte per edge on nets of under 128 transitions, at the price of a second compiled variant of
+    every kernel that reads the edges (compiled once per machine, a few seconds each)."""
+    for dt in (np.int16, np.int32):
         if top <= np.iinfo(dt).max:
             return dt
     return np.int64
