@@ -437,3 +437,54 @@ def test_compiled_and_interpreted_kernels_agree_on_wide_nets(net, wait):
     """The exploration and MDP kernels, interpreted and compiled, on nets whose markings widen
     past 8 bits, hit the token bound or the state limit: the same arrays, or the same error."""
     assert _explored(net, wait, "never") == _explored(net, wait, "always")
+
+
+def _depths(ss):
+    """Each state's breadth-first depth, from its parent edges (state 0: depth 0)."""
+    depth = np.zeros(ss.n_states, dtype=np.int64)
+    for s in range(1, ss.n_states):  # parents come before their children
+        depth[s] = depth[int(ss.src[ss.parent[s]])] + 1
+    return depth
+
+
+@pytest.mark.parametrize("mode", ["never", "always"])
+def test_progress_once_per_level(root, mode, monkeypatch):
+    """``progress(n, levels)`` after each level, the last one (that finds nothing new)
+    included: the states found so far (depth <= levels) and the levels done, interpreted and
+    compiled alike; the kernel's run through several levels per call is the same state space."""
+    monkeypatch.setenv("GSPNR_JIT", mode)
+    net = load_net(str(root / "models/cleaning_rooms.yaml"))
+    seen = []
+    ss = explore(net, progress=lambda n, levels: seen.append((n, levels)))
+    depth = _depths(ss)
+    assert ss.levels == depth.max() + 1 and len(seen) == ss.levels
+    assert seen == [(int((depth <= k).sum()), k) for k in range(1, ss.levels + 1)]
+    plain = explore(net)
+    for k in ("markings", "kind", "src", "trans", "dst", "mult", "flag", "parent"):
+        assert getattr(ss, k).tobytes() == getattr(plain, k).tobytes(), k
+
+
+@pytest.mark.parametrize("mode", ["never", "always"])
+def test_checkpoints_within_levels_change_nothing(mode, monkeypatch):
+    """Chunks of a single row (a checkpoint after every row, where the kernel returns to widen
+    the markings and multiplicities): the same arrays as one chunk per level, and the same
+    error over the token bound."""
+    from gspnr_cli.planning import reachability as R
+
+    monkeypatch.setenv("GSPNR_JIT", mode)
+    net = net_of([("count", 0), ("robot", 1)],
+                 [TransitionDef("tick", "timed", rate=1.0), TransitionDef("drain", "timed", rate=0.5)],
+                 [("robot", "tick", "in"), ("robot", "tick", "out"), ("count", "tick", "out", 3),
+                  ("count", "tick", "inhibitor", 300), ("count", "drain", "in"), ("count", "drain", "out")])
+    wide = explore(net)
+    with pytest.raises(GspnrError) as whole:
+        explore(net, token_bound=100)
+    monkeypatch.setattr(R._Exploration, "CHUNK_STEPS", 1)
+    rows = explore(net)
+    assert rows.markings.dtype == np.uint16 and rows.mult.dtype == np.uint16 and rows.levels == wide.levels
+    for k in ("markings", "kind", "src", "trans", "dst", "mult", "flag", "parent"):
+        assert getattr(rows, k).dtype == getattr(wide, k).dtype, k
+        assert getattr(rows, k).tobytes() == getattr(wide, k).tobytes(), k
+    with pytest.raises(GspnrError) as chunked:
+        explore(net, token_bound=100)
+    assert str(chunked.value) == str(whole.value) and "exceeds --token-bound 100" in str(whole.value)

@@ -1,11 +1,12 @@
 """Compiled loops of the state-space exploration (:mod:`gspnr_cli.jit` kernels).
 
-:func:`explore_rows` does all the work of a stretch of frontier rows in one call: the firings
-each row allows, their lookup in the hash table, the new markings, the hash check of the
-markings found and the edge arrays, written straight into the exploration's buffers (no
-per-firing arrays between steps). It works in batches of a few thousand firings, so the
-table probes of a batch run back to back (the memory accesses of independent probes
-overlap) while the batch's firings stay in cache.
+:func:`explore_rows` does all the work of the exploration in as few calls as the buffers
+allow: level after level, the firings each row allows, their lookup in the hash table, the
+new markings, the hash check of the markings found and the edge arrays, written straight into
+the exploration's buffers (no per-firing arrays between steps). It works in batches of a few
+thousand firings, so the table probes of a batch run back to back (the memory accesses of
+independent probes overlap) while the batch's firings stay in cache. Its counters and limits
+are one control array that it reads and updates, so that it goes on where it stopped.
 
 The hash table is open addressing with linear probing (load <= 3/4): one 64-bit word per
 slot, so a probe is one memory access: the key's low 32 bits (its fingerprint, 0 replaced by
@@ -21,40 +22,66 @@ import numpy as np
 
 from gspnr_cli import jit
 
+# explore_rows' control array ``ctl`` (int64), read on entry and written back on return:
+# the next row, the states and edges so far, the states already in the hash table, the end of
+# the current level (its last row + 1), the next checkpoint row, the levels started, the states
+# at the last checkpoint, rows per chunk (checkpoints within a level), the row before which to
+# stop, the most states, the token bound, the most tokens in a place so far and the most
+# before the caller must widen a buffer, the first state over the bound (-1: none) and its
+# place, whether two markings were merged (a hash collision), allow_wait, and whether to stop
+# after each level
+(ROW, N, E, IN_TABLE, LEVEL_END, CHECK, LEVELS, N_CHUNK, CHUNK, ROW_LIMIT, MAX_STATES, BOUND, TOP,
+ TOP_LIMIT, OVER_STATE, OVER_PLACE, MERGED, ALLOW_WAIT, EACH_LEVEL) = range(19)
+CTL_SIZE = 19
+
+# explore_rows' return values: why it stopped
+DONE = 0  # no rows left (the frontier is empty)
+LEVEL = 1  # at a checkpoint that ends a level (progress; or as for CHECKPOINT)
+CHECKPOINT = 2  # at a checkpoint within a level: a buffer must widen, or a flag is set
+ROOM = 3  # the buffers or the hash table must grow before the next row
+LIMIT = 4  # at ``ctl[ROW_LIMIT]``
+FULL = 5  # past ``ctl[MAX_STATES]`` states
+
 
 @jit.kernel
-def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag, words, in_table,
-                 start, stop, n_next, e, max_states, token_bound, info,
+def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag, words, ctl,
                  anchor_ptr, anchor_t, n_in, in_place, in_weight, n_inh, inh_place, inh_weight, no_input,
                  immediate, action, priority, cap, delta_h1, delta_h2, inc_ptr, inc_count, inc_place, inc_add,
-                 allow_wait, b_h1, b_h2, b_state, buf_t, buf_d, buf_p):
-    """Explore rows ``start .. stop - 1`` of the markings ``M`` (hashes ``H1``, ``H2``), in order.
+                 b_h1, b_h2, b_state, buf_t, buf_d, buf_p):
+    """Explore the rows of the markings ``M`` (hashes ``H1``, ``H2``) from ``ctl[ROW]`` on, in
+    order, level after level.
 
     Per row ``r``: ``kinds[r]`` (0 tangible, 1 vanishing, 2 dead) and its firings, sorted by
     flag then transition (the enabled transitions are those anchored at its marked places,
     ``anchor_t`` by place through ``anchor_ptr``, their other inputs in ``in_place`` /
     ``in_weight`` slots 1.., inhibitors in ``inh_place`` / ``inh_weight``, and those without
-    inputs; immediate ones of the top ``priority`` pre-empt timed ones; with ``allow_wait`` a
-    vanishing row with an action and a timed transition enabled also offers its timed firings
-    with flag 1). Per firing, edge ``e`` (then ``e + 1``, ...): ``e_src`` (the row),
-    ``e_trans``, ``e_mult`` (min(enabling degree, ``cap``)), ``e_flag`` and ``e_dst``, the
-    state of the successor, whose hashes are the row's plus the transition's (``delta_h1``,
-    ``delta_h2``) and whose table key is its ``h1`` mixed. A key not in ``words`` is a new
-    state ``n_next`` (then ``n_next + 1``, ...): its marking (the row plus the transition's
+    inputs; immediate ones of the top ``priority`` pre-empt timed ones; with
+    ``ctl[ALLOW_WAIT]`` a vanishing row with an action and a timed transition enabled also
+    offers its timed firings with flag 1). Per firing, edge ``e`` (then ``e + 1``, ...):
+    ``e_src`` (the row), ``e_trans``, ``e_mult`` (min(enabling degree, ``cap``)), ``e_flag`` and
+    ``e_dst``, the state of the successor, whose hashes are the row's plus the transition's
+    (``delta_h1``, ``delta_h2``) and whose table key is its ``h1`` mixed. A key not in ``words``
+    is a new state ``n`` (then ``n + 1``, ...): its marking (the row plus the transition's
     ``inc_add``, in ``M``'s dtype, at places ``inc_place[inc_ptr[t]:][:inc_count[t]]``), hashes
     and ``parent`` (its edge) are written. A key found whose ``h2`` differs from the state's
-    sets ``info[2] = 1`` (two markings merged); the first new marking with a place above
-    ``token_bound`` is recorded in ``info[0]`` (state), ``info[1]`` (place).
+    sets ``ctl[MERGED]`` (two markings merged); the first new marking with a place above
+    ``ctl[BOUND]`` is recorded in ``ctl[OVER_STATE]``, ``ctl[OVER_PLACE]``.
 
-    ``words`` (a power of 2 long) holds states ``0 .. in_table - 1``: the states from
-    ``in_table`` to ``n_next - 1`` are inserted first (all of them into a new, zeroed table).
-    Stops before a row when its firings might not fit (``M`` / ``e_src`` capacity), before a
-    batch that might fill ``words`` past 3/4 (the caller then gives a larger table: see
-    :func:`table_size`), and after a batch that took ``n_next`` past ``max_states``. Returns
-    ``(next row, n_next, e, most tokens in a new marking's changed place)``.
-    ``b_*`` are one batch's scratch (``b_h1``, ``b_h2``: the successors' hashes, ``b_state``
-    their states), ``buf_t`` / ``buf_d`` a row's (as long as the transitions), ``buf_p`` its
-    marked places (as long as the places)."""
+    Levels: the rows up to ``ctl[LEVEL_END]`` are the current level; when they are done, the
+    states found meanwhile are the next (``ctl[LEVELS]`` counts the levels started). Its rows
+    go in chunks of ``ctl[CHUNK]``; at a chunk's end (a checkpoint) the kernel returns when a
+    place holds more than ``ctl[TOP_LIMIT]`` tokens (the caller widens a buffer), a flag is set,
+    or, with ``ctl[EACH_LEVEL]``, a level ended. It also returns before a row when its firings
+    might not fit (``M`` / ``e_src`` capacity), before a batch that might fill ``words`` past
+    3/4 (the caller then gives a larger table: see :func:`table_size`), at ``ctl[ROW_LIMIT]``,
+    and after a batch that took the states past ``ctl[MAX_STATES]``. Returns why (``DONE``,
+    ``LEVEL``, ...); ``ctl`` then holds where it stopped, and a call goes on from there.
+
+    ``words`` (a power of 2 long) holds states ``0 .. ctl[IN_TABLE] - 1``: the states from there
+    to ``ctl[N] - 1`` are inserted first (all of them into a new, zeroed table). ``b_*`` are
+    one batch's scratch (``b_h1``, ``b_h2``: the successors' hashes, ``b_state`` their states),
+    ``buf_t`` / ``buf_d`` a row's (as long as the transitions), ``buf_p`` its marked places (as
+    long as the places)."""
     P = M.shape[1]
     T = len(n_in)
     B = len(b_state)
@@ -67,8 +94,21 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
     c31 = np.uint64(31)
     c29 = np.uint64(29)
     golden = np.uint64(0x9E3779B97F4A7C15)
-    top = np.uint64(0)
-    bound = np.uint64(token_bound)
+    r = ctl[ROW]
+    n_next = ctl[N]
+    e = ctl[E]
+    level_end = ctl[LEVEL_END]
+    check = ctl[CHECK]
+    levels = ctl[LEVELS]
+    n_chunk = ctl[N_CHUNK]
+    chunk = ctl[CHUNK]
+    row_limit = ctl[ROW_LIMIT]
+    max_states = ctl[MAX_STATES]
+    allow_wait = ctl[ALLOW_WAIT] != 0
+    each_level = ctl[EACH_LEVEL] != 0
+    bound = np.uint64(ctl[BOUND])
+    top = np.uint64(ctl[TOP])
+    top_limit = np.uint64(ctl[TOP_LIMIT])
     size = len(words)
     bits = 0
     while (1 << bits) < size:
@@ -76,7 +116,7 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
     mask = np.uint64(size - 1)
     sh = np.uint64(64 - bits)
     limit = size - size // 4
-    for i in range(in_table, n_next):  # each at the first free slot from its home (keys are distinct)
+    for i in range(ctl[IN_TABLE], n_next):  # each at the first free slot from its home (keys are distinct)
         h = H1[i]
         h = h ^ (h >> c31)
         h = h * golden
@@ -88,10 +128,28 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
         while words[slot] != 0:
             slot = (slot + one) & mask
         words[slot] = (fp << b32) | np.uint64(i)
-    r = start
-    while r < stop and n_next <= max_states:
-        if n_next + B > limit:  # a batch might fill the table past 3/4: the caller gives a larger one
+    status = ROOM
+    while True:
+        if r == check:  # a checkpoint: the end of a chunk of rows (or of a level)
+            ended = r == level_end
+            if ended:
+                if level_end == n_next:
+                    status = DONE
+                    break
+                levels += 1
+                level_end = n_next
+            check = min(r + chunk, level_end)
+            n_chunk = n_next
+            if (ended and each_level) or top > top_limit or ctl[OVER_STATE] >= 0 or ctl[MERGED] != 0:
+                status = LEVEL if ended else CHECKPOINT
+                break
+        if r >= row_limit:
+            status = LIMIT
             break
+        if n_next + B > limit:  # a batch might fill the table past 3/4: the caller gives a larger one
+            status = ROOM
+            break
+        stop = min(check, row_limit)
         nb = 0  # phase 1: the firings of rows r.. into the batch
         r0 = r
         while r < stop and nb + T <= B and n_next + nb + T <= cap_s and e + nb + T <= cap_e:
@@ -182,6 +240,9 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
                 b_h1[i] = H1[r] + delta_h1[t]
                 b_h2[i] = H2[r] + delta_h2[t]
             r += 1
+        if r == r0:
+            status = ROOM
+            break
         nxt = n_next
         acc = np.uint64(0)
         for i in range(nb):  # phase 2: touch the batch's home slots (independent loads, many in flight), then
@@ -225,19 +286,29 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
                     v = np.uint64(M[s, p])
                     if v > top:
                         top = v
-                    if v > bound and info[0] < 0:
-                        info[0] = s
-                        info[1] = p
+                    if v > bound and ctl[OVER_STATE] < 0:
+                        ctl[OVER_STATE] = s
+                        ctl[OVER_PLACE] = p
                 H1[s] = b_h1[i]
                 H2[s] = b_h2[i]
                 parent[s] = e
             elif H2[s] != b_h2[i]:
-                info[2] = 1
+                ctl[MERGED] = 1
             e_dst[e] = s
             e += 1
-        if r == r0:
+        if n_next > max_states:
+            status = FULL
             break
-    return r, n_next, e, top
+    ctl[ROW] = r
+    ctl[N] = n_next
+    ctl[E] = e
+    ctl[IN_TABLE] = n_next
+    ctl[LEVEL_END] = level_end
+    ctl[CHECK] = check
+    ctl[LEVELS] = levels
+    ctl[N_CHUNK] = n_chunk
+    ctl[TOP] = np.int64(top)
+    return status
 
 
 def table_size(n: int, batch: int, size: int = 0) -> int:

@@ -247,77 +247,61 @@ def explore(net: Net, *, allow_wait: bool = False, max_states: int = DEFAULT_MAX
 
 def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
              progress: Callable[[int, int], None] | None, seed: int) -> StateSpace:
+    K = explore_kernels
     arcs = _Arcs(net)
-    P = net.n_places
-    hasher = _Hasher(P, seed)
     init = net.initial.astype(np.int64)[None, :]
     top = int(init.max(initial=0))
     if top > token_bound:
         raise GspnrError(f"initial marking exceeds --token-bound {token_bound}")
-    ex = _Exploration(net, arcs, hasher, allow_wait, _smallest_uint(top + arcs.max_gain),
+    ex = _Exploration(net, arcs, _Hasher(net.n_places, seed), allow_wait, _smallest_uint(top + arcs.max_gain),
                       np.int32 if max_states < 2**31 - 1 else np.int64, _smallest_uint(arcs.max_mult(top)))
-    ex.start(init)
-    levels = 0
-    lo, hi = 0, 1  # the frontier: states lo .. hi - 1
-    chunk = max(1, 32_000_000 // max(1, P + net.n_transitions))  # rows between the checks below
-    while lo < hi:
-        levels += 1
-        for a in range(lo, hi, chunk):
-            n_before = ex.n
-            if top + arcs.max_gain > np.iinfo(ex.M.a.dtype).max:
-                ex.M.widen(_smallest_uint(top + arcs.max_gain))
-            if arcs.max_mult(top) > np.iinfo(ex.e_mult.a.dtype).max:
-                ex.e_mult.widen(_smallest_uint(arcs.max_mult(top)))  # a multiplicity might not fit
-            chunk_top = ex.run(a, min(a + chunk, hi), min(max_states, _MAX_INDEX - 1), token_bound)
-            if ex.n >= _MAX_INDEX:
-                raise GspnrError(f"more than {_MAX_INDEX - 1:,} markings: beyond what exploration indexes")
-            if ex.n > max_states:
-                raise GspnrError(f"more than --max-states {max_states} reachable markings "
-                                 f"(explored {n_before} so far, {levels} levels); raise --max-states "
-                                 f"or simplify the model")
-            if ex.info[0] >= 0:
-                raise ex.token_error(token_bound)
-            top = max(top, chunk_top)
-            if ex.info[2]:  # a merge of two markings that h1 confuses
-                raise _HashCollision
-        if progress is not None:
-            progress(ex.n, levels)
-        lo, hi = hi, ex.n
-    return ex.finish(levels, top)
+    ex.start(init, top, min(max_states, _MAX_INDEX - 1), token_bound, each_level=progress is not None)
+    while True:
+        status = ex.step()
+        ex.raise_on_limits(status, max_states, token_bound)
+        if progress is not None and status in (K.DONE, K.LEVEL):
+            progress(ex.n, ex.levels - (status == K.LEVEL))  # the levels done
+        if status == K.DONE:
+            return ex.finish()
+        if status == K.ROOM:
+            ex.grow()
+        ex.widen_to_top()
 
 
 class _Exploration:
     """The buffers of an exploration, filled by :func:`explore_kernels.explore_rows`: per state
     its marking ``M``, hashes ``H1``, ``H2`` (the lookup key is ``H1`` mixed), kind and parent
-    edge (``n`` states so far), per edge its source, transition, destination, multiplicity and
-    flag (``e`` so far), the hash table ``words`` and the kernel's batch scratch."""
+    edge, per edge its source, transition, destination, multiplicity and flag, the hash table
+    ``words``, the kernel's control array ``ctl`` (``n``, ``e``, ``levels``: the states, edges
+    and levels so far) and its batch scratch."""
 
     BATCH = 2048  # firings per batch of the kernel (plus one row's worth)
     CAPACITY = 1 << 17  # states the buffers start with (4 times as many edges): zeros not touched until used
     INTERPRETED_ROWS = 256  # rows per call of the interpreted kernel (the choice is made again after)
+    CHUNK_STEPS = 32_000_000  # inner-loop steps of a chunk of rows (between the kernel's checkpoints)
 
     def __init__(self, net: Net, arcs: _Arcs, hasher: _Hasher, allow_wait: bool, dtype, idx_dtype,
                  mult_dtype) -> None:
         self.net, self.arcs, self.allow_wait = net, arcs, allow_wait
-        self.T = net.n_transitions
-        self.delta_h1, self.delta_h2 = hasher.linear_rows(arcs.incidence)
+        self.T = T = net.n_transitions
         self.hasher = hasher
         ns, ne = self.CAPACITY, 4 * self.CAPACITY
         self.M = _Growable(dtype, net.n_places, capacity=ns)
         self.H1, self.H2 = _Growable(np.uint64, capacity=ns), _Growable(np.uint64, capacity=ns)
         self.kinds, self.parent = _Growable(np.uint8, capacity=ns), _Growable(np.int32, capacity=ns)
         self.e_src, self.e_dst = _Growable(idx_dtype, capacity=ne), _Growable(idx_dtype, capacity=ne)
-        self.e_trans = _Growable(_smallest_int(self.T - 1), capacity=ne)
+        self.e_trans = _Growable(_smallest_int(T - 1), capacity=ne)
         self.e_mult = _Growable(mult_dtype, capacity=ne)
         self.e_flag = _Growable(np.uint8, capacity=ne)
         self.words = np.zeros(0, dtype=np.uint64)  # the hash table (see explore_rows)
-        self.in_table = 0  # the states in it: 0 .. in_table - 1
-        self.info = np.array([-1, -1, 0], dtype=np.int64)  # first state over the bound, its place; merge seen
-        B = self.BATCH + self.T
+        self.ctl = np.zeros(explore_kernels.CTL_SIZE, dtype=np.int64)
+        self.delta_h1, self.delta_h2 = hasher.linear_rows(arcs.incidence)
+        B = self.BATCH + T
         self.scratch = (np.empty(B, dtype=np.uint64), np.empty(B, dtype=np.uint64), np.empty(B, dtype=np.int64),
-                        np.empty(self.T, dtype=np.intp), np.empty(self.T, dtype=np.int64),
+                        np.empty(T, dtype=np.intp), np.empty(T, dtype=np.int64),
                         np.empty(net.n_places, dtype=np.intp))
-        self.n = self.e = 0
+        self.tables = arcs.kernel_tables()
+        self.inc = (arcs.inc_ptr, arcs.inc_count, arcs.inc_place)
         self.work = 0  # inner-loop steps so far; the work to come is a few times that (compiled or not)
 
     @property
@@ -328,44 +312,87 @@ class _Exploration:
     def edges(self) -> tuple:
         return self.e_src, self.e_trans, self.e_dst, self.e_mult, self.e_flag
 
-    def start(self, init: np.ndarray) -> None:
-        """State 0: the initial marking ``init`` (one row)."""
+    @property
+    def n(self) -> int:
+        return int(self.ctl[explore_kernels.N])
+
+    @property
+    def e(self) -> int:
+        return int(self.ctl[explore_kernels.E])
+
+    @property
+    def levels(self) -> int:
+        return int(self.ctl[explore_kernels.LEVELS])
+
+    def start(self, init: np.ndarray, top: int, max_states: int, token_bound: int, each_level: bool) -> None:
+        """State 0: the initial marking ``init`` (one row, at most ``top`` tokens in a place), the
+        first level; the kernel stops past ``max_states`` states (and after each level with
+        ``each_level``) and flags the first marking over ``token_bound``."""
+        K = explore_kernels
         for g in self.states:
             g.ensure(1)
         self.M.a[0] = init[0]
         f1, f2 = self.hasher.linear(init)
-        self.H1.a[0], self.H2.a[0], self.parent.a[0] = f1[0], f2[0], -1
-        self.n = 1
+        self.H1.a[0], self.H2.a[0] = f1[0], f2[0]
+        self.parent.a[0] = -1
+        chunk = max(1, self.CHUNK_STEPS // max(1, self.M.a.shape[1] + self.T))  # rows between checkpoints
+        c = self.ctl
+        c[:] = 0
+        c[[K.N, K.LEVEL_END, K.LEVELS, K.N_CHUNK, K.CHECK]] = 1, 1, 1, 1, min(chunk, 1)
+        c[[K.CHUNK, K.MAX_STATES, K.TOP, K.OVER_STATE, K.OVER_PLACE]] = chunk, max_states, top, -1, -1
+        c.view(np.uint64)[K.BOUND] = min(max(token_bound, 0), 2**64 - 1)  # (the kernel reads it as uint64)
+        c[[K.ALLOW_WAIT, K.EACH_LEVEL]] = self.allow_wait, each_level
+        self.widen_to_top()
         self._grow_table()
 
-    def run(self, a: int, b: int, max_states: int, token_bound: int) -> int:
-        """Explore rows ``a .. b - 1`` (growing the buffers and the table as needed); stops early
-        past ``max_states`` states. Returns the most tokens a place of a new marking holds."""
-        self.info[:] = (-1, -1, 0)
-        arcs, T, P = self.arcs, self.T, self.M.a.shape[1]
-        tables = arcs.kernel_tables()
-        inc = (arcs.inc_ptr, arcs.inc_count, arcs.inc_place, arcs.inc_add(self.M.a.dtype))
-        bound = min(max(token_bound, 0), 2**64 - 1)
-        top, r = 0, a
-        while r < b and self.n <= max_states:
-            run = explore_kernels.explore_rows.for_work(kernel_units(self.work))
-            # interpreted: a few rows at a time, no more than the work left until the compiled
-            # kernel pays, so that it takes over then
-            stop = min(b, r + self._interpreted_rows()) if run is explore_kernels.explore_rows.py else b
-            self.work += (P + T) * (stop - r)
-            e0 = self.e
-            with np.errstate(over="ignore"):  # the hashes and token removals wrap around (uint64), as meant
-                r, self.n, self.e, t = run(
-                    *(g.a for g in self.states), *(g.a for g in self.edges), self.words, self.in_table, r, stop,
-                    self.n, self.e,
-                    max_states, np.uint64(bound), self.info, *tables, self.delta_h1, self.delta_h2, *inc,
-                    self.allow_wait, *self.scratch)
-            self.in_table = self.n
-            top = max(top, int(t))
-            self.work += self.e - e0
-            if r < stop and self.n <= max_states:
-                self._grow()
-        return top
+    def step(self) -> int:
+        """One call of the kernel (compiled once the work pays for it; interpreted, a few rows at
+        a time, no more than the work left until the compiled kernel pays, so that it takes over
+        then). Returns its status (``explore_kernels.DONE``, ...)."""
+        K = explore_kernels
+        c = self.ctl
+        run = K.explore_rows.for_work(kernel_units(self.work))
+        r0, e0 = int(c[K.ROW]), int(c[K.E])
+        c[K.ROW_LIMIT] = r0 + self._interpreted_rows() if run is K.explore_rows.py else np.iinfo(np.int64).max
+        with np.errstate(over="ignore"):  # the hashes and token removals wrap around (uint64), as meant
+            status = int(run(*(g.a for g in self.states), *(g.a for g in self.edges), self.words, c, *self.tables,
+                             self.delta_h1, self.delta_h2, *self.inc, self.arcs.inc_add(self.M.a.dtype), *self.scratch))
+        self.work += (self.M.a.shape[1] + self.T) * (int(c[K.ROW]) - r0) + self.e - e0
+        return status
+
+    def raise_on_limits(self, status: int, max_states: int, token_bound: int) -> None:
+        """Raise past the indexable states or ``max_states``; at the end of a chunk of rows (the
+        kernel's ``status``), on a marking over ``token_bound`` and (:class:`_HashCollision`)
+        when two markings were merged."""
+        K = explore_kernels
+        if self.n >= _MAX_INDEX:
+            raise GspnrError(f"more than {_MAX_INDEX - 1:,} markings: beyond what exploration indexes")
+        if self.n > max_states:
+            raise GspnrError(f"more than --max-states {max_states} reachable markings "
+                             f"(explored {int(self.ctl[K.N_CHUNK])} so far, {self.levels} levels); raise "
+                             f"--max-states or simplify the model")
+        if status not in (K.DONE, K.LEVEL, K.CHECKPOINT):
+            return
+        if self.ctl[K.OVER_STATE] >= 0:
+            raise self.token_error(token_bound)
+        if self.ctl[K.MERGED]:  # a merge of two markings that the lookup hash confuses
+            raise _HashCollision
+
+    def widen_to_top(self) -> None:
+        """Widen the markings (and the multiplicities) for the most tokens in a place so far
+        (``ctl[TOP]``) when a firing might overflow them, and tell the kernel the most tokens
+        for which they suffice (``ctl[TOP_LIMIT]``)."""
+        K = explore_kernels
+        arcs, top = self.arcs, int(self.ctl[K.TOP])
+        if top + arcs.max_gain > np.iinfo(self.M.a.dtype).max:
+            self.M.widen(_smallest_uint(top + arcs.max_gain))
+        if arcs.max_mult(top) > np.iinfo(self.e_mult.a.dtype).max:
+            self.e_mult.widen(_smallest_uint(arcs.max_mult(top)))  # a multiplicity might not fit
+        limit = int(np.iinfo(self.M.a.dtype).max) - arcs.max_gain
+        mult_max = int(np.iinfo(self.e_mult.a.dtype).max)
+        if arcs.max_cap > mult_max:
+            limit = min(limit, mult_max)
+        self.ctl[K.TOP_LIMIT] = min(limit, 2**63 - 1)
 
     def _interpreted_rows(self) -> int:
         """Rows for the next call of the interpreted kernel: up to :data:`INTERPRETED_ROWS`, fewer
@@ -380,10 +407,11 @@ class _Exploration:
         if size == len(self.words):
             return False
         self.words = None  # free the old one first
-        self.words, self.in_table = np.zeros(size, dtype=np.uint64), 0
+        self.words = np.zeros(size, dtype=np.uint64)
+        self.ctl[explore_kernels.IN_TABLE] = 0
         return True
 
-    def _grow(self) -> None:
+    def grow(self) -> None:
         """Make room for the next row's firings (the kernel stopped before it)."""
         n, e, T = self.n, self.e, self.T
         grew = self._grow_table()
@@ -401,8 +429,8 @@ class _Exploration:
             raise RuntimeError("exploration made no progress")
 
     def token_error(self, token_bound: int) -> GspnrError:
-        """The error for the first new marking over ``token_bound`` (``info``): its place and path."""
-        s, p = int(self.info[0]), int(self.info[1])
+        """The error for the first new marking over ``token_bound`` (``ctl``): its place and path."""
+        s, p = int(self.ctl[explore_kernels.OVER_STATE]), int(self.ctl[explore_kernels.OVER_PLACE])
         edge = int(self.parent.a[s])
         src, trans = self.e_src.a[:self.e], self.e_trans.a[:self.e]
         steps = _path_steps(self.net, src, trans, self.parent.a[:self.n], int(src[edge]))
@@ -410,10 +438,11 @@ class _Exploration:
                           f"(the net looks unbounded); reached after "
                           f"{_steps_text(steps + [self.net.transitions[int(trans[edge])]])}")
 
-    def finish(self, levels: int, top: int) -> StateSpace:
-        """The state space: the buffers trimmed (markings in the smallest dtype for ``top``, the
-        multiplicities for the largest one, parent edges in int32 when they fit)."""
-        n, e = self.n, self.e
+    def finish(self) -> StateSpace:
+        """The state space: the buffers trimmed (markings in the smallest dtype for the most
+        tokens in a place, the multiplicities for the largest one, parent edges in int32 when
+        they fit)."""
+        n, e, top = self.n, self.e, int(self.ctl[explore_kernels.TOP])
         self.H1 = self.H2 = self.words = None  # free them before trimming the rest
         markings = self.M.finish(n)
         if _smallest_uint(top) != markings.dtype:
@@ -427,7 +456,7 @@ class _Exploration:
         return StateSpace(
             net=self.net, markings=markings, kind=self.kinds.finish(n), src=self.e_src.finish(e),
             trans=self.e_trans.finish(e), dst=self.e_dst.finish(e), mult=mult, flag=self.e_flag.finish(e),
-            parent=parent, allow_wait=self.allow_wait, levels=levels)
+            parent=parent, allow_wait=self.allow_wait, levels=self.levels)
 
 
 class _Growable:
