@@ -204,9 +204,8 @@ def test_random_nets_match_reference(net, wait):
     if ss is None:
         return
     # the fast trap check (backward spreading of "time can pass") agrees with the SCC one, in
-    # both forms (numpy below TRAP_KERNEL_EDGES edges, the kernel above)
-    from gspnr_cli.planning import explore_kernels
-    from gspnr_cli.planning.reachability import _check_traps, _raise_trap, _unsafe_left
+    # both forms (numpy, and the exploration kernel's at the end of a compiled run)
+    from gspnr_cli.planning import reachability as R
 
     def raises(check) -> bool:
         try:
@@ -215,23 +214,40 @@ def test_random_nets_match_reference(net, wait):
             return True
         return False
 
-    assert raises(_check_traps) == raises(_raise_trap) == raises(lambda s: _check_traps(s, max_rounds=0))
-    kernel_left = explore_kernels.spread_safety.py(ss.kind, ss.src, ss.dst, ss.flag,
-                                                    np.zeros(ss.n_states, dtype=bool), 64)
-    numpy_left = _unsafe_left(ss, 64)  # the same fixed point when both settle (-1: not settled)
+    assert raises(R._check_traps) == raises(R._raise_trap) == raises(lambda s: R._check_traps(s, max_rounds=0))
+    numpy_left = R._unsafe_left(ss, 64)  # the same fixed point when both settle (-1: not settled)
+    assert numpy_left != 0 or not raises(R._raise_trap)
+    kernel_left = _kernel_unsafe(net, wait)
     assert numpy_left == kernel_left or -1 in (numpy_left, kernel_left)
-    assert numpy_left != 0 or not raises(_raise_trap)
+    assert raises(lambda s: R._check_traps(s, kernel_left)) == raises(R._raise_trap)
+
+
+def _kernel_unsafe(net, wait, max_states=3000, token_bound=6):
+    """The unsafe vanishing markings counted by the trap check of the compiled exploration
+    kernel (the same exploration, bit for bit, as the interpreted one)."""
+    import os
+
+    from gspnr_cli.planning import reachability as R
+
+    old = os.environ.get("GSPNR_JIT")
+    os.environ["GSPNR_JIT"] = "always"
+    try:
+        ss, unsafe = R._explore(net, wait, max_states, token_bound, None, 20260101, check_traps=True)
+    finally:
+        if old is None:
+            del os.environ["GSPNR_JIT"]
+        else:
+            os.environ["GSPNR_JIT"] = old
+    assert unsafe is not None and ss.n_states <= max_states
+    return unsafe
 
 
 @pytest.mark.parametrize("kernel", [False, True])
 def test_trap_check_long_immediate_chain(kernel, monkeypatch):
     """200 immediate steps before time passes (more than the check's rounds): no trap; the same
-    chain closed into a loop of immediate firings is one, with the vectorized check and the
-    kernel (from TRAP_KERNEL_EDGES edges, set to 0 here) alike."""
-    from gspnr_cli.planning import reachability
-
-    if kernel:
-        monkeypatch.setattr(reachability, "TRAP_KERNEL_EDGES", 0)
+    chain closed into a loop of immediate firings is one, with the vectorized check (the
+    interpreted exploration) and the compiled exploration kernel's alike."""
+    monkeypatch.setenv("GSPNR_JIT", "always" if kernel else "never")
     n = 200
 
     def chain(closed: bool):
@@ -246,6 +262,14 @@ def test_trap_check_long_immediate_chain(kernel, monkeypatch):
     assert explore(chain(False)).n_states == n + 2
     with pytest.raises(GspnrError, match="timeless trap"):
         explore(chain(True))
+    if kernel:  # the counts: the kernel's backward sweep settles the open chain at once (numpy's
+        # 64 rounds do not: -1), and leaves the n + 1 markings of the closed loop unsafe, as numpy
+        from gspnr_cli.planning.reachability import _unsafe_left
+
+        assert _kernel_unsafe(chain(False), False, 1000, 1000) == 0
+        assert _unsafe_left(explore(chain(False), check_traps=False), 64) == -1
+        closed = explore(chain(True), check_traps=False)
+        assert _kernel_unsafe(chain(True), False, 1000, 1000) == _unsafe_left(closed, 64) == n + 1 == closed.n_states
 
 
 def test_hash_collisions_are_detected_and_retried(root, monkeypatch):

@@ -28,11 +28,13 @@ from gspnr_cli import jit
 # at the last checkpoint, rows per chunk (checkpoints within a level), the row before which to
 # stop, the most states, the token bound, the most tokens in a place so far and the most
 # before the caller must widen a buffer, the first state over the bound (-1: none) and its
-# place, whether two markings were merged (a hash collision), allow_wait, and whether to stop
-# after each level
+# place, whether two markings were merged (a hash collision), allow_wait, whether to stop
+# after each level, whether to check for timeless traps once no rows are left, and the
+# vanishing markings that check left unsafe
 (ROW, N, E, IN_TABLE, LEVEL_END, CHECK, LEVELS, N_CHUNK, CHUNK, ROW_LIMIT, MAX_STATES, BOUND, TOP,
- TOP_LIMIT, OVER_STATE, OVER_PLACE, MERGED, ALLOW_WAIT, EACH_LEVEL) = range(19)
-CTL_SIZE = 19
+ TOP_LIMIT, OVER_STATE, OVER_PLACE, MERGED, ALLOW_WAIT, EACH_LEVEL, TRAPS, UNSAFE) = range(21)
+CTL_SIZE = 21
+MAX_SWEEPS = 64  # of the trap check
 
 # explore_rows' return values: why it stopped
 DONE = 0  # no rows left (the frontier is empty)
@@ -78,7 +80,14 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
     ``LEVEL``, ...); ``ctl`` then holds where it stopped, and a call goes on from there.
 
     ``words`` (a power of 2 long) holds states ``0 .. ctl[IN_TABLE] - 1``: the states from there
-    to ``ctl[N] - 1`` are inserted first (all of them into a new, zeroed table). ``b_*`` are
+    to ``ctl[N] - 1`` are inserted first (all of them into a new, zeroed table). When no rows are
+    left and ``ctl[TRAPS]`` is set, the trap check: the vanishing markings (kind 1) from which
+    time can pass are those with a firing of flag 0 to a non-vanishing marking or a wait
+    action (a firing of flag 1), then, sweep after sweep over the edges from the last
+    (breadth-first numbering puts most successors after their sources, so one sweep settles
+    most), those with a firing to such a marking; ``ctl[UNSAFE]`` gets how many are left once a
+    sweep changes nothing (0: no timeless trap), or -1 when :data:`MAX_SWEEPS` sweeps did not
+    settle it (``H1`` holds the flags: the hashes are no longer needed). ``b_*`` are
     one batch's scratch (``b_h1``, ``b_h2``: the successors' hashes, ``b_state`` their states),
     ``buf_t`` / ``buf_d`` a row's (as long as the transitions), ``buf_p`` its marked places (as
     long as the places)."""
@@ -308,6 +317,28 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
     ctl[LEVELS] = levels
     ctl[N_CHUNK] = n_chunk
     ctl[TOP] = np.int64(top)
+    if status == DONE and ctl[TRAPS] != 0:  # the trap check (see above): H1[s] = 1 when time can pass
+        left = 0
+        for s in range(n_next):
+            H1[s] = 0
+            left += kinds[s] == 1
+        for i in range(e):
+            s = e_src[i]
+            if kinds[s] == 1 and H1[s] == 0 and (e_flag[i] == 1 or kinds[e_dst[i]] != 1):
+                H1[s] = 1
+                left -= 1
+        sweeps = 0
+        changed = True
+        while left > 0 and changed and sweeps < MAX_SWEEPS:
+            sweeps += 1
+            changed = False
+            for i in range(e - 1, -1, -1):
+                s = e_src[i]
+                if e_flag[i] == 0 and kinds[s] == 1 and H1[s] == 0 and H1[e_dst[i]] != 0:
+                    H1[s] = 1
+                    left -= 1
+                    changed = True
+        ctl[UNSAFE] = -1 if left > 0 and changed else left
     return status
 
 
@@ -321,36 +352,3 @@ def table_size(n: int, batch: int, size: int = 0) -> int:
     while n + batch > size - size // 4:
         size *= 2
     return size
-
-
-@jit.kernel
-def spread_safety(kind, src, dst, flag, safe, max_sweeps):
-    """Mark ``safe`` the vanishing markings (``kind`` 1) from which time can pass: those with a
-    firing (flag 0) to a non-vanishing marking or a wait action (a firing of flag 1), then,
-    sweep after sweep over the edges from the last (breadth-first numbering puts most
-    successors after their sources, so one sweep settles most), those with a firing to a safe
-    marking. Returns how many vanishing markings are left unsafe once a sweep changes nothing
-    (0: no timeless trap), or -1 when ``max_sweeps`` sweeps did not settle it."""
-    E = len(src)
-    left = 0
-    for s in range(len(kind)):
-        if kind[s] == 1:
-            left += 1
-    for e in range(E):
-        s = src[e]
-        if kind[s] == 1 and not safe[s] and (flag[e] == 1 or kind[dst[e]] != 1):
-            safe[s] = True
-            left -= 1
-    for _ in range(max_sweeps):
-        if left == 0:
-            return 0
-        changed = False
-        for e in range(E - 1, -1, -1):
-            s = src[e]
-            if flag[e] == 0 and kind[s] == 1 and not safe[s] and safe[dst[e]]:
-                safe[s] = True
-                left -= 1
-                changed = True
-        if not changed:
-            return left
-    return left if left == 0 else -1

@@ -236,17 +236,21 @@ def explore(net: Net, *, allow_wait: bool = False, max_states: int = DEFAULT_MAX
     """
     for seed in (20260101, 7, 99991, 123456789):
         try:
-            ss = _explore(net, allow_wait, max_states, token_bound, progress, seed)
+            ss, unsafe = _explore(net, allow_wait, max_states, token_bound, progress, seed, check_traps)
         except _HashCollision:
             continue
         if check_traps:
-            _check_traps(ss)
+            _check_traps(ss, unsafe)
         return ss
     raise RuntimeError("repeated 64-bit hash collisions during exploration")  # pragma: no cover
 
 
 def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
-             progress: Callable[[int, int], None] | None, seed: int) -> StateSpace:
+             progress: Callable[[int, int], None] | None, seed: int,
+             check_traps: bool = False) -> tuple[StateSpace, int | None]:
+    """The state space, and (``check_traps``) the vanishing markings the compiled kernel's trap
+    check left unsafe (``explore_kernels.explore_rows``; None when the last call ran
+    interpreted: :func:`_check_traps` then counts them by numpy)."""
     K = explore_kernels
     arcs = _Arcs(net)
     init = net.initial.astype(np.int64)[None, :]
@@ -257,12 +261,12 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
                       np.int32 if max_states < 2**31 - 1 else np.int64, _smallest_uint(arcs.max_mult(top)))
     ex.start(init, top, min(max_states, _MAX_INDEX - 1), token_bound, each_level=progress is not None)
     while True:
-        status = ex.step()
+        status = ex.step(check_traps)
         ex.raise_on_limits(status, max_states, token_bound)
         if progress is not None and status in (K.DONE, K.LEVEL):
             progress(ex.n, ex.levels - (status == K.LEVEL))  # the levels done
         if status == K.DONE:
-            return ex.finish()
+            return ex.finish(), (int(ex.ctl[K.UNSAFE]) if ex.ctl[K.TRAPS] else None)
         if status == K.ROOM:
             ex.grow()
         ex.widen_to_top()
@@ -345,15 +349,18 @@ class _Exploration:
         self.widen_to_top()
         self._grow_table()
 
-    def step(self) -> int:
+    def step(self, check_traps: bool) -> int:
         """One call of the kernel (compiled once the work pays for it; interpreted, a few rows at
         a time, no more than the work left until the compiled kernel pays, so that it takes over
-        then). Returns its status (``explore_kernels.DONE``, ...)."""
+        then); the compiled kernel checks for traps at the end with ``check_traps``. Returns its
+        status (``explore_kernels.DONE``, ...)."""
         K = explore_kernels
         c = self.ctl
         run = K.explore_rows.for_work(kernel_units(self.work))
         r0, e0 = int(c[K.ROW]), int(c[K.E])
-        c[K.ROW_LIMIT] = r0 + self._interpreted_rows() if run is K.explore_rows.py else np.iinfo(np.int64).max
+        interpreted = run is K.explore_rows.py
+        c[K.ROW_LIMIT] = r0 + self._interpreted_rows() if interpreted else np.iinfo(np.int64).max
+        c[K.TRAPS] = check_traps and not interpreted
         with np.errstate(over="ignore"):  # the hashes and token removals wrap around (uint64), as meant
             status = int(run(*(g.a for g in self.states), *(g.a for g in self.edges), self.words, c, *self.tables,
                              self.delta_h1, self.delta_h2, *self.inc, self.arcs.inc_add(self.M.a.dtype), *self.scratch))
@@ -530,28 +537,20 @@ def _steps_text(steps: list[str]) -> str:
     return f"{head} -> … -> {tail} ({n:,} steps; the first {PATH_ENDS} and last {PATH_ENDS} shown)"
 
 
-TRAP_KERNEL_EDGES = 1_000_000  # edges from which the trap check runs compiled (below, numpy beats the kernel's load)
-
-
-def _check_traps(ss: StateSpace, max_rounds: int = 64) -> None:
+def _check_traps(ss: StateSpace, unsafe: int | None = None, max_rounds: int = 64) -> None:
     """Raise on a timeless trap: a closed set of vanishing markings (no policy can leave).
 
     Fast path: a vanishing marking is safe when a firing leads from it to a non-vanishing
     marking (or it offers the wait action), or to a safe marking; safety spreads backwards over
-    the vanishing firings, round after round (at most ``max_rounds``), vectorized
-    (:func:`_unsafe_left`) or, from :data:`TRAP_KERNEL_EDGES` edges, compiled
-    (:func:`explore_kernels.spread_safety`). Markings left unsafe cannot reach time passing:
-    their closed SCCs are the traps (:func:`_raise_trap`, also used when the rounds did not
-    settle).
+    the vanishing firings. ``unsafe``: how many vanishing markings the compiled exploration
+    kernel's check left unsafe (0: none, -1: not settled); None: counted here, vectorized
+    (:func:`_unsafe_left`, at most ``max_rounds`` rounds). Markings left unsafe cannot reach
+    time passing: their closed SCCs are the traps (:func:`_raise_trap`, also used when the
+    rounds did not settle).
     """
     if not (ss.kind == VANISHING).any():
         return
-    if len(ss.src) < TRAP_KERNEL_EDGES:
-        left = _unsafe_left(ss, max_rounds)
-    else:
-        safe = np.zeros(ss.n_states, dtype=bool)
-        run = explore_kernels.spread_safety.for_work(kernel_units(len(ss.src)))
-        left = run(ss.kind, ss.src, ss.dst, ss.flag, safe, max_rounds)
+    left = _unsafe_left(ss, max_rounds) if unsafe is None else unsafe
     if left != 0:
         _raise_trap(ss)
 
