@@ -54,7 +54,8 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
     order, level after level.
 
     Per row ``r``: ``kinds[r]`` (0 tangible, 1 vanishing, 2 dead) and its firings, sorted by
-    flag then transition (the enabled transitions are those anchored at its marked places,
+    flag then transition (sorted once chosen: a row fires fewer than it enables; the enabled
+    transitions are those anchored at its marked places,
     ``anchor_t`` by place through ``anchor_ptr``, their other inputs in ``in_place`` /
     ``in_weight`` slots 1.., inhibitors in ``inh_place`` / ``inh_weight``, and those without
     inputs; immediate ones of the top ``priority`` pre-empt timed ones; with
@@ -198,16 +199,6 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
                     buf_t[m] = t
                     buf_d[m] = deg
                     m += 1
-            for i in range(1, m):  # insertion sort by transition (rows list few)
-                t = buf_t[i]
-                d = buf_d[i]
-                j = i - 1
-                while j >= 0 and buf_t[j] > t:
-                    buf_t[j + 1] = buf_t[j]
-                    buf_d[j + 1] = buf_d[j]
-                    j -= 1
-                buf_t[j + 1] = t
-                buf_d[j + 1] = d
             vanishing = False
             has_timed = False
             best = 0
@@ -243,6 +234,17 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
                         e_mult[e + nb] = min(buf_d[i], cap[t])
                         e_flag[e + nb] = 1
                         nb += 1
+            for i in range(n0 + 1, nb):  # insertion sort by transition within each flag (of the few fired)
+                t = e_trans[e + i]
+                u = e_mult[e + i]
+                f = e_flag[e + i]
+                j = i - 1
+                while j >= n0 and e_flag[e + j] == f and e_trans[e + j] > t:
+                    e_trans[e + j + 1] = e_trans[e + j]
+                    e_mult[e + j + 1] = e_mult[e + j]
+                    j -= 1
+                e_trans[e + j + 1] = t
+                e_mult[e + j + 1] = u
             for i in range(n0, nb):
                 e_src[e + i] = r
                 t = e_trans[e + i]
