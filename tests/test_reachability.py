@@ -512,3 +512,28 @@ def test_checkpoints_within_levels_change_nothing(mode, monkeypatch):
     with pytest.raises(GspnrError) as chunked:
         explore(net, token_bound=100)
     assert str(chunked.value) == str(whole.value) and "exceeds --token-bound 100" in str(whole.value)
+
+
+def test_work_counts_places_transitions_firings_and_new_markings(root, monkeypatch):
+    """The work that decides when the compiled kernel takes over: per row its places and
+    transitions, per firing one step, per new marking its places (the copy); the interpreted
+    kernel's first call gets the rows of that much work left (one new marking and one firing
+    per row assumed), later calls the steps per row seen so far."""
+    from gspnr_cli import jit
+    from gspnr_cli.planning import reachability as R
+
+    monkeypatch.setenv("GSPNR_JIT", "never")
+    net = load_net(str(root / "models/cleaning.yaml"))
+    done = []
+    finish = R._Exploration.finish
+    monkeypatch.setattr(R._Exploration, "finish", lambda self: done.append(self) or finish(self))
+    ss = explore(net)
+    ex, P, T = done[0], net.n_places, net.n_transitions
+    assert ex.rows == ss.n_states
+    assert ex.work == (P + T) * ss.n_states + len(ss.src) + P * (ss.n_states - 1)
+    monkeypatch.setattr(jit, "compiles_from", lambda: R.kernel_units(10 * (2 * P + T + 1)))
+    fresh = R._Exploration(net, R._Arcs(net), R._Hasher(P, 1), False, np.uint8, np.int32, np.uint8)
+    assert fresh._interpreted_rows() == 10
+    # 29.5 rows of the steps per row seen so far left: 30 rows
+    monkeypatch.setattr(jit, "compiles_from", lambda: R.kernel_units(ex.work + 29.5 * ex.work / ex.rows))
+    assert ex._interpreted_rows() == 30

@@ -306,7 +306,10 @@ class _Exploration:
                         np.empty(net.n_places, dtype=np.intp))
         self.tables = arcs.kernel_tables()
         self.inc = (arcs.inc_ptr, arcs.inc_count, arcs.inc_place)
-        self.work = 0  # inner-loop steps so far; the work to come is a few times that (compiled or not)
+        # inner-loop steps so far (per row its places and transitions, per firing one, per new
+        # marking its places); the work to come is a few times that (compiled or not)
+        self.work = 0
+        self.rows = 0  # rows explored so far
 
     @property
     def states(self) -> tuple:
@@ -357,14 +360,16 @@ class _Exploration:
         K = explore_kernels
         c = self.ctl
         run = K.explore_rows.for_work(kernel_units(self.work))
-        r0, e0 = int(c[K.ROW]), int(c[K.E])
+        r0, n0, e0 = int(c[K.ROW]), self.n, self.e
         interpreted = run is K.explore_rows.py
         c[K.ROW_LIMIT] = r0 + self._interpreted_rows() if interpreted else np.iinfo(np.int64).max
         c[K.TRAPS] = check_traps and not interpreted
         with np.errstate(over="ignore"):  # the hashes and token removals wrap around (uint64), as meant
             status = int(run(*(g.a for g in self.states), *(g.a for g in self.edges), self.words, c, *self.tables,
                              self.delta_h1, self.delta_h2, *self.inc, self.arcs.inc_add(self.M.a.dtype), *self.scratch))
-        self.work += (self.M.a.shape[1] + self.T) * (int(c[K.ROW]) - r0) + self.e - e0
+        P, rows = self.M.a.shape[1], int(c[K.ROW]) - r0
+        self.rows += rows
+        self.work += (P + self.T) * rows + self.e - e0 + P * (self.n - n0)  # a new marking: a copy of P places
         return status
 
     def raise_on_limits(self, status: int, max_states: int, token_bound: int) -> None:
@@ -403,9 +408,12 @@ class _Exploration:
 
     def _interpreted_rows(self) -> int:
         """Rows for the next call of the interpreted kernel: up to :data:`INTERPRETED_ROWS`, fewer
-        when the work so far is close to that from which the kernel runs compiled."""
+        when the work so far is close to that from which the kernel runs compiled (at the steps
+        per row so far; before any row, its places and transitions, one new marking's copy and
+        one firing)."""
         steps = jit.compiles_from() / kernel_units(1.0) - self.work  # steps left until then
-        per_row = self.M.a.shape[1] + self.T
+        P = self.M.a.shape[1]
+        per_row = self.work / self.rows if self.rows else 2 * P + self.T + 1
         return int(min(self.INTERPRETED_ROWS, max(1.0, np.ceil(steps / max(per_row, 1)))))
 
     def _grow_table(self) -> bool:
