@@ -88,10 +88,10 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
     (breadth-first numbering puts most successors after their sources, so one sweep settles
     most), those with a firing to such a marking; ``ctl[UNSAFE]`` gets how many are left once a
     sweep changes nothing (0: no timeless trap), or -1 when :data:`MAX_SWEEPS` sweeps did not
-    settle it (``H1`` holds the flags: the hashes are no longer needed). ``b_*`` are
-    one batch's scratch (``b_h1``, ``b_h2``: the successors' hashes, ``b_state`` their states),
-    ``buf_t`` / ``buf_d`` a row's (as long as the transitions), ``buf_p`` its marked places (as
-    long as the places)."""
+    settle it (``H1``'s first bytes hold the flags, one a state: the hashes are no longer
+    needed). ``b_*`` are one batch's scratch (``b_h1``, ``b_h2``: the successors' hashes,
+    ``b_state`` their states), ``buf_t`` / ``buf_d`` a row's (as long as the transitions),
+    ``buf_p`` its marked places (as long as the places)."""
     P = M.shape[1]
     T = len(n_in)
     B = len(b_state)
@@ -319,15 +319,16 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
     ctl[LEVELS] = levels
     ctl[N_CHUNK] = n_chunk
     ctl[TOP] = np.int64(top)
-    if status == DONE and ctl[TRAPS] != 0:  # the trap check (see above): H1[s] = 1 when time can pass
+    if status == DONE and ctl[TRAPS] != 0:  # the trap check (see above): safe[s] = 1 when time can pass
+        safe = H1.view(np.uint8)  # (one byte a state: the flags stay in cache)
         left = 0
         for s in range(n_next):
-            H1[s] = 0
+            safe[s] = 0
             left += kinds[s] == 1
         for i in range(e):
             s = e_src[i]
-            if kinds[s] == 1 and H1[s] == 0 and (e_flag[i] == 1 or kinds[e_dst[i]] != 1):
-                H1[s] = 1
+            if kinds[s] == 1 and safe[s] == 0 and (e_flag[i] == 1 or kinds[e_dst[i]] != 1):
+                safe[s] = 1
                 left -= 1
         sweeps = 0
         changed = True
@@ -336,8 +337,8 @@ def explore_rows(M, H1, H2, kinds, parent, e_src, e_trans, e_dst, e_mult, e_flag
             changed = False
             for i in range(e - 1, -1, -1):
                 s = e_src[i]
-                if e_flag[i] == 0 and kinds[s] == 1 and H1[s] == 0 and H1[e_dst[i]] != 0:
-                    H1[s] = 1
+                if e_flag[i] == 0 and kinds[s] == 1 and safe[s] == 0 and safe[e_dst[i]] != 0:
+                    safe[s] = 1
                     left -= 1
                     changed = True
         ctl[UNSAFE] = -1 if left > 0 and changed else left
