@@ -47,8 +47,7 @@ def chain_mdp(seed: int, n: int, wide: int = 0) -> MDP:
     P.sum_duplicates()
     P = sp.csr_matrix(sp.diags(1.0 / np.asarray(P.sum(axis=1)).ravel()) @ P)
     timed = (rng.random(m) < 0.5) | np.isin(np.arange(m), row_start[:-1])  # other states: first choice timed
-    duration = np.where(det[cs], 0.0, np.where(timed, 0.25, 0.0))
-    return MDP(P=P, row_start=row_start, reward=rng.normal(size=m), duration=duration,
+    return MDP(P=P, row_start=row_start, reward=rng.normal(size=m), timed=~det[cs] & timed,
                code=np.zeros(m, dtype=np.int32), state_kind=np.zeros(n, dtype=np.uint8),
                marking=np.arange(n), eta=4.0, n_markings=n)
 
@@ -126,7 +125,7 @@ def test_folded_chain_has_the_same_values(seed):
     mdp = chain_mdp(seed, 50)
     first = mdp.row_start[:-1]
     chain = MDP(P=sp.csr_matrix(mdp.P[first]), row_start=np.arange(mdp.n_states + 1), reward=mdp.reward[first],
-                duration=mdp.duration[first], code=mdp.code[first], state_kind=mdp.state_kind, marking=mdp.marking,
+                timed=mdp.timed[first], code=mdp.code[first], state_kind=mdp.state_kind, marking=mdp.marking,
                 eta=mdp.eta, n_markings=mdp.n_markings)
     n = chain.n_states
     full = spla.spsolve(sp.csc_matrix(sp.identity(n) - gamma * chain.P), chain.reward)

@@ -145,6 +145,32 @@ def test_graph_kernels_match_references(seed, n):
 
 
 @settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
+@given(st.integers(0, 2**32 - 1), st.integers(1, 40))
+def test_entry_queries_match_references(seed, n):
+    """``enters``, ``reverse_entries`` restricted to some successors, ``flatnonzero`` in a
+    narrow dtype, and backup levels of rows that enter no inner state (all on level 0)."""
+    P, row_start, cs, rng = random_mdp(seed, n)
+    m = P.shape[0]
+    coo = P.tocoo()
+    keep, into = rng.random(m) < 0.3, rng.random(n) < 0.2
+    hit = keep[coo.row] & into[coo.col]
+    assert graphs.enters(P.indptr, P.indices, keep, into) == bool(hit.any())
+    rev_ptr, rev_choice = graphs.reverse_entries(P.indptr, P.indices, keep, n, into)
+    for d in range(n):  # the kept choices entering d, once per entry, increasing; none unless into[d]
+        want = np.sort(coo.row[hit & (coo.col == d)])
+        np.testing.assert_array_equal(rev_choice[rev_ptr[d]:rev_ptr[d + 1]], want)
+    np.testing.assert_array_equal(graphs.flatnonzero(keep, np.int32), np.flatnonzero(keep))
+    assert graphs.flatnonzero(keep, np.int32).dtype == np.int32
+    rows = np.flatnonzero(keep)
+    outside = np.ones(n, dtype=bool)
+    outside[coo.col[keep[coo.row]]] = False  # states no kept row enters
+    got = graphs.topological_levels(P.indptr, P.indices, cs, n, rows, outside)
+    want = reference_levels(P, cs, n, rows, outside)
+    np.testing.assert_array_equal(got, want)
+    assert set(np.unique(got)) <= {-1, 0}
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
 @given(st.integers(0, 2**32 - 1), st.integers(2, 40))
 def test_backup_levels_of_acyclic_rows(seed, n):
     P, row_start, cs, rng = random_mdp(seed, n, forward=True)

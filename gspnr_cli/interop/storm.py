@@ -108,12 +108,10 @@ def to_storm(mdp: MDP, reward: np.ndarray | None = None):
 def markovian_states(mdp: MDP) -> np.ndarray:
     """States whose (single) choice takes time: Markovian in :func:`to_storm_ma`."""
     timed = np.zeros(mdp.n_states, dtype=bool)
-    timed[mdp.choice_state[mdp.duration > 0]] = True
+    timed[mdp.choice_state[mdp.timed]] = True
     groups = np.diff(mdp.row_start)
     if (groups[timed] != 1).any():  # build_mdp never mixes timed and immediate choices
         raise ValueError("a state mixes timed and immediate choices; no Markov automaton for it")
-    if not np.allclose(mdp.duration[mdp.duration > 0], 1.0 / mdp.eta, rtol=1e-12, atol=0.0):
-        raise ValueError("timed choices must take 1/eta")
     return timed
 
 
@@ -125,7 +123,7 @@ def zeno_end_component(mdp: MDP) -> bool:
 
     cs = mdp.choice_state
     coo = mdp.P.tocoo()
-    alive = mdp.duration == 0
+    alive = ~mdp.timed
     while alive.any():
         keep = alive[coo.row]
         g = sp.csr_matrix((np.ones(int(keep.sum())), (cs[coo.row[keep]], coo.col[keep])),

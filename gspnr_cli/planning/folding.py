@@ -61,7 +61,7 @@ def fold_deterministic(mdp: MDP, gamma: float, merge: bool = True) -> Fold | Non
     P, n = mdp.P, mdp.n_states
     first = mdp.row_start[:-1]
     cnt = np.diff(mdp.row_start)
-    fold = (cnt == 1) & (mdp.duration[first] == 0) & (np.diff(P.indptr)[first] == 1)
+    fold = (cnt == 1) & ~mdp.timed[first] & (np.diff(P.indptr)[first] == 1)
     succ = np.asarray(P.indices[P.indptr[first]], dtype=np.int64)
     fold &= succ != np.arange(n)
     if not fold.any():

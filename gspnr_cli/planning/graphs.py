@@ -19,27 +19,33 @@ from gspnr_cli.planning.sweeps import unsigned
 
 
 @jit.kernel
-def _reverse_count(indptr, indices, keep, rev_ptr):
-    """``rev_ptr[d + 1]`` += the kept choices' entries into ``d``, then prefix sums."""
+def _reverse_count(indptr, indices, keep, into, rev_ptr):
+    """``rev_ptr[d + 1]`` += the kept choices' entries into ``d`` (``into[d]``, or every ``d``
+    when ``into`` is empty), then prefix sums."""
+    every = len(into) == 0
     for c in range(len(keep)):
         if keep[c]:
             for k in range(indptr[c], indptr[c + 1]):
-                rev_ptr[indices[k] + 1] += 1
+                d = indices[k]
+                if every or into[d]:
+                    rev_ptr[d + 1] += 1
     for s in range(len(rev_ptr) - 1):
         rev_ptr[s + 1] += rev_ptr[s]
 
 
 @jit.kernel
-def _reverse_fill(indptr, indices, keep, rev_ptr, rev_choice):
-    """``rev_choice[rev_ptr[d] : rev_ptr[d+1]]``: the kept choices with an entry into ``d``, one
-    per entry, in increasing order (``rev_ptr[d]`` serves as ``d``'s cursor, then every start
-    moves back into place)."""
+def _reverse_fill(indptr, indices, keep, into, rev_ptr, rev_choice):
+    """``rev_choice[rev_ptr[d] : rev_ptr[d+1]]``: the kept choices with an entry into ``d`` (as
+    in :func:`_reverse_count`), one per entry, in increasing order (``rev_ptr[d]`` serves as
+    ``d``'s cursor, then every start moves back into place)."""
+    every = len(into) == 0
     for c in range(len(keep)):
         if keep[c]:
             for k in range(indptr[c], indptr[c + 1]):
                 d = indices[k]
-                rev_choice[rev_ptr[d]] = c
-                rev_ptr[d] += 1
+                if every or into[d]:
+                    rev_choice[rev_ptr[d]] = c
+                    rev_ptr[d] += 1
     for s in range(len(rev_ptr) - 1, 0, -1):
         rev_ptr[s] = rev_ptr[s - 1]
     rev_ptr[0] = 0
@@ -50,23 +56,55 @@ def index_dtype(n: int):
     return np.int32 if n < 2**31 - 1 else np.int64
 
 
+def flatnonzero(mask: np.ndarray, dtype) -> np.ndarray:
+    """``np.flatnonzero(mask)`` in ``dtype`` (wide enough for ``len(mask)``), a block at a time:
+    no int64 array of the full count."""
+    out = np.empty(int(np.count_nonzero(mask)), dtype=dtype)
+    pos, block = 0, 1 << 20
+    for a in range(0, len(mask), block):
+        idx = np.flatnonzero(mask[a:a + block])
+        out[pos:pos + len(idx)] = idx + a
+        pos += len(idx)
+    return out
+
+
+@jit.kernel
+def _enters(indptr, indices, keep, into):
+    """Whether a kept choice has an entry into an ``into`` state."""
+    for c in range(len(keep)):
+        if keep[c]:
+            for k in range(indptr[c], indptr[c + 1]):
+                if into[indices[k]]:
+                    return True
+    return False
+
+
+def enters(indptr: np.ndarray, indices: np.ndarray, keep: np.ndarray, into: np.ndarray) -> bool:
+    """Whether one of the ``keep`` choices (a mask) has an entry into an ``into`` state (a mask)."""
+    keep, into = np.ascontiguousarray(keep, dtype=bool), np.ascontiguousarray(into, dtype=bool)
+    return bool(_enters.for_work(2.0 * len(indices) + len(keep))(unsigned(indptr), unsigned(indices), keep, into))
+
+
 def choice_states(row_start: np.ndarray) -> np.ndarray:
     """Per choice, the state owning it (``MDP.choice_state``) in the smallest index dtype."""
     n = len(row_start) - 1
     return np.repeat(np.arange(n, dtype=index_dtype(n)), np.diff(row_start))
 
 
-def reverse_entries(indptr: np.ndarray, indices: np.ndarray, keep: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+def reverse_entries(indptr: np.ndarray, indices: np.ndarray, keep: np.ndarray, n: int,
+                    into: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The entries of the ``keep`` choices by successor state: ``(rev_ptr[n + 1], rev_choice)``,
     the choices with an entry into ``d`` being ``rev_choice[rev_ptr[d] : rev_ptr[d + 1]]``
-    (int32 when the entries and choices fit, one per entry)."""
+    (int32 when the entries and choices fit, one per entry). With ``into`` (a mask over
+    states), only the entries into those states (the others' lists are empty)."""
     keep = np.ascontiguousarray(keep, dtype=bool)
+    into = np.zeros(0, dtype=bool) if into is None else np.ascontiguousarray(into, dtype=bool)
     rev_ptr = np.zeros(n + 1, dtype=index_dtype(len(indices) + 1))
     work = 2.0 * len(indices) + len(keep)
     ip, ix = unsigned(indptr), unsigned(indices)
-    _reverse_count.for_work(work)(ip, ix, keep, rev_ptr)
+    _reverse_count.for_work(work)(ip, ix, keep, into, rev_ptr)
     rev_choice = np.empty(int(rev_ptr[n]), dtype=index_dtype(len(keep)))
-    _reverse_fill.for_work(work)(ip, ix, keep, rev_ptr, rev_choice)
+    _reverse_fill.for_work(work)(ip, ix, keep, into, rev_ptr, rev_choice)
     return rev_ptr, rev_choice
 
 
@@ -193,19 +231,23 @@ def topological_levels(indptr: np.ndarray, indices: np.ndarray, choice_state: np
     into ``inner`` states of levels < k only. ``level[state]`` (-1 for states not owning
     ``rows``), or ``None`` when those entries form a cycle (or lead into an ``inner`` state
     that owns none of ``rows``)."""
-    keep = np.zeros(len(choice_state), dtype=bool)
-    keep[rows] = True
-    rev_ptr, rev_choice = reverse_entries(indptr, indices, keep, n)
+    inner = np.ascontiguousarray(inner, dtype=bool)
     pending = np.zeros(n, dtype=index_dtype(len(indices) + 1))
     cs = unsigned(choice_state)
-    work = 4.0 * len(rev_choice) + n
-    inner = np.ascontiguousarray(inner, dtype=bool)
-    _count_into.for_work(work)(unsigned(indptr), unsigned(indices), unsigned(rows), cs, inner, pending)
+    _count_into.for_work(2.0 * len(rows))(unsigned(indptr), unsigned(indices), unsigned(rows), cs, inner, pending)
     owns = np.zeros(n, dtype=bool)
     owns[choice_state[rows]] = True
     level = np.full(n, -1, dtype=index_dtype(n))
+    if not pending.any():  # no entry into an inner state: every owner is on level 0
+        level[owns] = 0
+        return level
+    keep = np.zeros(len(choice_state), dtype=bool)
+    keep[rows] = True
+    rev_ptr, rev_choice = reverse_entries(indptr, indices, keep, n, inner)  # only entries into inner states count
+    del keep
+    work = 4.0 * len(rev_choice) + n
     frontier = np.empty(n, dtype=index_dtype(n))
-    start = np.flatnonzero(owns & (pending == 0))
+    start = flatnonzero(owns & (pending == 0), index_dtype(n))
     frontier[:len(start)] = start
     _kahn_levels.for_work(work)(rev_ptr, unsigned(rev_choice), cs, inner, pending, level, frontier, len(start))
     return None if (level[owns] < 0).any() else level
@@ -365,19 +407,21 @@ def end_components(indptr: np.ndarray, indices: np.ndarray, row_start: np.ndarra
     on_stack = np.empty(n, dtype=bool)
     call_c, call_k = np.empty(n, dtype=index_dtype(n_choices)), np.empty(n, dtype=index_dtype(len(indices) + 1))
     run = _mec_round.for_work(8.0 * len(indices) + 4.0 * n)
-    ip, ix, rs = np.ascontiguousarray(indptr), np.ascontiguousarray(indices), np.ascontiguousarray(row_start, dtype=np.int64)
+    ip, ix, rs = np.ascontiguousarray(indptr), np.ascontiguousarray(indices), np.ascontiguousarray(row_start)
     while alive_choice.any():
         if run(ip, ix, rs, alive_choice, alive_state, label, index, low, stack, on_stack, call_s, call_c,
                call_k) == 0:
             break
     del index, low, stack, on_stack, call_s, call_c, call_k
-    mec = np.where(alive_state, label, -1).astype(np.int64)
-    ids = np.unique(mec[mec >= 0])
+    mec = np.where(alive_state, label, -1).astype(small, copy=False)
+    del label
+    inside = np.flatnonzero(alive_state)
+    ids = np.unique(mec[inside])
     if len(ids):
-        first = np.full(ids.max() + 1, n, dtype=np.int64)
-        np.minimum.at(first, mec[mec >= 0], np.flatnonzero(mec >= 0))
+        first = np.full(ids.max() + 1, n, dtype=small)
+        np.minimum.at(first, mec[inside], inside.astype(small))
         order = np.argsort(first[ids], kind="stable")
-        remap = np.full(ids.max() + 1, -1, dtype=np.int64)
-        remap[ids[order]] = np.arange(len(ids))
-        mec = np.where(mec >= 0, remap[np.maximum(mec, 0)], -1)
-    return mec, alive_choice & (mec[choice_state] >= 0)
+        remap = np.full(ids.max() + 1, -1, dtype=small)
+        remap[ids[order]] = np.arange(len(ids), dtype=small)
+        mec[inside] = remap[mec[inside]]
+    return mec, alive_choice & alive_state[choice_state]

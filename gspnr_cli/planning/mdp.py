@@ -2,8 +2,8 @@
 
 Row groups, as in Storm's sparse models: the choices of state ``s`` are rows
 ``row_start[s] : row_start[s+1]`` of the ``choices x states`` CSR matrix ``P``; each choice has
-a reward, a duration (``1/eta`` for uniformized timed steps, 0 for immediate ones) and a
-code: a transition index (an action transition), ``RANDOM_SWITCH``, ``WAIT`` or ``STAY``
+a reward, a duration (``1/eta`` for uniformized timed steps, 0 for immediate ones: stored as
+the mask ``timed``) and a code: a transition index (an action transition), ``RANDOM_SWITCH``, ``WAIT`` or ``STAY``
 (absorbing dead marking). Choices of a state are ordered: actions by transition index,
 the random switch, then wait.
 """
@@ -31,12 +31,12 @@ class MDP:
     """A finite MDP in row-group CSR form; state ``i < n_markings`` is marking ``i``."""
 
     P: sp.csr_matrix
-    row_start: np.ndarray  # (n_states + 1,)
+    row_start: np.ndarray  # (n_states + 1,): int32 below 2**31 - 1 choices
     reward: np.ndarray  # per choice
-    duration: np.ndarray  # per choice: model time a choice takes (1/eta or 0)
-    code: np.ndarray  # per choice
+    timed: np.ndarray  # per choice (bool): the choice takes 1/eta of model time, else none
+    code: np.ndarray  # per choice: int16 below 32,767 transitions, else int32
     state_kind: np.ndarray  # per state: TANGIBLE, VANISHING, DEAD, WAIT_COPY
-    marking: np.ndarray  # per state: index of its marking in the state space
+    marking: np.ndarray  # per state: index of its marking in the state space (int32 below 2**31 markings)
     eta: float
     n_markings: int
 
@@ -47,6 +47,21 @@ class MDP:
     @property
     def n_choices(self) -> int:
         return int(self.P.shape[0])
+
+    @property
+    def tau(self) -> float:
+        """The model time a timed choice takes: ``1 / eta``."""
+        return 1.0 / self.eta
+
+    @property
+    def duration(self) -> np.ndarray:
+        """Per choice, the model time it takes (``tau`` or 0), computed on each access: hot paths
+        read ``timed`` and ``tau``."""
+        return np.where(self.timed, self.tau, 0.0)
+
+    def durations(self, choices: np.ndarray) -> np.ndarray:
+        """The durations of the given choices (``duration[choices]`` without the full array)."""
+        return np.where(self.timed[choices], self.tau, 0.0)
 
     @property
     def choice_state(self) -> np.ndarray:
@@ -145,7 +160,8 @@ def _build_mdp(ss: StateSpace, eta: float | None, merge: bool) -> MDP:
     work = kernel_units(N + E)
     kinds = np.asarray(net.kind, dtype=np.int64)
     rate = np.asarray(net.rate, dtype=np.float64)
-    layout, wait_edge = np.zeros(N + 1, dtype=np.int64), np.empty(N, dtype=np.int64)
+    rows = graphs.index_dtype(E + 2 * N + 2)  # choices: at most one per edge and two more per marking
+    layout, wait_edge = np.zeros(N + 1, dtype=rows), np.empty(N, dtype=np.int64)
     n_wait, nnz, top = _layout.for_work(work)(ss.kind, ss.src, ss.trans, ss.mult, ss.flag, kinds, rate,
                                               layout, wait_edge)
     if eta is None:
@@ -154,41 +170,44 @@ def _build_mdp(ss: StateSpace, eta: float | None, merge: bool) -> MDP:
         raise GspnrError(f"--eta {eta:g} must exceed the maximal exit rate {top:g}")
     eta = float(eta)
     wait_edge = wait_edge[:n_wait]
-    row_start = np.empty(N + n_wait + 1, dtype=np.int64)
-    row_start[:N + 1] = layout
-    del layout
-    row_start[N + 1:] = row_start[N] + np.arange(1, n_wait + 1)
+    if n_wait:
+        row_start = np.empty(N + n_wait + 1, dtype=rows)
+        row_start[:N + 1] = layout
+        del layout
+        row_start[N + 1:] = row_start[N] + np.arange(1, n_wait + 1)
+    else:
+        row_start = layout
     n_choices, n_states = int(row_start[-1]), N + n_wait
     place_rate = (_place_reward_rate(ss.markings, net.place_reward, net.place_reward_per_token)
                   if n_wait or (ss.kind == TANGIBLE).any() else np.zeros(N))
-    P, code, reward, duration = _fill_choices(ss, kinds, rate, place_rate, eta, row_start, wait_edge,
+    P, code, reward, timed = _fill_choices(ss, kinds, rate, place_rate, eta, row_start, wait_edge,
                                               n_choices, n_states, int(nnz), work, merge)
     del place_rate
     wait_src = ss.src[wait_edge] if n_wait else np.zeros(0, dtype=np.int64)
     state_kind = np.concatenate([ss.kind, np.full(n_wait, WAIT_COPY, dtype=np.uint8)])
-    marking = np.concatenate([np.arange(N), wait_src]).astype(np.int64)
-    return MDP(P=P, row_start=row_start, reward=reward, duration=duration, code=code,
+    marking = np.concatenate([np.arange(N), wait_src]).astype(graphs.index_dtype(N))
+    return MDP(P=P, row_start=row_start, reward=reward, timed=timed, code=code,
                state_kind=state_kind, marking=marking, eta=eta, n_markings=N)
 
 
 def _fill_choices(ss: StateSpace, kinds: np.ndarray, rate: np.ndarray, place_rate: np.ndarray, eta: float,
                   row_start: np.ndarray, wait_edge: np.ndarray, n_choices: int,
                   n_states: int, nnz: int, work: float, merge: bool = True) -> tuple:
-    """``(P, code, reward, duration)`` by :func:`_fill`; ``nnz``: the entries before merging.
+    """``(P, code, reward, timed)`` by :func:`_fill`; ``nnz``: the entries before merging.
 
     Entries are merged as ``scipy.sparse``'s ``sum_duplicates`` does (its sort keeps the order
     of equal columns in rows of up to 16 entries); a longer row with three firings or more to
     one marking (rare) is left to scipy, for the whole matrix, so the sums match it bit for bit."""
     net = ss.net
-    code = np.full(n_choices, WAIT, dtype=np.int32)
-    reward, duration = np.zeros(n_choices), np.zeros(n_choices)
+    code = np.full(n_choices, WAIT, dtype=code_dtype(net.n_transitions))
+    reward, timed = np.zeros(n_choices), np.zeros(n_choices, dtype=bool)
     idx_dtype = np.int32 if max(nnz, n_states) < 2**31 else np.int64
     indptr = np.empty(n_choices + 1, dtype=idx_dtype)
     indices, data = np.empty(nnz, dtype=idx_dtype), np.empty(nnz)
     run = _fill.for_work(work)
     args = (ss.kind, ss.src, ss.trans, ss.dst, ss.mult, ss.flag, kinds, rate, np.asarray(net.weight, dtype=np.float64),
             np.asarray(net.transition_reward, dtype=np.float64), place_rate, eta, row_start, wait_edge,
-            code, reward, duration, indptr, indices, data)
+            code, reward, timed, indptr, indices, data)
     end = run(*args, merge)
     merged = merge and end >= 0
     if merge and not merged:  # a long row with a duplicate group of 3 or more: scipy's order of summation
@@ -200,7 +219,12 @@ def _fill_choices(ss: StateSpace, kinds: np.ndarray, rate: np.ndarray, place_rat
     if not merged:
         P.sum_duplicates()
         P.eliminate_zeros()
-    return P, code, reward, duration
+    return P, code, reward, timed
+
+
+def code_dtype(n_transitions: int) -> type:
+    """The dtype of choice codes (transition indices and the negative special codes)."""
+    return np.int16 if n_transitions < 2**15 else np.int32
 
 
 @jit.kernel
@@ -261,8 +285,8 @@ def _layout(kind, src, trans, mult, flag, kinds, rate, row_start, wait_edge):
 
 @jit.kernel
 def _fill(kind, src, trans, dst, mult, flag, kinds, rate, weight, trew, place_rate, eta, row_start, wait_edge,
-          code, reward, duration, indptr, indices, data, merge):
-    """Write every choice (``code``, ``reward``, ``duration``; ``code`` preset to WAIT) and its
+          code, reward, timed, indptr, indices, data, merge):
+    """Write every choice (``code``, ``reward``, ``timed``; ``code`` preset to WAIT) and its
     row of ``P`` (``indptr``, ``indices``, ``data``), state by state: markings ``0 .. N - 1``,
     then the wait copies (``N + j``: the vanishing marking of edge ``wait_edge[j]``).
 
@@ -271,7 +295,7 @@ def _fill(kind, src, trans, dst, mult, flag, kinds, rate, weight, trew, place_ra
     their expected transition reward), its wait action (to its copy). A tangible marking or a
     wait copy: the uniformized step over its timed firings (rate * mult / ``eta`` each, the
     self loop 1 - exit rate / ``eta``; reward (place reward rate + transition reward rates) /
-    ``eta``, duration 1 / ``eta``). A dead marking: STAY (self loop, duration 1 / ``eta``). Sums
+    ``eta``, timed). A dead marking: STAY (self loop, timed). Sums
     run in edge order, as ``np.bincount`` does. With ``merge``, each row's entries are sorted
     by column (stably) and equal columns summed in that order, zeros dropped, as scipy's
     ``sum_duplicates`` + ``eliminate_zeros`` do for rows of up to 16 entries; returns the
@@ -279,7 +303,6 @@ def _fill(kind, src, trans, dst, mult, flag, kinds, rate, weight, trew, place_ra
     sort may reorder those: the caller asks for the raw entries, ``merge`` false, instead)."""
     N = len(kind)
     E = len(src)
-    dur = 1.0 / eta
     e = 0
     pos = 0
     n_copy = 0
@@ -343,7 +366,7 @@ def _fill(kind, src, trans, dst, mult, flag, kinds, rate, weight, trew, place_ra
                     reward[c] = rew
             elif kd == DEAD:
                 code[c] = STAY
-                duration[c] = dur
+                timed[c] = True
                 indices[pos] = s
                 data[pos] = 1.0
                 pos += 1
@@ -362,7 +385,7 @@ def _fill(kind, src, trans, dst, mult, flag, kinds, rate, weight, trew, place_ra
                 data[pos] = 1.0 - exit_rate / eta
                 pos += 1
                 reward[c] = (place_rate[v] + trate) / eta
-                duration[c] = dur
+                timed[c] = True
             if merge:  # sort the row by column (stable), sum equal columns, drop zeros
                 for i in range(start + 1, pos):
                     col = indices[i]

@@ -154,7 +154,7 @@ def _vi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_i
     values_k, choice_k, width, it = _gauss_seidel(fold.P, fold.row_start, fold.reward, gamma, epsilon, maximize,
                                                   max_iterations, progress)
     values = fold.values(values_k)
-    choice = mdp.row_start[:-1].copy()  # a folded state's only choice
+    choice = mdp.row_start[:-1].astype(np.int64)  # a folded state's only choice
     choice[fold.keep] = fold.rows[choice_k]
     return values, choice, width, it
 
@@ -198,7 +198,7 @@ def _gauss_seidel(P: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, g
 
 def _pi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
                    progress) -> Solution:
-    choice = mdp.row_start[:-1].copy()  # first choice everywhere
+    choice = mdp.row_start[:-1].astype(np.int64)  # first choice everywhere
     it = 0
     while it < max_iterations:
         it += 1
@@ -352,7 +352,7 @@ def _unbounded_message(mdp: MDP, c: int) -> str:
 def _time_attractor(mdp: MDP) -> np.ndarray:
     """A starting policy whose every recurrent class lets time pass: states with a timed
     choice take it; the others move towards them."""
-    timed = mdp.duration > 0
+    timed = mdp.timed
     first_timed = np.minimum.reduceat(np.where(timed, np.arange(mdp.n_choices), mdp.n_choices),
                                       mdp.row_start[:-1])
     target = first_timed < mdp.n_choices
@@ -370,7 +370,7 @@ def evaluate_average_bias(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.
     first state of each recurrent class (Puterman's multichain evaluation, semi-Markov form)."""
     g, label, recurrent = _gain(mdp, choice)
     Ppi = mdp.P[choice].tocsr()
-    r, tau = mdp.reward[choice], mdp.duration[choice]
+    r, tau = mdp.reward[choice], mdp.durations(choice)
     n = mdp.n_states
     h = np.zeros(n)
     R = np.flatnonzero(recurrent)
@@ -439,6 +439,17 @@ def _end_components(mdp: MDP, allowed: np.ndarray, cs: np.ndarray | None = None)
     return maximal_end_components(mdp, allowed, cs)
 
 
+def _zero_time_end_components(mdp: MDP, allowed: np.ndarray, cs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_end_components` of the ``allowed`` (zero-time) choices, skipped when none of
+    them has an entry into a state owning one (then they form no cycle, so no end component:
+    the usual case, checked in one pass over their entries)."""
+    owns = np.logical_or.reduceat(allowed, mdp.row_start[:-1]) if mdp.n_states else np.zeros(0, dtype=bool)
+    if not graphs.enters(mdp.P.indptr, mdp.P.indices, allowed, owns):
+        return np.full(mdp.n_states, -1, dtype=index_dtype(mdp.n_states)), np.zeros(len(allowed), dtype=bool)
+    del owns
+    return _end_components(mdp, allowed, cs)
+
+
 def _time_divergence(mdp: MDP, maximize: bool, describe: Callable[[int], str] | None = None):
     """The MECs of ``mdp`` and which of them time-divergent policies must leave:
     ``(mec[state], internal[choice], leave[mec])``; refuses where no optimum exists.
@@ -465,7 +476,7 @@ def _time_divergence(mdp: MDP, maximize: bool, describe: Callable[[int], str] | 
     """
     n = mdp.n_states
     cs = graphs.choice_states(mdp.row_start)
-    timed = mdp.duration > 0
+    timed = mdp.timed
     if n:
         # 1. the states from which a timed choice can be reached
         has_timed = np.zeros(n, dtype=bool)
@@ -484,7 +495,7 @@ def _time_divergence(mdp: MDP, maximize: bool, describe: Callable[[int], str] | 
     leave = ~has_timed
     # 3. zero-time end components inside MECs with timed steps
     in_leave = _leave_states(mec, leave)
-    zlabel, zinternal = _end_components(mdp, internal & ~timed & ~in_leave[cs], cs)
+    zlabel, zinternal = _zero_time_end_components(mdp, internal & ~timed & ~in_leave[cs], cs)
     rows = np.flatnonzero(zinternal)
     r = mdp.reward[rows]
     if len(rows) and ((r > 0).any() if maximize else (r < 0).any()):
@@ -493,7 +504,7 @@ def _time_divergence(mdp: MDP, maximize: bool, describe: Callable[[int], str] | 
         pos[states] = np.arange(len(states))
         counts = np.bincount(pos[cs[rows]], minlength=len(states))
         sub = MDP(P=sp.csr_matrix(mdp.P[rows][:, states]), row_start=np.r_[0, np.cumsum(counts)].astype(np.int64),
-                  reward=r, duration=np.ones(len(rows)), code=mdp.code[rows], state_kind=mdp.state_kind[states],
+                  reward=r, timed=np.ones(len(rows), dtype=bool), code=mdp.code[rows], state_kind=mdp.state_kind[states],
                   marking=mdp.marking[states], eta=1.0, n_markings=len(states))
         mean = _pi_average(sub, maximize, 0.0, 10_000).values  # best mean reward per immediate step
         tol = 1e-9 * (1.0 + float(np.max(np.abs(r))))
@@ -565,7 +576,7 @@ def _zero_time_levels(mdp: MDP, internal: np.ndarray, zero: np.ndarray, cs: np.n
     order (whole row groups); ``None`` when the internal zero-time choices form a cycle.
     ``cs``: ``mdp.choice_state``.
     """
-    rows = np.flatnonzero(internal & zero[cs]).astype(index_dtype(mdp.n_choices))
+    rows = graphs.flatnonzero(internal & zero[cs], index_dtype(mdp.n_choices))
     level = graphs.topological_levels(mdp.P.indptr, mdp.P.indices, cs, mdp.n_states, rows, zero)
     if level is None:
         return None
@@ -599,7 +610,7 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     cs = graphs.choice_states(mdp.row_start)
     mec, internal, leave = decomposition if decomposition is not None else _time_divergence(mdp, maximize)
     in_leave = _leave_states(mec, leave)
-    zero = mdp.duration[mdp.row_start[:-1]] == 0 if n else np.zeros(0, dtype=bool)
+    zero = ~mdp.timed[mdp.row_start[:-1]] if n else np.zeros(0, dtype=bool)
     z_rows = _zero_time_levels(mdp, internal & ~in_leave[cs], zero, cs)
     if z_rows is None:
         return None
@@ -726,7 +737,7 @@ def _gain(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     from scipy.sparse.csgraph import connected_components
 
     Ppi = mdp.P[choice].tocsr()
-    r, tau = mdp.reward[choice], mdp.duration[choice]
+    r, tau = mdp.reward[choice], mdp.durations(choice)
     n = mdp.n_states
     _, label = connected_components(Ppi, directed=True, connection="strong")
     coo = Ppi.tocoo()
