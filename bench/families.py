@@ -20,8 +20,10 @@ discounted solve (gamma 0.99, epsilon 1e-6, sound bound) and long-run average so
 1e-6) with their iterations, Storm's sound model checking of the same properties on the same
 MDP at the same guarantee (absolute precision 1e-6; Storm's conversion is not timed), a plain
 scipy value iteration (``P @ v`` + ``maximum.reduceat``, the sup-norm stopping rule), and the
-peak RSS of explore + build + our two solves (measured before Storm runs) in GB per million
-markings (``GB/M``), and the same above the process's baseline (``base MB``: interpreter,
+peak RSS of explore + build + our two solves (measured before Storm runs; each solve runs as
+``gspnr solve`` runs it, with the state space and the MDP alive and no other solution: the
+discounted values wait in a temporary file for Storm's check) in GB per million markings
+(``GB/M``), and the same above the process's baseline (``base MB``: interpreter,
 numpy, scipy and numba loaded, before any model data; ``+GB/M``); ``data GB/M`` is the
 resident memory above the baseline as the solvers start (the state space and the MDP, plus
 what the allocator kept), and ``peak in`` the stage that set the peak. The last lines say
@@ -45,6 +47,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -123,7 +126,16 @@ def baseline_vi(mdp) -> tuple[float, int]:
             return time.perf_counter() - t0, it
 
 
+def _spill(solution, file) -> int:
+    """Write a solution's values to ``file``; its iterations."""
+    import numpy as np
+
+    np.save(file, solution.values)
+    return solution.iterations
+
+
 def child(family: str, size: str, storm: bool) -> dict:
+    import numpy as np
     from gspnr_cli.planning.mdp import build_mdp
     from gspnr_cli.planning.reachability import explore
     from gspnr_cli.planning.solvers import solve_average, solve_discounted
@@ -148,10 +160,13 @@ def child(family: str, size: str, storm: bool) -> dict:
     ss, explore_s = timed("explore", lambda: explore(net))
     mdp, build_s = timed("build", lambda: build_mdp(ss))
     data_mb = current_rss_mb()  # the state space and the MDP, as the solvers start
-    disc, disc_s = timed("disc", lambda: solve_discounted(mdp, gamma=GAMMA, epsilon=EPSILON))
+    # each solve as `gspnr solve` runs it: the state space and the MDP alive, no other solution
+    # (the discounted values wait on disk for Storm's check)
+    spill = tempfile.TemporaryFile()
+    disc_it, disc_s = timed("disc", lambda: _spill(solve_discounted(mdp, gamma=GAMMA, epsilon=EPSILON), spill))
     avg, avg_s = timed("avg", lambda: solve_average(mdp, epsilon=EPSILON))
     out = dict(family=family, size=size, markings=ss.n_states, states=mdp.n_states, nnz=int(mdp.P.nnz),
-               load_s=load_s, explore_s=explore_s, build_s=build_s, disc_s=disc_s, disc_it=disc.iterations, avg_s=avg_s,
+               load_s=load_s, explore_s=explore_s, build_s=build_s, disc_s=disc_s, disc_it=disc_it, avg_s=avg_s,
                avg_it=avg.iterations, avg_method=avg.method, rss_mb=max(stage_mb.values()), base_mb=base_mb,
                data_mb=data_mb, peak_stage=max(stage_mb, key=stage_mb.get))
     out["scipy_s"], out["scipy_it"] = baseline_vi(mdp)
@@ -160,7 +175,8 @@ def child(family: str, size: str, storm: bool) -> dict:
 
         sb.LRA_PRECISION = EPSILON  # Storm's LRA precision is process-wide, absolute
         values, out["storm_disc_s"] = sb.storm_discounted(mdp, GAMMA, True, precision=EPSILON, absolute=True)
-        out["storm_disc_diff"] = float(abs(values - disc.values).max())
+        spill.seek(0)
+        out["storm_disc_diff"] = float(abs(values - np.load(spill)).max())
         values, out["storm_avg_s"] = sb.storm_average(mdp, True, precision=EPSILON)
         out["storm_avg_diff"] = float(abs(values - avg.values).max())
     return out
