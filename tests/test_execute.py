@@ -22,6 +22,7 @@ from typer.testing import CliRunner
 from gspnr_cli.cli import app
 from gspnr_cli.control.controllers import uniform
 from gspnr_cli.execution.executor import ExecuteOptions, Executor
+from gspnr_cli.execution.report import summarize
 from gspnr_cli.execution.resume import state_from_events
 from gspnr_cli.execution.sim import SimBackend
 from gspnr_cli.io import load_net
@@ -380,7 +381,33 @@ def test_ctrl_c_cancels_goals_and_exits_130(nets, tmp_path):
     sent = {e["goal_id"] for e in events if e["event"] == "goal" and e["status"] == "sent"}
     ended = {e["goal_id"] for e in events if e["event"] == "goal" and e["status"] in ("succeeded", "cancelled")}
     assert sent and sent == ended
-    assert any(e["event"] == "goal" and e["status"] == "cancelled" for e in events)
+    cancelled = [e for e in events if e["event"] == "goal" and e["status"] == "cancelled"]
+    assert cancelled and all(e["cause"] == "stop" for e in cancelled)
+    assert all(r["failures"] == 0 for r in summarize(events)["robots"].values())  # stopping is no failure
+
+
+def test_preempted_goal_is_cancelled_not_failed(tmp_path):
+    """An alarm (a clocked timer) lets the policy abort a robot's long move: its goal is
+    cancelled with cause 'preempted', and the report counts no failure."""
+    net_yaml = tmp_path / "abort.yaml"
+    net_yaml.write_text("kind: net\nplaces: [{name: A, tokens: 1}, Moving, B, {name: Clock, tokens: 1, role: resource},\n"
+                        "         {name: Alarm, role: resource}]\ntransitions:\n"
+                        "  - {name: Go, kind: action, in: [A], out: [Moving]}\n"
+                        "  - {name: Arrive, kind: timed, rate: 0.001, in: [Moving], out: [B]}\n"
+                        "  - {name: Ring, kind: timed, rate: 1, in: [Clock], out: [Alarm]}\n"
+                        "  - {name: Abort, kind: action, in: [Moving, Alarm], out: [B]}\n")
+    cfg = tmp_path / "exec.yaml"
+    cfg.write_text("kind: execution\nrobots: [{id: r1, namespace: /r1, place: A}]\n"
+                   "activities: [{place: Moving, server: move, type: test_msgs/action/Fibonacci, goal: {order: 1}, success: Arrive}]\n")
+    rules = tmp_path / "rules.yaml"
+    rules.write_text("kind: policy-rules\nrules:\n  - prefer: ['Go', 'Abort']\n")
+    events = run(net_yaml, rules, cfg, tmp_path / "run.jsonl", "--seed", "3")
+    assert [e["transition"] for e in events if e["event"] == "fired"] == ["Go", "Ring", "Abort"]
+    ends = [e for e in events if e["event"] == "goal" and e["status"] not in ("sent", "accepted", "feedback")]
+    assert [(e["status"], e["cause"]) for e in ends] == [("cancelled", "preempted")]
+    s = summarize(events)
+    assert s["goals"]["cancelled"] == 1 and s["robots"]["r1"]["failures"] == 0
+    assert s["activities"]["Moving"]["failures"] == 0
 
 
 def test_sim_backend_agrees_with_exact_evaluation(nets):

@@ -194,6 +194,20 @@ def test_busy_time_is_a_union_of_intervals():
     assert s["robots"]["r2"]["busy_time"] == 0.0 and s["robots"]["r2"]["goals"] == 0
 
 
+def test_cancellations_by_the_executor_are_not_failures():
+    """cancelled with cause preempted or stop (the executor's own) is no failure; cancelled
+    without a cause (another node cancelled the goal) is one; the Gantt rows say which."""
+    ev = [_start(), _goal(0, 1, "sent", "r1", "Arrive_A_B"), _goal(1, 1, "cancelled", "r1", "Arrive_A_B"),
+          _goal(2, 2, "sent", "r1", "Arrive_A_B"), _goal(3, 2, "cancelled", "r1", "Arrive_A_B"),
+          _goal(4, 3, "sent", "r1", "Arrive_A_B"), _goal(5, 3, "cancelled", "r1", "Arrive_A_B"),
+          {"event": "end", "time": 6.0, "reason": "interrupted"}]
+    ev[2]["cause"], ev[4]["cause"] = "preempted", "stop"
+    s = summarize(_numbered(ev))
+    assert s["goals"]["cancelled"] == 3 and s["robots"]["r1"]["failures"] == 1
+    assert s["activities"]["Nav_<from>_<to>"]["failures"] == 1
+    assert [r["failed"] for r in gantt_rows(_numbered(ev))] == [False, False, True]
+
+
 def test_measured_mean_per_activity():
     acts = summarize(_numbered(_events()))["activities"]
     nav, insp = acts["Nav_<from>_<to>"], acts["Inspect"]

@@ -104,6 +104,7 @@ class _Goal:
     sent: float
     deadline: float
     failed: str = ""                   # set when we cancel it for a timeout
+    cause: str = ""                    # why we cancelled it otherwise: "preempted" or "stop"
 
 
 class _Stop(Exception):
@@ -352,6 +353,7 @@ class Executor:
         """The robot leaves its activity: forget its goal (cancelling it when still active)."""
         gid = self.robot_goal.pop(r, None)
         if gid is not None and cancel and gid in self.goals:
+            self.goals[gid].cause = self.goals[gid].cause or "preempted"
             self.backend.cancel_goal(gid)
         self.rstate[r] = IDLE
         self.done_at.pop(r, None)
@@ -528,6 +530,8 @@ class Executor:
             extra["detail"] = ev.detail
         if ev.result is not None and status == SUCCEEDED:
             extra["result"] = ev.result
+        if status == CANCELLED and g.cause:
+            extra["cause"] = g.cause
         self.log("goal", status=status, **base, **extra)
         if self.robot_goal.get(r) != g.goal_id:
             return
@@ -715,19 +719,22 @@ class Executor:
         """Cancel every active goal and wait (bounded, wall time) for their ends."""
         if not self.goals:
             return
-        for gid in list(self.goals):
+        for gid, g in list(self.goals.items()):
+            g.cause = g.cause or "stop"
             self.backend.cancel_goal(gid)
         limit = _time.monotonic() + self.opt.cancel_timeout
         while self.goals and _time.monotonic() < limit:
             for ev in self.backend.wait(self._clock() - self.t0 + 0.5):
                 if ev.kind in TERMINAL and ev.goal_id in self.goals:
                     g = self.goals.pop(ev.goal_id)
-                    self._count(ev.kind)
-                    self.log("goal", status=ev.kind, goal_id=g.goal_id, robot=self.robots[g.robot].id,
+                    status = "timeout" if g.failed == "timeout" and ev.kind == CANCELLED else ev.kind
+                    self._count(status)
+                    self.log("goal", status=status, goal_id=g.goal_id, robot=self.robots[g.robot].id,
                              namespace=self.robots[g.robot].namespace, place=self.net.places[g.place],
                              transition=self.net.transitions[g.transition],
                              activity=self.plan.activities[g.place].label, **self._server_fields(g),
-                             attempt=g.attempt, **({"detail": ev.detail} if ev.detail else {}))
+                             attempt=g.attempt, **({"detail": ev.detail} if ev.detail else {}),
+                             **({"cause": g.cause} if status == CANCELLED else {}))
         for g in list(self.goals.values()):
             self._count(LOST)
             self.log("goal", status=LOST, goal_id=g.goal_id, robot=self.robots[g.robot].id,

@@ -39,6 +39,7 @@ __all__ = ["summarize", "gantt_rows", "measured_durations", "model_means", "TERM
 FORMAT = "gspnr-run-report/1"
 TERMINAL = ("succeeded", "rejected", "aborted", "cancelled", "timeout", "lost")
 FAILED = ("rejected", "aborted", "cancelled", "timeout", "lost")
+CAUSES = ("preempted", "stop")  # why the executor cancelled a goal itself: not failures
 GOAL_STATUSES = ("sent", "accepted", "feedback") + TERMINAL
 OPEN = "open"
 MAX_NOTES = 20
@@ -58,10 +59,17 @@ class _Goal:
     end: Optional[float] = None     # time of the first terminal event
     status: Optional[str] = None    # that terminal event's status; None while open
     end_line: int = 0               # the line of that terminal event
+    cause: Optional[str] = None     # a cancellation's cause: "preempted" or "stop" (ours)
 
     @property
     def label(self) -> str:
         return self.activity or self.place or self.transition or "?"
+
+    @property
+    def failed(self) -> bool:
+        """Ended in failure: rejected, aborted, timed out, lost, or cancelled but not by the
+        executor (which cancels a goal when the model pre-empts its activity or the run stops)."""
+        return self.status in FAILED and not (self.status == "cancelled" and self.cause in CAUSES)
 
 
 class _Run:
@@ -128,6 +136,8 @@ class _Run:
                 self.note(i, f"goal {gid}: '{status}' after its '{g.status}': ignored")
                 return
             g.status, g.end, g.end_line = status, t, i + 1
+            if status == "cancelled" and ev.get("cause") in CAUSES:
+                g.cause = ev["cause"]
 
     # --- derived ---------------------------------------------------------------------------
 
@@ -218,6 +228,10 @@ def summarize(events: list[dict[str, Any]]) -> dict[str, Any]:
     ``activities`` (label -> {transitions, goals, count (succeeded), failures, mean, min,
     max (measured), model_mean, ratio (mean / model_mean)}), ``log_messages`` ({warning:
     count, error: count}), ``errors`` (the messages of ``error`` events), ``notes``.
+    A failure is a goal rejected, aborted, timed out or lost, or cancelled by someone else: a
+    cancellation the executor made itself (its goal event's ``cause``: ``preempted``, the
+    model fired another transition out of the activity; ``stop``, the run ended) is counted
+    under ``goals.cancelled`` only.
 
     ``model_mean`` of an activity is the model's mean duration averaged over its succeeded
     goals (each goal weighs its own transition's ``1/rate``), so ``ratio`` compares like with
@@ -280,7 +294,7 @@ def summarize(events: list[dict[str, Any]]) -> dict[str, Any]:
         robots[rid] = {
             "namespace": ns, "class": info.get(rid, {}).get("class"),
             "goals": len(mine), "succeeded": sum(g.status == "succeeded" for g in mine),
-            "failures": sum(g.status in FAILED for g in mine),
+            "failures": sum(g.failed for g in mine),
             "open": sum(g.status is None and g.start is not None for g in mine),
             "busy_time": busy, "utilisation": busy / duration if duration > 0 else None,
         }
@@ -316,7 +330,7 @@ def summarize(events: list[dict[str, Any]]) -> dict[str, Any]:
         s = _stats(values)
         activities[label] = {
             "transitions": sorted(e["transitions"]), "goals": len(e["goals"]), "count": len(values),
-            "failures": sum(g.status in FAILED for g in e["goals"]), **s, "model_mean": model_mean,
+            "failures": sum(g.failed for g in e["goals"]), **s, "model_mean": model_mean,
             "ratio": s["mean"] / model_mean if s["mean"] is not None and model_mean else None,
         }
 
@@ -345,7 +359,8 @@ def summarize(events: list[dict[str, Any]]) -> dict[str, Any]:
 def gantt_rows(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per goal that was sent: ``robot``, ``activity`` (its label), ``start`` (sent),
     ``end`` (its terminal event, or the log's last event for an open goal), ``outcome`` (the
-    terminal status, or ``"open"``), plus ``goal_id``, ``transition`` and ``attempt``; ordered
+    terminal status, or ``"open"``), ``failed`` (see the summary's failures), plus ``goal_id``,
+    ``transition`` and ``attempt``; ordered
     by start, then goal_id."""
     run = _Run(events)
     rows = []
@@ -354,7 +369,7 @@ def gantt_rows(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
         if iv is None:
             continue
         rows.append({"robot": g.robot, "activity": g.label, "start": iv[0], "end": iv[1],
-                     "outcome": g.status or OPEN, "goal_id": g.goal_id, "transition": g.transition,
+                     "outcome": g.status or OPEN, "failed": g.failed, "goal_id": g.goal_id, "transition": g.transition,
                      "attempt": g.attempt})
     rows.sort(key=lambda r: (r["start"], r["goal_id"]))
     return rows

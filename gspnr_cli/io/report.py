@@ -230,7 +230,7 @@ def gantt_png(events: list[dict[str, Any]], summary: Optional[dict[str, Any]] = 
         any_open |= open_
         ax.barh(y, r["end"] - r["start"], left=r["start"], height=0.6, color=color[r["activity"]],
                 edgecolor="black", linewidth=0.4, alpha=0.55 if open_ else 1.0, hatch="//" if open_ else None)
-        if r["outcome"] in FAILED:
+        if r["failed"]:
             failed_x.append(r["end"]); failed_y.append(y)
     if failed_x:
         ax.plot(failed_x, failed_y, linestyle="none", marker="x", color="red", markersize=9,
@@ -249,7 +249,7 @@ def gantt_png(events: list[dict[str, Any]], summary: Optional[dict[str, Any]] = 
         handles.append(Patch(facecolor="white", edgecolor="none", label=f"(+{len(labels) - MAX_LEGEND} more)"))
     if failed_x:
         handles.append(Line2D([], [], linestyle="none", marker="x", color="red", markersize=8,
-                              markeredgewidth=2, label="failed (" + "/".join(FAILED) + ")"))
+                              markeredgewidth=2, label="failed (" + "/".join(FAILED) + ": not those the executor cancelled)"))
     if any_open:
         handles.append(Patch(facecolor="lightgrey", edgecolor="black", hatch="//", linewidth=0.4,
                              label="open (no end in the log)"))
