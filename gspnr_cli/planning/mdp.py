@@ -114,6 +114,32 @@ def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: 
     order = "F" if probe.flags.f_contiguous else "C"
     gather = _gather_columns.for_work(kernel_units(min(n, step) * len(cols)))
     flat = np.empty(min(n, step) * len(cols))  # one buffer for every block (its first part for the last)
+    with _one_blas_thread(n * len(cols)):
+        _block_rates(markings, cols, token, marked, use_token, use_marked, step, order, gather, flat, rate)
+    return rate
+
+
+SINGLE_THREAD_WORK = 1 << 20  # place-reward products of this many entries or more run on one BLAS thread
+
+
+def _one_blas_thread(work: int):
+    """BLAS limited to one thread for the place-reward products (when ``work`` is large enough
+    for BLAS to use several): they are short and memory-bound, and a second thread mostly waits
+    for a core when another process keeps one busy (grid 5x3 beside another process: 0.05 s on
+    one thread, 0.14-0.20 s on two). Each row's sum is computed by one thread either way: the
+    same bits (checked on the bench families)."""
+    import contextlib
+
+    if work < SINGLE_THREAD_WORK:
+        return contextlib.nullcontext()
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1, user_api="blas")
+
+
+def _block_rates(markings, cols, token, marked, use_token, use_marked, step, order, gather, flat, rate) -> None:
+    """:func:`_place_reward_rate`'s blocks, in place on ``rate``."""
+    n = markings.shape[0]
     for a in range(0, n, step):
         rows = min(step, n - a)
         sub = flat[:rows * len(cols)].reshape((rows, len(cols)), order=order)
@@ -123,7 +149,6 @@ def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: 
             m = (np.minimum(sub, 1.0, out=sub) if use_token else sub) @ marked
             r = m if r is None else r + m
         rate[a:a + step] = r
-    return rate
 
 
 @jit.kernel
