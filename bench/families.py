@@ -187,8 +187,6 @@ def warm_up() -> float:
     small model (the state space's integer widths are those of every family here)."""
     code = ("import sys; sys.path[:0] = [%r, %r]\n"
             "from stress_family import stress_net\n"
-            "from gspnr_cli.planning import reachability\n"
-            "reachability.TRAP_KERNEL_EDGES = 0  # the trap check's kernel too (large sizes run it)\n"
             "from gspnr_cli.planning.reachability import explore\n"
             "from gspnr_cli.planning.mdp import build_mdp\n"
             "from gspnr_cli.planning.solvers import solve_average, solve_discounted\n"
