@@ -41,19 +41,22 @@ def test_codes_widen_with_the_transitions():
         assert mdp.code[:T].tolist() == list(range(T))
 
 
-def test_place_reward_rates_same_bits_on_one_blas_thread(monkeypatch):
-    """The place-reward products give the same bits whether BLAS runs on one thread (large
-    models) or as it likes (small ones)."""
+def test_place_reward_rates_against_numpy(monkeypatch):
+    """Place-reward rates per marking equal numpy's products (to rounding), compiled and
+    interpreted bit for bit, with token rewards, marked rewards, both or neither."""
     from gspnr_cli.planning import mdp as mdp_mod
 
     rng = np.random.default_rng(5)
-    markings = rng.integers(0, 4, size=(60_000, 50), dtype=np.uint8)
-    per_marked, per_token = rng.normal(size=50), rng.normal(size=50)
+    markings = rng.integers(0, 4, size=(3_000, 40), dtype=np.uint8)
+    per_marked, per_token = rng.normal(size=40), rng.normal(size=40)
     per_marked[::3] = 0.0
-    out = []
-    for limit in (0, 1 << 62):  # always one thread, never limited
-        monkeypatch.setattr(mdp_mod, "SINGLE_THREAD_WORK", limit)
-        out.append(mdp_mod._place_reward_rate(markings, per_marked, per_token))
-    assert out[0].tobytes() == out[1].tobytes()
-    want = (markings > 0) @ per_marked + markings.astype(np.float64) @ per_token
-    np.testing.assert_allclose(out[0], want, rtol=1e-12, atol=1e-12)
+    per_token[1::4] = 0.0
+    zero = np.zeros(40)
+    for pm, pt in ((per_marked, per_token), (per_marked, zero), (zero, per_token), (zero, zero)):
+        want = (markings > 0) @ pm + markings.astype(np.float64) @ pt
+        out = []
+        for mode in ("always", "never"):
+            monkeypatch.setenv("GSPNR_JIT", mode)
+            out.append(mdp_mod._place_reward_rate(markings, pm, pt))
+        assert out[0].tobytes() == out[1].tobytes()
+        np.testing.assert_allclose(out[0], want, rtol=1e-12, atol=1e-12)

@@ -89,81 +89,42 @@ def max_exit_rate(ss: StateSpace) -> float:
     return top
 
 
-BLOCK = (1_000_000, 4_000_000)  # floats per block of place-reward columns: 1/16 of the work, within these
-
-
 def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: np.ndarray) -> np.ndarray:
-    """Reward per unit of time earned by place rewards in each marking (only the rewarded
-    columns are read, a block of rows at a time: no float copy of the whole marking matrix).
-
-    Per block, ``tokens @ per_token + min(tokens, 1) @ per_marked``; a product whose reward
-    vector is all zero is skipped (it adds only zeros: at most the sign of a zero rate
-    changes, which the caller's ``rate + transition rewards`` (never -0.0) washes out). The
-    products are BLAS's, whose sums depend on the block's shape and memory order, so the blocks
-    are as ever: ``markings[a:a + step, cols]`` as floats, in the order numpy's indexing gives
-    (column-major); :func:`_gather_columns` fills them, reusing one buffer."""
+    """Reward per unit of time earned by place rewards in each marking: ``tokens . per_token +
+    marked . per_marked`` over the rewarded places, summed in place order
+    (:func:`_reward_rates`: one pass over the markings, no float copy of them)."""
     n = markings.shape[0]
     rate = np.zeros(n)
     cols = np.flatnonzero((per_marked != 0) | (per_token != 0))
     if not len(cols):
         return rate
-    marked, token = per_marked[cols], per_token[cols]
-    use_token, use_marked = bool(token.any()), bool(marked.any())
-    step = max(1, min(max(n * len(cols) // 16, BLOCK[0]), BLOCK[1]) // len(cols))  # small models: a small buffer
-    probe = np.zeros((3, 3), dtype=markings.dtype)[0:2, np.array([0, 2])].astype(np.float64)
-    order = "F" if probe.flags.f_contiguous else "C"
-    gather = _gather_columns.for_work(kernel_units(min(n, step) * len(cols)))
-    flat = np.empty(min(n, step) * len(cols))  # one buffer for every block (its first part for the last)
-    with _one_blas_thread(n * len(cols)):
-        _block_rates(markings, cols, token, marked, use_token, use_marked, step, order, gather, flat, rate)
+    marked = np.ascontiguousarray(per_marked[cols], dtype=np.float64)
+    token = np.ascontiguousarray(per_token[cols], dtype=np.float64)
+    _reward_rates.for_work(kernel_units(n * len(cols)))(markings, cols, token, marked, bool(token.any()),
+                                                        bool(marked.any()), rate)
     return rate
 
 
-SINGLE_THREAD_WORK = 1 << 20  # place-reward products of this many entries or more run on one BLAS thread
-
-
-def _one_blas_thread(work: int):
-    """BLAS limited to one thread for the place-reward products (when ``work`` is large enough
-    for BLAS to use several): they are short and memory-bound, and a second thread mostly waits
-    for a core when another process keeps one busy (grid 5x3 beside another process: 0.05 s on
-    one thread, 0.14-0.20 s on two). Each row's sum is computed by one thread either way: the
-    same bits (checked on the bench families)."""
-    import contextlib
-
-    if work < SINGLE_THREAD_WORK:
-        return contextlib.nullcontext()
-    from threadpoolctl import threadpool_limits
-
-    return threadpool_limits(1, user_api="blas")
-
-
-def _block_rates(markings, cols, token, marked, use_token, use_marked, step, order, gather, flat, rate) -> None:
-    """:func:`_place_reward_rate`'s blocks, in place on ``rate``."""
-    n = markings.shape[0]
-    for a in range(0, n, step):
-        rows = min(step, n - a)
-        sub = flat[:rows * len(cols)].reshape((rows, len(cols)), order=order)
-        gather(markings, a, cols, sub, not use_token)  # min(tokens, 1) at once when only that is used
-        r = sub @ token if use_token else None
-        if use_marked:  # tokens are integers: min(tokens, 1) says "marked"
-            m = (np.minimum(sub, 1.0, out=sub) if use_token else sub) @ marked
-            r = m if r is None else r + m
-        rate[a:a + step] = r
-
-
 @jit.kernel
-def _gather_columns(markings, start, cols, out, clip):
-    """``out[i, j] = markings[start + i, cols[j]]`` as floats (with ``clip``, at most 1), for the
-    rows of ``out``: 256 rows at a time, column by column (``out`` is column-major; the rows'
-    tokens stay in cache)."""
-    n = out.shape[0]
-    for a in range(0, n, 256):
-        b = min(a + 256, n)
+def _reward_rates(markings, cols, token, marked, use_token, use_marked, rate):
+    """``rate[i] = sum_j tokens_ij token[j] + sum_j [tokens_ij > 0] marked[j]`` over the columns
+    ``cols`` (each sum from 0.0 in column order; a sum whose weights are all zero is not
+    formed: it would add only zeros)."""
+    for i in range(markings.shape[0]):
+        t = 0.0
+        m = 0.0
         for j in range(len(cols)):
-            c = cols[j]
-            for i in range(a, b):
-                x = markings[start + i, c]
-                out[i, j] = min(x, 1) if clip else x
+            x = markings[i, cols[j]]
+            if use_token:
+                t += x * token[j]
+            if use_marked and x > 0:
+                m += marked[j]
+        if use_token and use_marked:
+            rate[i] = t + m
+        elif use_token:
+            rate[i] = t
+        else:
+            rate[i] = m
 
 
 def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
