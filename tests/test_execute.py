@@ -63,6 +63,16 @@ def run(net, policy, config, log, *extra, code=0):
     return read_log(str(log)).events
 
 
+def one_robot(tmp_path, net_body: str, activity: str):
+    """A net file (``kind: net`` + ``net_body``) and an execution config: robot r1 at A, one
+    activity (the inside of its flow mapping)."""
+    net_yaml, cfg = tmp_path / "net.yaml", tmp_path / "exec.yaml"
+    net_yaml.write_text("kind: net\n" + net_body)
+    cfg.write_text("kind: execution\nrobots: [{id: r1, namespace: /r1, place: A}]\n"
+                   "activities: [{" + activity + "}]\n")
+    return net_yaml, cfg
+
+
 def replay(net_path, events, config=None):
     """Check the log against the net; return the markings after each firing and the robot places."""
     net = load_net(str(net_path))
@@ -228,15 +238,13 @@ def test_faults_on_the_sim_backend(nets, tmp_path):
 
 
 def test_on_failure_fires_a_transition(tmp_path):
-    net_yaml = tmp_path / "fallback.yaml"
-    net_yaml.write_text("kind: net\nplaces: [{name: A, tokens: 1}, Moving, B, Failed]\ntransitions:\n"
-                        "  - {name: Go, kind: action, in: [A], out: [Moving]}\n"
-                        "  - {name: Arrive, kind: timed, rate: 1, in: [Moving], out: [B]}\n"
-                        "  - {name: GiveUp, kind: timed, rate: 0.01, in: [Moving], out: [Failed]}\n")
-    cfg = tmp_path / "exec.yaml"
-    cfg.write_text("kind: execution\nrobots: [{id: r1, namespace: /r1, place: A}]\n"
-                   "activities: [{place: Moving, server: move, type: test_msgs/action/Fibonacci, goal: {order: 1},\n"
-                   "              success: Arrive, on_failure: {fire: GiveUp}}]\n")
+    net_yaml, cfg = one_robot(
+        tmp_path, "places: [{name: A, tokens: 1}, Moving, B, Failed]\ntransitions:\n"
+                  "  - {name: Go, kind: action, in: [A], out: [Moving]}\n"
+                  "  - {name: Arrive, kind: timed, rate: 1, in: [Moving], out: [B]}\n"
+                  "  - {name: GiveUp, kind: timed, rate: 0.01, in: [Moving], out: [Failed]}\n",
+        "place: Moving, server: move, type: test_msgs/action/Fibonacci, goal: {order: 1},\n"
+        "              success: Arrive, on_failure: {fire: GiveUp}")
     rules = tmp_path / "rules.yaml"
     rules.write_text("kind: policy-rules\nrules:\n  - prefer: ['Go']\n")
     events = run(net_yaml, rules, cfg, tmp_path / "run.jsonl", "--abort", "1", "--seed", "4")
@@ -389,16 +397,14 @@ def test_ctrl_c_cancels_goals_and_exits_130(nets, tmp_path):
 def test_preempted_goal_is_cancelled_not_failed(tmp_path):
     """An alarm (a clocked timer) lets the policy abort a robot's long move: its goal is
     cancelled with cause 'preempted', and the report counts no failure."""
-    net_yaml = tmp_path / "abort.yaml"
-    net_yaml.write_text("kind: net\nplaces: [{name: A, tokens: 1}, Moving, B, {name: Clock, tokens: 1, role: resource},\n"
-                        "         {name: Alarm, role: resource}]\ntransitions:\n"
-                        "  - {name: Go, kind: action, in: [A], out: [Moving]}\n"
-                        "  - {name: Arrive, kind: timed, rate: 0.001, in: [Moving], out: [B]}\n"
-                        "  - {name: Ring, kind: timed, rate: 1, in: [Clock], out: [Alarm]}\n"
-                        "  - {name: Abort, kind: action, in: [Moving, Alarm], out: [B]}\n")
-    cfg = tmp_path / "exec.yaml"
-    cfg.write_text("kind: execution\nrobots: [{id: r1, namespace: /r1, place: A}]\n"
-                   "activities: [{place: Moving, server: move, type: test_msgs/action/Fibonacci, goal: {order: 1}, success: Arrive}]\n")
+    net_yaml, cfg = one_robot(
+        tmp_path, "places: [{name: A, tokens: 1}, Moving, B, {name: Clock, tokens: 1, role: resource},\n"
+                  "         {name: Alarm, role: resource}]\ntransitions:\n"
+                  "  - {name: Go, kind: action, in: [A], out: [Moving]}\n"
+                  "  - {name: Arrive, kind: timed, rate: 0.001, in: [Moving], out: [B]}\n"
+                  "  - {name: Ring, kind: timed, rate: 1, in: [Clock], out: [Alarm]}\n"
+                  "  - {name: Abort, kind: action, in: [Moving, Alarm], out: [B]}\n",
+        "place: Moving, server: move, type: test_msgs/action/Fibonacci, goal: {order: 1}, success: Arrive")
     rules = tmp_path / "rules.yaml"
     rules.write_text("kind: policy-rules\nrules:\n  - prefer: ['Go', 'Abort']\n")
     events = run(net_yaml, rules, cfg, tmp_path / "run.jsonl", "--seed", "3")
@@ -506,13 +512,11 @@ def test_outcome_picks_the_switch_branch_from_the_result(nets, tmp_path):
 
 
 def test_sim_durations_file_sets_activity_times(tmp_path):
-    net_yaml = tmp_path / "loop.yaml"
-    net_yaml.write_text("kind: net\nplaces: [{name: A, tokens: 1}, Moving]\ntransitions:\n"
-                        "  - {name: Go, kind: action, in: [A], out: [Moving]}\n"
-                        "  - {name: Arrive, kind: timed, rate: 0.25, in: [Moving], out: [A]}\n")
-    cfg = tmp_path / "exec.yaml"
-    cfg.write_text("kind: execution\nrobots: [{id: r1, namespace: /r1, place: A}]\n"
-                   "activities: [{place: Moving, server: move, type: test_msgs/action/Fibonacci, goal: {order: '<mean>'}}]\n")
+    net_yaml, cfg = one_robot(
+        tmp_path, "places: [{name: A, tokens: 1}, Moving]\ntransitions:\n"
+                  "  - {name: Go, kind: action, in: [A], out: [Moving]}\n"
+                  "  - {name: Arrive, kind: timed, rate: 0.25, in: [Moving], out: [A]}\n",
+        "place: Moving, server: move, type: test_msgs/action/Fibonacci, goal: {order: '<mean>'}")
     dur = tmp_path / "d.yaml"
     dur.write_text("kind: durations\ndurations:\n  Arrive: {dist: deterministic}\n")
     events = run(net_yaml, "first", cfg, tmp_path / "run.jsonl", "--durations", dur, "--max-time", "20", "--seed", "1")
