@@ -79,8 +79,9 @@ SHARED = shared_files() or ["(absent)"]
 
 
 def _shared(name: str) -> str:
-    if name == "(absent)":
-        pytest.skip("../shared/data not present")
+    """The path of a file of ../shared/data; skips the test (with the reason) where it is absent."""
+    if name == "(absent)" or not (SHARED_DATA / name).is_file():
+        pytest.skip(f"../shared/data/{name} not present")
     return str(SHARED_DATA / name)
 
 
