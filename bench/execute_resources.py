@@ -24,8 +24,11 @@ from the mock's record, the round trip seen by the robot: its result sent to its
 received (DDS both ways, included). Median and p99 of each.
 
 ``--feedback-period P`` runs the mock in its module form (``python -m
-gspnr_cli.execution.mock_robots``), which takes that option: feedback messages are most of the
-executor's CPU (rclpy takes and converts every one, also those the backend throttles away).
+gspnr_cli.execution.mock_robots``), which takes that option. The generated config logs no
+feedback, so the executor does not subscribe to the robots' feedback topics (the action
+protocol makes them optional for a client): the robots' feedback rate should not show in its
+CPU. (Before it spoke the protocol itself, rclpy's ActionClient received and deserialised
+every feedback message: most of the executor's CPU, 16.5 % of one core at 20 robots.)
 
 Then the sim backend on the same net and config at ``--time-scale 0``: log events per wall
 second (and firings per second).

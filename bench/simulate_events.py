@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gspnr_cli.io import load_net  # noqa: E402
-from gspnr_cli.io.policies import load_controllers  # noqa: E402
+from gspnr_cli.control.specs import load_controllers  # noqa: E402
 from gspnr_cli.simulation import SimConfig, build_tables, confidence, simulate  # noqa: E402
 
 
@@ -136,7 +136,7 @@ def main() -> None:
     print(f"--jobs 2 / --jobs 1: {rates[2] / rates[1]:.2f}", flush=True)
     out["jobs_ratio"] = rates[2] / rates[1]
     if not a.no_durations:  # non-exponential delays: every timed transition deterministic (per-server clocks)
-        from gspnr_cli.io.durations import durations_from_source
+        from gspnr_cli.simulation.durations_file import durations_from_source
         from gspnr_cli.io.source import parse
 
         dur = durations_from_source(parse("bench.yaml", "kind: durations\n'*': {dist: deterministic}\n"), net)

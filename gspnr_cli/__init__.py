@@ -3,13 +3,30 @@
 The library API, importable from here (loaded on first use, so ``import gspnr_cli`` stays light):
 
 - :func:`load_net` (``io``): any net source (hand-written net, mission + map, ``net.json``,
-  GreatSPN/PNML) as a :class:`Net` (``model.net``);
-- :func:`compose_mission`, :func:`compose_net_file` (``model.compose``): file models -> ``Net``;
+  GreatSPN/PNML) as a :class:`Net` (``model.net``); :func:`compose_mission`,
+  :func:`compose_net_file` (``model.compose``): file models -> ``Net``;
 - :func:`explore` (``planning.reachability``) -> :func:`build_mdp` (``planning.mdp``) ->
-  :func:`solve` (``planning.planner``: all three, then the solver of the objective);
-- controllers (``control.controllers``): what a policy does in each MDP state;
-- :func:`simulate` (``simulation``) and :func:`evaluate` (``evaluation``) of controllers;
+  :func:`solve` (``planning.planner``: all three, then the solver of the objective, set by a
+  :class:`SolveOptions`); :func:`save_policy` / :func:`load_policy` (``policy.npz``);
+- controllers (``control``): what the team does in each MDP state: :func:`uniform`,
+  :func:`first`, :func:`from_policy`, or :func:`load_controllers` for the command line's
+  ``-p`` specs (``random``, ``first``, a ``policy.npz``, a rules file);
+- :func:`simulate` with a :class:`SimConfig` (``simulation``) and :func:`summarize` of its
+  runs; :func:`evaluate` (``evaluation``): exact values of a controller;
 - :class:`GspnrError`: every input problem.
+
+Example
+-------
+>>> import gspnr_cli as g
+>>> net = g.load_net("models/navigation.yaml")
+>>> result = g.solve(net, "average")
+>>> ctl = g.from_policy(result.policy, result.states, result.mdp)
+>>> ev = g.evaluate(result.states, result.mdp, ctl, "average")
+>>> abs(ev.value - result.summary["value"]) < 1e-6
+True
+>>> runs = g.simulate(result.states, result.mdp, ctl, g.SimConfig(runs=200, horizon=500.0, seed=1))
+>>> len(runs.reward)
+200
 
 The code map (folder -> what it does -> what it builds on) is in the README's Development section.
 """
@@ -28,9 +45,23 @@ _API = {
     "explore": "gspnr_cli.planning.reachability",
     "build_mdp": "gspnr_cli.planning.mdp",
     "solve": "gspnr_cli.planning.planner",
+    "SolveOptions": "gspnr_cli.planning.options",
+    "Solution": "gspnr_cli.planning.solvers",
+    "Policy": "gspnr_cli.planning.policy",
+    "save_policy": "gspnr_cli.planning.policy_file",
+    "load_policy": "gspnr_cli.planning.policy_file",
+    "Controller": "gspnr_cli.control.controllers",
+    "uniform": "gspnr_cli.control.controllers",
+    "first": "gspnr_cli.control.controllers",
+    "from_policy": "gspnr_cli.control.controllers",
+    "load_controllers": "gspnr_cli.control.specs",
     "simulate": "gspnr_cli.simulation",
+    "SimConfig": "gspnr_cli.simulation",
+    "summarize": "gspnr_cli.simulation",
     "evaluate": "gspnr_cli.evaluation",
+    "Evaluation": "gspnr_cli.evaluation",
     "GspnrError": "gspnr_cli.errors",
+    "ParameterError": "gspnr_cli.errors",
 }
 
 __all__ = sorted(_API) + ["__version__"]

@@ -40,3 +40,21 @@ class GspnrErrors(GspnrError):
 
     def __str__(self) -> str:
         return "\n".join(str(e) for e in self.errors)
+
+
+class ParameterError(GspnrError):
+    """A setting out of its range or in a combination that cannot work.
+
+    ``template`` has one ``{}`` per name in ``parameters``: the library's message names the
+    parameters as Python does (``gamma must be in (0, 1), got 1``); :meth:`as_options` names
+    them as the command line's options (``--gamma must be in (0, 1), got 1``).
+    """
+
+    def __init__(self, template: str, *parameters: str):
+        super().__init__(template.format(*parameters))
+        self.template = template
+        self.parameters = parameters
+
+    def as_options(self) -> str:
+        """The message with each parameter written as its option, ``--max-states`` for ``max_states``."""
+        return self.template.format(*("--" + p.replace("_", "-") for p in self.parameters))

@@ -54,12 +54,12 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from gspnr_cli.control.controllers import Controller
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.planning.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
 from gspnr_cli.model.net import RANDOM, TIMED
+from gspnr_cli.planning.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
+from gspnr_cli.planning.options import OBJECTIVES, check_gamma, check_objective
 from gspnr_cli.planning.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace
 from gspnr_cli.planning.solvers import heavy_states
 
-OBJECTIVES = ("discounted", "total", "average")
 
 __all__ = ["Evaluation", "evaluate", "OBJECTIVES", "markov_chain", "firing_matrix"]
 
@@ -373,12 +373,11 @@ def _marking_text(ss: StateSpace, mdp: MDP, s: int) -> str:
 
 def check_options(objective: str, gamma: float, solver: str) -> None:
     """Refuse an unknown objective or solver, or a discount outside (0, 1)."""
-    if objective not in OBJECTIVES:
-        raise GspnrError(f"unknown objective '{objective}' (use {', '.join(OBJECTIVES)})")
+    check_objective(objective)
     if solver not in SOLVERS:
         raise GspnrError(f"unknown solver '{solver}' (use {', '.join(SOLVERS)})")
-    if objective == "discounted" and not 0.0 < gamma < 1.0:
-        raise GspnrError(f"--gamma must be in (0, 1), got {gamma:g}")
+    if objective == "discounted":
+        check_gamma(gamma)
 
 
 def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *,

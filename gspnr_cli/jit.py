@@ -7,7 +7,7 @@ numba's cache) when ``units`` reaches :data:`THRESHOLD`, and the same source run
 interpreter otherwise, so small models never pay numba's import and cache load (~0.4 s) and
 large ones never run a Python loop per state; once a process has loaded numba, jobs from
 :data:`EARLY` units run compiled too (a cached kernel loads in a few milliseconds). Both run the same operations in the same order
-on IEEE doubles (no ``fastmath``), so they return the same bits; ``tests/test_jit.py`` checks it.
+on IEEE doubles (no ``fastmath``), so they return the same bits; ``tests/planning/test_jit.py`` checks it.
 
 ``GSPNR_JIT=always`` / ``never`` overrides the choice (tests and benchmarks); the default is
 ``auto``.

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -20,3 +22,36 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data not present")
     return SHARED_DATA
+
+
+# --- running the command line: the one runner every test uses ------------------------------------
+
+BIN = Path(sys.executable).parent  # the environment the tests run in (its gspnr script)
+
+
+def invoke(*args, input: str | bytes | None = None):
+    """Run ``gspnr ARGS`` in this process (typer's ``CliRunner``): the result has ``exit_code``,
+    ``stdout``, ``stderr`` and ``output``. Arguments may be paths or numbers."""
+    from typer.testing import CliRunner
+
+    from gspnr_cli.cli import app
+
+    return CliRunner().invoke(app, [str(a) for a in args], input=input)
+
+
+def run_gspnr(*args, input: str | bytes | None = None, cwd: Path = ROOT, env: dict[str, str] | None = None,
+              timeout: float = 120, installed: bool = False, text: bool | None = None) -> subprocess.CompletedProcess:
+    """Run ``gspnr ARGS`` in a child process, as a shell would (pipes, exit codes, signals):
+    ``python -m gspnr_cli``, or the installed ``.venv/bin/gspnr`` script with ``installed``.
+    Text in and out unless ``input`` is bytes or ``text`` is False."""
+    program = [str(BIN / "gspnr")] if installed else [sys.executable, "-m", "gspnr_cli"]
+    text = not isinstance(input, bytes) if text is None else text
+    return subprocess.run([*program, *map(str, args)], input=input, capture_output=True, cwd=cwd, env=env,
+                          timeout=timeout, text=text)
+
+
+@pytest.fixture
+def gspnr_in(tmp_path, monkeypatch):
+    """:func:`invoke` run from ``tmp_path`` (so messages show short relative file names)."""
+    monkeypatch.chdir(tmp_path)
+    return invoke

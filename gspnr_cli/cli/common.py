@@ -21,7 +21,7 @@ import typer
 from rich.console import Console
 from typer.core import TyperArgument, TyperCommand, TyperGroup, TyperOption
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError
 
 err = Console(stderr=True, highlight=False, soft_wrap=True)
 
@@ -46,7 +46,8 @@ def cap(text: str, limit: int = MAX_MESSAGE) -> str:
 
 
 def fail(e: GspnrError) -> None:
-    lines = str(e).splitlines() or ["invalid input"]
+    """Print an input error, one line per problem; a :class:`ParameterError` names its options."""
+    lines = (e.as_options() if isinstance(e, ParameterError) else str(e)).splitlines() or ["invalid input"]
     for line in lines[:MAX_LINES]:
         err.print(cap(f"error: {line}"), markup=False)
     if len(lines) > MAX_LINES:
@@ -115,9 +116,9 @@ def progress_info(phase: str, iteration: Optional[int] = None, residual: Optiona
 
 
 def resolve_policies(bar, specs: list[str], net, on_missing: Optional[str], allow_wait: bool, max_states: int):
-    """``--policy`` specs resolved to controllers (:func:`gspnr_cli.io.policies.load_controllers`),
+    """``--policy`` specs resolved to controllers (:func:`gspnr_cli.control.specs.load_controllers`),
     exploring with a progress line on ``bar``; returns ``(subjects, task)``."""
-    from gspnr_cli.io.policies import load_controllers
+    from gspnr_cli.control.specs import load_controllers
 
     task = bar.add_task("exploring markings", total=None, info="")
 

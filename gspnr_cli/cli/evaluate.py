@@ -10,6 +10,7 @@ import typer
 from gspnr_cli.cli.common import (MapOpt, check_number, command, emit_json, err, load, progress, progress_info,
                                   resolve_policies)
 from gspnr_cli.errors import GspnrError
+from gspnr_cli.planning.options import DEFAULT_GAMMA, DEFAULT_MAX_STATES
 
 TOP_THROUGHPUTS = 5  # transitions listed per policy in the table
 
@@ -22,7 +23,7 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
                                                    "file (repeatable)."),
              objective: Literal["discounted", "total", "average"] = typer.Option(
                  ..., "--objective", help="The value to compute."),
-             gamma: float = typer.Option(0.99, "--gamma", help="Discount per MDP step (discounted), in (0, 1)."),
+             gamma: float = typer.Option(DEFAULT_GAMMA, "--gamma", help="Discount per MDP step (discounted), in (0, 1)."),
              allow_wait: bool = typer.Option(False, "--allow-wait",
                                              help="Explore with the wait action for random/first/rules (a "
                                                   "policy.npz uses its own setting)."),
@@ -31,7 +32,7 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
                                             "(default: the file's fallback)."),
              solver: Literal["auto", "direct", "iterative"] = typer.Option(
                  "auto", "--solver", help="direct (sparse LU), iterative (BiCGSTAB, checked) or auto."),
-             max_states: int = typer.Option(5_000_000, "--max-states", help="Stop past this many markings."),
+             max_states: int = typer.Option(DEFAULT_MAX_STATES, "--max-states", help="Stop past this many markings."),
              values: bool = typer.Option(False, "--values", help="With --json: also every state's value."),
              json_out: bool = typer.Option(False, "--json", help="Machine-readable output on stdout.")) -> None:
     """Exact value of fixed policies (no sampling): discounted, total or long-run average."""

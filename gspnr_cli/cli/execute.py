@@ -28,13 +28,14 @@ def _policy_sha(spec: str) -> Optional[str]:
 
 
 def _backend(kind: str, net, plan, time_scale: float, durations: Optional[str], seed: Optional[int],
-             reject: float, abort: float, hang: list[str], domain_id: Optional[int], resumes: int):
+             reject: float, abort: float, hang: list[str], domain_id: Optional[int], resumes: int,
+             cancel_wait: float = 5.0):
     if kind == "sim":
         from gspnr_cli.execution.sim import SimBackend
 
         dur = None
         if durations:
-            from gspnr_cli.io.durations import load_durations
+            from gspnr_cli.simulation.durations_file import load_durations
 
             dur = load_durations(durations, net)
         return SimBackend(durations=dur, transition_index=net.transition_index, time_scale=time_scale, seed=seed,
@@ -43,9 +44,10 @@ def _backend(kind: str, net, plan, time_scale: float, durations: Optional[str], 
         raise GspnrError("--durations, --reject, --abort and --hang simulate robots: they go with --backend sim")
     if time_scale <= 0:
         raise GspnrError("--time-scale must be > 0 with --backend ros2 (real robots run on the wall clock)")
-    from gspnr_cli.execution.ros2 import Ros2Backend
+    from gspnr_cli.execution.ros2 import Ros2Backend, feedback_servers
 
-    return Ros2Backend(time_scale=time_scale, domain_id=domain_id)
+    return Ros2Backend(time_scale=time_scale, domain_id=domain_id, cancel_wait=cancel_wait,
+                       feedback=feedback_servers(plan))
 
 
 def _requests(plan, net) -> list:
@@ -85,6 +87,8 @@ def execute(source: str = typer.Argument(..., help="net.json, net, or mission fi
                                                  "action servers before the run."),
             domain_id: Optional[int] = typer.Option(None, "--domain-id", help="ros2: ROS_DOMAIN_ID (default: the "
                                                     "environment's)."),
+            cancel_wait: float = typer.Option(5.0, "--cancel-wait", help="ros2: wall seconds a cancelled goal may "
+                                              "take to end before it counts as lost."),
             reject: float = typer.Option(0.0, "--reject", help="sim: probability that a goal is rejected."),
             abort: float = typer.Option(0.0, "--abort", help="sim: probability that a goal aborts."),
             hang: list[str] = typer.Option([], "--hang", help="sim: servers (globs) whose goals never end."),
@@ -93,9 +97,9 @@ def execute(source: str = typer.Argument(..., help="net.json, net, or mission fi
     """Drive the robots by a policy: goals to ROS 2 action servers (or simulated robots), a run log."""
     from gspnr_cli.control.controllers import Controller
     from gspnr_cli.execution.executor import ON_MISSING, ExecutionState
-    from gspnr_cli.io.execution import load_execution
-    from gspnr_cli.io.policies import load_controllers
-    from gspnr_cli.io.runlog import FORMAT, LogWriter, read_log
+    from gspnr_cli.execution.config import load_execution
+    from gspnr_cli.control.specs import load_controllers
+    from gspnr_cli.execution.runlog import FORMAT, LogWriter, read_log
     from gspnr_cli.model.predicates import parse_predicate
 
     if (log is None) == (resume is None):
@@ -132,14 +136,15 @@ def execute(source: str = typer.Argument(..., help="net.json, net, or mission fi
         n_resumes = resumes(rl.events) + 1
         if seed is None:
             seed = rl.start.get("seed")
-    be = _backend(backend, net, plan, time_scale, durations, seed, reject, abort, hang, domain_id, n_resumes)
+    check_number("--cancel-wait", cancel_wait, gt=0.0)
+    be = _backend(backend, net, plan, time_scale, durations, seed, reject, abort, hang, domain_id, n_resumes,
+                  cancel_wait)
     try:
         checks = be.preflight(_requests(plan, net), server_timeout)
         bad = [c for c in checks if not c.ok]
         if bad:
             more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
-            raise GspnrError(f"action server {bad[0].server} ({bad[0].action_type}) is not available: "
-                             f"{bad[0].detail or 'no answer'}{more}; nothing was sent")
+            raise GspnrError(f"{bad[0].message}{more}; nothing was sent")
         if resume is not None:
             writer = LogWriter(resume, append_at=rl.valid_bytes, first_seq=len(rl.events))
         else:
@@ -160,7 +165,7 @@ def _run(net, sub, ctl, plan, be, writer, state, n_resumes, policy, policy_sha, 
     from gspnr_cli.execution.executor import ExecuteOptions, Executor
 
     opts = ExecuteOptions(seed=seed, on_missing=on_missing, max_time=max_time, max_decisions=max_decisions,
-                          until=pred, resumes=n_resumes)
+                          until=pred, resumes=n_resumes, time_scale=time_scale)
     ex = Executor(net, sub.states, sub.mdp, ctl, plan, be, writer.write, opts, state)
     if state is None:
         ex.log("start", format=fmt, version=__version__, net_id=net.net_id, net_name=net.name,
@@ -227,7 +232,7 @@ def mock_robots(config: str = typer.Argument(..., help="An execution config: one
                 ) -> None:
     """Stand-in robots: ROS 2 action servers that succeed after a simulated duration; prints 'ready'."""
     from gspnr_cli.execution.mock_robots import MockOptions, MockServer, serve
-    from gspnr_cli.io.execution import servers_of_config
+    from gspnr_cli.execution.config import servers_of_config
 
     check_number("--time-scale", time_scale, gt=0.0)
     check_number("--mean", default_mean, gt=0.0)
@@ -235,7 +240,7 @@ def mock_robots(config: str = typer.Argument(..., help="An execution config: one
     check_number("--abort", abort, ge=0.0, le=1.0)
     plan = None
     if net_source is not None:
-        from gspnr_cli.io.execution import load_execution
+        from gspnr_cli.execution.config import load_execution
         from gspnr_cli.planning.reachability import explore
 
         net = load(net_source, None)

@@ -85,7 +85,7 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
 
 def _validate_execution(doc, nets: dict[str, Any]) -> dict[str, Any]:
     """Check an execution config against the one net or mission given with it."""
-    from gspnr_cli.io.execution import execution_from_source
+    from gspnr_cli.execution.config import execution_from_source
     from gspnr_cli.planning.reachability import explore
 
     if len(nets) != 1:
@@ -99,7 +99,7 @@ def _validate_execution(doc, nets: dict[str, Any]) -> dict[str, Any]:
 
 def _validate_rules(doc, nets: dict[str, Any]) -> dict[str, Any]:
     """Check a policy-rules file against the one net or mission given with it."""
-    from gspnr_cli.io.rules import rules_from_source
+    from gspnr_cli.control.rules_file import rules_from_source
 
     if len(nets) != 1:
         raise doc.source.error((), "a policy-rules file is checked against a net: give exactly one net or "
@@ -317,7 +317,7 @@ def schema(output: str = typer.Option("schemas", "--output", "-o", metavar="DIR"
            check: bool = typer.Option(False, "--check", help="Only check that the files are up to date.")) -> None:
     """Write JSON Schemas of the file formats (for YAML editors) into a directory."""
     from gspnr_cli.io.files import write_text
-    from gspnr_cli.io.schemas import schema_texts
+    from gspnr_cli.cli.schemas import schema_texts
 
     stale = []
     for name, text in schema_texts().items():

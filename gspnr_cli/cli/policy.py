@@ -16,7 +16,7 @@ policy_app = typer.Typer(help="Show or query a policy.npz.", no_args_is_help=Tru
 
 
 def _load_policy(path: str, net_path: Optional[str], map_path: Optional[str]):
-    from gspnr_cli.io.policyfile import load as load_policy_file
+    from gspnr_cli.planning.policy_file import load as load_policy_file
 
     pol = load_policy_file(path)
     if net_path is not None:

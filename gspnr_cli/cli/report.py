@@ -21,9 +21,9 @@ def report(log: str = typer.Argument(..., help="A run log (JSON Lines) written b
            json_out: bool = typer.Option(False, "--json", help="Print summary.json on stdout "
                                                                "(instead of the table on stderr).")) -> None:
     """Summarise a run log: outcome, goals, reward, robot utilisation, measured vs model durations."""
-    from gspnr_cli.io.report import REPORT_FILES, report_files, report_summary, summary_bytes
-    from gspnr_cli.io.runlog import read_log
-    from gspnr_cli.io.simout import check_output_dir, write_outputs
+    from gspnr_cli.execution.report_files import REPORT_FILES, report_files, report_summary, summary_bytes
+    from gspnr_cli.execution.runlog import read_log
+    from gspnr_cli.simulation.output import check_output_dir, write_outputs
 
     if output is not None:
         check_output_dir(output)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import fnmatch
-import math
 import re
 from typing import Any, Literal, Optional
 
@@ -12,9 +11,7 @@ import typer
 from gspnr_cli.cli.common import (check_memory, check_number, command, emit_json, err, load, progress,
                                   resolve_policies)
 from gspnr_cli.errors import GspnrError
-
-FORMAT = "gspnr-simulation/1"
-
+from gspnr_cli.planning.options import DEFAULT_MAX_STATES
 
 def _globs(patterns: list[str], names: tuple[str, ...], what: str) -> list[int]:
     out: list[int] = []
@@ -62,15 +59,14 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
              plots: bool = typer.Option(True, "--plots/--no-plots", help="Write firings.png and reward.png."),
              max_events: Optional[int] = typer.Option(None, "--max-events", help="Stop a run after this many "
                                                       "events (default: none; 10,000,000 without --horizon)."),
-             max_states: int = typer.Option(5_000_000, "--max-states", help="Stop past this many markings."),
+             max_states: int = typer.Option(DEFAULT_MAX_STATES, "--max-states", help="Stop past this many markings."),
              output: Optional[str] = typer.Option(None, "--output", "-o", metavar="DIR", help="Output directory."),
              json_out: bool = typer.Option(False, "--json", help="Print summary.json on stdout.")) -> None:
     """Monte Carlo simulation of policies: rewards, throughputs, tokens, time series and plots."""
-    from gspnr_cli.io.policies import spec_kind
-    from gspnr_cli.io.simout import (check_output_dir, jsonable, plot_bytes, summary_bytes, timeseries_bytes,
-                                     traces_bytes, write_outputs)
-    from gspnr_cli.planning.mdp import CODE_NAMES
-    from gspnr_cli.simulation import ALL_TRACKED, CI_METHOD, SimConfig, simulate as run_sim, summarize, timeseries
+    from gspnr_cli.control.specs import spec_kind
+    from gspnr_cli.simulation.experiment import (ExperimentOptions, default_token_places, default_tracked,
+                                                 run_experiment)
+    from gspnr_cli.simulation.output import check_output_dir, write_outputs
 
     # --- checks before any work
     check_number("--runs", runs, ge=1)
@@ -87,95 +83,42 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
     if output is not None:
         check_output_dir(output)
     net = load(source, map_path)
-    predicate = None
     if until is not None:
         from gspnr_cli.model.predicates import parse_predicate
-        predicate = parse_predicate(until, net.places, "--until")
-    tracked = _globs(track, net.transitions, "--track") if track else \
-        [int(i) for i in (net.transition_reward != 0).nonzero()[0]]
-    token_places = _globs(tokens, net.places, "--tokens") if tokens else \
-        [int(i) for i in ((net.place_reward != 0) | (net.place_reward_per_token != 0)).nonzero()[0]]
+        parse_predicate(until, net.places, "--until")  # refused before any policy is loaded
+    tracked = _globs(track, net.transitions, "--track") if track else default_tracked(net)
+    token_places = _globs(tokens, net.places, "--tokens") if tokens else default_token_places(net)
     dur = None
     if durations is not None:
-        from gspnr_cli.io.durations import load_durations
+        from gspnr_cli.simulation.durations_file import load_durations
         dur = load_durations(durations, net)
-    H = float(horizon) if horizon is not None else math.inf
-    if max_events is None and math.isinf(H):
-        max_events = 10_000_000
-    G = grid if math.isfinite(H) else 0
-    _check_memory(runs, G, len(policy), net.n_transitions, net.n_places, len(tracked), len(token_places))
+    options = ExperimentOptions(runs=runs, horizon=horizon, until=until, seed=seed, jobs=jobs, grid=grid,
+                                tracked=tuple(tracked), token_places=tuple(token_places), durations=dur,
+                                traces=traces, max_events=max_events)
+    _check_memory(runs, options.grid_points, len(policy), net.n_transitions, net.n_places, len(tracked),
+                  len(token_places))
 
     with progress() as bar:
         subjects, task = resolve_policies(bar, policy, net, on_missing, allow_wait, max_states)
         bar.update(task, visible=False)
-        results = []
-        for sub in subjects:
-            cfg = SimConfig(runs=runs, horizon=H, seed=seed, grid=G,
-                            track=tuple(tracked), on_missing="error" if sub.missing_mode == "error" else "random",
-                            traces=traces, max_events=max_events, label=sub.label)
-            target = predicate.holds(sub.states.markings) if predicate is not None else None
+
+        def on_start(sub):
             rt = bar.add_task(f"simulating {sub.label}", total=runs, info="")
-            data = run_sim(sub.states, sub.mdp, sub.controller, cfg, target=target, jobs=jobs, durations=dur,
-                           progress=lambda k, rt=rt: bar.advance(rt, k))
-            results.append((sub, cfg, data))
+            return lambda k: bar.advance(rt, k)
 
-    per_policy: dict[str, Any] = {}
-    series: dict[str, list[dict[str, Any]]] = {}
-    for sub, cfg, data in results:
-        s = summarize(data, net, cfg, until=until, missing_states=sub.missing_states,
-                      extra={"spec": sub.spec, "kind": sub.kind, "allow_wait": sub.allow_wait,
-                             "mdp_states": int(sub.mdp.n_states), "markings": int(sub.states.n_states)})
-        per_policy[sub.label] = s
-        series[sub.label] = timeseries(data, net, cfg, tuple(token_places), sub.states.markings)
-    summary = jsonable({
-        "format": FORMAT, "net": net.name, "net_id": net.net_id, "runs": runs,
-        "horizon": horizon, "until": until, "seed": seed, "grid": G,
-        "ci": CI_METHOD, "tracked": [net.transitions[i] for i in tracked],
-        "token_places": [net.places[i] for i in token_places],
-        "durations": dur.describe(net.transitions) if dur is not None else None,
-        "policies": per_policy, "policy_order": list(per_policy),
-    })
+        result = run_experiment(net, subjects, options, on_start=on_start)
     if output is not None:
-        files = {"summary.json": summary_bytes(summary)}
-        if any(series.values()):
-            files["timeseries.csv"] = timeseries_bytes(series)
-            if plots:
-                names = [net.transitions[i] for i in tracked]
-                files.update(plot_bytes(series, ([ALL_TRACKED] if len(names) > 1 else []) + names))
-        if traces:
-            files["traces.jsonl"] = b"".join(
-                traces_bytes(sub.label, data.traces, net.transitions, net.places, sub.states.markings, CODE_NAMES)
-                for sub, _, data in results)
-        write_outputs(output, files)
+        write_outputs(output, result.files(net, plots=plots))
     if json_out:
-        emit_json(summary)
-    _table(summary, net, tracked, output)
-
-
-def memory_estimate(runs: int, grid: int, policies: int, transitions: int, places: int, tracked: int,
-                    token_places: int) -> int:
-    """Bytes the simulation needs at least, from how :mod:`gspnr_cli.simulation` allocates them.
-
-    Kept per run and policy until the end: its scalars, firing counts and times per transition,
-    the final marking, and on the grid the state (int32), the reward and the tracked firings
-    (int32). While a policy is simulated, also its runs' random-number blocks and the tracked
-    firings per grid interval (int64); while its time series are computed, a float64 copy of
-    every tracked and token quantity, one more for the quantiles, and the rows of the CSV.
-    """
-    from gspnr_cli.simulation.tables import BLOCK
-
-    K, G = tracked, grid
-    kept = 41 + 16 * transitions + 8 * places + (12 * G + 4 * K * G)
-    simulating = runs * (2 * 8 * BLOCK + 9 * 8 + (8 * K * (G + 1) if G else 0))
-    quantities = (1 + (K > 1) + K + token_places) if G else 0
-    series = runs * 8 * G * ((K > 1) + K + token_places + 1) if G else 0
-    rows = policies * G * quantities * 400  # a dict of seven floats per row and grid point
-    return runs * policies * kept + max(simulating, series + rows)
+        emit_json(result.summary)
+    _table(result.summary, net, tracked, output)
 
 
 def _check_memory(runs: int, grid: int, policies: int, transitions: int, places: int, tracked: int,
                   token_places: int) -> None:
     """Refuse sizes whose memory is known to exceed what is available (before any work)."""
+    from gspnr_cli.simulation.experiment import memory_estimate
+
     needed = memory_estimate(runs, grid, policies, transitions, places, tracked, token_places)
     what = f"--runs {runs:,}" + (f" x --grid {grid:,}" if grid else "")
     quantities = (1 + (tracked > 1) + tracked + token_places) if grid else 0

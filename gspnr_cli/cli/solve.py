@@ -9,6 +9,7 @@ from rich.table import Table
 
 from gspnr_cli.cli.common import MapOpt, check_number, command, emit_json, err, load, progress
 from gspnr_cli.errors import GspnrError
+from gspnr_cli.planning.options import DEFAULT_EPSILON, DEFAULT_GAMMA, DEFAULT_MAX_STATES, DEFAULT_TOKEN_BOUND
 
 
 @command
@@ -18,8 +19,8 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
                                                help="Write the policy.npz here ('-': stdout)."),
           objective: Literal["discounted", "total", "average"] = typer.Option(
               "discounted", "--objective", help="What to optimize."),
-          gamma: float = typer.Option(0.99, "--gamma", help="Discount per MDP step (discounted), in (0, 1)."),
-          epsilon: float = typer.Option(1e-6, "--epsilon", help="Bound on the distance of the values from the "
+          gamma: float = typer.Option(DEFAULT_GAMMA, "--gamma", help="Discount per MDP step (discounted), in (0, 1)."),
+          epsilon: float = typer.Option(DEFAULT_EPSILON, "--epsilon", help="Bound on the distance of the values from the "
                                                                 "optimum (> 0)."),
           minimize: bool = typer.Option(False, "--minimize", help="Minimize instead of maximize."),
           method: Literal["value-iteration", "policy-iteration"] = typer.Option(
@@ -27,16 +28,16 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
           allow_wait: bool = typer.Option(False, "--allow-wait", help="Offer a wait action where an action and a timed transition are both enabled."),
           eta: Optional[float] = typer.Option(None, "--eta", help="Uniformization constant, above the largest "
                                               "exit rate of the net's markings (default: that rate + 1)."),
-          max_states: int = typer.Option(5_000_000, "--max-states", help="Stop past this many reachable markings."),
-          token_bound: int = typer.Option(65535, "--token-bound", help="Stop when a place exceeds this many tokens."),
+          max_states: int = typer.Option(DEFAULT_MAX_STATES, "--max-states", help="Stop past this many reachable markings."),
+          token_bound: int = typer.Option(DEFAULT_TOKEN_BOUND, "--token-bound", help="Stop when a place exceeds this many tokens."),
           untimed: bool = typer.Option(False, "--untimed", help="The MOPN baseline: solve with timed transitions "
                                        "as random ones (weight = rate, no place rewards), project onto this net."),
           json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
           ) -> None:
     """Explore the reachable markings, build the equivalent MDP, and compute an optimal policy."""
     from gspnr_cli.io.files import write_bytes
-    from gspnr_cli.io.policyfile import to_bytes
-    from gspnr_cli.planning.planner import solve as plan
+    from gspnr_cli.planning.policy_file import to_bytes
+    from gspnr_cli.planning.planner import SolveOptions, solve as plan
 
     if json_out and output == "-":
         raise GspnrError("--json prints the summary on stdout: write the policy to a file with -o FILE")
@@ -57,9 +58,10 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
         def on_iterate(it: int, residual: float) -> None:
             bar.update(solve_task, visible=True, info=f"iteration {it:,}, residual {residual:.2e}")
 
-        result = plan(net, objective, gamma=gamma, epsilon=epsilon, maximize=not minimize, method=method,
-                      allow_wait=allow_wait, eta=eta, max_states=max_states, token_bound=token_bound,
-                      on_explore=on_explore, on_iterate=on_iterate, untimed=untimed)
+        options = SolveOptions(objective=objective, gamma=gamma, epsilon=epsilon, maximize=not minimize,
+                               method=method, allow_wait=allow_wait, eta=eta, max_states=max_states,
+                               token_bound=token_bound, untimed=untimed)
+        result = plan(net, options, on_explore=on_explore, on_iterate=on_iterate)
     if output is not None:
         write_bytes(output, to_bytes(result.policy))
     s = dict(result.summary)

@@ -1,7 +1,7 @@
 """Handcrafted rule policies: ordered ``when`` / ``prefer`` rules turned into a :class:`Controller`.
 
 A :class:`RuleSet` is what a user's greedy strategy file says (``docs/rules.md``); it is plain
-data, already checked against one net by :func:`gspnr_cli.io.rules.load_rules`. Semantics of
+data, already checked against one net by :func:`gspnr_cli.control.rules_file.load_rules`. Semantics of
 :func:`controller_from_rules`, in every MDP state:
 
 - a state with a single choice (tangible markings, wait copies, dead markings, vanishing

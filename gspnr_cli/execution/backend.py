@@ -11,7 +11,9 @@ the ROS 2 backend as ``wall seconds x time_scale``; the sim backend keeps a virt
 Goals are sent asynchronously: :meth:`Backend.send_goal` returns at once and what happens
 next arrives as :class:`GoalEvent` values from :meth:`Backend.wait`, in the order they
 happened. Every goal ends with exactly one terminal event (``succeeded``, ``aborted``,
-``rejected``, ``cancelled`` or ``lost``).
+``rejected``, ``cancelled`` or ``lost``). A goal never outlives its timeout plus a bounded
+wait: a backend that asked for a cancellation and hears nothing more within its cancel wait
+ends the goal ``lost`` itself, with the cause in ``detail``.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ SUCCEEDED = "succeeded"   # terminal
 ABORTED = "aborted"       # terminal: the server gave up
 CANCELLED = "cancelled"   # terminal: cancelled at our request (timeout, pre-emption, shutdown)
 LOST = "lost"             # terminal: the server disappeared, or the goal could not be sent
+WARNING = "warning"       # not a goal's event (goal_id -1): a notice for the run log, in detail
 TERMINAL = frozenset({REJECTED, SUCCEEDED, ABORTED, CANCELLED, LOST})
 
 
@@ -57,7 +60,10 @@ class GoalRequest:
 class GoalEvent:
     """Something that happened to a goal. ``result`` holds the result message's fields as
     plain data for ``succeeded`` / ``aborted`` (when the server sent one), ``feedback`` the
-    feedback's fields; ``detail`` a human-readable reason (rejections, losses)."""
+    feedback's fields; ``detail`` a human-readable reason (rejections, losses; the message of a
+    ``warning``); ``uuid`` the robot-side goal id (32 hex digits) on ``accepted``, where the
+    backend has one (ROS 2: the action protocol's goal UUID), so that a later run can cancel it.
+    """
 
     goal_id: int
     kind: str
@@ -65,16 +71,37 @@ class GoalEvent:
     result: dict[str, Any] | None = None
     feedback: dict[str, Any] | None = None
     detail: str = ""
+    uuid: str = ""
+
+
+# ServerCheck.problem values
+MISSING = "missing"       # no server of that name answered in time
+MISMATCH = "type"         # a server of that name exists, of another action type
+DUPLICATE = "duplicate"   # more than one server offers that name
 
 
 @dataclass(frozen=True)
 class ServerCheck:
-    """Preflight result for one (server, action type) pair."""
+    """Preflight result for one (server, action type) pair: ``ok``, or the ``problem``
+    (:data:`MISSING`, :data:`MISMATCH`, :data:`DUPLICATE`) with ``detail`` saying what was
+    found and ``nodes`` the nodes offering the name (fully qualified, one per server)."""
 
     server: str
     action_type: str
     ok: bool
     detail: str = ""
+    problem: str = ""
+    nodes: tuple[str, ...] = ()
+
+    @property
+    def message(self) -> str:
+        """One line for the user (no trailing period)."""
+        if self.ok:
+            return f"action server {self.server} ({self.action_type}) is available"
+        if self.problem in (MISMATCH, DUPLICATE):
+            return self.detail
+        return (f"action server {self.server} ({self.action_type}) is not available: "
+                f"{self.detail or 'no answer'}")
 
 
 class Backend(Protocol):
@@ -99,6 +126,13 @@ class Backend(Protocol):
         """Block until at least one event is available or model time reaches ``until``
         (``None``: no deadline); return the events available, oldest first (possibly none,
         at the deadline). The sim backend advances its virtual clock here."""
+
+    def cancel_previous(self, goals: list[tuple[str, str, str]]) -> None:
+        """Cancel goals a previous executor left running: ``(server, action type, uuid hex)``
+        per goal (the ``uuid`` of its ``accepted`` event). Sends one cancel request per goal
+        and waits, bounded by the backend's cancel wait, for the answers; ids the servers do
+        not know (or goals that already ended) are ignored. Emits no events (these goals are
+        not this run's). Returns when every answer came or the wait is over."""
 
     def publish_state(self, state_json: str) -> None:
         """Publish the executor's state after an event (ROS: the ``~/state`` topic)."""

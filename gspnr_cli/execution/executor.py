@@ -13,8 +13,11 @@ to what the backend reports:
   of one of its firings are done (and it is enabled); then the next decision is made at once;
 - timed transitions without an activity input place (environment events, timer places) fire
   on the clock at their effective rates;
-- a rejected, aborted, timed-out or lost goal is retried up to the activity's ``retries``, then
-  the activity's ``on_failure`` applies (stop the run, or fire a transition);
+- a rejected, aborted, timed-out or lost goal is retried up to the activity's ``retries``, with
+  a bounded exponential backoff between the attempts' starts (see :class:`ExecuteOptions`),
+  then the activity's ``on_failure`` applies (stop the run, or fire a transition);
+- a resumed run (``--resume``) first takes over the goals of the log it continues: see
+  :meth:`Executor._restore`;
 - rewards accrue as ``docs/semantics.md`` defines them.
 
 After every event the robots' places must add up to the marking of robot places; a violation
@@ -27,7 +30,7 @@ from __future__ import annotations
 import json
 import math
 import time as _time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
@@ -35,14 +38,15 @@ import numpy as np
 from gspnr_cli.control.controllers import Controller
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.execution.backend import (ACCEPTED, CANCELLED, FEEDBACK, LOST, SUCCEEDED,
-                                         TERMINAL, Backend, GoalEvent)
+                                         TERMINAL, WARNING, Backend, GoalEvent)
 from gspnr_cli.execution.plan import ON_FAILURE_STOP, Activity, ExecutionPlan
 from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, ROBOT, TIMED, Net, marking_text
 from gspnr_cli.model.predicates import Predicate
 from gspnr_cli.planning.mdp import MDP, RANDOM_SWITCH, WAIT
 from gspnr_cli.planning.reachability import DEAD, FIRE, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace, find_marking
 
-__all__ = ["ExecuteOptions", "Executor", "ExecutionState", "RunResult", "check_net", "STOP_EXIT_CODES"]
+__all__ = ["ExecuteOptions", "Executor", "ExecutionState", "PriorGoal", "RunResult", "check_net",
+           "STOP_EXIT_CODES"]
 
 IDLE, BUSY, DONE = 0, 1, 2
 ON_MISSING = ("error", "random", "wait")
@@ -60,11 +64,53 @@ class ExecuteOptions:
     until: Predicate | None = None
     cancel_timeout: float = 10.0       # wall seconds to wait for cancellations when stopping
     resumes: int = 0                   # how many times this run was resumed (seeds the stream)
+    # Retries back off: attempt k + 1 of a goal is sent no earlier than
+    # min(retry_backoff * 2 ** (k - 1), retry_backoff_max) after attempt k was *sent*, so a goal
+    # rejected at once (a busy robot) is retried after 1, 2, 4, ... s, while a retry after an
+    # attempt that ran that long already (a timeout, a late abort) goes at once. Wall seconds,
+    # converted to model time by ``time_scale`` (one model unit per second when the sim runs
+    # as fast as possible, time_scale 0). 0 disables the backoff.
+    retry_backoff: float = 1.0
+    retry_backoff_max: float = 30.0
+    time_scale: float | None = None    # model units per wall second (None: the backend's time_scale)
+
+
+@dataclass
+class PriorGoal:
+    """A goal of the run before a resume, as its log shows it (robot, place and transition as
+    indices). ``status`` is its first terminal status (``""`` while open: no terminal event),
+    ``cause`` a cancellation's cause, ``time`` that event's time, ``result`` a success's result,
+    ``uuid`` the robot-side id of its ``accepted`` event (``""`` if none was logged)."""
+
+    goal_id: int
+    robot: int
+    place: int
+    transition: int
+    group: int
+    attempt: int
+    server: str
+    action_type: str
+    status: str = ""
+    cause: str = ""
+    time: float = 0.0
+    result: Any = None
+    uuid: str = ""
 
 
 @dataclass
 class ExecutionState:
-    """What the executor knows at one moment; rebuilt from a log by ``--resume``."""
+    """What the executor knows at one moment; rebuilt from a log by ``--resume``.
+
+    ``goal_counts``: the goals so far by outcome (``sent`` and each terminal status, one per
+    goal, as ``gspnr report`` counts them); a resumed run's counts (its ``end`` event, its
+    result) continue from them, so they are whole-run totals like ``decisions`` and ``firings``.
+    ``current``: per robot taking part in a firing of an activity's transition, its latest goal
+    for that firing: a ``succeeded`` one makes the robot *done* (its goal is not sent again),
+    any other is re-sent in the same firing group. ``open_goals``: the goals sent and never
+    ended (the dead executor's); the resumed run cancels them robot-side
+    (``Backend.cancel_previous``, by uuid) and closes them in the log (``cancelled``, cause
+    ``resume``) before it sends any goal. ``waiting``: the last decision since the last firing
+    was the policy's 'wait'."""
 
     marking: np.ndarray
     robot_place: list[int]
@@ -74,6 +120,10 @@ class ExecutionState:
     decisions: int = 0
     firings: int = 0
     next_goal: int = 1
+    goal_counts: dict[str, int] = field(default_factory=dict)
+    current: list[PriorGoal] = field(default_factory=list)
+    open_goals: list[PriorGoal] = field(default_factory=list)
+    waiting: bool = False
 
 
 @dataclass
@@ -203,8 +253,10 @@ class Executor:
         self.outcome: dict[int, dict] = {}       # robot -> result of its last succeeded goal
         self.outcome_place: dict[int, int] = {}  # robot -> the activity place of that goal
         self.robot_t: dict[int, int] = {}        # robot -> the timed transition its goal is for
-        self.goal_counts: dict[str, int] = {}
-        self.waiting = False
+        self.retry_at: dict[int, tuple[float, _Goal]] = {}  # robot -> (when, failed goal): a retry due
+        self.goal_counts: dict[str, int] = dict(state.goal_counts)
+        self.prior = state                       # a resumed run restores its goals in run()
+        self.waiting = bool(state.waiting)
         self.env_next: float | None = None
         self.stop_request: str | None = None
         self._halting = False  # a stop is under way: goal ends are logged, nothing more is done
@@ -225,7 +277,19 @@ class Executor:
         return marking_text(self.net.places, self.m)
 
     def _clock(self) -> float:
+        """Model time: the backend's time plus ``t0`` (the model time at backend time 0)."""
         return self.t0 + self.backend.now()
+
+    def _backend_time(self, t: float) -> float:
+        """The earliest backend time at which :meth:`_clock` reads at least model time ``t``.
+
+        ``t - t0`` alone is not it: in floating point ``t0 + (t - t0)`` may fall an ulp short
+        of ``t`` (whenever ``t0`` is not 0: a resumed run, a sim paced against the wall), and
+        a wait until a deadline would end just before it, again and again (a livelock)."""
+        u = t - self.t0
+        while self.t0 + u < t:
+            u = math.nextafter(u, math.inf)
+        return u
 
     # ------------------------------------------------------------------ state tracking
 
@@ -355,6 +419,7 @@ class Executor:
         if gid is not None and cancel and gid in self.goals:
             self.goals[gid].cause = self.goals[gid].cause or "preempted"
             self.backend.cancel_goal(gid)
+        self.retry_at.pop(r, None)  # a retry waiting for its backoff is not sent
         self.rstate[r] = IDLE
         self.done_at.pop(r, None)
         self.group_of.pop(r, None)
@@ -489,9 +554,12 @@ class Executor:
                     self._send(r, p, t, group, attempt=1)
 
     def _send(self, r: int, p: int, t: int, group: int, attempt: int) -> None:
+        """Send robot ``r`` its goal for place ``p`` (transition ``t``) as part of firing ``group``
+        (the goal id of the firing's first goal; the ``sent`` event logs it, ``--resume`` reads it)."""
         act = self.plan.activities[p]
         gid = self.next_goal
         self.next_goal += 1
+        self.retry_at.pop(r, None)
         req = self.plan.request(gid, self.robots[r], act, self.net.places[p], self.net.transitions[t], group)
         deadline = self.now + act.timeout if act.timeout else math.inf
         self.goals[gid] = _Goal(gid, r, p, t, group, attempt, self.now, deadline)
@@ -502,10 +570,31 @@ class Executor:
         self._count("sent")
         self.log("goal", status="sent", goal_id=gid, robot=req.robot, namespace=req.namespace, place=req.place,
                  transition=req.transition, activity=act.label, server=req.server, action_type=req.action_type,
-                 attempt=attempt, goal=req.goal)
+                 attempt=attempt, group=group, goal=req.goal)
         self.backend.send_goal(req)
 
+    def _backoff(self, attempt: int) -> float:
+        """The least model time between the sending of attempt ``attempt`` and of the next one
+        (see :class:`ExecuteOptions`)."""
+        base, cap = self.opt.retry_backoff, self.opt.retry_backoff_max
+        if base <= 0:
+            return 0.0
+        scale = self.opt.time_scale
+        if scale is None:
+            scale = float(getattr(self.backend, "time_scale", 0.0) or 0.0)
+        wall = min(base * 2.0 ** (attempt - 1), max(base, cap))
+        return wall * (scale if scale > 0 else 1.0)
+
+    def _send_retries(self) -> None:
+        """Send the retries whose backoff is over, earliest first."""
+        for r, (due, g) in sorted(self.retry_at.items(), key=lambda x: (x[1][0], x[0])):
+            if due <= self.now and self.retry_at.get(r, (None, None))[1] is g:
+                self._send(r, g.place, g.transition, g.group, g.attempt + 1)
+
     def _goal_event(self, ev: GoalEvent) -> None:
+        if ev.kind == WARNING:  # a backend's notice (e.g. a second server on a robot's action name)
+            self.log("warning", message=ev.detail)
+            return
         g = self.goals.get(ev.goal_id)
         if g is None:
             return  # a goal we already let go of (pre-empted robot); its end is not news
@@ -516,7 +605,8 @@ class Executor:
                     activity=act.label, server=self.plan.server_of(self.robots[r], act),
                     action_type=act.action_type, attempt=g.attempt)
         if ev.kind in (ACCEPTED, FEEDBACK):
-            self.log("goal", status=ev.kind, **base, **({"feedback": ev.feedback} if ev.feedback else {}))
+            self.log("goal", status=ev.kind, **base, **({"feedback": ev.feedback} if ev.feedback else {}),
+                     **({"uuid": ev.uuid} if ev.uuid else {}))
             return
         if ev.kind not in TERMINAL:
             return
@@ -532,8 +622,14 @@ class Executor:
             extra["result"] = ev.result
         if status == CANCELLED and g.cause:
             extra["cause"] = g.cause
+        mine = self.robot_goal.get(r) == g.goal_id
+        retry = (mine and status != SUCCEEDED and self.stop_request is None and not self._halting
+                 and g.attempt <= act.retries)
+        due = g.sent + self._backoff(g.attempt) if retry else -math.inf
+        if due > self.now:
+            extra["retry_at"] = round(due, 9)  # the retry waits for its backoff
         self.log("goal", status=status, **base, **extra)
-        if self.robot_goal.get(r) != g.goal_id:
+        if not mine:
             return
         if status == SUCCEEDED:
             self.rstate[r] = DONE
@@ -547,8 +643,12 @@ class Executor:
             return
         self.robot_goal.pop(r, None)
         self.rstate[r] = IDLE
-        if g.attempt <= act.retries:
-            self._send(r, g.place, g.transition, g.group, g.attempt + 1)
+        if retry:
+            if due <= self.now:
+                self._send(r, g.place, g.transition, g.group, g.attempt + 1)
+            else:  # the robot stays busy with this firing until its retry is sent
+                self.rstate[r] = BUSY
+                self.retry_at[r] = (due, g)
             return
         self._failed(r, g, act, status)
 
@@ -638,7 +738,7 @@ class Executor:
             raise _Stop("until")
         if self.opt.max_time is not None and self.now >= self.opt.max_time:
             raise _Stop("max_time")
-        if self._kind() == DEAD and not self.goals and not any(s == DONE for s in self.rstate):
+        if self._kind() == DEAD and not self.goals and not self.retry_at and not any(s == DONE for s in self.rstate):
             raise _Stop("dead")
 
     def request_stop(self, reason: str) -> None:
@@ -664,15 +764,19 @@ class Executor:
         reason, message = "dead", ""
         # model time runs from here: not from the backend's creation (preflight waited for servers)
         self.t0 = self.now - self.backend.now()
+        idle_rounds, last_now = 0, self.now
         try:
+            self._restore()
             self._settle()
             self._step_after_events()
             while True:
                 self._check_stop()
                 deadline = min([self.env_next if self.env_next is not None else math.inf,
                                 self.opt.max_time if self.opt.max_time is not None else math.inf]
-                               + [g.deadline for g in self.goals.values() if not g.failed])
-                events = self.backend.wait(None if math.isinf(deadline) else deadline - self.t0)
+                               + [g.deadline for g in self.goals.values() if not g.failed]
+                               + [due for due, _ in self.retry_at.values()])
+                until = None if math.isinf(deadline) else self._backend_time(deadline)
+                events = self.backend.wait(until)
                 self._advance(max(self.now, self._clock()))
                 halt: _Stop | None = None
                 for ev in events:  # every event is logged, also those after one that stops the run
@@ -686,6 +790,8 @@ class Executor:
                 if self.stop_request:
                     continue
                 self._timeouts()
+                sent = self.next_goal
+                self._send_retries()
                 fired = False
                 if self.env_next is not None and self.now >= self.env_next:
                     self._fire_env()
@@ -693,6 +799,16 @@ class Executor:
                 # accepted and feedback change nothing: no decision, dispatch or state to publish
                 if fired or not events or any(ev.kind in TERMINAL for ev in events):
                     self._step_after_events()
+                # waits that end at their deadline (by the backend's clock) but bring no event, let no
+                # model time pass and lead to nothing, again and again, are a livelock: stop with an
+                # error rather than spin at 100 % CPU (a paused clock, waits ending early, is not one)
+                stuck = (not events and not fired and self.now == last_now and self.next_goal == sent
+                         and until is not None and self.backend.now() >= until)
+                idle_rounds = idle_rounds + 1 if stuck else 0
+                last_now = self.now
+                if idle_rounds > 10_000:
+                    raise _Stop("error", f"no progress at model time {self.now!r}: waits until {deadline!r} "
+                                         f"bring no event and no time passes")
         except _Stop as stop:
             reason, message = stop.reason, stop.message
         except GspnrError as e:
@@ -706,6 +822,80 @@ class Executor:
                          {r.id: self.net.places[self.rplace[i]] for i, r in enumerate(self.robots)},
                          dict(self.goal_counts), message)
 
+    def _restore(self) -> None:
+        """A resumed run takes over the goals of the run before (``ExecutionState.current`` and
+        ``open_goals``), first thing in :meth:`run`:
+
+        1. the dead executor's open goals are cancelled robot-side, before any goal is sent:
+           ``Backend.cancel_previous`` with (server, action type, uuid) of those whose
+           ``accepted`` event logged a uuid (robots still running them would refuse new goals);
+        2. each open goal is closed in the log: ``cancelled``, cause ``resume``, counted with the
+           goals (reports do not count it as a failure);
+        3. a robot whose latest goal for its firing succeeded is done again (with its result, for
+           an outcome): it is not sent that goal again, it waits for the firing's other robots;
+        4. every other robot of those firings is sent its goal again, in the same firing group
+           (the firing still needs all its robots); a firing short of robots (the executor died
+           between the goals of one firing) is completed with idle robots of the place, longest
+           there first. A re-sent goal keeps its attempt number, unless its last attempt failed:
+           then attempt + 1, or 1 when the retries were used up (the run had stopped on it).
+        """
+        st = self.prior
+        if not st.current and not st.open_goals:
+            return
+        prev = [(g.server, g.action_type, g.uuid) for g in st.open_goals if g.uuid]
+        cancel_previous = getattr(self.backend, "cancel_previous", None)
+        if prev and cancel_previous is not None:
+            cancel_previous(prev)
+        for g in st.open_goals:
+            self._count(CANCELLED)
+            act = self.plan.activities[g.place]
+            self.log("goal", status=CANCELLED, goal_id=g.goal_id, robot=self.robots[g.robot].id,
+                     namespace=self.robots[g.robot].namespace, place=self.net.places[g.place],
+                     transition=self.net.transitions[g.transition], activity=act.label, server=g.server,
+                     action_type=g.action_type, attempt=g.attempt, cause="resume",
+                     **({"uuid": g.uuid} if g.uuid else {}),
+                     detail="the executor that sent it stopped: " + (
+                         "cancelled by uuid on resume" if g.uuid else "no uuid logged, abandoned on resume"))
+        groups: dict[tuple[int, int], list[PriorGoal]] = {}
+        for g in st.current:
+            groups.setdefault((g.transition, g.group), []).append(g)
+        for (t, grp), members in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+            places = self.driven.get(t)
+            if places is None:
+                continue
+            chosen: list[tuple[int, int, PriorGoal | None]] = [
+                (g.robot, g.place, g) for g in members if self.rplace[g.robot] == g.place and g.place in places]
+            taken = {g.robot for g in st.current}  # robots of other firings are not fillers
+            for p in places:
+                w = int(self.pre[t][1][list(self.pre[t][0]).index(p)])
+                need = w - sum(1 for _, q, _ in chosen if q == p)
+                if need > 0:
+                    idle = sorted((r for r in range(len(self.robots)) if self.rplace[r] == p and r not in taken
+                                   and self.rstate[r] == IDLE and r not in self.group_of),
+                                  key=lambda r: (self.since[r], r))[:need]
+                    chosen += [(r, p, None) for r in idle]
+                    taken.update(idle)
+            for r, p, g in chosen:
+                if g is not None and g.status == SUCCEEDED:
+                    self.rstate[r] = DONE
+                    self.done_at[r] = g.time
+                    self.group_of[r] = grp
+                    self.robot_t[r] = t
+                    if g.result is not None:
+                        self.outcome[r] = g.result
+                        self.outcome_place[r] = p
+            for r, p, g in chosen:
+                if g is None or g.status != SUCCEEDED:
+                    self._send(r, p, t, grp, self._resent_attempt(g))
+
+    def _resent_attempt(self, g: PriorGoal | None) -> int:
+        """The attempt number of a goal re-sent on resume (see :meth:`_restore`)."""
+        if g is None:
+            return 1
+        if not g.status or (g.status == CANCELLED and g.cause in ("stop", "resume")):
+            return g.attempt
+        return g.attempt + 1 if g.attempt <= self.plan.activities[g.place].retries else 1
+
     def _step_after_events(self) -> None:
         while self._fire_done():
             self._settle()
@@ -716,7 +906,9 @@ class Executor:
         self.backend.publish_state(self.state_json())
 
     def _cancel_all(self) -> None:
-        """Cancel every active goal and wait (bounded, wall time) for their ends."""
+        """Cancel every active goal and wait (bounded, wall time) for their ends (retries
+        waiting for their backoff are not sent)."""
+        self.retry_at.clear()
         if not self.goals:
             return
         for gid, g in list(self.goals.items()):

@@ -1,7 +1,7 @@
 """What an execution config says, resolved against one net: the robots, the activity of each
 place in which robots *do* something, and the places whose timed transitions run on the clock.
 
-Plain data (the file format and its checks live in :mod:`gspnr_cli.io.execution`). A goal is
+Plain data (the file format and its checks live in :mod:`gspnr_cli.execution.config`). A goal is
 made from an activity's goal template for one robot at one place: :meth:`ExecutionPlan.request`.
 
 Goal templates are plain data whose strings may hold placeholders:
@@ -67,6 +67,7 @@ class Activity:
     on_failure: int = ON_FAILURE_STOP
     outcome: Outcome | None = None
     robot_class: str = "robot"
+    feedback: bool = False      # log the goals' feedback (only then does ROS 2 subscribe to it)
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """What a run of ``gspnr execute`` did, from the events of its run log (``gspnr-run/1``).
 
-Pure functions over the list of events (:func:`gspnr_cli.io.runlog.read_log` reads them): no
+Pure functions over the list of events (:func:`gspnr_cli.execution.runlog.read_log` reads them): no
 files, no terminal, no plotting. Used by ``gspnr report``.
 
 - :func:`summarize`: one dict with the run's settings, outcome, goals by outcome, firings,
@@ -39,7 +39,7 @@ __all__ = ["summarize", "gantt_rows", "measured_durations", "model_means", "TERM
 FORMAT = "gspnr-run-report/1"
 TERMINAL = ("succeeded", "rejected", "aborted", "cancelled", "timeout", "lost")
 FAILED = ("rejected", "aborted", "cancelled", "timeout", "lost")
-CAUSES = ("preempted", "stop")  # why the executor cancelled a goal itself: not failures
+CAUSES = ("preempted", "stop", "resume")  # why the executor cancelled a goal itself: not failures
 GOAL_STATUSES = ("sent", "accepted", "feedback") + TERMINAL
 OPEN = "open"
 MAX_NOTES = 20
@@ -59,7 +59,7 @@ class _Goal:
     end: Optional[float] = None     # time of the first terminal event
     status: Optional[str] = None    # that terminal event's status; None while open
     end_line: int = 0               # the line of that terminal event
-    cause: Optional[str] = None     # a cancellation's cause: "preempted" or "stop" (ours)
+    cause: Optional[str] = None     # a cancellation's cause: "preempted", "stop" or "resume" (ours)
 
     @property
     def label(self) -> str:
@@ -230,8 +230,10 @@ def summarize(events: list[dict[str, Any]]) -> dict[str, Any]:
     count, error: count}), ``errors`` (the messages of ``error`` events), ``notes``.
     A failure is a goal rejected, aborted, timed out or lost, or cancelled by someone else: a
     cancellation the executor made itself (its goal event's ``cause``: ``preempted``, the
-    model fired another transition out of the activity; ``stop``, the run ended) is counted
-    under ``goals.cancelled`` only.
+    model fired another transition out of the activity; ``stop``, the run ended; ``resume``,
+    a resumed run closed a goal the dead executor left open) is counted under
+    ``goals.cancelled`` only. For a resumed run the counts cover the whole log, as the ``end``
+    event's ``goals`` do (the executor continues the counts of the log it resumes).
 
     ``model_mean`` of an activity is the model's mean duration averaged over its succeeded
     goals (each goal weighs its own transition's ``1/rate``), so ``ratio`` compares like with

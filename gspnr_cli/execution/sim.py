@@ -116,6 +116,9 @@ class SimBackend:
             out.append(ev)
         return out
 
+    def cancel_previous(self, goals: list[tuple[str, str, str]]) -> None:
+        """A no-op: simulated robots do not outlive the executor that ran them."""
+
     def publish_state(self, state_json: str) -> None:
         self.states += 1
 

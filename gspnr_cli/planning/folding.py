@@ -25,7 +25,7 @@ import scipy.sparse as sp
 from gspnr_cli import jit
 from gspnr_cli.planning.graphs import choice_states, index_dtype
 from gspnr_cli.planning.mdp import MDP
-from gspnr_cli.planning.sweeps import unsigned
+from gspnr_cli.planning.bellman import unsigned
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from gspnr_cli import jit
-from gspnr_cli.planning.sweeps import unsigned
+from gspnr_cli.planning.bellman import unsigned
 
 
 @jit.kernel

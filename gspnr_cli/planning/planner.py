@@ -6,24 +6,22 @@ reported through callbacks).
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
-
-from gspnr_cli.errors import GspnrError
-from gspnr_cli.planning.mdp import MDP, build_mdp
 from gspnr_cli.model.net import Net
+from gspnr_cli.planning.mdp import MDP, build_mdp
+from gspnr_cli.planning.options import OBJECTIVES, SolveOptions
 from gspnr_cli.planning.policy import Policy, from_solution
-from gspnr_cli.planning.reachability import DEFAULT_MAX_STATES, DEFAULT_TOKEN_BOUND, StateSpace, explore
-from gspnr_cli.planning.solvers import METHODS, Solution, solve_average, solve_discounted, solve_total
-
-OBJECTIVES = ("discounted", "total", "average")
+from gspnr_cli.planning.reachability import StateSpace, explore
+from gspnr_cli.planning.solvers import Solution, solve_average, solve_discounted, solve_total
 
 
 @dataclass
 class Result:
+    """What :func:`solve` returns: the policy and everything it was computed from."""
+
     policy: Policy
     states: StateSpace
     mdp: MDP
@@ -31,42 +29,56 @@ class Result:
     summary: dict[str, Any]
 
 
-def solve(net: Net, objective: str = "discounted", *, gamma: float = 0.99, epsilon: float = 1e-6,
-          maximize: bool = True, method: str = "value-iteration", allow_wait: bool = False,
-          eta: float | None = None, max_states: int = DEFAULT_MAX_STATES,
-          token_bound: int = DEFAULT_TOKEN_BOUND,
+def solve(net: Net, options: SolveOptions | str | None = None, *,
           on_explore: Callable[[int, int], None] | None = None,
-          on_iterate: Callable[[int, float], None] | None = None, untimed: bool = False) -> Result:
-    """Optimal policy of ``net`` for ``objective`` (see docs/semantics.md section 5).
+          on_iterate: Callable[[int, float], None] | None = None, **settings: Any) -> Result:
+    """Optimal policy of ``net`` (docs/semantics.md section 5): explore, build the MDP, solve.
 
+    Parameters
+    ----------
+    net : Net
+        The net to solve.
+    options : SolveOptions or str, optional
+        How to solve it; a string is the objective (``solve(net, "average")``). Keyword
+        ``settings`` override single fields (``solve(net, "average", maximize=False)``).
+    on_explore : callable, optional
+        Called as ``on_explore(markings, edges)`` while exploring.
+    on_iterate : callable, optional
+        Called as ``on_iterate(iteration, residual)`` by iterative solvers.
+
+    Returns
+    -------
+    Result
+        The policy, the state space, the MDP, the solution (with its status) and a summary.
+
+    Raises
+    ------
+    GspnrError
+        Settings that cannot be solved (:meth:`SolveOptions.check`), a net too large to explore
+        (``max_states``), or an objective the net leaves undefined.
+
+    Notes
+    -----
     ``untimed``: the seed paper's MOPN baseline. Solve on :func:`gspnr_cli.planning.untimed.untimed`
     of the net (timed transitions as random ones, no place rewards) and project the policy onto
     this net's MDP (``docs/rules.md``): the policy carries this net's ``net_id``, the untimed
     MDP's values and ``params["untimed"] = True``. Not with ``average`` (the untimed net has
     no time) nor ``allow_wait`` (waiting reaches markings the untimed net does not).
+
+    Example
+    -------
+    >>> from gspnr_cli import load_net, solve
+    >>> result = solve(load_net("models/navigation.yaml"), "average")
+    >>> result.solution.converged, round(result.summary["value"], 4)
+    (True, 1.25)
     """
-    if objective not in OBJECTIVES:
-        raise GspnrError(f"unknown objective '{objective}' (use {', '.join(OBJECTIVES)})")
-    if method not in METHODS:
-        raise GspnrError(f"unknown method '{method}' (use {', '.join(METHODS)})")
-    if not math.isfinite(epsilon):
-        raise GspnrError(f"--epsilon must be a finite number > 0, got {epsilon:g}")
-    if not epsilon > 0:
-        raise GspnrError(f"--epsilon must be > 0, got {epsilon:g}")
-    if not math.isfinite(gamma):
-        raise GspnrError(f"--gamma must be a finite number in (0, 1), got {gamma:g}")
-    if objective == "discounted" and not 0.0 < gamma < 1.0:
-        raise GspnrError(f"--gamma must be in (0, 1), got {gamma:g}")
-    if eta is not None and not math.isfinite(eta):
-        raise GspnrError(f"--eta must be a finite number > 0, got {eta:g}")
-    if eta is not None and not eta > 0:
-        raise GspnrError(f"--eta must be > 0, got {eta:g}")
-    if untimed and objective == "average":
-        raise GspnrError("--untimed: the untimed net has no time, so '--objective average' is undefined "
-                         "(use discounted or total)")
-    if untimed and allow_wait:
-        raise GspnrError("--untimed with --allow-wait: waiting reaches markings the untimed net never "
-                         "reaches, where its policy has no decision (drop one of the two)")
+    if isinstance(options, str):
+        options = SolveOptions(objective=options)
+    options = replace(options or SolveOptions(), **settings)
+    options.check()
+    objective, gamma, epsilon, maximize = options.objective, options.gamma, options.epsilon, options.maximize
+    method, allow_wait, eta, untimed = options.method, options.allow_wait, options.eta, options.untimed
+    max_states, token_bound = options.max_states, options.token_bound
     t0 = time.perf_counter()
     ss = explore(net, allow_wait=allow_wait, max_states=max_states, token_bound=token_bound,
                  progress=on_explore)
@@ -130,4 +142,4 @@ def _optimize(mdp: MDP, objective: str, gamma: float, epsilon: float, maximize: 
 
 
 
-__all__ = ["solve", "Result", "OBJECTIVES"]
+__all__ = ["solve", "Result", "SolveOptions", "OBJECTIVES"]

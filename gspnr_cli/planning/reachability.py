@@ -26,16 +26,14 @@ from scipy.sparse.csgraph import connected_components
 
 from gspnr_cli import jit
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.planning import explore_kernels
 from gspnr_cli.model.net import ACTION, INFINITE, TIMED, Net
+from gspnr_cli.planning import explore_kernels
+from gspnr_cli.planning.options import DEFAULT_MAX_STATES, DEFAULT_TOKEN_BOUND
 
 TANGIBLE, VANISHING, DEAD = 0, 1, 2
 STATE_KIND_NAMES = ("tangible", "vanishing", "dead")
 # edge flags
 FIRE, WAIT_FIRE = 0, 1  # WAIT_FIRE: a timed firing offered by the wait action of a vanishing marking
-
-DEFAULT_MAX_STATES = 5_000_000
-DEFAULT_TOKEN_BOUND = 65535
 
 
 @dataclass(frozen=True, eq=False)

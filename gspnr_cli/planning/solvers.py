@@ -4,7 +4,7 @@ Every solver returns a :class:`Solution`: values per state, the chosen choice pe
 (deterministic, stationary), iterations, and ``bound``, a sound bound on
 ``max_s |value(s) - optimum(s)|`` computed from the last Bellman residual (not the paper's
 heuristic ``max |dV| < 0.01``). Value iterations run their Bellman sweeps as fused loops over
-the MDP's CSR arrays (:mod:`~gspnr_cli.planning.sweeps`, compiled for large models); policy
+the MDP's CSR arrays (:mod:`~gspnr_cli.planning.bellman`, compiled for large models); policy
 iteration and the exact evaluations use sparse products, ``reduceat`` over row groups and
 sparse LU. Everything is linear in the non-zeros per sweep or step.
 """
@@ -20,26 +20,56 @@ import scipy.sparse.linalg as spla
 
 from gspnr_cli import jit
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.planning.sweeps import (average_sweeps, gauss_seidel_sweeps, largest_row_sum, row_self_loops,
+from gspnr_cli.planning.bellman import (average_sweeps, gauss_seidel_sweeps, largest_row_sum, row_self_loops,
                                       self_loops, unit_successors, unsigned, zero_time_greedy)
 from gspnr_cli.planning import graphs
 from gspnr_cli.planning.folding import fold_deterministic
 from gspnr_cli.planning.graphs import index_dtype
 from gspnr_cli.planning.mdp import MDP, maximal_end_components
+from gspnr_cli.planning.options import METHODS, check_gamma
 
-METHODS = ("value-iteration", "policy-iteration")
 
 
 @dataclass(frozen=True, eq=False)
 class Solution:
-    values: np.ndarray  # per MDP state
-    choice: np.ndarray  # per MDP state: index of the chosen row of P
+    """An optimal (or, when not ``converged``, the best found) policy and its values.
+
+    Attributes
+    ----------
+    values : ndarray
+        Per MDP state, the value of the objective (state 0: the initial marking).
+    choice : ndarray
+        Per MDP state, the index of the chosen row of ``P``.
+    iterations : int
+        Sweeps (value iteration) or policy improvements (policy iteration) done.
+    bound : float
+        The sound error bound reached (value iteration: the width of the value bounds;
+        policy iteration: the residual of the optimality equations).
+    objective, method : str
+        What was solved, and how.
+    maximize : bool
+        Whether the objective was maximized.
+    params : dict
+        The settings solved with (``gamma``, ``epsilon``, ...).
+    converged : bool
+        True when the stopping criterion was met (``bound <= epsilon``, or a stable policy);
+        False when the solver stopped at its iteration limit first.
+    """
+
+    values: np.ndarray
+    choice: np.ndarray
     iterations: int
     bound: float
     objective: str
     method: str
     maximize: bool
     params: dict = field(default_factory=dict)
+    converged: bool = True
+
+    @property
+    def status(self) -> str:
+        """``"converged"`` or ``"iteration limit"``."""
+        return "converged" if self.converged else "iteration limit"
 
 
 def _lu_solve(A: sp.spmatrix, b: np.ndarray) -> np.ndarray:
@@ -118,7 +148,7 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
     method), this needs 2-5x fewer sweeps on every model family of ``bench/families.py`` and
     within 4% as many on the one where McQueen's bounds shine (the stress family), so no race
     between operators is run. Each sweep is one fused loop over the MDP's CSR arrays
-    (:func:`~gspnr_cli.planning.sweeps.gauss_seidel_sweeps`; compiled for large models).
+    (:func:`~gspnr_cli.planning.bellman.gauss_seidel_sweeps`; compiled for large models).
     Deterministic immediate states (one choice, one successor) are first folded into their
     predecessors with their discount (:func:`~gspnr_cli.planning.folding.fold_deterministic`),
     which makes each sweep cheaper where they are many (FMS-like nets, parallel rings) and
@@ -126,8 +156,7 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
 
     Policy iteration evaluates each policy exactly (sparse LU) until it is stable.
     """
-    if not 0.0 < gamma < 1.0:
-        raise GspnrError(f"--gamma must be in (0, 1), got {gamma:g}")
+    check_gamma(gamma)
     if method == "policy-iteration":
         return _pi_discounted(mdp, gamma, epsilon, maximize, max_iterations, progress)
     if method != "value-iteration":
@@ -138,7 +167,8 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
         return Solution(np.zeros(0), np.zeros(0, dtype=np.int64), 0, 0.0, "discounted", "value-iteration",
                         maximize, params)
     values, choice, width, it = _vi_discounted(mdp, gamma, epsilon, maximize, max_iterations, progress)
-    return Solution(values, choice, it, width, "discounted", "value-iteration", maximize, params)
+    return Solution(values, choice, it, width, "discounted", "value-iteration", maximize, params,
+                    converged=bool(width <= epsilon))
 
 
 def _vi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
@@ -199,7 +229,7 @@ def _gauss_seidel(P: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, g
 def _pi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,
                    progress) -> Solution:
     choice = mdp.row_start[:-1].astype(np.int64)  # first choice everywhere
-    it = 0
+    it, stable = 0, False
     while it < max_iterations:
         it += 1
         v = evaluate_discounted(mdp, choice, gamma)
@@ -211,13 +241,14 @@ def _pi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_i
         if progress is not None:
             progress(it, float(np.max(np.abs(best - current))) if len(v) else 0.0)
         if not improve.any():
+            stable = True
             break
         new_choice = greedy(mdp, q, maximize)
         choice = np.where(improve, new_choice, choice)
     residual = float(np.max(np.abs(_best(mdp, _q(mdp, v, gamma), maximize) - v))) if len(v) else 0.0
     bound = gamma * residual / (1.0 - gamma)
     return Solution(v, choice, it, bound, "discounted", "policy-iteration", maximize,
-                    {"gamma": gamma, "epsilon": epsilon})
+                    {"gamma": gamma, "epsilon": epsilon}, converged=stable)
 
 
 # --- end components, quotient, total and long-run average ----------------------------------------
@@ -559,7 +590,8 @@ def _pi_average(mdp: MDP, maximize: bool, epsilon: float, max_iterations: int) -
         first = np.minimum.reduceat(np.where(good, idx, mdp.n_choices), starts)
         choice = np.where(bias_up, first, choice)
     residual = max(float(np.max(np.abs(best - g), initial=0.0)), float(np.max(np.abs(vbest - h), initial=0.0)))
-    return Solution(g, choice, it, residual, "average", "policy-iteration", maximize, {"epsilon": epsilon})
+    return Solution(g, choice, it, residual, "average", "policy-iteration", maximize, {"epsilon": epsilon},
+                    converged=not (gain_up.any() or bias_up.any()))
 
 
 # --- long-run average by value iteration (large models) -----------------------------------------
@@ -673,7 +705,7 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     val, qchoice, _, _ = _pi_transient(Q, row_start, reward, maximize, start)
     choice = _expand(mdp, mec, internal, node, origin, qchoice, inner)
     return Solution(val[node], choice, it, span, "average", "value-iteration", maximize,
-                    {"epsilon": epsilon, "eta_vi": eta2})
+                    {"epsilon": epsilon, "eta_vi": eta2}, converged=bool(span <= epsilon))
 
 
 def _compact_rows(P: sp.csr_matrix, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:

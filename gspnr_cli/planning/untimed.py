@@ -92,4 +92,4 @@ def project(ss: StateSpace, mdp: MDP, uss: StateSpace, umdp: MDP, usol: Solution
     values = np.asarray(usol.values, dtype=np.float64)[u_of[m_of]]
     return Solution(values=values, choice=choice, iterations=usol.iterations, bound=usol.bound,
                     objective=usol.objective, method=usol.method, maximize=usol.maximize,
-                    params={**usol.params, "untimed": True})
+                    params={**usol.params, "untimed": True}, converged=usol.converged)

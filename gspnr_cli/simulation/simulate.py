@@ -22,13 +22,12 @@ from gspnr_cli.simulation.tables import RunData, SimConfig, Tables, build_tables
 
 def simulate(ss: StateSpace, mdp: MDP, controller: Controller, cfg: SimConfig, *,
              target: np.ndarray | None = None, jobs: int = 1, durations: Any = None,
-             progress: Callable[[int], None] | None = None, tables: Tables | None = None,
-             durations_engine: str = "vector") -> RunData:
+             progress: Callable[[int], None] | None = None, tables: Tables | None = None) -> RunData:
     """Simulate ``cfg.runs`` runs of the net of ``ss`` under ``controller``.
 
     ``target[m]`` per marking: the ``--until`` predicate (runs stop when it holds).
     ``durations``: a :class:`gspnr_cli.simulation.durations.Durations` for non-exponential delays
-    (the marking-level simulator of :mod:`gspnr_cli.simulation.durations`). ``tables``: prebuilt by
+    (the per-server clock simulator of :mod:`gspnr_cli.simulation.durations`). ``tables``: prebuilt by
     :func:`build_tables` with the same controller and target (to simulate again without
     rebuilding them).
     """
@@ -43,9 +42,6 @@ def simulate(ss: StateSpace, mdp: MDP, controller: Controller, cfg: SimConfig, *
                                                          stop_hopeless=stop_hopeless)
     places = ss.net.places
     if durations is not None and durations.active:
-        if durations_engine == "loop":  # the marking-level reference loop (tests)
-            dt = dmod.build_duration_tables(tab, ss, mdp, durations)
-            return run_batches(dmod.run_group_durations, dt, cfg, jobs, places, progress)
         ct = dmod.build_clock_tables(tab, ss, mdp, durations)
         return run_batches(dmod.run_group_clocks, ct, cfg, jobs, places, progress)
     engine = functools.partial(_run_group, kernel=choose_kernel(tab, cfg))  # chosen (and compiled) once

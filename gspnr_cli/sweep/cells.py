@@ -247,7 +247,7 @@ class _Subjects:
             from_policy,
             uniform,
         )
-        from gspnr_cli.io.policies import load_controllers
+        from gspnr_cli.control.specs import load_controllers
 
         if spec == SOLVED:
             r = self.result
@@ -287,8 +287,8 @@ def run_cell(cell: Cell) -> dict[str, Any]:
 
 def _stages(cell: Cell, net, summary: dict[str, Any], files: dict[str, bytes]) -> None:
     from gspnr_cli.evaluation import evaluate
-    from gspnr_cli.io.policyfile import to_bytes
-    from gspnr_cli.planning.planner import solve
+    from gspnr_cli.planning.policy_file import to_bytes
+    from gspnr_cli.planning.planner import SolveOptions, solve
     from gspnr_cli.simulation import SimConfig, simulate, summarize
 
     do, metrics = cell.do, summary["metrics"]
@@ -298,8 +298,8 @@ def _stages(cell: Cell, net, summary: dict[str, Any], files: dict[str, bytes]) -
     result = None
     if do.get("solve") is not None:
         s = do["solve"]
-        result = solve(net, s["objective"], gamma=s["gamma"], epsilon=s["epsilon"], maximize=not s["minimize"],
-                       method=s["method"], allow_wait=s["allow_wait"])
+        result = solve(net, SolveOptions(objective=s["objective"], gamma=s["gamma"], epsilon=s["epsilon"],
+                                         maximize=not s["minimize"], method=s["method"], allow_wait=s["allow_wait"]))
         files["policy.npz"] = to_bytes(result.policy)
         summary["solve"] = result.summary
         if "value" in do_metrics:

@@ -2,7 +2,7 @@
 how one cell's parameter values change the parsed base files (docs/sweep.md).
 
 Plain data and pure functions: no files, no terminal (reading and checking the study file is
-:mod:`gspnr_cli.io.study`; :func:`load_study` turns what it read into a :class:`Study`).
+:mod:`gspnr_cli.sweep.study_file`; :func:`load_study` turns what it read into a :class:`Study`).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Any
 
-from gspnr_cli.io.study import KEY_FORMS, METRICS, SOLVED, parse_key, read_study
+from gspnr_cli.sweep.study_file import KEY_FORMS, METRICS, SOLVED, parse_key, read_study
 
 FORMAT = "gspnr-sweep/1"
 SOLVER_KEYS = ("objective", "gamma", "allow_wait")
@@ -63,7 +63,7 @@ class Study:
 
 
 def load_study(path: str) -> Study:
-    """The study of a study file (its shape checked, every problem located: :mod:`gspnr_cli.io.study`)."""
+    """The study of a study file (its shape checked, every problem located: :mod:`gspnr_cli.sweep.study_file`)."""
     raw = read_study(path)
     params = {mode: [Param(*p) for p in raw.pop(mode)] for mode in ("product", "zip")}
     return Study(**raw, **params)

@@ -1,0 +1,167 @@
+"""Policy specs on the command line -> controllers on the MDP they act in.
+
+A spec is one of:
+
+- ``random``: uniform over the choices of each state (:func:`gspnr_cli.control.controllers.uniform`);
+- ``first``: the first choice of each state (:func:`gspnr_cli.control.controllers.first`);
+- a ``policy.npz`` written by ``gspnr solve``: refused when solved for another net; explored
+  with the policy's own ``allow_wait`` so its states match (:func:`controllers.from_policy`);
+- a handcrafted rules file (``.yaml``, ``.yml``, ``.toml``, kind ``policy-rules``): loaded with
+  :func:`gspnr_cli.control.rules_file.load_rules` and turned into a controller by
+  :func:`gspnr_cli.control.rules.controller_from_rules`.
+
+Specs that need the same exploration (same ``allow_wait``) share one state space; a
+policy.npz gets the MDP it was solved on (its own ``eta``), the others the default one.
+Labels (the keys of ``simulate``'s summary.json and ``evaluate --json``, the rows of their tables)
+are ``random``, ``first``, a policy.npz's file stem (``out/policy.npz``: ``policy``), or a rules
+file's ``name:`` (its file stem when it has none), made unique with ``-2``, ``-3``... in the order
+the specs are given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from gspnr_cli.control.controllers import Controller, first, from_policy, uniform
+from gspnr_cli.errors import GspnrError
+from gspnr_cli.planning.mdp import MDP, build_mdp
+from gspnr_cli.model.net import Net
+from gspnr_cli.planning.policy import Policy
+from gspnr_cli.planning.reachability import DEFAULT_MAX_STATES, StateSpace, explore
+
+__all__ = ["Subject", "load_controllers", "spec_kind", "BUILTIN", "RULE_SUFFIXES"]
+
+BUILTIN = ("random", "first")
+RULE_SUFFIXES = (".yaml", ".yml", ".toml")
+
+
+@dataclass(eq=False)
+class Subject:
+    """One policy to simulate or evaluate, with the state space and MDP its controller acts in."""
+
+    label: str
+    spec: str
+    kind: str  # 'random' | 'first' | 'policy' | 'rules'
+    states: StateSpace
+    mdp: MDP
+    controller: Controller
+    allow_wait: bool
+    policy: Policy | None = None  # the solved policy (kind 'policy')
+    rules: Any = None  # the RuleSet (kind 'rules')
+    missing_mode: str = "random"  # how missing states were filled: random | first | error (callers refuse)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def missing_states(self) -> int:
+        return int(self.controller.missing.sum())
+
+
+def spec_kind(spec: str) -> str:
+    """'random', 'first', 'policy' or 'rules' (a clear error for anything else)."""
+    if spec in BUILTIN:
+        return spec
+    suffix = Path(spec).suffix.lower()
+    if suffix == ".npz":
+        return "policy"
+    if suffix in RULE_SUFFIXES:
+        return "rules"
+    raise GspnrError(f"--policy {spec}: unknown policy type (use 'random', 'first', a policy.npz from "
+                     f"'gspnr solve', or a rules file .yaml/.yml/.toml)")
+
+
+def _base_name(spec: str, kind: str, obj: Any = None) -> str:
+    """A spec's name before de-duplication: a rules file's ``name:``, else the file stem."""
+    if kind in BUILTIN:
+        return spec
+    if kind == "rules" and getattr(obj, "name", None):
+        return str(obj.name)
+    return Path(spec).stem or spec
+
+
+def _labels(names: list[str]) -> list[str]:
+    """``names`` made unique: the second ``a`` becomes ``a-2``, the third ``a-3`` (skipping a
+    label already taken, e.g. an ``a-2`` given literally before)."""
+    out: list[str] = []
+    seen: dict[str, int] = {}
+    for base in names:
+        n = seen.get(base, 0) + 1
+        seen[base] = n
+        label = base if n == 1 else f"{base}-{n}"
+        while label in out:  # 'a-2' given literally before
+            n += 1
+            label = f"{base}-{n}"
+        out.append(label)
+    return out
+
+
+def _rules_api():
+    try:
+        from gspnr_cli.control.rules_file import load_rules
+        from gspnr_cli.control.rules import controller_from_rules
+    except ImportError as exc:  # pragma: no cover - only while the rules module is missing
+        raise GspnrError(f"handcrafted rule files are not supported by this gspnr build ({exc})") from None
+    return load_rules, controller_from_rules
+
+
+def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, *,
+                     allow_wait: bool = False, max_states: int = DEFAULT_MAX_STATES,
+                     progress: Callable[[int, int], None] | None = None) -> list[Subject]:
+    """Resolve ``specs`` to controllers on ``net``.
+
+    ``allow_wait`` is the exploration used for ``random``, ``first`` and rule files (a rule
+    set that says ``allow_wait`` itself uses that); a policy.npz always uses its own.
+    ``on_missing`` is passed to :func:`gspnr_cli.control.rules.controller_from_rules`. ``progress``
+    receives ``(markings, levels)`` during each exploration.
+    """
+    if not specs:
+        raise GspnrError("no policy given (use --policy random, first, a policy.npz or a rules file)")
+    kinds = [spec_kind(s) for s in specs]
+    loaded: list[tuple[bool, Any]] = []  # (allow_wait, policy or rules)
+    for spec, kind in zip(specs, kinds):
+        if kind == "policy":
+            from gspnr_cli.planning.policy_file import load
+
+            pol = load(spec)
+            pol.check_net(net, spec)
+            loaded.append((bool(pol.params.get("allow_wait", False)), pol))
+        elif kind == "rules":
+            load_rules, _ = _rules_api()
+            rules = load_rules(spec, net)
+            loaded.append((bool(getattr(rules, "allow_wait", allow_wait)), rules))
+        else:
+            loaded.append((allow_wait, None))
+    labels = _labels([_base_name(spec, kind, obj) for spec, kind, (_, obj) in zip(specs, kinds, loaded)])
+    spaces: dict[bool, StateSpace] = {}
+    for wait in sorted({w for w, _ in loaded}):
+        spaces[wait] = explore(net, allow_wait=wait, max_states=max_states, progress=progress)
+    # a solved policy acts in the MDP it was solved on: same exploration, same eta
+    mdps: dict[tuple[bool, float | None], MDP] = {}
+    out: list[Subject] = []
+    for spec, kind, label, (wait, obj) in zip(specs, kinds, labels, loaded):
+        ss = spaces[wait]
+        eta = float(obj.eta) if kind == "policy" else None
+        if (wait, eta) not in mdps:
+            mdps[(wait, eta)] = build_mdp(ss, eta=eta)
+        mdp = mdps[(wait, eta)]
+        if kind == "random":
+            ctl = uniform(mdp, label)
+        elif kind == "first":
+            ctl = first(mdp, label)
+        elif kind == "policy":
+            ctl = from_policy(obj, ss, mdp, spec)
+            ctl = Controller(label, ctl.prob, ctl.missing)  # named after its file, not 'policy'
+        mode = "random"
+        if kind == "rules":
+            from gspnr_cli.control.rules import fallback_mode
+
+            _, controller_from_rules = _rules_api()
+            ctl = controller_from_rules(obj, ss, mdp, on_missing=on_missing)
+            if ctl.name != label:
+                ctl = Controller(label, ctl.prob, ctl.missing)
+            mode = fallback_mode(obj, on_missing)
+        out.append(Subject(label=label, spec=spec, kind=kind, states=ss, mdp=mdp, controller=ctl,
+                           allow_wait=wait, policy=obj if kind == "policy" else None,
+                           rules=obj if kind == "rules" else None, missing_mode=mode))
+    return out

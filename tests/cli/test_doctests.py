@@ -1,0 +1,21 @@
+"""The examples in the library's docstrings run as printed (numpydoc ``Example`` sections)."""
+
+from __future__ import annotations
+
+import doctest
+import importlib
+
+import pytest
+
+from conftest import ROOT
+
+MODULES = ["gspnr_cli", "gspnr_cli.planning.options", "gspnr_cli.planning.planner"]
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_docstring_examples_run(name, monkeypatch):
+    monkeypatch.chdir(ROOT)  # the examples name the shipped models by relative paths
+    module = importlib.import_module(name)
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0, f"{name} has no example to run"
+    assert result.failed == 0

@@ -1,0 +1,134 @@
+"""The package's folders follow the pipeline: no import cycles, lower stages never import higher
+ones, and ``import gspnr_cli`` loads no optional or heavy dependency."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import networkx as nx
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2] / "gspnr_cli"
+
+# stage -> the stages it may import (besides itself and the package root's errors/__version__)
+ALLOWED = {
+    "errors": set(),
+    "jit": set(),
+    "__main__": {"cli"},
+    "model": {"errors"},
+    "io": {"errors", "model"},
+    "planning": {"errors", "jit", "model", "io"},
+    "control": {"errors", "jit", "model", "io", "planning"},
+    "simulation": {"errors", "jit", "model", "io", "planning", "control"},
+    "evaluation": {"errors", "jit", "model", "io", "planning", "control"},
+    "execution": {"errors", "jit", "model", "io", "planning", "control", "simulation"},
+    "interop": {"errors", "jit", "model", "io", "planning", "control"},
+    "sweep": {"errors", "jit", "model", "io", "planning", "control", "simulation", "evaluation"},
+    "cli": {"errors", "jit", "model", "io", "planning", "control", "simulation", "evaluation", "execution", "interop",
+            "sweep"},
+}
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for p in ROOT.rglob("*.py"):
+        parts = ("gspnr_cli",) + p.relative_to(ROOT).with_suffix("").parts
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        mods[".".join(parts)] = p
+    return mods
+
+
+def _imports(name: str, path: Path, mods: dict[str, Path]) -> set[str]:
+    """The package modules ``name`` imports (at any depth of its code, lazy imports included)."""
+    pkg = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                base = ".".join(up + ([node.module] if node.module else []))
+            targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base for a in node.names]
+        else:
+            continue
+        out.update(t for t in targets if t in mods and t != name)
+    return out
+
+
+def _graph() -> nx.DiGraph:
+    mods = _modules()
+    g = nx.DiGraph()
+    g.add_nodes_from(mods)
+    for name, path in mods.items():
+        for dep in _imports(name, path, mods):
+            if dep != "gspnr_cli":  # the root only serves __version__ and lazy re-exports
+                g.add_edge(name, dep)
+    return g
+
+
+def _stage(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "root"
+
+
+def test_no_import_cycles():
+    cycles = list(nx.simple_cycles(_graph()))
+    assert cycles == [], f"import cycles: {cycles}"
+
+
+def test_lower_stages_never_import_higher_ones():
+    bad = [(a, b) for a, b in _graph().edges
+           if _stage(a) != _stage(b) and _stage(b) not in ALLOWED[_stage(a)]]
+    assert bad == [], f"imports against the pipeline's order: {bad}"
+
+
+def test_every_stage_is_known():
+    assert {_stage(m) for m in _modules()} - {"root"} <= set(ALLOWED)
+
+
+@pytest.mark.parametrize("name", ["load_net", "compose_mission", "explore", "build_mdp", "solve",
+                                  "simulate", "evaluate", "Net", "GspnrError"])
+def test_public_api_is_importable(name):
+    import gspnr_cli
+
+    assert callable(getattr(gspnr_cli, name))
+
+
+def test_import_is_light():
+    code = ("import sys, gspnr_cli, gspnr_cli.cli; "
+            "print(sorted(m for m in ('rclpy', 'stormpy', 'matplotlib', 'scipy.sparse.linalg', 'dask', 'numba') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+# Modules allowed above MAX_LINES, each with its reason. A module not listed here that grows past
+# the limit fails the test; one listed that shrinks below it must leave the list.
+MAX_LINES = 600
+LONG_MODULES = {
+    "simulation/engine.py": "the compiled per-event loop is one kernel with its table-driven driver",
+    "planning/reachability.py": "the exploration driver beside its compiled kernels (explore_kernels.py)",
+    "model/compose.py": "split pending: map + templates -> net (issue 21)",
+    "planning/solvers.py": "split pending: discounted, total and average solvers in one module (issue 21)",
+    "execution/executor.py": "split pending: the event loop, resume restore and retries (issue 21)",
+    "execution/ros2.py": "split pending: the action-protocol client beside the backend (issue 21)",
+}
+
+
+def test_no_module_is_longer_than_the_limit_without_a_reason():
+    sizes = {str(p.relative_to(ROOT)): len(p.read_text(encoding="utf-8").splitlines()) for p in ROOT.rglob("*.py")}
+    too_long = sorted(m for m, n in sizes.items() if n > MAX_LINES and m not in LONG_MODULES)
+    assert too_long == [], f"modules over {MAX_LINES} lines with no stated reason: {too_long}"
+    stale = sorted(m for m in LONG_MODULES if sizes.get(m, 0) <= MAX_LINES)
+    assert stale == [], f"no longer over {MAX_LINES} lines (drop from LONG_MODULES): {stale}"
+
+
+def test_io_imports_nothing_above_the_model():
+    bad = sorted((a, b) for a, b in _graph().edges if _stage(a) == "io" and _stage(b) not in ("io", "errors", "model"))
+    assert bad == [], f"io/ imports above the model: {bad}"

@@ -1,0 +1,1 @@
+"""Test helpers that run in processes of their own (robot servers independent of gspnr's)."""
