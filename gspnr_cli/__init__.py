@@ -13,6 +13,8 @@ The library API, importable from here (loaded on first use, so ``import gspnr_cl
   ``-p`` specs (``random``, ``first``, a ``policy.npz``, a rules file);
 - :func:`simulate` with a :class:`SimConfig` (``simulation``) and :func:`summarize` of its
   runs; :func:`evaluate` (``evaluation``): exact values of a controller;
+- :func:`execute` with :class:`SessionOptions` (``execution.session``): drive robots (simulated
+  or ROS 2) by a policy, writing a run log; :func:`report` of a run log;
 - :class:`GspnrError`: every input problem.
 
 Example
@@ -59,6 +61,9 @@ _API = {
     "SimConfig": "gspnr_cli.simulation",
     "summarize": "gspnr_cli.simulation",
     "evaluate": "gspnr_cli.evaluation",
+    "execute": "gspnr_cli.execution.session",
+    "SessionOptions": "gspnr_cli.execution.session",
+    "report": "gspnr_cli.execution.report_files",
     "Evaluation": "gspnr_cli.evaluation",
     "GspnrError": "gspnr_cli.errors",
     "ParameterError": "gspnr_cli.errors",

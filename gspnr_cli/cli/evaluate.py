@@ -22,7 +22,7 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
                                               help="random, first, a policy.npz from 'gspnr solve', or a rules "
                                                    "file (repeatable)."),
              objective: Literal["discounted", "total", "average"] = typer.Option(
-                 ..., "--objective", help="The value to compute."),
+                 "discounted", "--objective", help="The value to compute (as gspnr solve: discounted by default)."),
              gamma: float = typer.Option(DEFAULT_GAMMA, "--gamma", help="Discount per MDP step (discounted), in (0, 1)."),
              allow_wait: bool = typer.Option(False, "--allow-wait",
                                              help="Explore with the wait action for random/first/rules (a "

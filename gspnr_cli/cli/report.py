@@ -10,7 +10,6 @@ import typer
 from rich.table import Table
 
 from gspnr_cli.cli.common import command, err
-from gspnr_cli.errors import GspnrError
 
 
 @command
@@ -21,26 +20,19 @@ def report(log: str = typer.Argument(..., help="A run log (JSON Lines) written b
            json_out: bool = typer.Option(False, "--json", help="Print summary.json on stdout "
                                                                "(instead of the table on stderr).")) -> None:
     """Summarise a run log: outcome, goals, reward, robot utilisation, measured vs model durations."""
-    from gspnr_cli.execution.report_files import REPORT_FILES, report_files, report_summary, summary_bytes
-    from gspnr_cli.execution.runlog import read_log
+    from gspnr_cli.execution.report_files import REPORT_FILES, report as read_report, summary_bytes
     from gspnr_cli.simulation.output import check_output_dir, write_outputs
 
     if output is not None:
         check_output_dir(output)
-    rl = read_log(log)
-    for w in rl.warnings:
+    rep = read_report(log, files=output is not None)
+    for w in rep.warnings:
         err.print(f"warning: {w}", markup=False)
-    try:
-        summary = report_summary(rl.events, rl.warnings)
-        files = report_files(rl.events, rl.warnings, summary) if output is not None else None
-    except GspnrError as e:  # an unusable event: located by line, in this file
-        if e.file is None:
-            raise GspnrError(e.message, log, e.line, e.col) from None
-        raise
+    summary = rep.summary
     for note in summary["notes"]:
         err.print(f"warning: {log}: {note}", markup=False)
-    if files is not None:
-        write_outputs(output, files, owned=REPORT_FILES)
+    if rep.files is not None:
+        write_outputs(output, rep.files, owned=REPORT_FILES)
     if json_out:
         sys.stdout.write(summary_bytes(summary).decode("utf-8"))
     else:
@@ -99,6 +91,15 @@ def _print(s: dict[str, Any], log: str, output: Optional[str]) -> None:
         for label, a in sorted(s["activities"].items()):
             t.add_row(label, f"{a['count']:,}/{a['goals']:,}", _num(a["mean"], 4), _num(a["min"], 4),
                       _num(a["max"], 4), _num(a["model_mean"], 4), "-" if a["ratio"] is None else f"{a['ratio']:.3f}")
+        err.print(t, markup=False)
+    if s.get("error_codes"):
+        t = Table(title="error codes of failed results (Nav2's NavigateToPose codes)", title_justify="left")
+        t.add_column("error code", justify="right", no_wrap=True)
+        t.add_column("goals", justify="right", no_wrap=True)
+        t.add_column("activities", overflow="fold")
+        t.add_column("messages", overflow="fold")
+        for code, e in s["error_codes"].items():
+            t.add_row(code, _num(e["count"]), ", ".join(e["activities"]), "; ".join(e["messages"]) or "-")
         err.print(t, markup=False)
     if output is not None:
         err.print(f"wrote {output}/", markup=False)

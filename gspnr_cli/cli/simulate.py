@@ -76,7 +76,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
     check_number("--jobs", jobs, ge=1)
     check_number("--seed", seed, ge=0)
     check_number("--grid", grid, ge=2)
-    check_number("--max-events", max_events, ge=1)
+    check_number("--max-events", max_events, ge=1, le=2**63 - 1)
     check_number("--max-states", max_states, ge=1)
     for spec in policy:
         spec_kind(spec)

@@ -54,6 +54,9 @@ class GoalRequest:
     goal: dict[str, Any]
     mean: float
     group: int = -1   # goals sent together for one firing of a cooperative transition share it
+    # the map coordinates (x, y) of the node the robot leaves (the place's ``<from>`` binding),
+    # when the map gives them: ROS 2 faces a goal's PoseStamped from here to its position
+    origin: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)

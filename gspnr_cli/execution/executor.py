@@ -18,7 +18,10 @@ to what the backend reports:
   then the activity's ``on_failure`` applies (stop the run, or fire a transition);
 - a resumed run (``--resume``) first takes over the goals of the log it continues: see
   :meth:`Executor._restore`;
-- rewards accrue as ``docs/semantics.md`` defines them.
+- rewards accrue as ``docs/semantics.md`` defines them;
+- :meth:`Executor.pause` holds decisions (the controller is not applied; goals in flight,
+  firings on their success, retries and the clock go on) until :meth:`Executor.resume_decisions`
+  (the ROS 2 ``~/pause`` and ``~/resume_decisions`` services; logged ``paused`` / ``unpaused``).
 
 After every event the robots' places must add up to the marking of robot places; a violation
 stops the run (reason ``error``). The executor never returns with goals still active: on any
@@ -259,6 +262,8 @@ class Executor:
         self.waiting = bool(state.waiting)
         self.env_next: float | None = None
         self.stop_request: str | None = None
+        self.paused = False    # decisions held (pause()/resume_decisions(), any thread)
+        self._paused_seen = False  # the pause state last logged (the run's thread)
         self._halting = False  # a stop is under way: goal ends are logged, nothing more is done
         self._deg_key: tuple[int, bool] | None = None
         self._deg: dict[int, int] = {}
@@ -430,7 +435,7 @@ class Executor:
     def _settle(self) -> None:
         """Apply the controller until the marking is not vanishing (or the team waits)."""
         guard = 0
-        while not self.waiting and self._kind() == VANISHING:
+        while not self.waiting and not self.paused and self._kind() == VANISHING:
             guard += 1
             if guard > 100_000:
                 raise _Stop("error", f"more than 100,000 decisions without time passing at {self.marking_str()}")
@@ -620,6 +625,11 @@ class Executor:
             extra["detail"] = ev.detail
         if ev.result is not None and status == SUCCEEDED:
             extra["result"] = ev.result
+        if isinstance(ev.result, dict) and status != SUCCEEDED and "error_code" in ev.result:
+            # a failed result with Nav2-style error fields (nav2_msgs' error_code, error_msg)
+            extra["error_code"] = ev.result["error_code"]
+            if ev.result.get("error_msg"):
+                extra["error_msg"] = ev.result["error_msg"]
         if status == CANCELLED and g.cause:
             extra["cause"] = g.cause
         mine = self.robot_goal.get(r) == g.goal_id
@@ -741,6 +751,23 @@ class Executor:
         if self._kind() == DEAD and not self.goals and not self.retry_at and not any(s == DONE for s in self.rstate):
             raise _Stop("dead")
 
+    def pause(self) -> None:
+        """Hold decisions (thread-safe: a ROS service may call it): the controller is not
+        applied until :meth:`resume_decisions`; goals in flight go on, their ends are logged and
+        their transitions fire, model time and timeouts keep running."""
+        self.paused = True
+        self._wake()
+
+    def resume_decisions(self) -> None:
+        """Take decisions again after :meth:`pause` (thread-safe)."""
+        self.paused = False
+        self._wake()
+
+    def _wake(self) -> None:
+        wake = getattr(self.backend, "wake", None)
+        if wake is not None:
+            wake()
+
     def request_stop(self, reason: str) -> None:
         """Ask the run to stop (from a signal handler): it cancels its goals and ends."""
         self.stop_request = reason
@@ -757,7 +784,7 @@ class Executor:
             "robots": {r.id: self.net.places[self.rplace[i]] for i, r in enumerate(self.robots)},
             "busy": {self.robots[g.robot].id: {"goal_id": g.goal_id, "place": self.net.places[g.place]}
                      for g in self.goals.values()},
-            "reward": round(self.reward, 6)}, sort_keys=True)
+            "reward": round(self.reward, 6), "paused": self.paused}, sort_keys=True)
 
     def run(self) -> RunResult:
         """Run until a stop condition (see :class:`ExecuteOptions`); always ends with no goal active."""
@@ -789,6 +816,10 @@ class Executor:
                     raise halt
                 if self.stop_request:
                     continue
+                unpaused = self._paused_seen and not self.paused
+                if self.paused != self._paused_seen:
+                    self._paused_seen = self.paused
+                    self.log("paused" if self.paused else "unpaused", marking=self.marking_str())
                 self._timeouts()
                 sent = self.next_goal
                 self._send_retries()
@@ -797,7 +828,7 @@ class Executor:
                     self._fire_env()
                     fired = True
                 # accepted and feedback change nothing: no decision, dispatch or state to publish
-                if fired or not events or any(ev.kind in TERMINAL for ev in events):
+                if fired or not events or unpaused or any(ev.kind in TERMINAL for ev in events):
                     self._step_after_events()
                 # waits that end at their deadline (by the backend's clock) but bring no event, let no
                 # model time pass and lead to nothing, again and again, are a livelock: stop with an

@@ -97,7 +97,17 @@ class ExecutionPlan:
         return GoalRequest(goal_id=goal_id, robot=robot.id, namespace=robot.namespace, place=place_name,
                            transition=transition_name, server=self.server_of(robot, activity),
                            action_type=activity.action_type, goal=goal, mean=activity.mean,
-                           group=goal_id if group is None else group)
+                           group=goal_id if group is None else group,
+                           origin=self.origin(activity))
+
+    def origin(self, activity: Activity) -> tuple[float, float] | None:
+        """The x, y of the map node bound to ``from`` (where a navigation starts), if any."""
+        node = self.nodes.get(activity.bindings.get("from", ""), {})
+        x, y = node.get("x"), node.get("y")
+        if isinstance(x, (int, float)) and isinstance(y, (int, float)) \
+                and not isinstance(x, bool) and not isinstance(y, bool):
+            return float(x), float(y)
+        return None
 
 
 def _number(v: Any) -> Any:

@@ -60,6 +60,8 @@ class _Goal:
     status: Optional[str] = None    # that terminal event's status; None while open
     end_line: int = 0               # the line of that terminal event
     cause: Optional[str] = None     # a cancellation's cause: "preempted", "stop" or "resume" (ours)
+    error_code: Optional[int] = None  # a failed result's error_code (Nav2's codes), if it had one
+    error_msg: Optional[str] = None
 
     @property
     def label(self) -> str:
@@ -138,6 +140,11 @@ class _Run:
             g.status, g.end, g.end_line = status, t, i + 1
             if status == "cancelled" and ev.get("cause") in CAUSES:
                 g.cause = ev["cause"]
+            code = ev.get("error_code")
+            if isinstance(code, int) and not isinstance(code, bool):
+                g.error_code = code
+                if isinstance(ev.get("error_msg"), str):
+                    g.error_msg = ev["error_msg"]
 
     # --- derived ---------------------------------------------------------------------------
 
@@ -226,7 +233,9 @@ def summarize(events: list[dict[str, Any]]) -> dict[str, Any]:
     {namespace, class, goals, succeeded, failures, busy_time, utilisation}: busy time is the
     length of the union of the robot's goal intervals, utilisation busy_time / duration),
     ``activities`` (label -> {transitions, goals, count (succeeded), failures, mean, min,
-    max (measured), model_mean, ratio (mean / model_mean)}), ``log_messages`` ({warning:
+    max (measured), model_mean, ratio (mean / model_mean)}), ``error_codes`` (the
+    ``error_code`` of failed goals' results, as Nav2's actions give them: code (text) ->
+    {count, activities, messages (distinct ``error_msg``)}), ``log_messages`` ({warning:
     count, error: count}), ``errors`` (the messages of ``error`` events), ``notes``.
     A failure is a goal rejected, aborted, timed out or lost, or cancelled by someone else: a
     cancellation the executor made itself (its goal event's ``cause``: ``preempted``, the
@@ -336,6 +345,19 @@ def summarize(events: list[dict[str, Any]]) -> dict[str, Any]:
             "ratio": s["mean"] / model_mean if s["mean"] is not None and model_mean else None,
         }
 
+    # error codes of failed results (e.g. Nav2's NavigateToPose error_code / error_msg)
+    error_codes: dict[str, dict[str, Any]] = {}
+    for g in sorted(run.goals.values(), key=lambda g: g.goal_id):
+        if g.error_code is None:
+            continue
+        e = error_codes.setdefault(str(g.error_code), {"count": 0, "activities": [], "messages": []})
+        e["count"] += 1
+        if g.label not in e["activities"]:
+            e["activities"].append(g.label)
+        if g.error_msg and g.error_msg not in e["messages"] and len(e["messages"]) < MAX_NOTES:
+            e["messages"].append(g.error_msg)
+    error_codes = dict(sorted(error_codes.items(), key=lambda kv: int(kv[0])))
+
     notes = run.notes[:MAX_NOTES]
     if len(run.notes) > MAX_NOTES:
         notes.append(f"... and {len(run.notes) - MAX_NOTES} more")
@@ -353,7 +375,7 @@ def summarize(events: list[dict[str, Any]]) -> dict[str, Any]:
         "goals": goals,
         "firings": dict(sorted(firings.items())), "firings_total": sum(firings.values()),
         "reward": reward, "reward_per_time": reward / duration if duration > 0 else None,
-        "robots": robots, "activities": activities,
+        "robots": robots, "activities": activities, "error_codes": error_codes,
         "log_messages": messages, "errors": errors, "notes": notes,
     }
 

@@ -22,6 +22,7 @@ import io
 import json
 import math
 import re
+from dataclasses import dataclass
 from typing import Any, Optional
 
 import yaml
@@ -29,7 +30,7 @@ import yaml
 from gspnr_cli.execution.report import FAILED, TERMINAL, gantt_rows, measured_durations, model_means, summarize
 from gspnr_cli.simulation.output import jsonable
 
-__all__ = ["REPORT_FILES", "report_summary", "report_files", "summary_bytes", "table_markdown", "gantt_png",
+__all__ = ["REPORT_FILES", "Report", "report", "report_summary", "report_files", "summary_bytes", "table_markdown", "gantt_png",
            "durations_yaml"]
 
 REPORT_FILES = ("summary.json", "table.md", "gantt.png", "durations.yaml")
@@ -58,6 +59,60 @@ def report_files(events: list[dict[str, Any]], warnings: list[str],
         "gantt.png": gantt_png(events, summary),
         "durations.yaml": durations_yaml(events, summary),
     }
+
+
+@dataclass
+class Report:
+    """What a run log says: ``summary`` (``summary.json``'s content), the log's read
+    ``warnings``, and, when asked for, the report's ``files`` rendered in memory."""
+
+    summary: dict[str, Any]
+    warnings: list[str]
+    files: dict[str, bytes] | None = None
+
+
+def report(path: str, files: bool = False) -> Report:
+    """Read the run log at ``path`` (``gspnr execute --log``) and summarize it.
+
+    Parameters
+    ----------
+    path : str
+        A run log (JSON Lines, format ``gspnr-run/1``); a torn last line is dropped with a warning.
+    files : bool
+        Also render ``summary.json``, ``table.md``, ``gantt.png`` and ``durations.yaml``.
+
+    Returns
+    -------
+    Report
+
+    Raises
+    ------
+    GspnrError
+        A file that is not a run log, or an unusable event (located by its line in ``path``).
+
+    Example
+    -------
+    >>> import tempfile, os
+    >>> from gspnr_cli import SessionOptions, execute, load_net
+    >>> log = os.path.join(tempfile.mkdtemp(), "run.jsonl")
+    >>> run = execute(load_net("models/cleaning_rooms.yaml"), "first", "execution/cleaning_rooms.yaml",
+    ...               SessionOptions(backend="sim", log=log, time_scale=0, max_time=500, seed=1))
+    >>> rep = report(log)
+    >>> rep.summary["decisions"] == run.run.decisions, rep.summary["end_reason"]
+    (True, 'max_time')
+    """
+    from gspnr_cli.errors import GspnrError
+    from gspnr_cli.execution.runlog import read_log
+
+    rl = read_log(path)
+    try:
+        summary = report_summary(rl.events, rl.warnings)
+        out = report_files(rl.events, rl.warnings, summary) if files else None
+    except GspnrError as e:  # an unusable event: located by line, in this file
+        if e.file is None:
+            raise GspnrError(e.message, path, e.line, e.col) from None
+        raise
+    return Report(summary, list(rl.warnings), out)
 
 
 # --- summary.json -----------------------------------------------------------------------------
@@ -185,6 +240,13 @@ def table_markdown(s: dict[str, Any]) -> str:
                      "–" if a["ratio"] is None else f"{a['ratio']:.3f}"])
     lines += _table(["activity", "transitions", "succeeded / goals", "measured mean", "min", "max",
                      "model mean", "measured / model"], rows, {2, 3, 4, 5, 6, 7}) if rows else ["(no activities)"]
+    codes = s.get("error_codes") or {}
+    if codes:
+        lines += ["", "## Error codes", "",
+                  "The `error_code` of failed goals' results (Nav2's codes for `NavigateToPose`).", ""]
+        rows = [[_code(code), _num(e["count"]), ", ".join(_code(a) for a in e["activities"][:MAX_LISTED]),
+                 _cell("; ".join(e["messages"][:MAX_LISTED])) or "–"] for code, e in codes.items()]
+        lines += _table(["error code", "goals", "activities", "messages"], rows, {1})
     notes = [*s.get("warnings", []), *s["notes"], *(f"error event: {m}" for m in s["errors"])]
     if notes:
         lines += ["", "## Notes", ""] + [f"- {_cell(n)}" for n in notes]

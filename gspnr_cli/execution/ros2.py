@@ -99,6 +99,7 @@ _SETTLE = 0.3             # wall seconds preflight keeps looking at the graph on
 _FEEDBACK_SUFFIX = "_FeedbackMessage"
 _UNNAMED = "(a node not yet named in the graph)"
 _NAMES_WAIT = 2.0         # wall seconds preflight waits for the graph to name offering nodes
+_SIM_POLL = 0.02          # wall seconds between two looks at the simulated clock in wait()
 
 
 def _request(client, request, callback: Callable[[Any], None]) -> None:
@@ -189,6 +190,79 @@ def _never_group():
     return Never()
 
 
+def _sim_time_parameter(on: bool) -> list:
+    """The node's ``use_sim_time`` parameter override (none when off)."""
+    if not on:
+        return []
+    from rclpy.parameter import Parameter
+
+    return [Parameter("use_sim_time", Parameter.Type.BOOL, True)]
+
+
+def _executor_node(node, state_pub, string_cls):
+    """The node's diagnostics and services (:mod:`gspnr_cli.execution.ros_node`), or None
+    (with a warning) when their message packages are not installed."""
+    try:
+        from gspnr_cli.execution.ros_node import ExecutorNode
+
+        return ExecutorNode(node, state_pub, string_cls)
+    except ImportError as e:
+        log.warning("no /diagnostics and no ~/pause, ~/resume_decisions, ~/stop services: %s "
+                    "(install gspnr[ros])", e)
+        return None
+
+
+def _is_pose_stamped(msg) -> bool:
+    return type(msg).__name__ == "PoseStamped" and hasattr(msg, "header") \
+        and hasattr(msg, "pose") and hasattr(msg.pose, "orientation")
+
+
+def _stamped_poses(msg, template: Any) -> list[tuple[Any, bool, bool]]:
+    """Every ``geometry_msgs/PoseStamped`` in goal message ``msg`` (depth first), each with
+    whether the goal template left out its ``header.stamp`` and its ``pose.orientation``."""
+    found: list[tuple[Any, bool, bool]] = []
+    tmpl = template if isinstance(template, dict) else {}
+    if _is_pose_stamped(msg):
+        header = tmpl.get("header") if isinstance(tmpl.get("header"), dict) else {}
+        pose = tmpl.get("pose") if isinstance(tmpl.get("pose"), dict) else {}
+        found.append((msg, "stamp" not in header, "orientation" not in pose))
+        return found
+    fields = getattr(msg, "get_fields_and_field_types", None)
+    if fields is None:
+        return found
+    for name in fields():
+        value = getattr(msg, name)
+        if hasattr(value, "get_fields_and_field_types"):
+            found.extend(_stamped_poses(value, tmpl.get(name)))
+    return found
+
+
+def _complete_poses(message, request: GoalRequest, now_msg) -> None:
+    """Nav2-shaped goals: a PoseStamped whose template has no ``header.stamp`` gets ``now_msg``
+    (the node's current ROS time); one without ``pose.orientation`` faces its destination:
+    yaw = atan2(dy, dx) from the request's origin (the map node the robot leaves) to the pose's
+    position (identity when the origin is unknown or the same point)."""
+    for pose, no_stamp, no_orientation in _stamped_poses(message, request.goal):
+        if no_stamp:
+            pose.header.stamp = now_msg
+        if no_orientation and request.origin is not None:
+            dx = pose.pose.position.x - request.origin[0]
+            dy = pose.pose.position.y - request.origin[1]
+            if math.hypot(dx, dy) > 1e-9:
+                yaw = math.atan2(dy, dx)
+                q = pose.pose.orientation
+                q.x, q.y, q.z, q.w = 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)
+
+
+def _failure_detail(result: dict | None) -> str:
+    """``error_code 9003: ...`` from a result with Nav2-style ``error_code`` / ``error_msg``."""
+    if not isinstance(result, dict) or "error_code" not in result:
+        return ""
+    text = f"error_code {result['error_code']}"
+    msg = result.get("error_msg")
+    return f"{text}: {msg}" if msg else text
+
+
 def _uuid_msg(cls, raw: bytes):
     """A message of ``cls`` (one with a ``goal_id`` UUID field, or the UUID itself) for ``raw``."""
     msg = cls()
@@ -256,12 +330,19 @@ class Ros2Backend:
     ``cancel_wait``: wall seconds a goal may take to end once its cancellation was asked (the
     cancel's answer and the result), and a server to answer a goal request, before the goal is
     ``lost`` (default :data:`DEFAULT_CANCEL_WAIT`); also bounds :meth:`cancel_previous`.
+    ``use_sim_time``: model time follows the ROS clock of ``/clock`` (``rosgraph_msgs/Clock``,
+    the node's ``use_sim_time`` parameter): ``time_scale`` model units per simulated second
+    from the first clock reading; :meth:`preflight` waits for a clock, :meth:`wait` ends
+    when the simulated time reaches its deadline (the bounded waits of ``lost_after`` and
+    ``cancel_wait`` stay on the wall clock).
     """
 
     def __init__(self, time_scale: float = 1.0, domain_id: int | None = None,
                  node_name: str = "gspnr_executor", feedback_interval: float = 1.0,
                  lost_after: float = 3.0, cancel_wait: float = DEFAULT_CANCEL_WAIT,
-                 feedback: bool | Collection[str] = True):
+                 feedback: bool | Collection[str] = True, use_sim_time: bool = False):
+        self._use_sim_time = bool(use_sim_time)
+        self._sim_t0: float | None = None    # the first nonzero ROS time read (seconds)
         if not (isinstance(time_scale, (int, float)) and math.isfinite(time_scale)
                 and time_scale > 0):
             raise GspnrError(f"time scale must be a positive number, got {time_scale!r}")
@@ -305,13 +386,15 @@ class Ros2Backend:
         try:
             try:
                 self._node = rclpy.create_node(node_name, context=self._context,
-                                               start_parameter_services=False)
+                                               start_parameter_services=False,
+                                               parameter_overrides=_sim_time_parameter(use_sim_time))
             except InvalidNodeNameException as e:
                 raise GspnrError(f"invalid ROS node name '{node_name}': "
                                  f"{str(e).splitlines()[0]}") from None
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
             self._state_pub = self._node.create_publisher(self._string_cls, "~/state", latched)
+            self._ros_node = _executor_node(self._node, self._state_pub, self._string_cls)
             self._wake = self._node.create_guard_condition(self._run_commands)
             self._never = _never_group()
             self._responses = _responses_waitable(self._node.default_callback_group)
@@ -343,7 +426,25 @@ class Ros2Backend:
         return self._cancel_wait
 
     def now(self) -> float:
+        if self._use_sim_time:
+            t = self._node.get_clock().now().nanoseconds * 1e-9
+            if self._sim_t0 is None:
+                if t <= 0:          # no /clock yet: model time stands at 0
+                    return 0.0
+                self._sim_t0 = t
+            return max(0.0, t - self._sim_t0) * self._time_scale
         return (time.monotonic() - self._t0) * self._time_scale
+
+    def _wait_for_clock(self, timeout: float) -> None:
+        """With ``use_sim_time``: wait (at most ``timeout`` wall seconds) for a /clock."""
+        deadline = time.monotonic() + max(0.0, timeout)
+        while self._node.get_clock().now().nanoseconds <= 0:
+            if time.monotonic() >= deadline:
+                raise GspnrError(f"--use-sim-time: no /clock message (rosgraph_msgs/msg/Clock) "
+                                 f"within {timeout:g} s ({rosenv.describe_environment()}); "
+                                 f"nothing was sent")
+            time.sleep(0.02)
+        self.now()
 
     def preflight(self, requests: list[GoalRequest], timeout: float) -> list[ServerCheck]:
         """Import every action type and build every goal (raising :class:`GspnrError`, one
@@ -352,6 +453,8 @@ class Ros2Backend:
         (``missing``), when the name is served with another action type (``type``: the
         graph's type named; found without waiting for the timeout), or when more than one
         server offers the name (``duplicate``: the nodes named)."""
+        if self._use_sim_time:
+            self._wait_for_clock(timeout)
         errors: list[GspnrError] = []
         seen_errors: set[str] = set()
         pairs: dict[tuple[str, str], None] = {}
@@ -397,6 +500,8 @@ class Ros2Backend:
             raise ValueError(f"goal id {request.goal_id} was already sent")
         self._known_ids.add(request.goal_id)
         self._running = True     # from now on, a second server on a name is warned about
+        if self._ros_node is not None:
+            self._ros_node.goal_sent(request)
         try:
             rosenv.check_action_name(request.server)
             cls = self._action_class(request.action_type)
@@ -475,6 +580,16 @@ class Ros2Backend:
                     except queue.Empty:
                         if not self._thread.is_alive():
                             raise RuntimeError("the ROS 2 executor thread has stopped")
+            elif self._use_sim_time:    # simulated seconds are not wall seconds: poll the clock
+                while True:             # ends at the deadline, or with an event (wake() too)
+                    left = (until - self.now()) / self._time_scale
+                    try:
+                        events.append(self._events.get(timeout=min(left, _SIM_POLL)) if left > 0
+                                      else self._events.get_nowait())
+                        break
+                    except queue.Empty:
+                        if left <= 0:
+                            raise
             else:
                 left = (until - self.now()) / self._time_scale
                 events.append(self._events.get(timeout=left) if left > 0
@@ -494,7 +609,22 @@ class Ros2Backend:
     def publish_state(self, state_json: str) -> None:
         if self._closed:
             return
+        if self._ros_node is not None and self._ros_node.attached:
+            state_json = self._ros_node.state(state_json)   # stamp, run id, net id, end reason
         self._state_pub.publish(self._string_cls(data=state_json))
+
+    def attach_run(self, controls, **run: Any) -> None:
+        """The run starts: ``~/pause``, ``~/resume_decisions`` and ``~/stop`` drive
+        ``controls`` (the executor); diagnostics, markers and the state carry the run's ids,
+        robots and places (``run``: the keywords of
+        :meth:`gspnr_cli.execution.ros_node.ExecutorNode.attach`)."""
+        if self._ros_node is not None:
+            self._ros_node.attach(controls, **run)
+
+    def run_ended(self, reason: str, state_json: str) -> None:
+        """The run ended: its last state, with the end reason, stays latched on ``~/state``."""
+        if self._ros_node is not None and self._ros_node.attached and not self._closed:
+            self._ros_node.ended(reason, state_json)
 
     def close(self) -> None:
         """Stop the ROS thread, destroy the node and shut the context down (bounded: a few
@@ -508,6 +638,8 @@ class Ros2Backend:
                 self._call(self._cancel_all, timeout=1.0)
             except Exception as e:  # noqa: BLE001 - best effort
                 log.debug("cancelling the remaining goals failed: %s", e)
+        if self._ros_node is not None and self._ros_node.attached:
+            self._ros_node.flush(1.0)   # the last state and diagnostics reach their subscribers
         self._stopping = True
         try:
             self._wake.trigger()
@@ -526,6 +658,8 @@ class Ros2Backend:
                         self._node.destroy_client(client)
                     if srv.feedback is not None:
                         self._node.destroy_subscription(srv.feedback)
+                if self._ros_node is not None:
+                    self._ros_node.close()
                 self._node.destroy_node()
             except Exception as e:      # noqa: BLE001
                 log.warning("error while destroying the ROS 2 node: %s", e)
@@ -620,6 +754,8 @@ class Ros2Backend:
 
     def _emit(self, goal_id: int, kind: str, *, result: dict | None = None,
               feedback: dict | None = None, detail: str = "", uuid: str = "") -> None:
+        if self._ros_node is not None and kind != FEEDBACK:
+            self._ros_node.goal_event(goal_id, kind, detail)
         self._events.put(GoalEvent(goal_id, kind, self.now(), result=result,
                                    feedback=feedback, detail=detail, uuid=uuid))
 
@@ -708,6 +844,7 @@ class Ros2Backend:
         goal.answer_by = time.monotonic() + self._cancel_wait
         try:
             request = _uuid_msg(srv.cls.Impl.SendGoalService.Request, goal.uuid)
+            _complete_poses(goal.message, goal.request, self._node.get_clock().now().to_msg())
             request.goal = goal.message
             _request(srv.send, request, functools.partial(self._on_goal_response, goal, srv))
         except Exception as e:      # noqa: BLE001
@@ -756,8 +893,10 @@ class Ros2Backend:
         if status == _STATUS_SUCCEEDED:
             self._finish(goal, SUCCEEDED, result=rosenv.to_plain(response.result))
         elif status == _STATUS_ABORTED:
-            self._finish(goal, ABORTED, result=rosenv.to_plain(response.result),
-                         detail=f"aborted by action server '{server}'")
+            result = rosenv.to_plain(response.result)
+            why = _failure_detail(result)
+            self._finish(goal, ABORTED, result=result,
+                         detail=f"aborted by action server '{server}'" + (f": {why}" if why else ""))
         elif status == _STATUS_CANCELED:
             self._finish(goal, CANCELLED)
         elif status == _STATUS_UNKNOWN:

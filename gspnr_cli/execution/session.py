@@ -24,6 +24,7 @@ Example
 from __future__ import annotations
 
 import hashlib
+import json
 import signal
 import threading
 from dataclasses import dataclass, field
@@ -62,6 +63,8 @@ class SessionOptions:
         ros2: the ROS_DOMAIN_ID (None: the environment's).
     cancel_wait : float
         ros2: wall seconds a cancelled goal may take to end before it counts as lost.
+    use_sim_time : bool
+        ros2: model time follows ``/clock`` (``time_scale`` model units per simulated second).
     durations, reject, abort, hang
         sim: an activity durations file, the probabilities that a goal is rejected or aborts,
         and server globs whose goals never end.
@@ -79,6 +82,7 @@ class SessionOptions:
     server_timeout: float = 10.0
     domain_id: int | None = None
     cancel_wait: float = 5.0
+    use_sim_time: bool = False
     durations: str | None = None
     reject: float = 0.0
     abort: float = 0.0
@@ -148,6 +152,8 @@ def _backend(options: SessionOptions, net: Net, plan: Any, seed: int | None, res
             from gspnr_cli.simulation.durations_file import load_durations
 
             dur = load_durations(options.durations, net)
+        if options.use_sim_time:
+            raise ParameterError("{} goes with {} ros2 (model time follows /clock)", "use_sim_time", "backend")
         return SimBackend(durations=dur, transition_index=net.transition_index, time_scale=options.time_scale,
                           seed=seed, reject=options.reject, abort=options.abort, hang=tuple(options.hang),
                           spawn_key=(resumes,))
@@ -160,7 +166,7 @@ def _backend(options: SessionOptions, net: Net, plan: Any, seed: int | None, res
     from gspnr_cli.execution.ros2 import Ros2Backend, feedback_servers
 
     return Ros2Backend(time_scale=options.time_scale, domain_id=options.domain_id, cancel_wait=options.cancel_wait,
-                       feedback=feedback_servers(plan))
+                       feedback=feedback_servers(plan), use_sim_time=options.use_sim_time)
 
 
 def _requests(plan: Any, net: Net) -> list:
@@ -246,7 +252,7 @@ def execute(net: Net, policy: str, config: str, options: SessionOptions | None =
             writer = LogWriter(options.log)  # type: ignore[arg-type]
         try:
             run = _run(net, sub, ctl, plan, be, writer, state, n_resumes, policy, policy_sha, config, options,
-                       seed, pred)
+                       seed, pred, rl.start if rl is not None else None)
         finally:
             writer.close()
     finally:
@@ -254,10 +260,24 @@ def execute(net: Net, policy: str, config: str, options: SessionOptions | None =
     return SessionResult(run, writer.path, warnings)
 
 
+def _first_event(path: str) -> dict:
+    with open(path, encoding="utf-8") as f:
+        return json.loads(f.readline())
+
+
+def _run_id(start: dict) -> str:
+    """A run's id: its log's first wall time (the start record's, microseconds) and the first
+    12 hex digits of its net id; the same for every resume of the run."""
+    return f"{float(start.get('wall', 0)):.6f}-{str(start.get('net_id', ''))[:12]}"
+
+
 def _run(net: Net, sub: Any, ctl: Any, plan: Any, be: Any, writer: Any, state: Any, n_resumes: int, policy: str,
-         policy_sha: str | None, config: str, options: SessionOptions, seed: int | None, pred: Any) -> Any:
-    """The executor's run, its log opened by the start (or resume) record; SIGINT and SIGTERM
-    stop it cleanly (as the end of the run; in the main thread only)."""
+         policy_sha: str | None, config: str, options: SessionOptions, seed: int | None, pred: Any,
+         start: dict | None = None) -> Any:
+    """The executor's run, its log opened by the start (or resume) record (``start``: the
+    start record of the log resumed); SIGINT and SIGTERM stop it cleanly (as the end of the
+    run; in the main thread only). A backend with ``attach_run`` (ROS 2) gets the executor
+    (its pause and stop services) and the run's ids; ``run_ended`` the end."""
     from gspnr_cli import __version__
     from gspnr_cli.execution.executor import ExecuteOptions, Executor
     from gspnr_cli.execution.runlog import FORMAT
@@ -279,12 +299,24 @@ def _run(net: Net, sub: Any, ctl: Any, plan: Any, be: Any, writer: Any, state: A
                timers=sorted(net.places[p] for p in plan.timers))
     else:
         ex.log("resume", from_seq=writer.seq, reason="--resume", marking=ex.marking_str())
+    run_id = _run_id(start if start is not None else _first_event(writer.path))
     old = {}
     if threading.current_thread() is threading.main_thread():
         for sig, why in {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated"}.items():
             old[sig] = signal.signal(sig, lambda *_a, why=why: ex.request_stop(why))
+    attach = getattr(be, "attach_run", None)
+    if attach is not None:
+        from gspnr_cli.execution.ros_node import place_positions
+
+        attach(ex, run_id=run_id, net_id=net.net_id, net_name=net.name,
+               robots=[(r.id, r.namespace, net.places[p]) for r, p in zip(plan.robots, ex.rplace)],
+               positions=place_positions(net.provenance, list(net.places)))
     try:
-        return ex.run()
+        res = ex.run()
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
+    ended = getattr(be, "run_ended", None)
+    if ended is not None:
+        ended(res.reason, ex.state_json())
+    return res

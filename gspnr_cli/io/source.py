@@ -69,12 +69,33 @@ def read_bytes(path: str) -> tuple[str, bytes]:
 def read_text(path: str) -> tuple[str, str]:
     """Return ``(display name, text)`` of a file, ``-`` meaning standard input."""
     name, data = read_bytes(path)  # stdin as bytes too: checked as UTF-8 like a file
+    binary = _binary_kind(data)
+    if binary is not None:
+        raise GspnrError(binary, name)
     try:
         return name, data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise GspnrError(f"not UTF-8 text (byte {exc.start})", name) from None
     except OSError as exc:
         raise GspnrError(f"cannot read: {exc.strerror}", path) from None
+
+
+def _binary_kind(data: bytes) -> str | None:
+    """What a binary file given where text was expected is, when it is one of our artifacts."""
+    if data[:4] != b"PK\x03\x04":
+        return None
+    import io
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as zf:
+            names = set(zf.namelist())
+    except (zipfile.BadZipFile, OSError, ValueError):
+        return "a zip archive, not a YAML, TOML or JSON file"
+    if {"format.npy", "action.npy"} <= names:
+        return ("this is a policy file (policy.npz), not a net: give the net it was solved for, "
+                "and the policy with -p")
+    return "a zip archive, not a YAML, TOML or JSON file"
 
 
 def parse(name: str, text: str, syntax: str | None = None) -> Source:

@@ -90,6 +90,9 @@ def parse_xml(name: str, data: bytes | str) -> XmlFile:
     refused (no entity expansion, no external resources)."""
     raw = data.encode("utf-8") if isinstance(data, str) else data
     if not looks_like_xml(raw):
+        if name.lower().endswith(".jani") or b'"jani-version"' in raw[:4096]:
+            raise GspnrError("JANI is export-only (gspnr export --format jani): import reads GreatSPN "
+                             "(.PNPRO, .net/.def) and PNML files", name)
         raise GspnrError("not an XML file: expected a GreatSPN project (.PNPRO) or a PNML file", name, 1, 1)
     parser = expat.ParserCreate()
     parser.buffer_text = True

@@ -166,6 +166,17 @@ def _cell_text(v: Any) -> str:
     return str(v)
 
 
+METRIC_DIGITS = 12  # significant digits of the metrics in results.csv (no float noise: 0.75, not 0.7500000000000013)
+
+
+def _metric_text(v: Any) -> str:
+    """A metric for results.csv: floats to :data:`METRIC_DIGITS` significant digits, written as
+    Python writes the float so rounded (results.json keeps every digit)."""
+    if isinstance(v, float) and v == v and abs(v) != float("inf"):
+        return repr(float(f"{v:.{METRIC_DIGITS}g}"))
+    return _cell_text(v)
+
+
 def results_rows(study: Study, cells: list[Cell], summaries: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]]:
     params = [p.key for p in study.params]
     metrics = columns(study)
@@ -174,7 +185,7 @@ def results_rows(study: Study, cells: list[Cell], summaries: list[dict[str, Any]
     for cell, s in zip(cells, summaries):
         m = s.get("metrics") or {}
         rows.append([str(cell.index), cell.id, *[_cell_text(cell.values[k]) for k in params], str(cell.seed),
-                     s["status"], *[_cell_text(m.get(k)) for k in metrics], s.get("error") or ""])
+                     s["status"], *[_metric_text(m.get(k)) for k in metrics], s.get("error") or ""])
     return header, rows
 
 

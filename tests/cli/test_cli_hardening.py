@@ -268,7 +268,7 @@ def test_internal_error_capped(monkeypatch):
     (["solve", "{nav}", "--max-states", "1.5"], "error: gspnr solve: --max-states must be an integer, got '1.5'"),
     (["sovle"], "error: gspnr: no such command 'sovle' (did you mean 'solve'?); see 'gspnr --help'"),
     (["policy", "shw"], "error: gspnr policy: no such command 'shw' (did you mean 'show'?)"),
-    (["evaluate", "{nav}", "-p", "random"], "error: gspnr evaluate: missing option '--objective'"),
+    (["evaluate", "{nav}"], "error: gspnr evaluate: missing option '--policy' / '-p'; see 'gspnr evaluate --help'"),
     (["simulate", "{nav}", "--horizon", "1", "--on-missing", "maybe"],
      "error: gspnr simulate: --on-missing must be error or random, got 'maybe'"),
     (["execute", "{nav}", "-p", "random", "-c", "x.yaml", "--backend", "gazebo"],

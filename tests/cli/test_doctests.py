@@ -9,7 +9,8 @@ import pytest
 
 from conftest import ROOT
 
-MODULES = ["gspnr_cli", "gspnr_cli.planning.options", "gspnr_cli.planning.planner"]
+MODULES = ["gspnr_cli", "gspnr_cli.planning.options", "gspnr_cli.planning.planner", "gspnr_cli.execution.session",
+           "gspnr_cli.execution.report_files"]
 
 
 @pytest.mark.parametrize("name", MODULES)

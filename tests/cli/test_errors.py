@@ -618,6 +618,29 @@ def test_not_utf8(gspnr, tmp_path):
     check(gspnr("compose", "net.yaml"), [("net.yaml", None, None, "not UTF-8")])
 
 
+def test_a_policy_file_given_as_the_net_is_named(gspnr, tmp_path):
+    # a policy.npz where the net goes: said in model terms, not as a decoding error
+    assert gspnr("solve", str(ROOT / "models/navigation.yaml"), "-o", "p.npz").exit_code == 0
+    check(gspnr("solve", "p.npz"), [("p.npz", None, None, "this is a policy file (policy.npz), not a net")])
+    (tmp_path / "other.zip").write_bytes(b"PK\x03\x04" + bytes(40))
+    check(gspnr("info", "other.zip"), [("other.zip", None, None, "a zip archive, not a YAML, TOML or JSON file")])
+
+
+def test_import_of_jani_says_it_is_export_only(gspnr, tmp_path):
+    assert gspnr("export", str(ROOT / "models/navigation.yaml"), "--format", "jani", "-o", "nav.jani").exit_code == 0
+    check(gspnr("import", "nav.jani"), [("nav.jani", None, None, "JANI is export-only")])
+    # a net.json is not taken for JANI
+    assert gspnr("compose", str(ROOT / "models/navigation.yaml"), "-o", "net.json").exit_code == 0
+    check(gspnr("import", "net.json"), [("net.json", 1, 1, "not an XML file")])
+
+
+def test_event_limit_beyond_a_machine_integer_is_refused(gspnr):
+    r = gspnr("simulate", str(ROOT / "models/navigation.yaml"), "--runs", "2", "--horizon", "10",
+              "--max-events", str(10**30))
+    assert r.exit_code == 2 and r.stderr.strip() == \
+        f"error: --max-events must be in [1, 9223372036854775807], got {10**30}", r.stderr
+
+
 def test_stdin_bad_yaml(gspnr):
     check(gspnr("compose", "-", "-o", "out.json", input="kind: net\nplaces: [A\n"),
           [("<stdin>", 3, 1, "invalid YAML", "started at line 2, column 9")])

@@ -555,3 +555,18 @@ def test_solar_farm_average_policy_at_scale(root):
     ev = evaluate(res.states, res.mdp, ctl, "average")
     assert ev.value == pytest.approx(res.summary["value"], abs=res.summary["bound"] + 1e-9)
     assert flow_residual(net, ev) < 1e-9
+
+
+def test_evaluate_defaults_to_the_objective_solve_defaults_to(tmp_path):
+    """Without --objective, evaluate computes the discounted value, as solve optimizes it: the
+    optimal policy's value is the solver's."""
+    from conftest import ROOT, invoke
+
+    pol = tmp_path / "p.npz"
+    s = invoke("solve", ROOT / "models/navigation.yaml", "-o", pol, "--json")
+    assert s.exit_code == 0, s.output
+    r = invoke("evaluate", ROOT / "models/navigation.yaml", "-p", pol, "--json")
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    ev = out["policies"]["p"]
+    assert out["objective"] == "discounted" and abs(ev["value"] - json.loads(s.stdout)["value"]) < 1e-5

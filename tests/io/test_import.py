@@ -15,6 +15,8 @@ from typer.testing import CliRunner
 
 from gspnr_cli.cli import app
 from gspnr_cli.errors import GspnrError
+
+from conftest import ROOT
 from gspnr_cli.io import load_document, load_net
 from gspnr_cli.io.pnml import import_pnml
 from gspnr_cli.io.imports import import_net
@@ -471,3 +473,15 @@ def test_counts_of_timed_servers_do_not_matter_but_rates_do(tmp_path):
     mult = dict(zip((net.transitions[i] for i in ss.trans[first]), ss.mult[first].tolist()))
     assert mult == {"S": 1, "T": 2}
     assert np.isclose(net.rate[net.transition_index["T"]], 3.0)
+
+
+def test_readme_picking_example_is_one_net_in_two_formats():
+    """The README's import example: the GreatSPN project (its constant N = 2) and the PNML file
+    are the same net (one net_id); setting N = 3 makes another net."""
+    from gspnr_cli.io import load_net
+    from gspnr_cli.io.imports import import_net
+
+    pnpro = import_net(str(ROOT / "examples/picking.PNPRO"))
+    pnml = load_net(str(ROOT / "examples/picking.pnml"))
+    assert pnpro.net_id == pnml.net_id
+    assert import_net(str(ROOT / "examples/picking.PNPRO"), constants={"N": "3"}).net_id != pnml.net_id

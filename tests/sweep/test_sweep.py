@@ -95,6 +95,12 @@ def test_values_equal_independent_solves(run1, tmp_path):
         assert json.loads((d / "summary.json").read_text())["net_id"] == cell["net_id"]
     csv_lines = (run1 / "results.csv").read_text().splitlines()
     assert len(csv_lines) == 5 and csv_lines[0].startswith("cell,id,robots[0].count,edges.scale,seed,status,")
+    # the metrics in results.csv are results.json's rounded to 12 significant digits (no float noise)
+    header, *rows = [line.split(",") for line in csv_lines]
+    col = header.index("solve.value")
+    for row, cell in zip(rows, res["cells"]):
+        assert row[col] == repr(float(f"{cell['metrics']['solve.value']:.12g}"))
+        assert abs(float(row[col]) - cell["metrics"]["solve.value"]) <= 1e-11 * max(1.0, abs(float(row[col])))
 
 
 def test_jobs_give_identical_results_and_resume(study, run1, tmp_path):

@@ -1,0 +1,472 @@
+"""The executor as a ROS 2 citizen (``gspnr_cli/execution/ros_node.py``): ``/diagnostics``, the
+``~/pause``, ``~/resume_decisions`` and ``~/stop`` services, the stamped, latched state, the
+``~/robots`` markers and ``--use-sim-time``, against a running ``gspnr execute --backend ros2``
+driving ``tests/support/action_robots.py``; the plain-data builders without ROS. Each ROS test
+runs in a child interpreter of its own (see :func:`_in_child`).
+
+Network rule: every ROS process these tests start (robots, executor, the probe node in this
+process) runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST in a domain of its own test
+(241..250); every process a test starts is stopped by it (its process group, SIGTERM then
+SIGKILL).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import itertools
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from gspnr_cli.execution import ros_node as RN
+
+ROOT = Path(__file__).resolve().parents[2]
+ROBOTS = ROOT / "tests" / "support" / "action_robots.py"
+NAV_CFG = ROOT / "execution" / "navigation.yaml"
+SCALE = 100.0                    # model time units per wall second
+_G = Path(sys.executable).with_name("gspnr")
+GSPNR = [str(_G)] if _G.exists() else [sys.executable, "-m", "gspnr_cli"]
+_counter = itertools.count()
+
+# Domains 241..250 are beyond what Fast DDS's default port mapping fits in 16 bits (7400 + 250 x
+# domain: 232 at most; ``gspnr execute --domain-id`` refuses them), so every process here reads
+# its domain from ROS_DOMAIN_ID and this profile maps domains at 200 ports apart (domain 250:
+# ports 57400..57600). A killed participant leaves the graph after 3 s.
+PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="gspnr_ros_node_test" is_default_profile="true">
+    <rtps><builtin><discovery_config>
+      <leaseDuration><sec>3</sec></leaseDuration>
+      <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+    </discovery_config></builtin>
+    <port><domainIDGain>200</domainIDGain></port></rtps>
+  </participant>
+</profiles>
+"""
+
+
+# ---------------------------------------------------------------------------- plain data (no ROS)
+
+def test_statuses_from_plain_data():
+    robots = [RN.RobotView("r1", "/r1", "L1"),
+              RN.RobotView("r2", "/r2", "NavL1-L2", {"goal_id": 7, "place": "NavL1-L2", "server": "/r2/nav",
+                                                     "transition": "Arrive", "accepted": True}),
+              RN.RobotView("r3", "/r3", "NavL2-L3", None, "action server '/r3/nav' disappeared")]
+    st = RN.robot_statuses(robots, "/gspnr_executor")
+    assert [s["name"] for s in st] == ["gspnr_executor: robot r1", "gspnr_executor: robot r2",
+                                       "gspnr_executor: robot r3"]
+    assert [s["level"] for s in st] == [RN.OK, RN.OK, RN.WARN]
+    assert st[0]["message"] == "idle at L1" and st[0]["hardware_id"] == "/r1"
+    assert st[1]["message"] == "busy: goal 7 at NavL1-L2 on /r2/nav"
+    assert ("goal_id", "7") in st[1]["values"] and ("state", "busy") in st[1]["values"]
+    assert st[2]["message"].startswith("lost: action server '/r3/nav' disappeared")
+    ex = RN.executor_status(robots, paused=False, attached=True, end_reason=None, state={"time": 3.0},
+                            run_id="x", net_id="n", node_name="/gspnr_executor")
+    assert ex["level"] == RN.WARN and "1 robot(s) lost: r3" in ex["message"]
+    ok = RN.executor_status(robots[:2], paused=False, attached=True, end_reason=None, state=None)
+    assert ok["level"] == RN.OK and ok["message"] == "running"
+    paused = RN.executor_status(robots[:2], paused=True, attached=True, end_reason=None, state=None)
+    assert paused["level"] == RN.WARN and paused["message"].startswith("decisions paused")
+    assert RN.executor_status(robots, paused=True, attached=True, end_reason="failure",
+                              state=None)["level"] == RN.ERROR
+    assert RN.executor_status(robots, paused=False, attached=True, end_reason="stopped",
+                              state=None)["level"] == RN.OK
+    doc = json.loads(RN.stamped_state({"time": 1.5, "robots": {}}, (12, 34), run_id="R", net_id="N",
+                                      net_name="nav", paused=True, end_reason=None))
+    assert doc["stamp"] == {"sec": 12, "nanosec": 34} and doc["run_id"] == "R" and doc["net_id"] == "N"
+    assert doc["paused"] is True and doc["end_reason"] is None and doc["time"] == 1.5
+
+
+def test_place_positions_and_markers():
+    prov = {"map": {"nodes": {"A": {"x": 0.0, "y": 0.0}, "B": {"x": 4.0, "y": 2.0}}},
+            "origins": {"places": {"At_A": {"bindings": {"node": "A"}},
+                                   "Nav_A_B": {"bindings": {"from": "A", "to": "B"}},
+                                   "Arrived_B": {"bindings": {"to": "B"}}, "Free": {"bindings": {}}}}}
+    pos = RN.place_positions(prov, ["At_A", "Nav_A_B", "Arrived_B", "Free"])
+    assert pos == {"At_A": (0.0, 0.0), "Nav_A_B": (2.0, 1.0), "Arrived_B": (4.0, 2.0)}
+    # a map without coordinates: its nodes on a circle, by name
+    ring = RN.place_positions({"map": {"nodes": {"A": {}, "B": {}}}, "origins": prov["origins"]},
+                              ["At_A", "Arrived_B"])
+    assert ring["At_A"] == pytest.approx((RN.LAYOUT_RADIUS, 0.0))
+    assert ring["Arrived_B"] == pytest.approx((-RN.LAYOUT_RADIUS, 0.0))
+    robots = [RN.RobotView("r1", "/r1", "At_A"), RN.RobotView("r2", "/r2", "Free"),
+              RN.RobotView("r3", "/r3", "Nav_A_B", {"goal_id": 4, "place": "Nav_A_B", "server": "/r3/nav"}, "gone")]
+    ms = RN.robot_markers(robots, pos)
+    spheres = {m["id"]: m for m in ms if m["ns"] == "robots"}
+    assert spheres[0]["action"] == "add" and spheres[0]["color"] == RN._COLORS["idle"]
+    assert spheres[1]["action"] == "delete"            # no position: its markers are deleted
+    assert spheres[2]["color"] == RN._COLORS["lost"] and abs(spheres[2]["x"] - 2.0) <= 0.4
+    label = next(m for m in ms if m["ns"] == "labels" and m["id"] == 2)
+    assert label["text"] == "r3: Nav_A_B (goal 4) LOST"
+
+
+def test_module_is_lazy():
+    code = "import sys, gspnr_cli.execution.ros_node; assert 'rclpy' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, timeout=60)
+
+
+# ---------------------------------------------------------------------------- against a running executor
+
+def _missing(*modules: str) -> list[str]:
+    out = []
+    for m in modules:
+        try:
+            found = importlib.util.find_spec(m) is not None
+        except ModuleNotFoundError:
+            found = False
+        if not found:
+            out.append(m)
+    return out
+
+
+_CHILD_VAR = "GSPNR_TEST_ROS_NODE_CHILD"
+
+
+def _in_child(name: str, wall: float = 90.0) -> bool:
+    """Run test ``name`` of this file in a fresh interpreter (True: done there, and passed).
+
+    The probe node of these tests lives in the pytest process, and Fast DDS reads its XML
+    profile (the port mapping that domains 241..250 need) once per process: it would stay in
+    force for the in-process backends of the other test files, whose robots use the default
+    mapping. In the child the test runs for real (the variable set); on a timeout the child
+    gets SIGINT (its fixtures stop what it started), then SIGKILL."""
+    if os.environ.get(_CHILD_VAR) == "1":
+        return False
+    cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", f"{__file__}::{name}"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+                            env={**os.environ, _CHILD_VAR: "1"})
+    try:
+        out, _ = proc.communicate(timeout=wall)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+        pytest.fail(f"{name} did not end within {wall} s:\n{out[-6000:]}")
+    assert proc.returncode == 0, out[-8000:]
+    return True
+
+
+_MISSING = _missing("rclpy", "test_msgs.action", "diagnostic_msgs.msg", "std_srvs.srv")
+needs_ros = pytest.mark.skipif(bool(_MISSING), reason=f"not installed: {', '.join(_MISSING)} (gspnr[ros])")
+ros_warnings = pytest.mark.filterwarnings("ignore:module 'sre_:DeprecationWarning")
+
+
+def _domain() -> int:
+    """241..250: a different one for each test of this process."""
+    return 241 + (os.getpid() + next(_counter)) % 10
+
+
+@pytest.fixture
+def ros(monkeypatch, tmp_path):
+    domain = _domain()
+    profile = tmp_path / "profile.xml"
+    profile.write_text(PROFILE)
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain),
+           "ROS_LOG_DIR": str(tmp_path / "roslog"), "PYTHONUNBUFFERED": "1",
+           "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile)}
+    for k, v in env.items():       # this process's probe node too, before rclpy.init()
+        monkeypatch.setenv(k, v)
+    return {"domain": domain, "env": {**os.environ, **env}, "tmp": tmp_path}
+
+
+def _kill_group(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 5.0) -> None:
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, sig)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout)
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(timeout)
+
+
+@contextlib.contextmanager
+def robots(ros, specs: list[dict], name: str = "robots"):
+    spec = ros["tmp"] / f"{name}-spec.json"
+    spec.write_text(json.dumps(specs))
+    cmd = [sys.executable, str(ROBOTS), "--spec", str(spec), "--record", str(ros["tmp"] / f"{name}.jsonl")]
+    err = open(ros["tmp"] / f"{name}.stderr", "w")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, cwd=ROOT, env=ros["env"],
+                            start_new_session=True)
+    err.close()
+    try:
+        line: list[str] = []
+        reader = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)
+        reader.start()
+        reader.join(20)
+        if not line or line[0].strip() != "ready":
+            pytest.fail(f"robots not ready: {line!r} {(ros['tmp'] / f'{name}.stderr').read_text()}")
+        yield proc
+    finally:
+        _kill_group(proc)
+        proc.stdout.close()
+
+
+@contextlib.contextmanager
+def executor(ros, log: Path, *args: str, scale: float = SCALE):
+    net = ros["tmp"] / "nav.json"
+    res = subprocess.run([*GSPNR, "compose", str(ROOT / "models" / "navigation.yaml"), "-o", str(net)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert res.returncode == 0, res.stderr
+    cmd = [*GSPNR, "execute", str(net), "-p", "first", "--config", str(NAV_CFG), "--backend", "ros2",
+           "--time-scale", str(scale), "--log", str(log),
+           "--server-timeout", "15", *args]
+    err = open(ros["tmp"] / "execute.stderr", "w")
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, text=True, cwd=ROOT, env=ros["env"],
+                            start_new_session=True)
+    err.close()
+    try:
+        yield proc
+    finally:
+        _kill_group(proc)
+
+
+def _events(log: Path) -> list[dict]:
+    return [json.loads(x) for x in log.read_text().splitlines() if x.endswith("}")] if log.exists() else []
+
+
+class Probe:
+    """A test-side node: /diagnostics and the state topic recorded, Trigger services called."""
+
+    def __init__(self, domain: int):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+        from diagnostic_msgs.msg import DiagnosticArray
+        from std_msgs.msg import String
+
+        self.ctx = Context()
+        rclpy.init(args=[], context=self.ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("ros_node_probe", context=self.ctx)
+        self.diagnostics: list = []
+        self.states: list[dict] = []
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        from visualization_msgs.msg import MarkerArray
+
+        self.markers: list = []
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
+        self.node.create_subscription(MarkerArray, "/gspnr_executor/robots", self.markers.append, latched)
+        self.node.create_subscription(String, "/gspnr_executor/state",
+                                      lambda m: self.states.append(json.loads(m.data)), latched)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+
+    def spin_until(self, cond, wall: float, what: str) -> None:
+        deadline = time.monotonic() + wall
+        for _ in range(100_000):
+            if cond():
+                return
+            if time.monotonic() > deadline:
+                break
+            self.ex.spin_once(timeout_sec=0.05)
+        pytest.fail(f"timed out after {wall} s waiting for {what}")
+
+    def spin_for(self, wall: float) -> None:
+        deadline = time.monotonic() + wall
+        for _ in range(100_000):
+            if time.monotonic() > deadline:
+                return
+            self.ex.spin_once(timeout_sec=0.05)
+
+    def trigger(self, service: str, wall: float = 10.0):
+        from std_srvs.srv import Trigger
+
+        client = self.node.create_client(Trigger, service)
+        try:
+            self.spin_until(client.service_is_ready, wall, f"service {service}")
+            future = client.call_async(Trigger.Request())
+            self.spin_until(future.done, wall, f"the answer of {service}")
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self) -> None:
+        self.ex.shutdown(timeout_sec=0)
+        self.node.destroy_node()
+        self.ctx.try_shutdown()
+
+
+@contextlib.contextmanager
+def probe(ros):
+    p = Probe(ros["domain"])
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def _statuses(msg) -> dict[str, tuple[int, str, dict]]:
+    return {s.name: (s.level[0] if isinstance(s.level, bytes) else int(s.level), s.message,
+                     {kv.key: kv.value for kv in s.values}) for s in msg.status}
+
+
+EXEC = "gspnr_executor: executor"
+R1, R2 = "gspnr_executor: robot robot_1", "gspnr_executor: robot robot_2"
+
+
+@needs_ros
+@ros_warnings
+def test_diagnostics_pause_resume_and_stop(ros):
+    """Diagnostics name every robot (idle or busy with its goal); ~/pause holds decisions while
+    goals in flight end; ~/resume_decisions takes them again; ~/stop ends the run cleanly
+    (exit 0, reason stopped); the last state, stamped with run id, net id and end reason,
+    stays latched."""
+    if _in_child("test_diagnostics_pause_resume_and_stop"):
+        return
+    log = ros["tmp"] / "run.jsonl"
+    # goals of order 10 / 20 run 0.5 / 1 wall s
+    specs = [{"name": f"/robot_{i}/navigate", "per_order": 0.05, "feedback_hz": 0} for i in (1, 2)]
+    with robots(ros, specs), probe(ros) as p, executor(ros, log, "--max-time", "1000000") as proc:
+        p.spin_until(lambda: any(EXEC in _statuses(m) and _statuses(m)[EXEC][2].get("run_id")
+                                 and any(v[2].get("state") == "busy" for k, v in _statuses(m).items()
+                                         if k != EXEC) for m in p.diagnostics), 30, "a busy robot in /diagnostics")
+        last = _statuses(p.diagnostics[-1])
+        assert set(last) == {EXEC, R1, R2}
+        assert last[EXEC][0] == RN.OK and last[EXEC][1] == "running"
+        busy = [v for k, v in last.items() if k != EXEC and v[2]["state"] == "busy"]
+        assert busy and all(v[1].startswith("busy: goal ") and v[2]["server"].endswith("/navigate") for v in busy)
+        stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in p.diagnostics]
+        assert stamps == sorted(stamps)
+        # the RViz view: per robot a sphere and a label at its place (this map has no x, y: a ring)
+        p.spin_until(lambda: p.markers, 10, "markers on ~/robots")
+        ms = p.markers[-1].markers
+        assert sorted((m.ns, m.id) for m in ms) == [("labels", 0), ("labels", 1), ("robots", 0), ("robots", 1)]
+        assert all(m.header.frame_id == "map" for m in ms)
+        assert {m.text.split(":")[0] for m in ms if m.ns == "labels"} == {"robot_1", "robot_2"}
+        assert all(math.hypot(m.pose.position.x, m.pose.position.y) <= RN.LAYOUT_RADIUS + 0.5 for m in ms)
+
+        # pause: decisions held, goals in flight go on and end
+        res = p.trigger("/gspnr_executor/pause")
+        assert res.success, res.message
+        p.spin_until(lambda: any(e["event"] == "paused" for e in _events(log)), 10, "the paused event")
+        n = len(p.diagnostics)
+        p.spin_until(lambda: len(p.diagnostics) > n + 1, 5, "diagnostics while paused")
+        st = _statuses(p.diagnostics[-1])
+        assert st[EXEC][0] == RN.WARN and st[EXEC][1].startswith("decisions paused"), st[EXEC]
+        assert st[EXEC][2]["paused"] == "true"
+        p.spin_for(2.5)        # longer than any goal: those in flight have ended
+        assert p.trigger("/gspnr_executor/pause").message == "decisions were already paused"
+        assert any(s["paused"] for s in p.states)
+        res = p.trigger("/gspnr_executor/resume_decisions")
+        assert res.success and res.message == "decisions resumed"
+        p.spin_until(lambda: any(e["event"] == "unpaused" for e in _events(log))
+                     and any(e["event"] == "decision" for e in _events(log)[_index(log, "unpaused"):]),
+                     10, "a decision after resume_decisions")
+
+        res = p.trigger("/gspnr_executor/stop")
+        assert res.success, res.message
+        code = proc.wait(20)
+        assert code == 0, (ros["tmp"] / "execute.stderr").read_text()
+        p.spin_until(lambda: any(s.get("end_reason") == "stopped" for s in p.states), 10,
+                     "the last state (end reason)")
+        p.spin_until(lambda: any(_statuses(m)[EXEC][1] == "run ended: stopped" for m in p.diagnostics), 5,
+                     "the end in /diagnostics")
+
+    events = _events(log)
+    i_pause, i_unpause = _index(log, "paused"), _index(log, "unpaused")
+    assert i_pause < i_unpause
+    held = events[i_pause:i_unpause]
+    assert not [e for e in held if e["event"] == "decision"], "a decision was taken while paused"
+    # goals in flight at the pause went on: they ended while paused (and their transitions fired)
+    assert any(e["event"] == "goal" and e["status"] == "succeeded" for e in held)
+    assert any(e["event"] == "fired" for e in held)
+    # model time ran on while paused (the probe waited 2.5 wall s between pause and resume)
+    assert events[i_unpause]["time"] - events[i_pause]["time"] >= 2.5 * SCALE
+    end = events[-1]
+    assert end["event"] == "end" and end["reason"] == "stopped"
+    assert "lost" not in end["goals"]
+    start = events[0]
+    final = [s for s in p.states if s.get("end_reason") == "stopped"][-1]
+    assert final["run_id"] == f"{start['wall']:.6f}-{start['net_id'][:12]}"
+    assert final["net_id"] == start["net_id"] and final["paused"] is False
+    assert final["stamp"]["sec"] > 0 and set(final["robots"]) == {"robot_1", "robot_2"}
+    assert all(s["run_id"] == final["run_id"] for s in p.states)
+
+
+def _index(log: Path, kind: str) -> int:
+    events = _events(log)
+    return next((i for i, e in enumerate(events) if e["event"] == kind), len(events))
+
+
+@needs_ros
+@ros_warnings
+def test_lost_robot_in_diagnostics_and_latched_end(ros):
+    """A robot whose server goes away is 'lost' (WARN, with the cause) in /diagnostics and the
+    executor WARNs; the run's end (failure) is ERROR, and the last state carries it."""
+    if _in_child("test_lost_robot_in_diagnostics_and_latched_end"):
+        return
+    log = ros["tmp"] / "run.jsonl"
+    specs = [{"name": "/robot_1/navigate", "result": "hang", "feedback_hz": 0},
+             {"name": "/robot_2/navigate", "result": "hang", "feedback_hz": 0}]
+    with probe(ros) as p:
+        with robots(ros, specs) as fleet, executor(ros, log, "--max-time", "1000000") as proc:
+            p.spin_until(lambda: any(e["event"] == "goal" and e["status"] == "accepted" for e in _events(log)),
+                         30, "an accepted goal")
+            _kill_group(fleet)    # a clean stop: the servers leave the graph at once
+            p.spin_until(lambda: any(v[2].get("state") == "lost" for m in p.diagnostics
+                                     for k, v in _statuses(m).items() if k != EXEC), 20, "a lost robot")
+            m = next(m for m in p.diagnostics if any(v[2].get("state") == "lost" for k, v in _statuses(m).items()
+                                                     if k != EXEC))
+            st = _statuses(m)
+            lost = [v for k, v in st.items() if k != EXEC and v[2]["state"] == "lost"]
+            assert all(v[0] == RN.WARN and v[1].startswith("lost: ") and "disappeared" in v[1] for v in lost)
+            assert st[EXEC][0] in (RN.WARN, RN.ERROR) and ("lost" in st[EXEC][1] or "ended" in st[EXEC][1])
+            code = proc.wait(30)      # retries lost too: on_failure stop
+            assert code == 3, (ros["tmp"] / "execute.stderr").read_text()
+        p.spin_until(lambda: any(s.get("end_reason") == "failure" for s in p.states), 5, "the end state")
+        p.spin_until(lambda: any(_statuses(m)[EXEC][0] == RN.ERROR and _statuses(m)[EXEC][1] == "run ended: failure"
+                                 for m in p.diagnostics), 5, "the end (ERROR) in /diagnostics")
+    assert _events(log)[-1]["reason"] == "failure"
+
+
+@needs_ros
+@ros_warnings
+def test_use_sim_time_follows_clock(ros):
+    """--use-sim-time: model time is /clock's (here 50 simulated seconds per wall second), so a
+    run to --max-time 150 (time scale 1: model units are simulated seconds) ends in ~3 wall s,
+    and goals of 0.1-0.2 wall s last 5-10 model units."""
+    if _in_child("test_use_sim_time_follows_clock"):
+        return
+    from rosgraph_msgs.msg import Clock
+
+    log = ros["tmp"] / "run.jsonl"
+    specs = [{"name": f"/robot_{i}/navigate", "per_order": 0.01, "feedback_hz": 0} for i in (1, 2)]
+    with robots(ros, specs), probe(ros) as p:
+        pub = p.node.create_publisher(Clock, "/clock", 10)
+        sim = [1000.0]
+
+        def tick() -> None:
+            sim[0] += 0.5
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = int(sim[0]), int(round((sim[0] % 1) * 1e9))
+            pub.publish(msg)
+
+        p.node.create_timer(0.01, tick)
+        p.spin_for(0.3)
+        with executor(ros, log, "--use-sim-time", "--max-time", "150", scale=1.0) as proc:
+            p.spin_until(lambda: proc.poll() is not None, 40, "the end of the run")
+            assert proc.returncode == 0, (ros["tmp"] / "execute.stderr").read_text()
+    events = _events(log)
+    end = events[-1]
+    assert end["event"] == "end" and end["reason"] == "max_time" and 150 <= end["time"] < 160, end
+    assert end["wall"] - events[0]["wall"] < 20          # not the 150 s of the wall clock
+    sent = {e["goal_id"]: e["time"] for e in events if e["event"] == "goal" and e["status"] == "sent"}
+    took = sorted(e["time"] - sent[e["goal_id"]] for e in events
+                  if e["event"] == "goal" and e["status"] == "succeeded")
+    assert took and 2.5 <= took[len(took) // 2] <= 30, took
