@@ -26,7 +26,6 @@ import time
 from pathlib import Path
 
 import pytest
-import yaml
 
 pytest.importorskip("rclpy")
 pytest.importorskip("test_msgs.action")

@@ -14,7 +14,7 @@ from conftest import ROOT
 from gspnr_cli.control.specs import load_controllers
 from gspnr_cli.simulation import SimConfig, simulate
 from gspnr_cli.simulation.engine import F_GUIDE, _advance, _Group, _run_group, choose_kernel, packed
-from gspnr_cli.simulation.tables import BLOCK, SimConfig as Cfg, build_tables
+from gspnr_cli.simulation.tables import SimConfig as Cfg, build_tables
 
 FIELDS = ("end_time", "reward", "events", "firings", "firing_time", "final_marking", "hit_time",
           "missing_visits", "truncated", "grid_state", "grid_reward", "grid_tracked")
