@@ -43,18 +43,17 @@ long-run *steps per unit of time* is ``x(s) = sum_C a_C pi_C(s) / (pi_C . tau)``
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from gspnr_cli.control.controllers import Controller
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.model.net import RANDOM, TIMED
+from gspnr_cli.planning.linear import SOLVERS, LinearSystem, Progress, quiet
 from gspnr_cli.planning.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
 from gspnr_cli.planning.options import OBJECTIVES, check_gamma, check_objective
 from gspnr_cli.planning.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace
@@ -232,138 +231,6 @@ def _reachable_from_initial(P: sp.csr_matrix) -> np.ndarray:
     return seen
 
 
-DIRECT_MAX_STATES = 20_000  # larger systems are solved iteratively (LU fill-in grows too fast)
-TARGET_ERROR = 1e-14  # normwise backward error the Krylov solver iterates to
-ACCEPT_ERROR = 1e-10  # the largest it may return
-KRYLOV_ROUND, KRYLOV_ROUNDS, KRYLOV_CHECK = 1000, 20, 10  # iterations per round, rounds, check period
-SOLVERS = ("auto", "direct", "iterative")
-
-#: ``progress(phase, iteration, residual)``: what an evaluation is doing. ``phase`` names the step
-#: (``"markov chain"``, ``"transient values: sparse LU"``, ``"stationary distribution: BiCGSTAB"``,
-#: ...); ``iteration`` and ``residual`` (the normwise backward error of the current iterate) are
-#: given by the iterative solvers every :data:`KRYLOV_CHECK` iterations, ``None`` otherwise.
-Progress = Callable[[str, int | None, float | None], None]
-
-
-def _quiet(phase: str, iteration: int | None = None, residual: float | None = None) -> None:
-    pass
-
-
-class _System:
-    """One sparse linear system ``A x = b`` (or ``A^T x = b``), solved exactly by SuperLU
-    (factorized once, COLAMD ordering) or, past :data:`DIRECT_MAX_STATES` unknowns (or when
-    asked), by Jacobi-scaled BiCGSTAB (:func:`_krylov`). Every solution's normwise
-    backward error ``|A x - b|_inf / (|A|_inf |x|_inf + |b|_inf)`` is measured and kept in
-    :attr:`error` (the largest so far); an iterative solution worse than
-    :data:`ACCEPT_ERROR` is refused."""
-
-    def __init__(self, A: sp.spmatrix, solver: str, stats: dict, progress: Progress | None = None,
-                 what: str = "linear system"):
-        self.A = sp.csr_matrix(A, dtype=np.float64)
-        self.progress = progress or _quiet
-        self.what = what
-        n = self.A.shape[0]
-        self.direct = solver == "direct" or (solver == "auto" and n <= DIRECT_MAX_STATES)
-        self.stats = stats
-        self._lu = None
-        self._norm = float(abs(self.A).sum(axis=1).max()) if n else 0.0  # |A|_inf
-        self._norm_t = float(abs(self.A).sum(axis=0).max()) if n else 0.0  # |A^T|_inf
-
-    def solve(self, b: np.ndarray, trans: bool = False) -> np.ndarray:
-        b = np.asarray(b, dtype=np.float64)
-        if len(b) == 0:
-            return b.copy()
-        A = self.A.T.tocsr() if trans else self.A
-        if self.direct:
-            if self._lu is None:
-                self.progress(f"{self.what}: sparse LU factorization ({len(b):,} unknowns)", None, None)
-                self._lu = spla.splu(self.A.tocsc())
-            self.progress(f"{self.what}: sparse LU solve ({len(b):,} unknowns)", None, None)
-            x = self._lu.solve(b, trans="T" if trans else "N")
-        else:
-            x = _krylov(A, b, self._norm if not trans else self._norm_t, self.progress, self.what)
-        err = _backward_error(A, x, b, self._norm_t if trans else self._norm)
-        self.stats["backward_error"] = max(self.stats.get("backward_error", 0.0), err)
-        self.stats.setdefault("methods", [])
-        if (m := "direct" if self.direct else "iterative") not in self.stats["methods"]:
-            self.stats["methods"].append(m)
-        if not self.direct and not err <= ACCEPT_ERROR:
-            raise GspnrError(f"the iterative linear solve did not converge (backward error {err:.1e} > "
-                             f"{ACCEPT_ERROR:g} on {len(b):,} unknowns)")
-        return x
-
-
-def _krylov(A: sp.csr_matrix, b: np.ndarray, norm: float, progress: Progress | None = None,
-            what: str = "linear system") -> np.ndarray:
-    """BiCGSTAB on the Jacobi-scaled system, in rounds of :data:`KRYLOV_ROUND` iterations until
-    the backward error reaches :data:`TARGET_ERROR` (a round that breaks down restarts from its
-    iterate, slightly perturbed; the first starts from ones: a sparse right-hand side, like that
-    of a stationary distribution, makes BiCGSTAB break down at once). ``progress`` gets the
-    iteration count and the backward error every :data:`KRYLOV_CHECK` iterations."""
-    if not np.any(b):
-        return np.zeros(len(b))
-    d = A.diagonal()
-    if np.any(d == 0):
-        raise GspnrError("internal: zero on the diagonal of an evaluation system")
-    As = (sp.diags(1.0 / d) @ A).tocsr()
-    bs = b / d
-    rng = np.random.default_rng(0)
-    x = np.ones(len(b))
-    best = {"x": x, "err": _backward_error(A, x, b, norm)}
-    count = [0]
-    report = progress or _quiet
-    method = ["BiCGSTAB"]
-    report(f"{what}: {method[0]} ({len(b):,} unknowns)", 0, best["err"])
-
-    def check(xk: np.ndarray) -> None:
-        count[0] += 1
-        if count[0] % KRYLOV_CHECK == 0:
-            err = _backward_error(A, xk, b, norm)
-            report(f"{what}: {method[0]} ({len(b):,} unknowns)", count[0], err)
-            if err < best["err"]:
-                best.update(x=xk.copy(), err=err)
-            if err <= TARGET_ERROR:
-                raise _Converged
-
-    for _ in range(KRYLOV_ROUNDS):
-        try:
-            with np.errstate(invalid="ignore", divide="ignore"):  # a breakdown is handled below
-                x, info = spla.bicgstab(As, bs, x0=x, rtol=0.0, atol=0.0, maxiter=KRYLOV_ROUND, callback=check)
-        except _Converged:
-            break
-        if np.all(np.isfinite(x)):
-            err = _backward_error(A, x, b, norm)
-            if err < best["err"]:
-                best.update(x=x.copy(), err=err)
-            if err <= TARGET_ERROR:
-                break
-        # breakdown or stagnation: restart from the best iterate, slightly perturbed
-        x = best["x"] * (1.0 + 1e-9 * rng.standard_normal(len(b)))
-        if _ >= 1 and best["err"] > ACCEPT_ERROR:
-            break  # BiCGSTAB keeps breaking down: GMRES below (its residual never grows)
-    if best["err"] > TARGET_ERROR:
-        method[0] = "GMRES"
-        try:
-            x, _info = spla.gmres(As, bs, x0=best["x"], rtol=0.0, atol=0.0, restart=min(len(b), 100),
-                                  maxiter=KRYLOV_ROUNDS, callback=check, callback_type="x")
-            if np.all(np.isfinite(x)):
-                err = _backward_error(A, x, b, norm)
-                if err < best["err"]:
-                    best.update(x=x.copy(), err=err)
-        except _Converged:
-            pass
-    return best["x"]
-
-
-class _Converged(Exception):
-    pass
-
-
-def _backward_error(A: sp.csr_matrix, x: np.ndarray, b: np.ndarray, norm: float) -> float:
-    """Normwise backward error ``|A x - b|_inf / (|A|_inf |x|_inf + |b|_inf)``."""
-    return float(np.max(np.abs(A @ x - b))) / (norm * float(np.max(np.abs(x))) + float(np.max(np.abs(b))) + 1e-300)
-
-
 def _marking_text(ss: StateSpace, mdp: MDP, s: int) -> str:
     m = ss.net.marking_str(ss.markings[int(mdp.marking[s])]) or "(empty)"
     return f"[{m}]" + (" (wait copy)" if mdp.state_kind[s] == WAIT_COPY else "")
@@ -385,14 +252,14 @@ def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *
     """The exact value of ``controller`` for ``objective`` (see the module docstring).
 
     ``solver``: ``direct`` (sparse LU), ``iterative`` (Krylov, checked residuals) or ``auto``
-    (direct up to :data:`DIRECT_MAX_STATES` unknowns per system). ``progress`` (a :data:`Progress`)
+    (direct up to :data:`~gspnr_cli.planning.linear.DIRECT_MAX_STATES` unknowns per system). ``progress`` (a :data:`Progress`)
     is told each phase and, for the iterative solver, its iterations and residual.
     """
     check_options(objective, gamma, solver)
     if mdp.n_markings != ss.n_states:
         raise GspnrError("internal: the MDP was not built from this state space")
     t0 = time.perf_counter()
-    report = progress or _quiet
+    report = progress or quiet
     report("markov chain", None, None)
     P, r, tau = markov_chain(mdp, controller)
     report("recurrent classes", None, None)
@@ -403,7 +270,7 @@ def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *
                 eta=float(mdp.eta), recurrent_classes=cls.k, extra=stats)
     if objective == "discounted":
         n = mdp.n_states
-        v = _System(sp.identity(n, format="csr") - gamma * P, solver, stats, report, "values").solve(r)
+        v = LinearSystem(sp.identity(n, format="csr") - gamma * P, solver, stats, report, "values").solve(r)
         # sound bound on the distance to the exact values, from the residual of the full chain
         stats["bound"] = float(np.max(np.abs(r + gamma * (P @ v) - v), initial=0.0)) / (1.0 - gamma)
         return Evaluation(values=v, value=float(v[0]), gamma=gamma, seconds=time.perf_counter() - t0, **base)
@@ -414,9 +281,9 @@ def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *
 
 
 def _transient_system(P: sp.csr_matrix, T: np.ndarray, solver: str, stats: dict,
-                      progress: Progress | None = None, what: str = "transient states") -> _System:
+                      progress: Progress | None = None, what: str = "transient states") -> LinearSystem:
     """``I - P_TT`` (non-singular: the chain leaves the transient states for sure)."""
-    return _System(sp.identity(len(T), format="csr") - P[T][:, T], solver, stats, progress, what)
+    return LinearSystem(sp.identity(len(T), format="csr") - P[T][:, T], solver, stats, progress, what)
 
 
 def _total(ss: StateSpace, mdp: MDP, P: sp.csr_matrix, r: np.ndarray, cls: _Classes, solver: str,
@@ -455,7 +322,7 @@ def _stationary(P: sp.csr_matrix, R: np.ndarray, label_R: np.ndarray, first_R: n
     if len(U):
         PR = P[R][:, R].tocsr()
         rhs = np.asarray(PR[first_R][:, U].sum(axis=0)).ravel()
-        sys_ = _System(sp.identity(len(U), format="csr") - PR[U][:, U], solver, stats, progress,
+        sys_ = LinearSystem(sp.identity(len(U), format="csr") - PR[U][:, U], solver, stats, progress,
                        "stationary distribution")
         pi[U] = np.maximum(sys_.solve(rhs, trans=True), 0.0)  # rounding can leave tiny negatives
     return pi
@@ -503,7 +370,7 @@ def _average(ss: StateSpace, mdp: MDP, controller: Controller, P: sp.csr_matrix,
         absorb = np.bincount(lab, weights=P_TR.T @ visits, minlength=cls.k)
     steps = np.zeros(n)  # x(s): long-run steps per unit of time in s, from the initial state
     steps[R] = absorb[lab] * pi / np.where(zeno, 1.0, den)[lab]
-    (progress or _quiet)("throughputs", None, None)
+    (progress or quiet)("throughputs", None, None)
     F = firing_matrix(ss, mdp)
     xc = steps[mdp.choice_state] * np.asarray(controller.prob, dtype=np.float64)  # rate of each choice
     throughput = np.asarray(F.T @ xc).ravel()

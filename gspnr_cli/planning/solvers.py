@@ -25,6 +25,7 @@ from gspnr_cli.planning.bellman import (average_sweeps, gauss_seidel_sweeps, lar
 from gspnr_cli.planning import graphs
 from gspnr_cli.planning.folding import fold_deterministic
 from gspnr_cli.planning.graphs import index_dtype
+from gspnr_cli.planning.linear import LinearSystem
 from gspnr_cli.planning.mdp import MDP, maximal_end_components
 from gspnr_cli.planning.options import METHODS, check_gamma
 
@@ -103,11 +104,16 @@ def policy_matrix(mdp: MDP, choice: np.ndarray) -> tuple[sp.csr_matrix, np.ndarr
     return mdp.P[choice], mdp.reward[choice]
 
 
-def evaluate_discounted(mdp: MDP, choice: np.ndarray, gamma: float) -> np.ndarray:
-    """Exact discounted values of a fixed policy: solve (I - gamma P_pi) v = r_pi."""
+def evaluate_discounted(mdp: MDP, choice: np.ndarray, gamma: float, solver: str = "auto") -> np.ndarray:
+    """Discounted values of a fixed policy: the solution of ``(I - gamma P_pi) v = r_pi``.
+
+    Solved by :class:`~gspnr_cli.planning.linear.LinearSystem` (sparse LU up to its
+    ``DIRECT_MAX_STATES`` unknowns, a Krylov method with normwise backward error <= 1e-10
+    above). Since ``|(I - gamma P_pi)^-1|_inf <= 1 / (1 - gamma)``, the values' error is at most
+    ``(1 + gamma) / (1 - gamma)`` times that backward error, relative to ``|v|_inf + |r|_inf``."""
     Ppi, rpi = policy_matrix(mdp, choice)
-    A = sp.identity(mdp.n_states, format="csc") - gamma * Ppi.tocsc()
-    return _lu_solve(A, rpi)
+    A = sp.identity(mdp.n_states, format="csr") - gamma * Ppi
+    return LinearSystem(A, solver, {}, what="policy values").solve(rpi)
 
 
 def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maximize: bool = True,
