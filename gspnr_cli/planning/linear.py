@@ -20,7 +20,7 @@ import scipy.sparse.linalg as spla
 from gspnr_cli.errors import GspnrError
 
 __all__ = ["ACCEPT_ERROR", "DIRECT_MAX_STATES", "SOLVERS", "TARGET_ERROR", "LinearSystem", "Progress",
-           "backward_error", "krylov", "quiet"]
+           "backward_error", "krylov", "lu_solve", "quiet"]
 
 DIRECT_MAX_STATES = 20_000  # larger systems are solved iteratively (LU fill-in grows too fast)
 TARGET_ERROR = 1e-14  # normwise backward error the Krylov solver iterates to
@@ -152,3 +152,10 @@ class _Converged(Exception):
 def backward_error(A: sp.csr_matrix, x: np.ndarray, b: np.ndarray, norm: float) -> float:
     """Normwise backward error ``|A x - b|_inf / (|A|_inf |x|_inf + |b|_inf)``."""
     return float(np.max(np.abs(A @ x - b))) / (norm * float(np.max(np.abs(x))) + float(np.max(np.abs(b))) + 1e-300)
+
+
+def lu_solve(A: sp.spmatrix, b: np.ndarray) -> np.ndarray:
+    """Solve a sparse system by LU (SuperLU, COLAMD ordering): exact up to rounding."""
+    if A.shape[0] == 0:
+        return np.zeros(0)
+    return spla.splu(sp.csc_matrix(A)).solve(np.asarray(b, dtype=np.float64))
