@@ -63,6 +63,8 @@ bench: $(TEST_STAMP)
 	$(BIN)/python bench/simulate_events.py --runs 2048 --horizon 36000
 	$(BIN)/python bench/simulate_events.py --family grid --grid 4x3 --runs 1024 --horizon 20000 --no-durations
 	$(BIN)/python bench/execute_resources.py --seconds 30 --robots 2,5,10,20
+	$(BIN)/python bench/planner.py
+	$(BIN)/python bench/objectives.py
 
 # The seed paper's solar-farm comparison (Section 3.6, Figure 15): GSPNR policies (discounted as
 # in the paper, and long-run average) against random, a handcrafted greedy policy and MOPN.

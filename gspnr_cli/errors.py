@@ -7,6 +7,28 @@ Every problem with the user's input is a :class:`GspnrError`: the CLI prints it 
 
 from __future__ import annotations
 
+import re
+
+MAX_PATH = 120  # characters of a path in an error line; longer ones keep their two ends
+_LONG_PATH = re.compile(r"[^\s'\"()]*[/\\][^\s'\"()]*")
+
+
+def shorten_path(path: str, limit: int = MAX_PATH) -> str:
+    """``path`` cut in the middle to ``limit`` characters (its start and its file name kept):
+    ``d/d/d/…(3,940 characters)…/d/x.yaml``."""
+    if len(path) <= limit:
+        return path
+    mark = f"…({len(path):,} characters)…"
+    keep = max(2, limit - len(mark))
+    return path[:keep // 2] + mark + path[len(path) - (keep - keep // 2):]
+
+
+def _shorten_paths(text: str) -> str:
+    """Every path-like word of ``text`` longer than :data:`MAX_PATH`, shortened in the middle."""
+    if len(text) <= MAX_PATH:
+        return text
+    return _LONG_PATH.sub(lambda m: shorten_path(m.group(0)), text)
+
 
 class GspnrError(Exception):
     """An input problem, located in a file when the location is known."""
@@ -22,13 +44,13 @@ class GspnrError(Exception):
     def __str__(self) -> str:
         where = ""
         if self.file:
-            where = self.file
+            where = shorten_path(self.file)
             if self.line:
                 where += f":{self.line}"
                 if self.col:
                     where += f":{self.col}"
             where += ": "
-        return where + self.message.replace("\n", " ")
+        return where + _shorten_paths(self.message.replace("\n", " "))
 
 
 class GspnrErrors(GspnrError):

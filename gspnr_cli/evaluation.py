@@ -248,14 +248,24 @@ def check_options(objective: str, gamma: float, solver: str) -> None:
 
 
 def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *,
-             gamma: float = 0.99, solver: str = "auto", progress: Progress | None = None) -> Evaluation:
+             gamma: float = 0.99, solver: str = "auto", progress: Progress | None = None,
+             discount_rate: float | None = None, until: str | None = None) -> Evaluation:
     """The exact value of ``controller`` for ``objective`` (see the module docstring).
 
     ``solver``: ``direct`` (sparse LU), ``iterative`` (Krylov, checked residuals) or ``auto``
     (direct up to :data:`~gspnr_cli.planning.linear.DIRECT_MAX_STATES` unknowns per system). ``progress`` (a :data:`Progress`)
     is told each phase and, for the iterative solver, its iterations and residual.
+    ``discount_rate`` (``discounted`` only): discount per unit of model time instead of
+    ``gamma`` per step (:func:`~gspnr_cli.planning.time_discount.evaluate_time_discounted`).
+    ``until`` (a marking predicate; ``probability``, ``time``, ``total``): the probability of
+    reaching it, or the expected time or reward until it, infinite where it is missed with
+    positive probability (:func:`~gspnr_cli.planning.goals.chain_values`).
     """
     check_options(objective, gamma, solver)
+    if (until is None and objective in ("probability", "time")) or \
+            (until is not None and objective not in ("probability", "time", "total")):
+        raise GspnrError(f"objective {objective}: probability and time need a target (until), and a target goes "
+                         f"with probability, time or total only")
     if mdp.n_markings != ss.n_states:
         raise GspnrError("internal: the MDP was not built from this state space")
     t0 = time.perf_counter()
@@ -268,6 +278,19 @@ def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *
     base = dict(objective=objective, controller=controller.name, transitions=ss.net.transitions,
                 places=ss.net.places, n_states=mdp.n_states, missing=int(np.count_nonzero(controller.missing)),
                 eta=float(mdp.eta), recurrent_classes=cls.k, extra=stats)
+    if until is not None:
+        from gspnr_cli.model.predicates import parse_predicate
+        from gspnr_cli.planning.goals import chain_values, target_states
+
+        target = target_states(ss.markings, mdp, parse_predicate(until, ss.net.places, "until").holds)
+        report(f"{objective} until the target", None, None)
+        v = chain_values(P, target, objective, tau if objective == "time" else r, solver, stats)
+        return Evaluation(values=v, value=float(v[0]), seconds=time.perf_counter() - t0, **base)
+    if objective == "discounted" and discount_rate is not None:
+        from gspnr_cli.planning.time_discount import evaluate_time_discounted
+
+        v, g, stats["bound"] = evaluate_time_discounted(mdp, controller.prob, discount_rate, solver, stats, report)
+        return Evaluation(values=v, value=float(v[0]), gamma=g, seconds=time.perf_counter() - t0, **base)
     if objective == "discounted":
         n = mdp.n_states
         v = LinearSystem(sp.identity(n, format="csr") - gamma * P, solver, stats, report, "values").solve(r)

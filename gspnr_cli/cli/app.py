@@ -69,7 +69,7 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
 
 
 def _add(fn, name: str) -> None:
-    app.command(name, cls=GspnrCommand, epilog=_example(name))(fn)
+    app.command(name, cls=getattr(fn, "command_class", GspnrCommand), epilog=_example(name))(fn)
 
 
 for _cmd, _name in ((model.validate, "validate"), (model.compose, "compose"), (model.import_, "import"),

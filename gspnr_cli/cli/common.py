@@ -23,7 +23,8 @@ from typer.core import TyperArgument, TyperCommand, TyperGroup, TyperOption
 
 from gspnr_cli.errors import GspnrError, ParameterError
 
-err = Console(stderr=True, highlight=False, soft_wrap=True)
+err = Console(stderr=True, highlight=False, soft_wrap=True)  # progress, notes, warnings, errors
+out = Console(highlight=False, soft_wrap=True)  # results: tables (--json writes stdout itself)
 
 MapOpt = typer.Option(None, "--map", "-m", metavar="FILE",
                       help="Map file for a mission (overrides the mission's 'map:').")
@@ -115,18 +116,20 @@ def progress_info(phase: str, iteration: Optional[int] = None, residual: Optiona
     return f"{phase}, iteration {iteration:,}" + (f", residual {residual:.2e}" if residual is not None else "")
 
 
-def resolve_policies(bar, specs: list[str], net, on_missing: Optional[str], allow_wait: bool, max_states: int):
-    """``--policy`` specs resolved to controllers (:func:`gspnr_cli.control.specs.load_controllers`),
-    exploring with a progress line on ``bar``; returns ``(subjects, task)``."""
-    from gspnr_cli.control.specs import load_controllers
+def resolve_policies(bar, specs: list[str], net, on_missing: Optional[str], allow_wait: bool, max_states: int,
+                     engine: str = "table"):
+    """``--policy`` specs resolved to controllers (:func:`gspnr_cli.control.specs.load_subjects`:
+    on the enumerated MDP with ``engine='table'``, on the net itself with ``net``, either with
+    ``auto``), exploring with a progress line on ``bar``; returns ``(subjects, task)``."""
+    from gspnr_cli.control.specs import load_subjects
 
     task = bar.add_task("exploring markings", total=None, info="")
 
     def on_explore(n: int, levels: int) -> None:
         bar.update(task, info=f"{n:,} markings, {levels} levels")
 
-    return load_controllers(specs, net, on_missing, allow_wait=allow_wait, max_states=max_states,
-                            progress=on_explore), task
+    return load_subjects(specs, net, on_missing, allow_wait=allow_wait, max_states=max_states, engine=engine,
+                         progress=on_explore), task
 
 
 # --- checks of option values -------------------------------------------------------------------

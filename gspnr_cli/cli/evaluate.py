@@ -7,10 +7,11 @@ from typing import Any, Literal, Optional
 import numpy as np
 import typer
 
-from gspnr_cli.cli.common import (MapOpt, check_number, command, emit_json, err, load, progress, progress_info,
+from gspnr_cli.cli.common import (MapOpt, check_number, command, emit_json, load, out, progress, progress_info,
                                   resolve_policies)
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.planning.options import DEFAULT_GAMMA, DEFAULT_MAX_STATES
+from gspnr_cli.cli.policy import check_time_discount
+from gspnr_cli.planning.options import DEFAULT_GAMMA, DEFAULT_MAX_STATES, time_discount_rate
 
 TOP_THROUGHPUTS = 5  # transitions listed per policy in the table
 
@@ -21,9 +22,20 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
              policy: list[str] = typer.Option(..., "--policy", "-p", metavar="SPEC",
                                               help="random, first, a policy.npz from 'gspnr solve', or a rules "
                                                    "file (repeatable)."),
-             objective: Literal["discounted", "total", "average"] = typer.Option(
-                 "discounted", "--objective", help="The value to compute (as gspnr solve: discounted by default)."),
-             gamma: float = typer.Option(DEFAULT_GAMMA, "--gamma", help="Discount per MDP step (discounted), in (0, 1)."),
+             objective: Literal["discounted", "total", "average", "probability", "time"] = typer.Option(
+                 "discounted", "--objective", help="The value to compute (as gspnr solve: discounted by default; "
+                                                   "probability and time need --until)."),
+             until: Optional[str] = typer.Option(None, "--until", metavar="PRED",
+                                                 help="The target (a marking predicate): probability of reaching "
+                                                      "it, expected time (time) or reward (total) until it."),
+             gamma: Optional[float] = typer.Option(None, "--gamma", show_default=False,
+                                                   help=f"Discount per MDP step (discounted), in (0, 1); "
+                                                        f"default {DEFAULT_GAMMA}."),
+             discount_rate: Optional[float] = typer.Option(None, "--discount-rate", metavar="R",
+                                                           help="Discount per unit of model time instead of "
+                                                                "--gamma (as gspnr solve)."),
+             half_life: Optional[float] = typer.Option(None, "--half-life", metavar="H",
+                                                       help="The same as --discount-rate ln(2)/H."),
              allow_wait: bool = typer.Option(False, "--allow-wait",
                                              help="Explore with the wait action for random/first/rules (a "
                                                   "policy.npz uses its own setting)."),
@@ -41,9 +53,19 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
 
     # before exploring: every number finite and in range
     check_number("--gamma", gamma, **({"gt": 0.0, "lt": 1.0} if objective == "discounted" else {}))
+    gamma = check_time_discount(gamma, discount_rate, half_life, objective)
+    rate = time_discount_rate(discount_rate, half_life)
     check_number("--max-states", max_states, ge=1)
     check_options(objective, gamma, solver)
+    if (until is None and objective in ("probability", "time")) or \
+            (until is not None and objective not in ("probability", "time", "total")):
+        raise GspnrError("--objective probability and time need --until PRED; --until goes with --objective "
+                         "probability, time or total")
     net = load(source, map_path)
+    if until is not None:
+        from gspnr_cli.model.predicates import parse_predicate
+
+        parse_predicate(until, net.places, "--until")  # refused before any policy is loaded
     results: dict[str, dict[str, Any]] = {}
     evals = []
     with progress() as bar:
@@ -53,15 +75,19 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
             _refuse_missing(sub)
             try:
                 ev = run(sub.states, sub.mdp, sub.controller, objective, gamma=gamma, solver=solver,
+                         discount_rate=rate if objective == "discounted" else None, until=until,
                          progress=lambda phase, it, res: bar.update(task, info=progress_info(phase, it, res)))
             except GspnrError as e:
                 raise GspnrError(f"--policy {sub.spec}: {e.message}", e.file, e.line, e.col) from None
             evals.append((sub, ev))
             results[sub.label] = ev.to_dict(values=values)
     if json_out:
-        emit_json({"net_id": net.net_id, "objective": objective, "policies": results})
+        times = {k: v for k, v in (("discount_rate", rate), ("half_life", half_life)) if v is not None}
+        goal = {"until": until} if until is not None else {}
+        emit_json({"net_id": net.net_id, "objective": objective, **goal, **times, "policies": results})
     else:
-        _print_table(net, objective, gamma, evals)
+        _print_table(net, objective + (f" until {until}" if until is not None else ""), gamma, evals, rate,
+                     half_life)
 
 
 def _refuse_missing(sub) -> None:
@@ -75,10 +101,13 @@ def _refuse_missing(sub) -> None:
         raise missing_error(sub.rules, sub.states, sub.mdp, int(hit[0]))
 
 
-def _print_table(net, objective: str, gamma: float, evals) -> None:
+def _print_table(net, objective: str, gamma: float, evals, rate=None, half_life=None) -> None:
     from gspnr_cli.cli.simulate import print_fitted
 
     title = f"evaluate {net.name or ''}  {objective}" + (f" (gamma {gamma:g})" if objective == "discounted" else "")
+    if objective == "discounted" and rate is not None:  # gamma per timed step: each policy's eta, in --json
+        title = f"evaluate {net.name or ''}  {objective} (discount rate {rate:.6g} per unit of time" + \
+            (f", half-life {half_life:g})" if half_life is not None else ")")
     columns = [("policy", "left"),
                ("reward per unit of time" if objective == "average" else "value at initial marking", "right")]
     if objective == "average":
@@ -93,7 +122,7 @@ def _print_table(net, objective: str, gamma: float, evals) -> None:
             row.append(f"{f['tangible']:.3f}/{f['wait']:.3f}/{f['dead']:.3f}")
         row += [f"{ev.recurrent_classes:,}", f"{ev.seconds:.3f}"]
         groups.append((label, [row]))
-    print_fitted(err, title, columns, groups)
+    print_fitted(out, title, columns, groups)
     if objective != "average":
         return
     groups = []
@@ -102,5 +131,5 @@ def _print_table(net, objective: str, gamma: float, evals) -> None:
         rows = [[ev.transitions[i], f"{ev.throughput[i]:.6g}"] for i in order if ev.throughput[i] > 0]
         if rows:
             groups.append((sub.label, rows))
-    print_fitted(err, f"top {TOP_THROUGHPUTS} throughputs (firings per unit of time)",
+    print_fitted(out, f"top {TOP_THROUGHPUTS} throughputs (firings per unit of time)",
                  [("policy", "left"), ("transition", "left"), ("throughput", "right")], groups)

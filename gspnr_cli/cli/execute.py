@@ -8,11 +8,26 @@ from typing import Literal, Optional
 import typer
 from rich.table import Table
 
-from gspnr_cli.cli.common import MapOpt, check_number, command, emit_json, err, load
+from gspnr_cli.cli.common import GspnrCommand, MapOpt, check_number, command, emit_json, err, load, out
+
+_ROS_ARGS = "gspnr.ros_args"
+
+
+class ExecuteCommand(GspnrCommand):
+    """``gspnr execute``: ROS's own ``--ros-args ... [--]`` blocks are taken off the command line
+    before the options are parsed (their ``-p``, ``-r`` are not gspnr's) and handed to the ROS 2
+    backend (``rclpy.init()``)."""
+
+    def parse_args(self, ctx, args):
+        from gspnr_cli.execution.rosenv import split_ros_args
+
+        rest, ctx.meta[_ROS_ARGS] = split_ros_args(list(args))
+        return super().parse_args(ctx, rest)
 
 
 @command
-def execute(source: str = typer.Argument(..., help="net.json, net, or mission file."),
+def execute(ctx: typer.Context,
+            source: str = typer.Argument(..., help="net.json, net, or mission file."),
             map_path: Optional[str] = MapOpt,
             policy: str = typer.Option(..., "--policy", "-p", metavar="SPEC",
                                        help="policy.npz, a rules file, random or first."),
@@ -47,14 +62,20 @@ def execute(source: str = typer.Argument(..., help="net.json, net, or mission fi
             hang: list[str] = typer.Option([], "--hang", help="sim: servers (globs) whose goals never end."),
             json_out: bool = typer.Option(False, "--json", help="Print the run's summary as JSON on stdout."),
             ) -> None:
-    """Drive the robots by a policy: goals to ROS 2 action servers (or simulated robots), a run log."""
+    """Drive the robots by a policy: goals to ROS 2 action servers (or simulated robots), a run log.
+
+    ros2: ROS arguments go last, after --ros-args: the node's name and namespace
+    (-r __node:=NAME -r __ns:=/NS) and its parameters (-p lost_after:=10, cancel_wait, feedback,
+    feedback_interval, use_sim_time; docs/execution.md)."""
     from gspnr_cli.execution.session import SessionOptions, execute as run_session
+
+    ros_args = tuple(ctx.meta.get(_ROS_ARGS, ()))
 
     options = SessionOptions(backend=backend, log=log, resume=resume, time_scale=time_scale, seed=seed,
                              on_missing=on_missing, max_time=max_time, max_decisions=max_decisions, until=until,
                              server_timeout=server_timeout, domain_id=domain_id, cancel_wait=cancel_wait,
-                             use_sim_time=use_sim_time, durations=durations, reject=reject, abort=abort,
-                             hang=tuple(hang))
+                             use_sim_time=use_sim_time, ros_args=ros_args, durations=durations, reject=reject,
+                             abort=abort, hang=tuple(hang))
     options.check()
     check_number("--time-scale", time_scale, ge=0.0)
     check_number("--max-time", max_time, gt=0.0)
@@ -71,8 +92,11 @@ def execute(source: str = typer.Argument(..., help="net.json, net, or mission fi
         raise typer.Exit(result.exit_code)
 
 
+execute.command_class = ExecuteCommand
+
+
 def _print(result, net, backend: str, json_out: bool) -> None:
-    """The run's summary: JSON on stdout (``--json``), else a table on stderr."""
+    """The run's summary on stdout: JSON (``--json``), else a table."""
     if json_out:
         emit_json(result.summary())
         return
@@ -87,7 +111,7 @@ def _print(result, net, backend: str, json_out: bool) -> None:
     t.add_row("reward", f"{res.reward:.6g}" + (f" ({res.reward / res.time:.6g} per time unit)" if res.time > 0 else ""))
     t.add_row("robots", ", ".join(f"{k} at {v}" for k, v in res.robot_place.items()))
     t.add_row("log", result.log)
-    err.print(t, markup=False)
+    out.print(t, markup=False)
 
 
 @command

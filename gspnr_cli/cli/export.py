@@ -47,7 +47,7 @@ def _needs_sidecar(net) -> bool:
 
 
 def render_export(net, fmt: str, output: str, *, source: str = "", rewards: bool = True,
-                  layout_engine: str = "auto") -> list[tuple[str, str]]:
+                  layout_engine: str = "auto", until: str | None = None) -> list[tuple[str, str]]:
     """The files of an export, ``[(path, text), ...]`` (nothing written): checks first, so a net
     the format cannot hold raises before any file exists."""
     from gspnr_cli import __version__
@@ -61,7 +61,7 @@ def render_export(net, fmt: str, output: str, *, source: str = "", rewards: bool
         about += f"; rewards, resources and robot classes: {Path(side).name}"
     if fmt == "jani":
         from gspnr_cli.interop.jani import export_jani
-        files.append((output, export_jani(net)))
+        files.append((output, export_jani(net, until=until)))
         return files
     from gspnr_cli.io.pnpro_writer import layout
 
@@ -100,7 +100,10 @@ def export(source: str = typer.Argument(..., help="Mission, hand-written net, ne
            fmt: Optional[str] = typer.Option(None, "--format", help="pnpro, pnml, net, jani (default: from the "
                                                                     "suffix); pnml-storm: PNML as Storm reads it"),
            rewards: bool = typer.Option(True, "--rewards/--no-rewards", help="also write the rewards sidecar "
-                                                                             "(NAME.rewards.yaml beside the output)")
+                                                                             "(NAME.rewards.yaml beside the output)"),
+           until: Optional[str] = typer.Option(None, "--until", metavar="PRED",
+                                               help="JANI: also the properties of this target (probability, "
+                                                    "time and reward until it; docs/objectives.md).")
            ) -> None:
     """Export a net to GreatSPN (.PNPRO, .net/.def), PIPE (.pnml) or JANI for Storm (.jani).
 
@@ -110,8 +113,15 @@ def export(source: str = typer.Argument(..., help="Mission, hand-written net, ne
     from gspnr_cli.io.files import write_text
 
     kind = format_of(output, fmt)
+    if until is not None and kind != "jani":
+        raise GspnrError(f"--until: only JANI holds properties (this export is {kind})")
     net = load(source, map_path)
-    files = render_export(net, kind, output, source=source if source != "-" else "", rewards=rewards)
+    if until is not None:
+        from gspnr_cli.model.predicates import parse_predicate
+
+        parse_predicate(until, net.places, "--until")
+    files = render_export(net, kind, output, source=source if source != "-" else "", rewards=rewards,
+                          until=until)
     for path, text in files:
         write_text(path, text)
     if output == "-":

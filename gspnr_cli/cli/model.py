@@ -11,7 +11,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from gspnr_cli.cli.common import JsonOpt, MapOpt, command, emit_json, err, load
+from gspnr_cli.cli.common import JsonOpt, MapOpt, command, emit_json, err, load, out as stdout
 from gspnr_cli.errors import GspnrError, GspnrErrors
 
 
@@ -32,7 +32,7 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
             errors.append(e)
             results.append({"file": f, "ok": False, "errors": [str(e)]})
     maps = [d for d in docs if d.kind == "map"]
-    map_doc = None
+    map_doc, map_failed = None, False
     try:
         if map_path:
             map_doc = load_document(map_path, expect="map")
@@ -40,6 +40,8 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
             map_doc = maps[0]
     except GspnrError as e:
         errors.append(e)
+        results.append({"file": map_path, "kind": "map", "ok": False, "errors": [str(e)]})
+        map_failed = True  # no mission is composed over another map in its place
     nets: dict[str, Any] = {}
     for d in sorted(docs, key=lambda d: d.kind in ("policy-rules", "execution")):  # these after the nets
         entry: dict[str, Any] = {"file": d.source.name, "kind": d.kind, "ok": True}
@@ -52,14 +54,16 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
                 from gspnr_cli.model.compose import map_edges
 
                 nodes, edges = map_edges(d.model, d.source)  # nodes or edges listed twice, unknown ends
-                entry.update(nodes=len(nodes), edges=len(edges))
+                from gspnr_cli.model.map_checks import map_warnings
+
+                entry.update(nodes=len(nodes), edges=len(edges), warnings=map_warnings(d.model))
+            elif d.kind == "mission" and map_failed:
+                entry.update(ok=False, errors=[f"not composed: the --map file {map_path} could not be read"])
             else:
                 net = net_from_documents(d, map_doc)
                 nets[d.source.name] = net
-                from gspnr_cli.model.analysis import warnings as net_warnings
-
                 entry.update(net_id=net.net_id, places=net.n_places, transitions=net.n_transitions,
-                             warnings=net_warnings(net))
+                             warnings=_net_warnings(net, d, map_doc))
         except GspnrErrors as e:
             errors.extend(e.errors)
             entry.update(ok=False, errors=[str(x) for x in e.errors])
@@ -76,11 +80,30 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
                     (f" ({r['rules']} rules, checked against {r['net']})" if "rules" in r else
                      f" ({r['robots']} robots, {r['activities']} activity places, {r['timers']} timer places, "
                      f"checked against {r['net']})" if "robots" in r else "")
-                err.print(f"ok: {r['file']}: {r['kind']}{extra}", markup=False)
+                stdout.print(f"ok: {r['file']}: {r['kind']}{extra}", markup=False)  # the result
                 for w in r.get("warnings", []):
                     err.print(f"warning: {r['file']}: {w}", markup=False)
+                for n in r.get("notes", []):
+                    err.print(f"note: {r['file']}: {n}", markup=False)
     if errors:
         raise GspnrErrors(errors)
+
+
+def _net_warnings(net, doc, map_doc) -> list[str]:
+    """The structural warnings of a net (:func:`gspnr_cli.model.analysis.structural_warnings`),
+    then, for a mission over a map, the map's (:mod:`gspnr_cli.model.map_checks`)."""
+    from gspnr_cli.model.analysis import structural_warnings
+
+    out = structural_warnings(net)
+    if doc.kind == "mission":
+        from gspnr_cli.io import load_document
+        from gspnr_cli.model.map_checks import mission_map_warnings
+
+        if map_doc is None and doc.model.map:  # the mission's own map (it composed fine just now)
+            map_doc = load_document(os.path.normpath(str(doc.source.directory / doc.model.map)), expect="map")
+        if map_doc is not None:
+            out += mission_map_warnings(doc.model, map_doc.model)
+    return out
 
 
 def _validate_execution(doc, nets: dict[str, Any]) -> dict[str, Any]:
@@ -93,8 +116,13 @@ def _validate_execution(doc, nets: dict[str, Any]) -> dict[str, Any]:
                                    f"mission with it (got {len(nets)})")
     (name, net), = nets.items()
     plan = execution_from_source(doc.source, net, explore(net))
+    from gspnr_cli.execution.config import check_interfaces
+
+    checked = check_interfaces(doc.source, plan, net)  # action types and goals, when ROS is installed
+    notes = [] if checked else ["the ROS interface packages are not installed: action types and goal fields "
+                                "were not checked (gspnr execute checks them before it starts)"]
     return {"net": name, "robots": len(plan.robots), "activities": len(plan.activities),
-            "timers": len(plan.timers)}
+            "timers": len(plan.timers), "ros_interfaces_checked": checked, "notes": notes}
 
 
 def _validate_rules(doc, nets: dict[str, Any]) -> dict[str, Any]:
@@ -228,9 +256,14 @@ def info(source: str = typer.Argument(..., help="net.json, net, or mission file 
          json_out: bool = typer.Option(False, "--json", help="Machine-readable output on stdout "
                                                              "(every reward, listed one by one).")) -> None:
     """Counts by kind, robot classes, resources, rewards and structural warnings (on stderr)."""
+    from gspnr_cli.io import load_document, net_from_documents
     from gspnr_cli.model.analysis import reward_groups, summary
 
-    s = summary(load(source, map_path))
+    doc = load_document(source)
+    map_doc = load_document(map_path, expect="map") if map_path else None
+    net = net_from_documents(doc, map_doc)
+    s = summary(net)
+    s["warnings"] = _net_warnings(net, doc, map_doc)
     if json_out:
         emit_json(s)
     else:
@@ -263,8 +296,9 @@ def info(source: str = typer.Argument(..., help="net.json, net, or mission file 
         err.print(f"warning: {w}", markup=False)
 
 
-def _map_locations(source: str, map_path: Optional[str]):
-    """The net of ``source`` and the node names of its map (``--map``, or a mission's own map)."""
+def _map_locations(source: str, map_path: Optional[str], with_nodes: bool = False):
+    """The net of ``source`` and the node names of its map (``--map``, or a mission's own map);
+    ``with_nodes``: also the map's nodes as ``{name: {x, y, tags}}`` (None without a map)."""
     from gspnr_cli.io import load_document, net_from_documents
 
     doc = load_document(source)
@@ -273,7 +307,14 @@ def _map_locations(source: str, map_path: Optional[str]):
     if map_doc is None and doc.kind == "mission" and doc.model.map:
         # the map the mission names, as net_from_documents found it (it loaded fine just now)
         map_doc = load_document(os.path.normpath(str(doc.source.directory / doc.model.map)), expect="map")
-    return net, [n.name for n in map_doc.model.nodes] if map_doc is not None else None
+    names = [n.name for n in map_doc.model.nodes] if map_doc is not None else None
+    if not with_nodes:
+        return net, names
+    nodes = None
+    if map_doc is not None:
+        nodes = {n.name: {"x": getattr(n, "x", None), "y": getattr(n, "y", None), "tags": sorted(n.tags)}
+                 for n in map_doc.model.nodes}
+    return net, names, nodes
 
 
 @command
@@ -287,11 +328,15 @@ def render(source: str = typer.Argument(..., help="net.json, net, or mission fil
                                              help="Drawing format (default: from -o's suffix, else dot)."),
            clusters: bool = typer.Option(True, "--clusters/--no-clusters",
                                          help="Box the elements of each map node (when a map is known)."),
-           legend: bool = typer.Option(True, "--legend/--no-legend", help="Draw the legend.")) -> None:
-    """Draw the net with Graphviz (DOT always; SVG/PNG/PDF need the 'dot' program)."""
+           legend: bool = typer.Option(True, "--legend/--no-legend", help="Draw the legend."),
+           view: str = typer.Option("auto", "--view", metavar="[auto|full|grouped|map]",
+                                    help="full: every element; grouped: one node per pattern, boxed by template; "
+                                         "map: the map with robots and flows (png/svg/pdf); auto: full up to "
+                                         "120 elements, else grouped.")) -> None:
+    """Draw the net with Graphviz (DOT always; SVG/PNG/PDF need the 'dot' program), or its map."""
     from gspnr_cli.io.files import write_bytes
+    from gspnr_cli.model.drawing import VIEWS, choose_view, draw
     from gspnr_cli.model.render import FORMATS, TEXT_FORMATS, check_format, dot_program
-    from gspnr_cli.model.render import render as draw
 
     if fmt is None:
         fmt = Path(output).suffix.lstrip(".").lower() if output != "-" else ""
@@ -300,13 +345,22 @@ def render(source: str = typer.Argument(..., help="net.json, net, or mission fil
             raise GspnrError(f"cannot tell the drawing format from '{output}': use a .dot, .svg, .png or "
                              f".pdf file name, or --format")
     fmt = check_format(fmt)
+    if view not in VIEWS:
+        raise GspnrError(f"unknown view '{view}' (use {', '.join(VIEWS)})")
+    if view == "map" and fmt in TEXT_FORMATS:
+        raise GspnrError("the map view is drawn as png, svg or pdf: give -o FILE.png (or .svg, .pdf)")
     if fmt not in TEXT_FORMATS:
         if output == "-" and sys.stdout.isatty():
             raise GspnrError(f"not writing {fmt.upper()} data to a terminal: give -o FILE.{fmt} "
                              f"(or redirect standard output)")
-        dot_program(fmt)  # before any work: say now that Graphviz is missing
-    net, locations = _map_locations(source, map_path)
-    write_bytes(output, draw(net, fmt, locations if clusters else None, legend=legend))
+        if view != "map":
+            dot_program(fmt)  # before any work: say now that Graphviz is missing
+    net, locations, nodes = _map_locations(source, map_path, with_nodes=True)
+    chosen = choose_view(net, view, locations)
+    write_bytes(output, draw(net, fmt, chosen, locations, legend=legend, clusters=clusters, map_nodes=nodes))
+    if view == "auto" and chosen == "grouped":
+        err.print(f"note: {net.n_places + net.n_transitions} places and transitions, drawn by pattern "
+                  f"(--view full draws every one)", markup=False)
     if output != "-":
         err.print(f"wrote {output}", markup=False)
 

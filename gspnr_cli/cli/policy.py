@@ -15,6 +15,41 @@ policy_app = typer.Typer(help="Show or query a policy.npz.", no_args_is_help=Tru
 
 
 
+# --- the discount options of solve and evaluate (shared by both commands) ---------------------------
+
+def check_time_discount(gamma: Optional[float], discount_rate: Optional[float], half_life: Optional[float],
+                        objective: str) -> float:
+    """Refuse ``--gamma`` with ``--discount-rate``/``--half-life``, the two time options together,
+    a time discount for another objective, or a rate/half-life that is not finite and > 0; the
+    per-step gamma to pass on (its default when none is given)."""
+    from gspnr_cli.cli.common import check_number
+    from gspnr_cli.planning.options import DEFAULT_GAMMA
+
+    given = [o for o, v in (("--discount-rate", discount_rate), ("--half-life", half_life)) if v is not None]
+    if not given:
+        return DEFAULT_GAMMA if gamma is None else gamma
+    if gamma is not None:
+        raise GspnrError(f"--gamma and {given[0]} are two discounts (per MDP step, per unit of time): give one")
+    if len(given) == 2:
+        raise GspnrError("--discount-rate and --half-life are two ways to give one discount: give one "
+                         "(--half-life H is --discount-rate ln(2)/H)")
+    if objective != "discounted":
+        raise GspnrError(f"{given[0]} is a discount: it needs --objective discounted, not {objective}")
+    check_number("--discount-rate", discount_rate, gt=0.0)
+    check_number("--half-life", half_life, gt=0.0)
+    return DEFAULT_GAMMA
+
+
+def discount_text(d: dict) -> str:
+    """``gamma 0.99``, or ``discount rate 0.01 per unit of time (half-life 69.3), gamma 0.9917
+    per timed step`` for a summary holding ``discount_rate``."""
+    if "discount_rate" not in d:
+        return f"gamma {d['gamma']:g}"
+    half = f" (half-life {d['half_life']:g})" if "half_life" in d else ""
+    return (f"discount rate {d['discount_rate']:.6g} per unit of time{half}, gamma {d['gamma']:.6g} per "
+            "timed step, none on immediate steps")
+
+
 def _load_policy(path: str, net_path: Optional[str], map_path: Optional[str]):
     from gspnr_cli.planning.policy_file import load as load_policy_file
 
@@ -31,9 +66,17 @@ def policy_show(policy: str = typer.Argument(..., help="A policy.npz."),
                 map_path: Optional[str] = MapOpt,
                 limit: int = typer.Option(50, "--limit", help="Show at most this many states (0: all)."),
                 every: bool = typer.Option(False, "--all", help="Every state, not only those with a choice."),
+                by_robot: bool = typer.Option(False, "--by-robot", help="What each robot class does where: per "
+                                              "robot place, the actions chosen and in how many decision markings "
+                                              "(needs --net; --limit and --all do not apply)."),
                 json_out: bool = JsonOpt) -> None:
     """Print marking -> action (and value) for the states where the team decides."""
+    if by_robot and net is None:
+        raise GspnrError("--by-robot needs --net FILE: a policy.npz holds no robot classes (give the net or "
+                         "mission it was solved from)")
     pol = _load_policy(policy, net, map_path)
+    if by_robot and _show_by_robot(pol, load(net, map_path), json_out):
+        return
     states = list(range(pol.n_states)) if every else pol.decisions().tolist()
     shown = states if limit <= 0 else states[:limit]
     rows = [{"state": s, "marking": pol.marking_str(s), "kind": _kind_name(pol, s),
@@ -53,6 +96,40 @@ def policy_show(policy: str = typer.Argument(..., help="A policy.npz."),
     out.print(t, markup=False)
     if len(shown) < len(states):
         err.print(f"({len(states) - len(shown)} more; --limit 0 shows all)", markup=False)
+
+
+def _show_by_robot(pol, the_net, json_out: bool) -> bool:
+    """The robot-terms view; False (after a note) when the net has no robots to show."""
+    from gspnr_cli.planning.policy_view import has_robots, robot_view
+
+    if not has_robots(the_net):
+        err.print("note: --by-robot: this net was not composed from a mission, so it has no robot classes "
+                  "or locations; showing markings", markup=False)
+        return False
+    view = robot_view(pol, the_net)
+    if json_out:
+        emit_json({"net_id": pol.net_id, "objective": pol.objective, "params": pol.params,
+                   "states": pol.n_states, "by_robot": True, **view.to_dict()})
+        return True
+    from gspnr_cli.cli.simulate import print_fitted
+
+    groups: list[tuple[str, list[list[str]]]] = []
+    for r in view.rows:
+        if not groups or groups[-1][0] != r.situation:
+            groups.append((r.situation, []))
+        groups[-1][1].append([r.action, f"{r.markings:,} of {r.of:,}", f"{r.markings / r.of:.0%}"])
+    n = view.decision_states
+    if n == 0:
+        Console(highlight=False).print("by robot: no marking has a choice (the policy decides nothing)",
+                                       markup=False)
+        return True
+    team = [[a, f"{k:,} of {n:,}", f"{k / n:.0%}"] for a, k in view.team.items()]
+    if team:
+        groups.append(("team (no robot moved)", team))
+    title = f"by robot: {n:,} decision markings, {pol.objective} policy"
+    print_fitted(Console(highlight=False), title, [("robot", "left"), ("action", "left"),
+                                                   ("markings", "right"), ("share", "right")], groups)
+    return True
 
 
 def _kind_name(pol, s: int) -> str:

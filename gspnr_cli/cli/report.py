@@ -9,7 +9,8 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from gspnr_cli.cli.common import command, err
+from gspnr_cli.cli.common import check_number, command, err, out
+from gspnr_cli.errors import GspnrError
 
 
 @command
@@ -17,15 +18,24 @@ def report(log: str = typer.Argument(..., help="A run log (JSON Lines) written b
            output: Optional[str] = typer.Option(None, "--output", "-o",
                                                 help="Output directory: summary.json, table.md, gantt.png and "
                                                      "durations.yaml (for gspnr simulate --durations)."),
+           t_from: Optional[float] = typer.Option(None, "--from", metavar="TIME",
+                                                  help="gantt.png from this model time (default: the run's start)."),
+           t_to: Optional[float] = typer.Option(None, "--to", metavar="TIME",
+                                                help="gantt.png up to this model time (default: the run's end, or "
+                                                     "a readable first part of a long run)."),
            json_out: bool = typer.Option(False, "--json", help="Print summary.json on stdout "
-                                                               "(instead of the table on stderr).")) -> None:
+                                                               "(instead of the tables).")) -> None:
     """Summarise a run log: outcome, goals, reward, robot utilisation, measured vs model durations."""
     from gspnr_cli.execution.report_files import REPORT_FILES, report as read_report, summary_bytes
     from gspnr_cli.simulation.output import check_output_dir, write_outputs
 
+    check_number("--from", t_from)
+    check_number("--to", t_to)
+    if t_from is not None and t_to is not None and t_to <= t_from:
+        raise GspnrError(f"--to {t_to:g} must be after --from {t_from:g}")
     if output is not None:
         check_output_dir(output)
-    rep = read_report(log, files=output is not None)
+    rep = read_report(log, files=output is not None, window=(t_from, t_to))
     for w in rep.warnings:
         err.print(f"warning: {w}", markup=False)
     summary = rep.summary
@@ -70,7 +80,7 @@ def _print(s: dict[str, Any], log: str, output: Optional[str]) -> None:
                        ("reward", rpt),
                        ("goals", f"{g['sent']:,} sent" + (f": {outcomes}" if outcomes else ""))):
         t.add_row(key, value)
-    err.print(t, markup=False)
+    out.print(t, markup=False)
     if s["robots"]:
         t = Table(title="robots", title_justify="left")
         for col in ("robot", "namespace", "class"):
@@ -81,7 +91,7 @@ def _print(s: dict[str, Any], log: str, output: Optional[str]) -> None:
             u = "-" if r["utilisation"] is None else f"{100 * r['utilisation']:.1f} %"
             t.add_row(rid, r["namespace"] or "-", str(r["class"] or "-"), _num(r["goals"]), _num(r["failures"]),
                       _num(r["busy_time"]), u)
-        err.print(t, markup=False)
+        out.print(t, markup=False)
     if s["activities"]:
         t = Table(title="activities: measured durations (sent to succeeded) vs the model's mean",
                   title_justify="left")
@@ -91,7 +101,7 @@ def _print(s: dict[str, Any], log: str, output: Optional[str]) -> None:
         for label, a in sorted(s["activities"].items()):
             t.add_row(label, f"{a['count']:,}/{a['goals']:,}", _num(a["mean"], 4), _num(a["min"], 4),
                       _num(a["max"], 4), _num(a["model_mean"], 4), "-" if a["ratio"] is None else f"{a['ratio']:.3f}")
-        err.print(t, markup=False)
+        out.print(t, markup=False)
     if s.get("error_codes"):
         t = Table(title="error codes of failed results (Nav2's NavigateToPose codes)", title_justify="left")
         t.add_column("error code", justify="right", no_wrap=True)
@@ -100,6 +110,6 @@ def _print(s: dict[str, Any], log: str, output: Optional[str]) -> None:
         t.add_column("messages", overflow="fold")
         for code, e in s["error_codes"].items():
             t.add_row(code, _num(e["count"]), ", ".join(e["activities"]), "; ".join(e["messages"]) or "-")
-        err.print(t, markup=False)
+        out.print(t, markup=False)
     if output is not None:
-        err.print(f"wrote {output}/", markup=False)
+        err.print(f"wrote {output.rstrip('/')}/", markup=False)

@@ -6,6 +6,7 @@ import json
 
 from gspnr_cli.execution.config import ExecutionFile
 from gspnr_cli.io.netjson import NetJson
+from gspnr_cli.control.planner_file import PlannerFile
 from gspnr_cli.control.rules_file import RulesFile
 from gspnr_cli.model.spec import MapFile, MissionFile, NetFile
 
@@ -15,6 +16,7 @@ SCHEMAS = {
     "mission.schema.json": (MissionFile, "gspnr mission model"),
     "net-json.schema.json": (NetJson, "gspnr net.json artifact (gspnr-net/1)"),
     "rules.schema.json": (RulesFile, "gspnr handcrafted policy rules (kind: policy-rules)"),
+    "planner.schema.json": (PlannerFile, "gspnr online planner (kind: planner)"),
     "execution.schema.json": (ExecutionFile, "gspnr execution config (kind: execution)"),
 }
 

@@ -8,7 +8,7 @@ from typing import Any, Literal, Optional
 
 import typer
 
-from gspnr_cli.cli.common import (check_memory, check_number, command, emit_json, err, load, progress,
+from gspnr_cli.cli.common import (check_memory, check_number, command, emit_json, err, load, out, progress,
                                   resolve_policies)
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning.options import DEFAULT_MAX_STATES
@@ -37,7 +37,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
              map_path: Optional[str] = typer.Option(None, "--map", "-m", metavar="FILE",
                                                     help="Map file for a mission."),
              policy: list[str] = typer.Option(["random"], "--policy", "-p", metavar="SPEC",
-                                              help="random, first, a policy.npz or a rules file (repeatable)."),
+                                              help="random, first, a policy.npz, a rules file or a planner file (repeatable)."),
              runs: int = typer.Option(100, "--runs", help="Independent runs per policy."),
              horizon: Optional[float] = typer.Option(None, "--horizon", help="Model time per run (> 0)."),
              until: Optional[str] = typer.Option(None, "--until", help="Stop a run when this marking predicate "
@@ -49,6 +49,9 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
                                                                  "(default: those with a reward)."),
              tokens: list[str] = typer.Option([], "--tokens", help="Places (globs) whose tokens go in "
                                                                    "timeseries.csv (default: places with a reward)."),
+             group_by: list[str] = typer.Option([], "--group-by", metavar="HOW", help="Rows of firings.png: "
+                                                "pattern (default for missions), template, node, transition, "
+                                                "or a glob / NAME=GLOB of transitions (repeatable)."),
              durations: Optional[str] = typer.Option(None, "--durations", help="Non-exponential delays "
                                                                                "(kind: durations file)."),
              on_missing: Optional[Literal["error", "random"]] = typer.Option(
@@ -60,6 +63,10 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
              max_events: Optional[int] = typer.Option(None, "--max-events", help="Stop a run after this many "
                                                       "events (default: none; 10,000,000 without --horizon)."),
              max_states: int = typer.Option(DEFAULT_MAX_STATES, "--max-states", help="Stop past this many markings."),
+             engine: Literal["auto", "table", "net"] = typer.Option(
+                 "auto", "--engine", help="table: on the enumerated state space; net: on the net itself (no "
+                                          "state space; random, first, rules and planner files); auto: table "
+                                          "unless past --max-states or a planner file."),
              output: Optional[str] = typer.Option(None, "--output", "-o", metavar="DIR", help="Output directory."),
              json_out: bool = typer.Option(False, "--json", help="Print summary.json on stdout.")) -> None:
     """Monte Carlo simulation of policies: rewards, throughputs, tokens, time series and plots."""
@@ -87,6 +94,9 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
         from gspnr_cli.model.predicates import parse_predicate
         parse_predicate(until, net.places, "--until")  # refused before any policy is loaded
     tracked = _globs(track, net.transitions, "--track") if track else default_tracked(net)
+    if group_by:  # refused before any work; a glob's transitions are tracked too
+        from gspnr_cli.simulation.plots import group_transitions
+        tracked = sorted({*tracked, *(t for _, ts in group_transitions(net, tracked, group_by) for t in ts)})
     token_places = _globs(tokens, net.places, "--tokens") if tokens else default_token_places(net)
     dur = None
     if durations is not None:
@@ -99,7 +109,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
                   len(token_places))
 
     with progress() as bar:
-        subjects, task = resolve_policies(bar, policy, net, on_missing, allow_wait, max_states)
+        subjects, task = resolve_policies(bar, policy, net, on_missing, allow_wait, max_states, engine)
         bar.update(task, visible=False)
 
         def on_start(sub):
@@ -108,9 +118,12 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
 
         result = run_experiment(net, subjects, options, on_start=on_start)
     if output is not None:
-        write_outputs(output, result.files(net, plots=plots))
-    if json_out:
+        write_outputs(output, result.files(net, plots=plots, group_by=group_by))
+    if json_out:  # the summary alone on stdout (the table is the same results)
         emit_json(result.summary)
+        if output:
+            err.print(f"wrote {output.rstrip('/')}/", markup=False)
+        return
     _table(result.summary, net, tracked, output)
 
 
@@ -150,10 +163,10 @@ def _table(summary: dict[str, Any], net, tracked: list[int], output: Optional[st
         if s["missing"]["visits"]:
             label += f" ({s['missing']['visits']} missing-state visits)"
         groups.append((label, [row]))
-    print_fitted(err, title, columns, groups, compact=lambda cell: cell.replace(" ± ", "\n± "))
-    err.print(f"CI: {summary['ci']}", markup=False)
+    print_fitted(out, title, columns, groups, compact=lambda cell: cell.replace(" ± ", "\n± "))
+    out.print(f"CI: {summary['ci']}", markup=False)
     if output:
-        err.print(f"wrote {output}/", markup=False)  # a path on a line of its own: never broken
+        err.print(f"wrote {output.rstrip('/')}/", markup=False)  # a path on a line of its own: never broken
 
 
 # --- tables that fit the terminal (80 columns in pipes and CI logs) ---------------------------------

@@ -7,7 +7,8 @@ from typing import Literal, Optional
 import typer
 from rich.table import Table
 
-from gspnr_cli.cli.common import MapOpt, check_number, command, emit_json, err, load, progress
+from gspnr_cli.cli.common import MapOpt, check_number, command, emit_json, err, load, out, progress
+from gspnr_cli.cli.policy import check_time_discount, discount_text
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning.options import DEFAULT_EPSILON, DEFAULT_GAMMA, DEFAULT_MAX_STATES, DEFAULT_TOKEN_BOUND
 
@@ -17,12 +18,26 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
           map_path: Optional[str] = MapOpt,
           output: Optional[str] = typer.Option(None, "--output", "-o", metavar="FILE",
                                                help="Write the policy.npz here ('-': stdout)."),
-          objective: Literal["discounted", "total", "average"] = typer.Option(
-              "discounted", "--objective", help="What to optimize."),
-          gamma: float = typer.Option(DEFAULT_GAMMA, "--gamma", help="Discount per MDP step (discounted), in (0, 1)."),
+          objective: Literal["discounted", "total", "average", "probability", "time"] = typer.Option(
+              "discounted", "--objective", help="What to optimize (probability and time need --until; total "
+                                                "with --until: the reward until it holds)."),
+          until: Optional[str] = typer.Option(None, "--until", metavar="PRED",
+                                              help="The target: a marking predicate (docs/rules.md) for "
+                                                   "probability, time and total (docs/objectives.md)."),
+          gamma: Optional[float] = typer.Option(None, "--gamma", show_default=False,
+                                                help=f"Discount per MDP step (discounted), in (0, 1); default "
+                                                     f"{DEFAULT_GAMMA}."),
+          discount_rate: Optional[float] = typer.Option(None, "--discount-rate", metavar="R",
+                                                        help="Discount per unit of model time instead of --gamma: "
+                                                             "a reward t time units ahead counts exp(-R t)."),
+          half_life: Optional[float] = typer.Option(None, "--half-life", metavar="H",
+                                                    help="The same as --discount-rate ln(2)/H: a reward H time "
+                                                         "units ahead counts half."),
           epsilon: float = typer.Option(DEFAULT_EPSILON, "--epsilon", help="Bound on the distance of the values from the "
                                                                 "optimum (> 0)."),
           minimize: bool = typer.Option(False, "--minimize", help="Minimize instead of maximize."),
+          maximize: bool = typer.Option(False, "--maximize", help="Maximize (the default, except for --objective "
+                                                               "time, which minimizes unless told this)."),
           method: Literal["value-iteration", "policy-iteration"] = typer.Option(
               "value-iteration", "--method", help="Solution method (discounted and average)."),
           allow_wait: bool = typer.Option(False, "--allow-wait", help="Offer a wait action where an action and a timed transition are both enabled."),
@@ -43,11 +58,18 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
         raise GspnrError("--json prints the summary on stdout: write the policy to a file with -o FILE")
     # before any work: every number finite and in range (--eta > the max exit rate: once it is known)
     check_number("--gamma", gamma, **({"gt": 0.0, "lt": 1.0} if objective == "discounted" else {}))
+    gamma = check_time_discount(gamma, discount_rate, half_life, objective)
     check_number("--epsilon", epsilon, gt=0.0)
     check_number("--eta", eta, gt=0.0, note=" (it must also exceed the largest exit rate of the net)")
     check_number("--max-states", max_states, ge=1)
     check_number("--token-bound", token_bound, ge=1)
+    if minimize and maximize:
+        raise GspnrError("--minimize and --maximize: give one of them")
     net = load(source, map_path)
+    if until is not None:
+        from gspnr_cli.model.predicates import parse_predicate
+
+        parse_predicate(until, net.places, "--until")  # refused before any exploration
     with progress() as bar:
         explore_task = bar.add_task("exploring markings", total=None, info="")
         solve_task = bar.add_task("solving", total=None, info="", visible=False)
@@ -58,15 +80,25 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
         def on_iterate(it: int, residual: float) -> None:
             bar.update(solve_task, visible=True, info=f"iteration {it:,}, residual {residual:.2e}")
 
-        options = SolveOptions(objective=objective, gamma=gamma, epsilon=epsilon, maximize=not minimize,
+        options = SolveOptions(objective=objective, gamma=gamma, epsilon=epsilon, maximize=maximize or not (minimize or objective == "time"),
                                method=method, allow_wait=allow_wait, eta=eta, max_states=max_states,
-                               token_bound=token_bound, untimed=untimed)
-        result = plan(net, options, on_explore=on_explore, on_iterate=on_iterate)
+                               token_bound=token_bound, untimed=untimed, discount_rate=discount_rate,
+                               half_life=half_life, until=until)
+        try:
+            result = plan(net, options, on_explore=on_explore, on_iterate=on_iterate)
+        except GspnrError as exc:
+            if "--max-states" not in str(exc) or exc.__class__ is not GspnrError:
+                raise
+            raise GspnrError(f"{exc}, or plan online without the state space: gspnr simulate "
+                             f"{source} -p planner.yaml (docs/planner.md)") from None
     if output is not None:
         write_bytes(output, to_bytes(result.policy))
     s = dict(result.summary)
     if output is not None:
         s["output"] = output
+    s["warnings"] = _warnings(net, result, untimed, rewards=objective not in ("probability", "time"))
+    for w in s["warnings"]:
+        err.print(f"warning: {w}", markup=False)
     if json_out:
         emit_json(s)
         return
@@ -78,8 +110,10 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
     t.add_row("MDP", f"{s['states']:,} states, {s['choices']:,} choices, {s['nonzeros']:,} non-zeros, "
                      f"{s['decision_states']:,} decision states")
     t.add_row("eta", f"{s['eta']:g}")
-    obj = s["objective"] + (f" (gamma {s['gamma']:g})" if "gamma" in s else "")
+    obj = s["objective"] + (f" ({discount_text(s)})" if "gamma" in s else "")
     t.add_row("objective", f"{'maximize' if s['maximize'] else 'minimize'} {obj}, {s['method']}")
+    if s.get("until") is not None:
+        t.add_row("until", s["until"])
     if s.get("untimed"):
         t.add_row("untimed", "solved on the untimed net (MOPN), projected; values are the untimed MDP's")
     t.add_row("value at initial marking", f"{s['value']:.10g}")
@@ -88,4 +122,23 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
     t.add_row("seconds", f"explore {sec['explore']:.3f}, build {sec['build']:.3f}, solve {sec['solve']:.3f}")
     if output is not None and output != "-":
         t.add_row("policy", output)
-    err.print(t, markup=False)
+    (err if output == "-" else out).print(t, markup=False)  # results on stdout, unless the policy is there
+
+
+def _warnings(net, result, untimed: bool, rewards: bool = True) -> list[str]:
+    """The net's structural warnings, its reward warnings decided exactly on the markings the
+    solve explored (structurally with --untimed, whose markings are another net's); none about
+    rewards for goal objectives (``rewards=False``: probability and time use none)."""
+    from gspnr_cli.model.analysis import structural_warnings, warnings
+    from gspnr_cli.model.warnings import state_space_warnings
+    from gspnr_cli.planning.reachability import TANGIBLE, WAIT_FIRE
+
+    ss = result.states
+    if not rewards:
+        return warnings(net)
+    if untimed or ss.net is not net:
+        return structural_warnings(net)
+    time_passes = ss.kind == TANGIBLE
+    time_passes[ss.src[ss.flag == WAIT_FIRE]] = True
+    return warnings(net) + state_space_warnings(net, ss.markings, time_passes, ss.trans, ss.allow_wait)
+

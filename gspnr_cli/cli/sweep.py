@@ -4,11 +4,12 @@ cluster (docs/sweep.md). Exit codes: 0 every cell ok, 3 some cell failed, 2 a ba
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import typer
 
-from gspnr_cli.cli.common import check_number, command, err
+from gspnr_cli.cli.common import check_number, command, err, out as stdout
 from gspnr_cli.errors import GspnrError
 
 FAILED_EXIT = 3
@@ -24,10 +25,12 @@ def sweep(study: str = typer.Argument(..., help="The study file (kind: sweep; YA
                                                   help="Run the cells on this Dask cluster (tcp://HOST:8786); "
                                                        "needs the [dask] extra."),
           resume: bool = typer.Option(False, "--resume", help="Skip the cells whose outputs exist."),
+          json_out: bool = typer.Option(False, "--json", help="Print results.json on stdout (instead of the "
+                                                              "results table)."),
           ) -> None:
     """Run a parameter study: compose, solve, evaluate and simulate every cell of a grid."""
     from gspnr_cli.sweep.cells import prepare
-    from gspnr_cli.sweep.runner import done_summary, run
+    from gspnr_cli.sweep.runner import done_summary, results_rows, run
     from gspnr_cli.sweep.study import load_study
 
     if jobs is not None:
@@ -53,6 +56,11 @@ def sweep(study: str = typer.Argument(..., help="The study file (kind: sweep; YA
 
         summaries = run(spec, cells, out, jobs=jobs or os.cpu_count() or 1, scheduler=scheduler,
                         resume=resume, progress=on_progress)
+    _write_plots(spec, cells, summaries, out)
+    if json_out:
+        sys.stdout.write((out / "results.json").read_text(encoding="utf-8"))
+    else:
+        _print_results(spec, *results_rows(spec, cells, summaries))
     failed = [s for s in summaries if s["status"] != "ok"]
     for s in failed:
         err.print(f"cell {s['cell']} ({s['id']}) failed: {s.get('error')}", markup=False, soft_wrap=True)
@@ -61,3 +69,31 @@ def sweep(study: str = typer.Argument(..., help="The study file (kind: sweep; YA
               f"results in {out / 'results.csv'}", markup=False)
     if failed:
         raise typer.Exit(FAILED_EXIT)
+
+
+def _write_plots(spec, cells, summaries, out: Path) -> None:
+    """``vs_<parameter>.png`` beside results.csv: every metric against each varied parameter."""
+    from gspnr_cli.io.files import write_bytes
+    from gspnr_cli.sweep.cells import columns
+    from gspnr_cli.sweep.plots import sweep_plots
+
+    data = [{"params": c.values, "status": s["status"], "metrics": s.get("metrics") or {}, "summary": s}
+            for c, s in zip(cells, summaries)]
+    for name, png in sweep_plots(spec.name, [p.key for p in spec.params], columns(spec), data).items():
+        write_bytes(str(out / name), png)
+
+
+def _print_results(spec, header: list[str], rows: list[list[str]]) -> None:
+    """The results table on stdout: one row per cell, labelled by its parameter values, with its
+    status and metrics as results.csv writes them."""
+    from gspnr_cli.cli.simulate import print_fitted
+
+    params = [p.key for p in spec.params]
+    col = {h: i for i, h in enumerate(header)}
+    metrics = header[col["status"] + 1:col["error"]]
+    groups = []
+    for row in rows:
+        label = " ".join(f"{k}={row[col[k]]}" for k in params) or f"cell {row[col['cell']]}"
+        groups.append((label, [[row[col["status"]], *[row[col[m]] for m in metrics]]]))
+    print_fitted(stdout, f"sweep {spec.name}: {len(rows)} cells", [("cell", "left"), ("status", "left"),
+                                                                    *[(m, "right") for m in metrics]], groups)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from gspnr_cli.control.controllers import Controller, first, from_policy, uniform
 from gspnr_cli.errors import GspnrError
@@ -31,9 +31,13 @@ from gspnr_cli.model.net import Net
 from gspnr_cli.planning.policy import Policy
 from gspnr_cli.planning.reachability import DEFAULT_MAX_STATES, StateSpace, explore
 
-__all__ = ["Subject", "load_controllers", "spec_kind", "BUILTIN", "RULE_SUFFIXES"]
+if TYPE_CHECKING:  # control.net_policy imports this module
+    from gspnr_cli.control.net_policy import NetSubject
+
+__all__ = ["Subject", "load_controllers", "load_subjects", "load_net_subjects", "spec_kind", "BUILTIN", "RULE_SUFFIXES", "ENGINES"]
 
 BUILTIN = ("random", "first")
+ENGINES = ("auto", "table", "net")
 RULE_SUFFIXES = (".yaml", ".yml", ".toml")
 
 
@@ -66,16 +70,18 @@ def spec_kind(spec: str) -> str:
     if suffix == ".npz":
         return "policy"
     if suffix in RULE_SUFFIXES:
-        return "rules"
+        from gspnr_cli.control.planner_file import is_planner_file
+
+        return "planner" if is_planner_file(spec) else "rules"
     raise GspnrError(f"--policy {spec}: unknown policy type (use 'random', 'first', a policy.npz from "
-                     f"'gspnr solve', or a rules file .yaml/.yml/.toml)")
+                     f"'gspnr solve', a rules file or a planner file .yaml/.yml/.toml)")
 
 
 def _base_name(spec: str, kind: str, obj: Any = None) -> str:
     """A spec's name before de-duplication: a rules file's ``name:``, else the file stem."""
     if kind in BUILTIN:
         return spec
-    if kind == "rules" and getattr(obj, "name", None):
+    if kind in ("rules", "planner") and getattr(obj, "name", None):
         return str(obj.name)
     return Path(spec).stem or spec
 
@@ -130,6 +136,11 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
             load_rules, _ = _rules_api()
             rules = load_rules(spec, net)
             loaded.append((bool(getattr(rules, "allow_wait", allow_wait)), rules))
+        elif kind == "planner":
+            from gspnr_cli.control.planner_file import load_planner
+
+            spec_obj = load_planner(spec, net)
+            loaded.append((spec_obj.allow_wait, spec_obj))
         else:
             loaded.append((allow_wait, None))
     labels = _labels([_base_name(spec, kind, obj) for spec, kind, (_, obj) in zip(specs, kinds, loaded)])
@@ -153,6 +164,10 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
             ctl = from_policy(obj, ss, mdp, spec)
             ctl = Controller(label, ctl.prob, ctl.missing)  # named after its file, not 'policy'
         mode = "random"
+        if kind == "planner":  # its decision at every decision state (keyed by the marking: exact)
+            from gspnr_cli.control.planner import Planner, planner_controller
+
+            ctl = planner_controller(Planner(obj, net), ss, mdp, label)
         if kind == "rules":
             from gspnr_cli.control.rules import fallback_mode
 
@@ -164,4 +179,79 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
         out.append(Subject(label=label, spec=spec, kind=kind, states=ss, mdp=mdp, controller=ctl,
                            allow_wait=wait, policy=obj if kind == "policy" else None,
                            rules=obj if kind == "rules" else None, missing_mode=mode))
+    return out
+
+
+def load_subjects(specs: list[str], net: Net, on_missing: str | None = None, *, allow_wait: bool = False,
+                  max_states: int = DEFAULT_MAX_STATES, engine: str = "table",
+                  progress: Callable[[int, int], None] | None = None) -> list[Any]:
+    """``specs`` resolved for ``engine`` (``simulate --engine``): ``table`` (every spec on the
+    enumerated MDP: :func:`load_controllers`), ``net`` (the net-level engine, no state space:
+    :func:`gspnr_cli.control.net_policy.load_net_subjects`) or ``auto``: planner files on the net,
+    the others on the table engine unless the state space is past ``max_states`` (then on the net,
+    a policy.npz still needs its state space). Subjects keep the order of ``specs``."""
+    if engine not in ENGINES:
+        raise GspnrError(f"--engine {engine}: unknown engine (use {', '.join(ENGINES)})")
+    if engine == "table":
+        return load_controllers(specs, net, on_missing, allow_wait=allow_wait, max_states=max_states,
+                                progress=progress)
+    if engine == "net":
+        return load_net_subjects(specs, net, on_missing, allow_wait=allow_wait)
+    kinds = [spec_kind(s) for s in specs]
+    on_net = [k == "planner" for k in kinds]
+    table_specs = [s for s, n in zip(specs, on_net) if not n]
+    table: list[Any] = []
+    if table_specs:
+        try:
+            table = load_controllers(table_specs, net, on_missing, allow_wait=allow_wait, max_states=max_states,
+                                     progress=progress)
+        except GspnrError as exc:
+            if "--max-states" not in str(exc) or "policy" in [spec_kind(s) for s in table_specs]:
+                raise
+            on_net = [True] * len(specs)
+            table = []
+    nets = load_net_subjects([s for s, n in zip(specs, on_net) if n], net, on_missing,
+                             allow_wait=allow_wait) if any(on_net) else []
+    out, ti, ni = [], iter(table), iter(nets)
+    for n in on_net:
+        out.append(next(ni) if n else next(ti))
+    for o, lab in zip(out, _labels([o.label for o in out])):  # unique across the two groups too
+        o.label = lab
+    return out
+
+
+def load_net_subjects(specs: list[str], net: Net, on_missing: str | None = None, *,
+                      allow_wait: bool = False) -> list[NetSubject]:
+    """``--policy`` specs resolved for the net-level engine: ``random``, ``first``, rules files and
+    planner files (a ``policy.npz`` needs its state space: an error). Labels as
+    :mod:`gspnr_cli.control.specs` gives them."""
+    from gspnr_cli.control.net_policy import NetSubject
+
+    if not specs:
+        raise GspnrError("no policy given (use --policy random, first, a rules file or a planner file)")
+    kinds = [spec_kind(s) for s in specs]
+    objs: list[Any] = []
+    for spec, kind in zip(specs, kinds):
+        if kind == "policy":
+            raise GspnrError(f"--policy {spec}: a solved policy needs the state space; the net-level engine "
+                             f"runs random, first, rules files and planner files (use --engine table)")
+        if kind == "rules":
+            from gspnr_cli.control.rules_file import load_rules
+            objs.append(load_rules(spec, net))
+        elif kind == "planner":
+            from gspnr_cli.control.planner_file import load_planner
+            objs.append(load_planner(spec, net))
+        else:
+            objs.append(None)
+    labels = _labels([_base_name(s, k, o) for s, k, o in zip(specs, kinds, objs)])
+    out = []
+    for spec, kind, label, obj in zip(specs, kinds, labels, objs):
+        wait = bool(getattr(obj, "allow_wait", allow_wait)) if obj is not None else allow_wait
+        mode = "random"
+        if kind == "rules":
+            from gspnr_cli.control.rules import fallback_mode
+            mode = fallback_mode(obj, on_missing)
+        out.append(NetSubject(label=label, spec=spec, kind=kind, allow_wait=wait,
+                              rules=obj if kind == "rules" else None,
+                              planner=obj if kind == "planner" else None, missing_mode=mode))
     return out

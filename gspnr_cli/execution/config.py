@@ -15,6 +15,7 @@
         on_failure: stop        # or {fire: TRANSITION} (placeholders allowed)
         outcome: {field: battery_level, cases: {low: "BatteryDrop_*", high: "BatteryKeep_*"}}
     timers: ["ChargerIdle_*"]   # robot places whose timed transitions run on the clock
+    ros: {lost_after: 10}       # wall seconds a server may be unreachable (default 3; Wi-Fi: more)
 
 Patterns: ``<name>`` placeholders match the bindings ``compose`` recorded for each place (its
 template and values, kept in net.json's provenance); for a place without a recorded origin
@@ -40,7 +41,7 @@ from gspnr_cli.io.source import Source, load
 from gspnr_cli.model.net import RANDOM, RESOURCE, ROBOT, TIMED, Net
 from gspnr_cli.planning.reachability import StateSpace
 
-__all__ = ["ExecutionFile", "load_execution", "execution_from_source", "KIND"]
+__all__ = ["ExecutionFile", "load_execution", "execution_from_source", "check_interfaces", "KIND"]
 
 KIND = "execution"
 RUNTIME = ("robot", "namespace", "place", "transition", "mean")
@@ -97,6 +98,15 @@ class ActivityEntry(_Model):
     outcome: Optional[OutcomeEntry] = None
 
 
+class RosEntry(_Model):
+    """ROS 2 settings of the run (the ros2 backend; the executor node's ROS parameters, given with
+    ``--ros-args -p NAME:=VALUE``, override them)."""
+
+    lost_after: Optional[Annotated[float, Field(gt=0, le=3600, allow_inf_nan=False)]] = Field(
+        None, description="Wall seconds a robot's action server may be unreachable before its goals count as "
+                          "lost (default 3; raise it for robots on Wi-Fi).")
+
+
 class ExecutionFile(_Model):
     """How a net's robots are driven: who they are and which action each place runs."""
 
@@ -106,6 +116,7 @@ class ExecutionFile(_Model):
     activities: list[ActivityEntry] = Field(default_factory=list)
     timers: list[Text] = Field(default_factory=list, description="Robot places whose timed transitions are "
                                                                  "sampled on the clock (no goal is sent).")
+    ros: Optional[RosEntry] = Field(None, description="ROS 2 settings (ros2 backend): lost_after.")
 
 
 def load_execution(path: str, net: Net, ss: StateSpace) -> ExecutionPlan:
@@ -162,7 +173,8 @@ class _Resolver:
         name = model.name or (self.src.name.rsplit("/", 1)[-1].rsplit(".", 1)[0])
         return ExecutionPlan(name=name, robots=robots, activities=activities, timers=frozenset(timers),
                              nodes=self.nodes, path=self.src.name,
-                             sha256=hashlib.sha256(self.src.text.encode("utf-8")).hexdigest())
+                             sha256=hashlib.sha256(self.src.text.encode("utf-8")).hexdigest(),
+                             lost_after=model.ros.lost_after if model.ros else None)
 
     # --- robots
 
@@ -371,6 +383,75 @@ def _close(name: str, names: tuple[str, ...]) -> str:
 
 
 
+
+
+def check_interfaces(source: Source, plan: ExecutionPlan, net: Net) -> bool:
+    """Check each activity's action type and goal against the installed ROS interfaces: the
+    type exists (else "did you mean" among its package's actions) and the goal, filled as
+    ``execute`` fills it for the first robot of the class, is a valid goal message of it.
+
+    Returns False, checking nothing, when the ROS interface support (``rosidl_parser``) is
+    not installed; raises :class:`GspnrError` at the activity's ``type`` or ``goal``."""
+    try:
+        import rosidl_parser  # noqa: F401 - only whether it is there
+    except ImportError:
+        return False
+    from gspnr_cli.execution.rosenv import goal_message, import_action
+
+    entries = source.data.get("activities") if isinstance(source.data, dict) else None
+    index = {e.get("place"): i for i, e in enumerate(entries or []) if isinstance(e, dict)}
+    done: set[tuple[str, str]] = set()
+    for a in plan.activities.values():
+        loc = ("activities", index.get(a.label, 0))
+        label = f"activity '{a.label}'"
+        if (a.label, a.action_type) not in done:
+            try:
+                cls = import_action(a.action_type)
+            except GspnrError as e:
+                raise source.error(loc + ("type",), f"{label}: {e.message}{_close_action(a.action_type)}") from None
+            done.add((a.label, a.action_type))
+        robot = next((r for r in plan.robots if r.cls == a.robot_class), None)
+        if robot is None:
+            continue
+        request = plan.request(0, robot, a, net.places[a.place], net.transitions[a.transition])
+        try:
+            goal_message(cls, request.goal, a.action_type)
+        except GspnrError as e:
+            raise source.error(loc + ("goal",), f"{label}: {e.message}{_close_field(cls, e.message)}") from None
+    return True
+
+
+def _close_field(action_cls, message: str) -> str:
+    """`` (did you mean 'order'?)`` for a goal field that does not exist (top-level or nested)."""
+    m = re.match(r"goal field '([^']+)' does not exist", message)
+    if not m:
+        return ""
+    *path, name = m.group(1).split(".")
+    cls = action_cls.Goal
+    for part in path:  # down the nested messages (their classes from the fields' types)
+        typ = cls.get_fields_and_field_types().get(part, "")
+        pkg, _, short = typ.partition("/")
+        try:
+            import importlib
+
+            cls = getattr(importlib.import_module(f"{pkg}.msg"), short)
+        except Exception:  # noqa: BLE001 - no suggestion then
+            return ""
+    return _close(name, tuple(cls.get_fields_and_field_types()))
+
+
+def _close_action(name: str) -> str:
+    """`` (did you mean 'pkg/action/Name'?)`` among the actions of ``name``'s package, or ''."""
+    import importlib
+
+    package = name.split("/")[0]
+    try:
+        module = importlib.import_module(f"{package}.action")
+    except Exception:  # noqa: BLE001 - no package, no suggestion
+        return ""
+    actions = [f"{package}/action/{k}" for k, v in vars(module).items()
+               if isinstance(v, type) and all(hasattr(v, x) for x in ("Goal", "Result", "Feedback"))]
+    return _close(name, tuple(actions))
 
 
 def servers_of_config(path: str, plan: ExecutionPlan | None = None) -> list[tuple[str, str, str]]:

@@ -39,7 +39,7 @@ from typing import Any, Callable
 import numpy as np
 
 from gspnr_cli.control.controllers import Controller
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError
 from gspnr_cli.execution.backend import (ACCEPTED, CANCELLED, FEEDBACK, LOST, SUCCEEDED,
                                          TERMINAL, WARNING, Backend, GoalEvent)
 from gspnr_cli.execution.plan import ON_FAILURE_STOP, Activity, ExecutionPlan
@@ -212,7 +212,7 @@ class Executor:
                  backend: Backend, log: Callable[[dict], Any], options: ExecuteOptions = ExecuteOptions(),
                  state: ExecutionState | None = None):
         if options.on_missing not in ON_MISSING:
-            raise GspnrError(f"--on-missing must be one of {', '.join(ON_MISSING)}, got {options.on_missing!r}")
+            raise ParameterError("{} must be one of " + ", ".join(ON_MISSING) + f", got {options.on_missing!r}", "on_missing")
         check_net(net, ss)
         self.net, self.ss, self.mdp, self.ctl, self.plan = net, ss, mdp, controller, plan
         self.backend, self._log, self.opt = backend, log, options

@@ -81,6 +81,7 @@ class ExecutionPlan:
     nodes: dict[str, dict[str, Any]] = field(default_factory=dict)  # map node -> attributes
     path: str = ""
     sha256: str = ""
+    lost_after: float | None = None       # ros2: wall seconds a server may be unreachable (None: default)
 
     def server_of(self, robot: Robot, activity: Activity) -> str:
         if activity.server.startswith("/"):

@@ -32,12 +32,12 @@ from dataclasses import dataclass
 from typing import Any, Iterable, Optional
 
 from gspnr_cli.errors import GspnrError
+from gspnr_cli.execution.runlog import TERMINAL
 
-__all__ = ["summarize", "gantt_rows", "measured_durations", "model_means", "TERMINAL", "FAILED",
+__all__ = ["summarize", "gantt_rows", "policy_text", "measured_durations", "model_means", "TERMINAL", "FAILED",
            "GOAL_STATUSES", "FORMAT"]
 
 FORMAT = "gspnr-run-report/1"
-TERMINAL = ("succeeded", "rejected", "aborted", "cancelled", "timeout", "lost")
 FAILED = ("rejected", "aborted", "cancelled", "timeout", "lost")
 CAUSES = ("preempted", "stop", "resume")  # why the executor cancelled a goal itself: not failures
 GOAL_STATUSES = ("sent", "accepted", "feedback") + TERMINAL
@@ -384,7 +384,7 @@ def gantt_rows(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per goal that was sent: ``robot``, ``activity`` (its label), ``start`` (sent),
     ``end`` (its terminal event, or the log's last event for an open goal), ``outcome`` (the
     terminal status, or ``"open"``), ``failed`` (see the summary's failures), plus ``goal_id``,
-    ``transition`` and ``attempt``; ordered
+    ``transition``, ``place`` and ``attempt``; ordered
     by start, then goal_id."""
     run = _Run(events)
     rows = []
@@ -394,9 +394,20 @@ def gantt_rows(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
             continue
         rows.append({"robot": g.robot, "activity": g.label, "start": iv[0], "end": iv[1],
                      "outcome": g.status or OPEN, "failed": g.failed, "goal_id": g.goal_id, "transition": g.transition,
-                     "attempt": g.attempt})
+                     "place": g.place, "attempt": g.attempt})
     rows.sort(key=lambda r: (r["start"], r["goal_id"]))
     return rows
+
+
+def policy_text(policy: Any) -> str:
+    """The start event's ``policy`` as text: its name, with its spec when that differs."""
+    if isinstance(policy, dict):
+        name, spec = policy.get("name"), policy.get("spec")
+        text = str(name or spec or "?")
+        if spec and name and spec != name:
+            text += f" ({spec})"
+        return text
+    return "?" if policy is None else str(policy)
 
 
 def model_means(events: list[dict[str, Any]]) -> dict[str, float]:

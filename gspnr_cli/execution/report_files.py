@@ -4,9 +4,10 @@
   (``warnings``); sorted keys, indent 2, strict JSON, floats rounded to 9 significant digits.
 - ``table.md``: the same as readable Markdown tables (run, goals by outcome, robots,
   activities: measured vs model mean).
-- ``gantt.png``: one row per robot, a bar per goal from ``sent`` to its end coloured by
-  activity, failed goals marked with a red x at their end, open goals hatched (matplotlib,
-  Agg, no timestamps: the same log gives the same bytes).
+- ``gantt.png``: one row per robot, a bar per goal labelled with its concrete place, idle and
+  waiting-for-a-partner time, retries, failures and resumes marked, within a time window
+  (:mod:`gspnr_cli.execution.gantt`; matplotlib, Agg, no timestamps: the same log gives the
+  same bytes).
 - ``durations.yaml``: a ``kind: durations`` file (:mod:`gspnr_cli.simulation.durations_file`) giving each
   timed transition with succeeded goals an ``empirical`` distribution of its measured
   durations, so ``gspnr simulate NET --durations durations.yaml`` replays the delays the
@@ -18,16 +19,15 @@
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import re
 from dataclasses import dataclass
 from typing import Any, Optional
 
-import yaml
-
-from gspnr_cli.execution.report import FAILED, TERMINAL, gantt_rows, measured_durations, model_means, summarize
+from gspnr_cli.io.sidecar import yaml_float, yaml_str
+from gspnr_cli.execution.report import TERMINAL, measured_durations, model_means, summarize
+from gspnr_cli.execution.report import policy_text as _policy_text
 from gspnr_cli.simulation.output import jsonable
 
 __all__ = ["REPORT_FILES", "Report", "report", "report_summary", "report_files", "summary_bytes", "table_markdown", "gantt_png",
@@ -36,7 +36,6 @@ __all__ = ["REPORT_FILES", "Report", "report", "report_summary", "report_files",
 REPORT_FILES = ("summary.json", "table.md", "gantt.png", "durations.yaml")
 SUMMARY_DIGITS = 9      # significant digits of the floats in summary.json
 DURATION_DIGITS = 12    # of the measured values in durations.yaml (removes float noise only)
-MAX_LEGEND = 20         # activities named in the Gantt chart's legend
 MAX_LISTED = 3          # transitions named per activity in table.md
 
 
@@ -48,15 +47,17 @@ def report_summary(events: list[dict[str, Any]], warnings: list[str]) -> dict[st
 
 
 def report_files(events: list[dict[str, Any]], warnings: list[str],
-                 summary: Optional[dict[str, Any]] = None) -> dict[str, bytes]:
+                 summary: Optional[dict[str, Any]] = None,
+                 window: tuple[Optional[float], Optional[float]] = (None, None)) -> dict[str, bytes]:
     """``summary.json``, ``table.md``, ``gantt.png`` and ``durations.yaml`` of a run log
-    (``summary``: a :func:`report_summary` of the same events, to not compute it twice)."""
+    (``summary``: a :func:`report_summary` of the same events, to not compute it twice;
+    ``window``: the Gantt chart's ``(from, to)`` model times, None for the default)."""
     if summary is None:
         summary = report_summary(events, warnings)
     return {
         "summary.json": summary_bytes(summary),
         "table.md": table_markdown(summary).encode("utf-8"),
-        "gantt.png": gantt_png(events, summary),
+        "gantt.png": gantt_png(events, summary, window),
         "durations.yaml": durations_yaml(events, summary),
     }
 
@@ -71,7 +72,8 @@ class Report:
     files: dict[str, bytes] | None = None
 
 
-def report(path: str, files: bool = False) -> Report:
+def report(path: str, files: bool = False,
+           window: tuple[Optional[float], Optional[float]] = (None, None)) -> Report:
     """Read the run log at ``path`` (``gspnr execute --log``) and summarize it.
 
     Parameters
@@ -80,6 +82,9 @@ def report(path: str, files: bool = False) -> Report:
         A run log (JSON Lines, format ``gspnr-run/1``); a torn last line is dropped with a warning.
     files : bool
         Also render ``summary.json``, ``table.md``, ``gantt.png`` and ``durations.yaml``.
+    window : (float or None, float or None)
+        The Gantt chart's time window (``--from``, ``--to``; None: the default,
+        :func:`gspnr_cli.execution.gantt.default_window`).
 
     Returns
     -------
@@ -107,7 +112,7 @@ def report(path: str, files: bool = False) -> Report:
     rl = read_log(path)
     try:
         summary = report_summary(rl.events, rl.warnings)
-        out = report_files(rl.events, rl.warnings, summary) if files else None
+        out = report_files(rl.events, rl.warnings, summary, window) if files else None
     except GspnrError as e:  # an unusable event: located by line, in this file
         if e.file is None:
             raise GspnrError(e.message, path, e.line, e.col) from None
@@ -166,16 +171,6 @@ def _code(text: Any) -> str:
     fence = "`" * (ticks + 1)
     pad = " " if s.startswith("`") or s.endswith("`") else ""
     return f"{fence}{pad}{s}{pad}{fence}".replace("|", "\\|")
-
-
-def _policy_text(policy: Any) -> str:
-    if isinstance(policy, dict):
-        name, spec = policy.get("name"), policy.get("spec")
-        text = str(name or spec or "?")
-        if spec and name and spec != name:
-            text += f" ({spec})"
-        return text
-    return "?" if policy is None else str(policy)
 
 
 def _end_text(s: dict[str, Any]) -> str:
@@ -253,75 +248,14 @@ def table_markdown(s: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-# --- gantt.png --------------------------------------------------------------------------------
+# --- gantt.png: gspnr_cli.execution.gantt ----------------------------------------------------
 
-def _tex_safe(text: Any) -> str:
-    """Text matplotlib shows as written (a '$' would start mathtext)."""
-    return str(text).replace("$", r"\$")
+def gantt_png(events: list[dict[str, Any]], summary: Optional[dict[str, Any]] = None,
+              window: tuple[Optional[float], Optional[float]] = (None, None)) -> bytes:
+    """The Gantt chart (:func:`gspnr_cli.execution.gantt.gantt_png`) within ``window``."""
+    from gspnr_cli.execution.gantt import gantt_png as draw
 
-
-def gantt_png(events: list[dict[str, Any]], summary: Optional[dict[str, Any]] = None) -> bytes:
-    """One row per robot; a bar per goal from ``sent`` to its end, coloured by activity (legend),
-    a red x at the end of failed goals, open goals hatched."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
-    import matplotlib
-
-    s = summary if summary is not None else summarize(events)
-    rows = gantt_rows(events)
-    robots = list(s["robots"])
-    for r in rows:
-        if (r["robot"] or "?") not in robots:
-            robots.append(r["robot"] or "?")
-    y_of = {rid: i for i, rid in enumerate(robots)}
-    labels = sorted({r["activity"] for r in rows})
-    palette = list(matplotlib.colormaps["tab10" if len(labels) <= 10 else "tab20"].colors)
-    color = {a: palette[i % len(palette)] for i, a in enumerate(labels)}
-
-    fig = Figure(figsize=(10.0, min(40.0, 1.6 + 0.45 * max(1, len(robots)))), dpi=100)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
-    t0, t1 = s["start_time"], s["end_time"]
-    failed_x, failed_y = [], []
-    any_open = False
-    for r in rows:
-        y = y_of[r["robot"] or "?"]
-        open_ = r["outcome"] == "open"
-        any_open |= open_
-        ax.barh(y, r["end"] - r["start"], left=r["start"], height=0.6, color=color[r["activity"]],
-                edgecolor="black", linewidth=0.4, alpha=0.55 if open_ else 1.0, hatch="//" if open_ else None)
-        if r["failed"]:
-            failed_x.append(r["end"]); failed_y.append(y)
-    if failed_x:
-        ax.plot(failed_x, failed_y, linestyle="none", marker="x", color="red", markersize=9,
-                markeredgewidth=2, zorder=5)
-    ax.set_yticks(range(len(robots)), [_tex_safe(r) for r in robots], fontsize=8)
-    ax.set_ylim(len(robots) - 0.5 if robots else 0.5, -0.5)
-    ax.set_xlim(t0, t1 if t1 > t0 else t0 + 1.0)
-    ax.set_xlabel("model time")
-    ax.grid(axis="x", alpha=0.3)
-    title = f"{s.get('net_name') or 'run'}: {_policy_text(s.get('policy'))} on {s.get('backend') or '?'}, " + \
-        (f"end: {s['end_reason']}" if s["complete"] else "incomplete log")
-    ax.set_title(_tex_safe(title), fontsize=10)
-    handles = [Patch(facecolor=color[a], edgecolor="black", linewidth=0.4, label=_tex_safe(a))
-               for a in labels[:MAX_LEGEND]]
-    if len(labels) > MAX_LEGEND:
-        handles.append(Patch(facecolor="white", edgecolor="none", label=f"(+{len(labels) - MAX_LEGEND} more)"))
-    if failed_x:
-        handles.append(Line2D([], [], linestyle="none", marker="x", color="red", markersize=8,
-                              markeredgewidth=2, label="failed (" + "/".join(FAILED) + ": not those the executor cancelled)"))
-    if any_open:
-        handles.append(Patch(facecolor="lightgrey", edgecolor="black", hatch="//", linewidth=0.4,
-                             label="open (no end in the log)"))
-    if handles:
-        ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
-    else:
-        ax.text(0.5, 0.5, "no goals", transform=ax.transAxes, ha="center", va="center")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight", metadata={"Software": None})
-    return buf.getvalue()
+    return draw(events, summary, window)
 
 
 # --- durations.yaml ---------------------------------------------------------------------------
@@ -330,17 +264,14 @@ _GLOB = re.compile(r"([*?\[])")
 
 
 def _yaml_str(text: str) -> str:
-    """A double-quoted YAML scalar (one line, any character escaped as YAML needs)."""
-    return yaml.safe_dump(text, default_style='"', allow_unicode=True, width=math.inf).rstrip("\n")
+    """A double-quoted YAML scalar (one line): :func:`gspnr_cli.io.sidecar.yaml_str`."""
+    return yaml_str(text)
 
 
 def _yaml_float(x: float) -> str:
-    """A float YAML 1.1 reads back as a float (PyYAML needs a '.' before an exponent)."""
-    r = repr(_round(x, DURATION_DIGITS))
-    mant, e, exp = r.partition("e")
-    if e and "." not in mant:
-        r = f"{mant}.0e{exp}"
-    return r
+    """A duration rounded to :data:`DURATION_DIGITS` digits, as YAML reads it back:
+    :func:`gspnr_cli.io.sidecar.yaml_float`."""
+    return yaml_float(_round(x, DURATION_DIGITS))
 
 
 def durations_yaml(events: list[dict[str, Any]], summary: Optional[dict[str, Any]] = None) -> bytes:

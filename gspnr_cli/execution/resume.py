@@ -23,9 +23,7 @@ import numpy as np
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.execution.executor import ExecutionState, PriorGoal
 from gspnr_cli.execution.plan import ExecutionPlan
-
-# a goal's terminal statuses in the log ("timeout": cancelled for its timeout)
-TERMINAL = ("succeeded", "rejected", "aborted", "cancelled", "timeout", "lost")
+from gspnr_cli.execution.runlog import TERMINAL
 from gspnr_cli.model.net import Net
 from gspnr_cli.planning.reachability import TANGIBLE, StateSpace, find_marking
 

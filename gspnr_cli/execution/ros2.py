@@ -25,6 +25,10 @@ A timer on the ROS thread (every quarter of the shorter of ``lost_after`` and ``
   cable) only when its DDS participant's lease expires (Fast DDS: 20 s by default, set by the
   *robot's* profile);
 - a goal request unanswered for ``cancel_wait`` wall seconds is ``lost``;
+- a server process replaced by a new one under the same node name (a robot restarted within
+  ``lost_after``, before the graph noticed it was gone) is asked again for the results of its
+  goals, for ``cancel_wait`` s: the new process answers UNKNOWN for the goals it never had, and
+  they are ``lost`` at once (goals without a timeout would otherwise wait forever);
 - a goal whose cancellation was asked ends within ``cancel_wait`` wall seconds: by its result
   (``cancelled``, or ``succeeded``/``aborted`` if it ended first: a result that races the
   cancel wins), or else ``lost`` with the cause (no answer to the cancel; cancel refused and
@@ -52,7 +56,7 @@ import queue
 import threading
 import time
 import uuid as uuidlib
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Self
 
@@ -91,6 +95,9 @@ _CANCEL_TERMINATED = 3
 #: Default wall seconds a goal may take to end after its cancellation was asked (and to answer
 #: a goal request) before it is given up as ``lost``.
 DEFAULT_CANCEL_WAIT = 5.0
+#: Default wall seconds a goal's action server may be unavailable before the goal is ``lost``
+#: (the executor node's ROS parameter ``lost_after``; the config's ``ros: {lost_after: ...}``).
+DEFAULT_LOST_AFTER = 3.0
 
 _CALL_TIMEOUT = 5.0       # wall seconds to wait for the ROS thread to run a posted call
 _JOIN_TIMEOUT = 3.0       # wall seconds close() waits for the spin thread
@@ -100,6 +107,7 @@ _FEEDBACK_SUFFIX = "_FeedbackMessage"
 _UNNAMED = "(a node not yet named in the graph)"
 _NAMES_WAIT = 2.0         # wall seconds preflight waits for the graph to name offering nodes
 _SIM_POLL = 0.02          # wall seconds between two looks at the simulated clock in wait()
+_RESTART_PERIOD = 1.0     # wall seconds between looks for restarted servers of running goals
 
 
 def _request(client, request, callback: Callable[[Any], None]) -> None:
@@ -290,6 +298,8 @@ class _Goal:
     cancel_accepted: bool = False    # ... and the goal was among those canceling
     done: bool = False
     last_feedback: float = -math.inf
+    probe_until: float = 0.0         # monotonic: re-ask the result until then (a restart was seen)
+    restarted: bool = False          # its server's process was seen restarting
 
 
 @dataclass(eq=False)
@@ -306,6 +316,7 @@ class _Server:
     goals: dict[bytes, _Goal] = field(default_factory=dict)   # accepted goals by uuid
     unready_since: float | None = None
     warned: bool = False             # duplicate servers were warned about
+    processes: dict[tuple, str] | None = None   # its servers' endpoint gids -> node, last seen
 
     def ready(self) -> bool:
         """All three services of the action are up (to send goals)."""
@@ -334,13 +345,20 @@ class Ros2Backend:
     the node's ``use_sim_time`` parameter): ``time_scale`` model units per simulated second
     from the first clock reading; :meth:`preflight` waits for a clock, :meth:`wait` ends
     when the simulated time reaches its deadline (the bounded waits of ``lost_after`` and
-    ``cancel_wait`` stay on the wall clock).
+    ``cancel_wait`` stay on the wall clock). ``ros_args``: ROS arguments for ``rclpy.init()``
+    (``--ros-args -r __node:=NAME -r __ns:=/NS -p lost_after:=10 ...``): the node's name and
+    namespace, and overrides of its read-only ROS parameters (:data:`rosenv.EXECUTOR_PARAMETERS`,
+    declared with the values above as defaults; ``use_sim_time`` too). The node offers the
+    parameter services (``ros2 param get /gspnr_executor lost_after``).
     """
 
     def __init__(self, time_scale: float = 1.0, domain_id: int | None = None,
                  node_name: str = "gspnr_executor", feedback_interval: float = 1.0,
-                 lost_after: float = 3.0, cancel_wait: float = DEFAULT_CANCEL_WAIT,
-                 feedback: bool | Collection[str] = True, use_sim_time: bool = False):
+                 lost_after: float | None = None, cancel_wait: float = DEFAULT_CANCEL_WAIT,
+                 feedback: bool | Collection[str] = True, use_sim_time: bool = False,
+                 ros_args: Sequence[str] = ()):
+        if lost_after is None:
+            lost_after = DEFAULT_LOST_AFTER
         self._use_sim_time = bool(use_sim_time)
         self._sim_t0: float | None = None    # the first nonzero ROS time read (seconds)
         if not (isinstance(time_scale, (int, float)) and math.isfinite(time_scale)
@@ -378,19 +396,27 @@ class Ros2Backend:
         self._closed = False
         self._stopping = False
         self._next_graph_check = 0.0
+        self._next_restart_check = 0.0
         self._running = False                        # a goal was sent (preflight is over)
 
         self._context = Context()
-        rclpy.init(args=[], context=self._context, domain_id=domain_id,
-                   signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            rclpy.init(args=["gspnr", *ros_args], context=self._context, domain_id=domain_id,
+                       signal_handler_options=SignalHandlerOptions.NO)
+        except Exception as e:      # noqa: BLE001 - rcl's parser: a one-line reason
+            why = str(e).strip().splitlines()[0].split(", at /")[0]
+            raise GspnrError(f"invalid --ros-args {' '.join(ros_args)!r}: {why}") from None
         try:
             try:
                 self._node = rclpy.create_node(node_name, context=self._context,
-                                               start_parameter_services=False,
                                                parameter_overrides=_sim_time_parameter(use_sim_time))
             except InvalidNodeNameException as e:
                 raise GspnrError(f"invalid ROS node name '{node_name}': "
                                  f"{str(e).splitlines()[0]}") from None
+            self._apply_parameters(rosenv.declare_parameters(self._node, {
+                "lost_after": self._lost_after, "cancel_wait": self._cancel_wait,
+                "feedback": self._feedback is not False, "feedback_interval": self._feedback_interval,
+                "time_scale": self._time_scale}))
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
             self._state_pub = self._node.create_publisher(self._string_cls, "~/state", latched)
@@ -413,7 +439,26 @@ class Ros2Backend:
         # a daemon thread still inside rcl at interpreter exit aborts the process
         atexit.register(self.close)
 
+    def _apply_parameters(self, params: dict[str, Any]) -> None:
+        """The node's ROS parameters in force (:func:`rosenv.declare_parameters`)."""
+        self._lost_after = params["lost_after"]
+        self._cancel_wait = params["cancel_wait"]
+        self._feedback_interval = params["feedback_interval"]
+        if not params["feedback"]:
+            self._feedback = False
+        self._use_sim_time = bool(self._node.get_parameter("use_sim_time").value)
+
     # --- Backend ----------------------------------------------------------------------------
+
+    @property
+    def time_scale(self) -> float:
+        """Model time units per wall (or, with ``use_sim_time``, simulated) second."""
+        return self._time_scale
+
+    @property
+    def lost_after(self) -> float:
+        """Wall seconds a goal's server may be unavailable before the goal is ``lost``."""
+        return self._lost_after
 
     @property
     def node_name(self) -> str:
@@ -867,6 +912,8 @@ class Ros2Backend:
             return
         goal.accepted = True
         srv.goals[goal.uuid] = goal
+        if srv.processes is None:
+            srv.processes = self._processes(srv.name)
         self._emit(goal.request.goal_id, ACCEPTED, uuid=goal.uuid.hex())
         self._request_result(goal, srv)
         if goal.cancel_requested:
@@ -899,6 +946,10 @@ class Ros2Backend:
                          detail=f"aborted by action server '{server}'" + (f": {why}" if why else ""))
         elif status == _STATUS_CANCELED:
             self._finish(goal, CANCELLED)
+        elif status == _STATUS_UNKNOWN and goal.restarted:
+            self._finish(goal, LOST, detail=f"action server '{server}' restarted: its new process "
+                                            f"does not know the goal (status UNKNOWN); its result "
+                                            f"will not come")
         elif status == _STATUS_UNKNOWN:
             self._finish(goal, LOST, detail=f"action server '{server}' does not know the goal "
                                             f"(status UNKNOWN: restarted, or its result expired)")
@@ -1024,6 +1075,9 @@ class Ros2Backend:
             self._check_duplicates()
         if not self._goals:
             return
+        if now >= self._next_restart_check:
+            self._next_restart_check = now + _RESTART_PERIOD
+            self._check_restarts(now)
         ready: dict[tuple[str, str], bool] = {}
         for goal in list(self._goals.values()):
             if goal.done:
@@ -1052,6 +1106,46 @@ class Ros2Backend:
             elif now >= goal.answer_by:
                 self._finish(goal, LOST, detail=f"action server '{server}' did not answer the "
                                                 f"goal request within {self._cancel_wait:g} s")
+            elif now < goal.probe_until:
+                self._request_result(goal, srv)
+
+    def _processes(self, server: str) -> dict[tuple, str]:
+        """The endpoint gid -> node of every named action server process on ``server`` (one
+        feedback publisher each; endpoints not yet named in the graph are left for later)."""
+        try:
+            infos = self._node.get_publishers_info_by_topic(server + "/_action/feedback")
+        except Exception as e:      # noqa: BLE001 - a graph query is only a hint
+            log.debug("graph query for '%s' failed: %s", server, e)
+            return {}
+        return {tuple(i.endpoint_gid): f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                for i in infos if not i.node_name.startswith("_NODE_NAME_UNKNOWN")}
+
+    def _check_restarts(self, now: float) -> None:
+        """Servers of accepted goals whose process restarted: a new server process on the name
+        under a node name already seen there (or in place of every process seen). A goal the new
+        process never received would otherwise wait for a result forever (goals without a
+        timeout: nothing cancels them): its result is asked again, every watch tick for
+        ``cancel_wait`` s, of every process on the name; the new one answers UNKNOWN for a goal
+        it does not know, and the goal is ``lost`` (then retried as the activity says)."""
+        for srv in self._servers.values():
+            if not srv.goals:
+                continue
+            current = self._processes(srv.name)
+            seen = srv.processes if srv.processes is not None else current
+            new = {g: node for g, node in current.items() if g not in seen}
+            replaced = bool(new and seen) and (any(node in seen.values() for node in new.values())
+                                               or not any(g in current for g in seen))
+            if current:             # a server out of the graph for a moment keeps its history
+                srv.processes = current
+            if not replaced:
+                continue
+            log.info("action server %s: a new process (%s) took over the name; asking it for "
+                     "the results of %d goal(s)", srv.name, ", ".join(sorted(set(new.values()))),
+                     len(srv.goals))
+            for goal in srv.goals.values():
+                if not goal.done:
+                    goal.restarted = True
+                    goal.probe_until = now + self._cancel_wait
 
     def _check_duplicates(self) -> None:
         for srv in self._servers.values():

@@ -1,6 +1,10 @@
 """ROS 2 plumbing shared by the ROS 2 backend and the mock robots.
 
 - :func:`prepare_environment`: the discovery range and domain, set before ``rclpy.init()``;
+- :func:`split_ros_args`: a command line's ``--ros-args ... [--]`` blocks (ROS's own syntax:
+  remapping ``-r __node:=NAME``, ``-r __ns:=/NS``, parameters ``-p name:=value``,
+  ``--params-file FILE``, ``--log-level``), handed to ``rclpy.init()``;
+- :data:`EXECUTOR_PARAMETERS`, :func:`declare_parameters`: the executor node's ROS parameters;
 - :func:`import_action`, :func:`import_message`: interface classes by name
   (``package/action/Name``, ``package/msg/Name``);
 - :func:`to_message`: plain data (a goal as nested dicts and lists) -> a message;
@@ -56,6 +60,93 @@ def prepare_environment(domain_id: int | None = None) -> str:
     if not os.environ.get(DISCOVERY_RANGE_VAR):
         os.environ[DISCOVERY_RANGE_VAR] = "LOCALHOST"
     return os.environ[DISCOVERY_RANGE_VAR]
+
+
+# --- the command line's ROS arguments and the executor's parameters --------------------------------
+
+ROS_ARGS = "--ros-args"
+
+
+def split_ros_args(args: list[str]) -> tuple[list[str], list[str]]:
+    """``(the other arguments, the ROS arguments)`` of a command line: every block from
+    ``--ros-args`` to the next ``--`` (or the end) is ROS's, as ``rclpy.init()`` reads them
+    (each block kept with its ``--ros-args`` and its closing ``--``)."""
+    rest: list[str] = []
+    ros: list[str] = []
+    inside = False
+    for a in args:
+        if inside:
+            ros.append(a)
+            if a == "--":
+                inside = False
+        elif a == ROS_ARGS:
+            ros.append(a)
+            inside = True
+        else:
+            rest.append(a)
+    return rest, ros
+
+
+#: The executor node's parameters: name -> (kind, meaning). Their defaults are the command
+#: line's and the config's values (``gspnr execute --time-scale``, ``--cancel-wait``, the config's
+#: ``ros: {lost_after: ...}``); ``--ros-args -p NAME:=VALUE`` (or ``--params-file``) overrides
+#: them. They are read once, at the start (read-only: ``ros2 param set`` is refused).
+EXECUTOR_PARAMETERS: dict[str, tuple[str, str]] = {
+    "lost_after": ("seconds > 0", "wall seconds an action server may be unreachable before its goals "
+                                  "are lost (default 3; raise it on Wi-Fi)"),
+    "cancel_wait": ("seconds > 0", "wall seconds a cancelled goal may take to end, and a server to "
+                                   "answer a goal request, before the goal is lost (default 5)"),
+    "feedback": ("bool", "receive the feedback of the activities whose config says feedback: true "
+                         "(false: no feedback subscription at all; default true)"),
+    "feedback_interval": ("seconds >= 0", "at most one feedback event per goal per that many wall "
+                                          "seconds (default 1)"),
+    "time_scale": ("read-only", "model time units per wall (or simulated) second: --time-scale; "
+                                "shown, not set here (the run log records it)"),
+}
+
+
+def _parameter_value(name: str, value: Any, default: Any) -> Any:
+    """A parameter's value checked against its kind (GspnrError naming it otherwise)."""
+    kind = EXECUTOR_PARAMETERS[name][0]
+    where = f"ROS parameter {name}"
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise GspnrError(f"{where} must be true or false, got {value!r}")
+        return value
+    if kind == "read-only":
+        if value != default:
+            raise GspnrError(f"{where} cannot be set with --ros-args (got {value!r}): use "
+                             f"--{name.replace('_', '-')}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or value < 0 or (value == 0 and kind == "seconds > 0"):
+        raise GspnrError(f"{where} must be a number of {kind}, got {value!r}")
+    return float(value)
+
+
+def declare_parameters(node, defaults: Mapping[str, Any]) -> dict[str, Any]:
+    """Declare the :data:`EXECUTOR_PARAMETERS` on ``node`` (read-only, with their meaning as
+    description) with ``defaults``; returns the values in force: an override given with
+    ``--ros-args`` wins over its default. Overrides of names the node does not have are
+    warned about (a typo would otherwise pass unnoticed)."""
+    import logging
+
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    out: dict[str, Any] = {}
+    for name, (_, meaning) in EXECUTOR_PARAMETERS.items():
+        default = defaults[name]
+        descriptor = ParameterDescriptor(description=meaning, read_only=True,
+                                         dynamic_typing=True)     # checked here, one line
+        value = node.declare_parameter(name, default, descriptor).value
+        out[name] = _parameter_value(name, value, default)
+    known = set(EXECUTOR_PARAMETERS) | {"use_sim_time"}
+    unknown = sorted(set(getattr(node, "_parameter_overrides", {}) or {}) - known)
+    if unknown:
+        logging.getLogger(__name__).warning(
+            "--ros-args: no parameter %s on the executor node (its parameters: %s)",
+            ", ".join(unknown), ", ".join(sorted(known)))
+    return out
 
 
 def describe_environment() -> str:

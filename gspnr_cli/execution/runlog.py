@@ -19,6 +19,10 @@ from gspnr_cli.errors import GspnrError
 FORMAT = "gspnr-run/1"
 MAX_LINE = 16 * 1024 * 1024  # bytes: a longer line is a corrupted log, not an event
 MAX_LOG = 4 * 1024 * 1024 * 1024  # bytes read at most
+#: A goal's last status in the log, in report order: the backend's terminal statuses
+#: (:data:`gspnr_cli.execution.backend.TERMINAL`) and ``"timeout"`` (the executor cancelled the
+#: goal because its activity's timeout passed).
+TERMINAL = ("succeeded", "rejected", "aborted", "cancelled", "timeout", "lost")
 
 
 @dataclass

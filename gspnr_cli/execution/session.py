@@ -65,6 +65,8 @@ class SessionOptions:
         ros2: wall seconds a cancelled goal may take to end before it counts as lost.
     use_sim_time : bool
         ros2: model time follows ``/clock`` (``time_scale`` model units per simulated second).
+    ros_args : tuple of str
+        ros2: ROS arguments for the executor node (``--ros-args -r __node:=NAME -p lost_after:=10``).
     durations, reject, abort, hang
         sim: an activity durations file, the probabilities that a goal is rejected or aborts,
         and server globs whose goals never end.
@@ -83,6 +85,7 @@ class SessionOptions:
     domain_id: int | None = None
     cancel_wait: float = 5.0
     use_sim_time: bool = False
+    ros_args: tuple[str, ...] = ()
     durations: str | None = None
     reject: float = 0.0
     abort: float = 0.0
@@ -154,6 +157,8 @@ def _backend(options: SessionOptions, net: Net, plan: Any, seed: int | None, res
             dur = load_durations(options.durations, net)
         if options.use_sim_time:
             raise ParameterError("{} goes with {} ros2 (model time follows /clock)", "use_sim_time", "backend")
+        if options.ros_args:
+            raise ParameterError("{} goes with {} ros2", "ros_args", "backend")
         return SimBackend(durations=dur, transition_index=net.transition_index, time_scale=options.time_scale,
                           seed=seed, reject=options.reject, abort=options.abort, hang=tuple(options.hang),
                           spawn_key=(resumes,))
@@ -166,7 +171,8 @@ def _backend(options: SessionOptions, net: Net, plan: Any, seed: int | None, res
     from gspnr_cli.execution.ros2 import Ros2Backend, feedback_servers
 
     return Ros2Backend(time_scale=options.time_scale, domain_id=options.domain_id, cancel_wait=options.cancel_wait,
-                       feedback=feedback_servers(plan), use_sim_time=options.use_sim_time)
+                       feedback=feedback_servers(plan), use_sim_time=options.use_sim_time,
+                       lost_after=plan.lost_after, ros_args=options.ros_args)
 
 
 def _requests(plan: Any, net: Net) -> list:

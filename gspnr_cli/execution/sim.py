@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError
 from gspnr_cli.execution.backend import (ABORTED, ACCEPTED, CANCELLED, REJECTED, SUCCEEDED, GoalEvent, GoalRequest,
                                          ServerCheck)
 
@@ -37,7 +37,7 @@ class SimBackend:
                  time_scale: float = 0.0, seed: int | None = None, reject: float = 0.0, abort: float = 0.0,
                  hang: tuple[str, ...] = (), spawn_key: tuple[int, ...] = ()):
         if not (time_scale >= 0 and math.isfinite(time_scale)):
-            raise GspnrError(f"--time-scale must be >= 0 and finite, got {time_scale}")
+            raise ParameterError("{} must be >= 0 and finite, got " + str(time_scale), "time_scale")
         for name, p in (("reject", reject), ("abort", abort)):
             if not 0.0 <= p <= 1.0:
                 raise GspnrError(f"--{name} must be in [0, 1], got {p}")

@@ -47,7 +47,10 @@ time: ``gspnr solve --objective average``), ``total_max`` / ``total_min`` (expec
 reward, ``Emax``/``Emin`` without a goal: ``--objective total``; only meaningful where our
 ``total`` is defined, i.e. when no end component earns reward), and, when some reachable
 marking is dead, ``time_to_dead_min`` / ``time_to_dead_max`` (expected time until a dead
-marking). Discounted values (discount per uniformized MDP step) have no JANI counterpart.
+marking); with a target (``until``, ``gspnr export --until PRED``): ``reach_max`` / ``reach_min``
+(``Pmax/Pmin`` of ``F goal``: ``--objective probability``), ``time_to_goal_min`` / ``_max``
+(``--objective time``) and ``reward_to_goal_min`` / ``_max`` (``--objective total --until``),
+the predicate written out over the place variables. Discounted values (discount per uniformized MDP step) have no JANI counterpart.
 
 State counts: Storm's automaton has exactly our reachable markings (tangible, vanishing and
 dead) as states: the guards already apply the priorities and maximal progress, so Storm
@@ -65,13 +68,17 @@ from typing import Any, Iterable
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, TIMED, Net
 
-__all__ = ["to_jani", "dumps", "variable_names", "PROPERTIES", "REWARD", "LOCATION"]
+__all__ = ["to_jani", "dumps", "variable_names", "goal_expression", "PROPERTIES", "GOAL_PROPERTIES", "REWARD",
+           "LOCATION"]
 
 REWARD = "reward"
 DEAD = "dead"
 LOCATION = "l"
 AUTOMATON = "gspnr"
 PROPERTIES = ("average_max", "average_min", "total_max", "total_min", "time_to_dead_min", "time_to_dead_max")
+GOAL_PROPERTIES = ("reach_max", "reach_min", "time_to_goal_min", "time_to_goal_max", "reward_to_goal_min",
+                   "reward_to_goal_max")
+"""With a target (``until``): probability of reaching it, expected time and reward until it."""
 
 Expr = Any  # a JANI expression: a number, a bool, a variable name or {"op": ...}
 
@@ -218,11 +225,13 @@ class _Encoder:
 
 
 def to_jani(net: Net, bounds: Iterable[int] | None = None, *, dead_reachable: bool | None = None,
-            max_states: int | None = None) -> dict[str, Any]:
+            max_states: int | None = None, until: str | None = None) -> dict[str, Any]:
     """The JANI model (a dict, ready for :func:`json.dumps`) of ``net`` (module doc).
 
     ``bounds``: the largest token count of each place (default: explored); ``dead_reachable``:
-    whether a dead marking is reachable (adds the time-to-dead properties; default: explored).
+    whether a dead marking is reachable (adds the time-to-dead properties; default: explored);
+    ``until``: a marking predicate (docs/rules.md), the target of the goal properties
+    (:data:`GOAL_PROPERTIES`: ``gspnr solve --until``).
     """
     if bounds is None or dead_reachable is None:
         from gspnr_cli.planning.reachability import DEAD as DEAD_KIND
@@ -328,6 +337,11 @@ def to_jani(net: Net, bounds: Iterable[int] | None = None, *, dead_reachable: bo
         {"ref": DEAD, "value": enc.dead},
     ]}
     properties = _properties(dead_reachable)
+    if until is not None:
+        from gspnr_cli.model.predicates import parse_predicate
+
+        properties += _goal_properties(goal_expression(parse_predicate(until, net.places, "until"),
+                                                       [var[p] for p in net.places]))
     return {
         "jani-version": 1,
         "name": net.name or "gspnr",
@@ -367,6 +381,47 @@ def _properties(dead_reachable: bool) -> list[dict]:
     return out
 
 
+def _goal_properties(goal: Expr) -> list[dict]:
+    """``gspnr solve --until``'s objectives: the probability of reaching ``goal`` (``Pmax/Pmin``
+    of ``F goal``), the expected time until it (``Emin/Emax`` of 1 accumulated over time, reach
+    ``goal``) and the expected reward until it (``reward`` over steps and time)."""
+    out = []
+    for d in ("max", "min"):
+        out.append(_filtered(f"reach_{d}", {"op": f"P{d}", "exp": {"op": "F", "exp": goal}}))
+    for d in ("min", "max"):
+        out.append(_filtered(f"time_to_goal_{d}", {"op": f"E{d}", "exp": 1, "accumulate": ["time"], "reach": goal}))
+    for d in ("min", "max"):
+        out.append(_filtered(f"reward_to_goal_{d}", {"op": f"E{d}", "exp": REWARD, "accumulate": ["steps", "time"],
+                                                     "reach": goal}))
+    return out
+
+
+def goal_expression(predicate, variables: list[str]) -> Expr:
+    """A marking predicate (:class:`~gspnr_cli.model.predicates.Predicate`) as a JANI boolean
+    expression over the place variables ``variables`` (one per place, in place order)."""
+    from gspnr_cli.model.predicates import _All, _Any, _Cmp, _Not, _Sum
+
+    ops = {"<": "<", "<=": "≤", "==": "=", "!=": "≠", ">=": "≥", ">": ">"}
+
+    def total(node: _Sum) -> Expr:
+        items: list[Expr] = [variables[c] for c in node.columns]
+        if node.constant or not items:
+            items.append(int(node.constant))
+        return _sum(items)
+
+    def visit(node: Any) -> Expr:
+        if isinstance(node, _Cmp):
+            return _op(ops[node.op], total(node.left), total(node.right))
+        if isinstance(node, _Not):
+            return _not(visit(node.arg))
+        if isinstance(node, _All):
+            return _and([visit(a) for a in node.args])
+        if isinstance(node, _Any):
+            return _or([visit(a) for a in node.args])
+        raise TypeError(f"not a predicate node: {node!r}")  # pragma: no cover
+    return visit(predicate._root)
+
+
 def dumps(model: dict[str, Any]) -> str:
     """The JANI model as JSON text (deterministic: same net, same bytes)."""
     def check(x: Any) -> None:
@@ -388,9 +443,10 @@ def _walk(x: Any, fn) -> None:
             fn(y)
 
 
-def export_jani(net: Net, max_states: int | None = None) -> str:
-    """``net`` as JANI text (explores the net for the variable bounds)."""
-    return dumps(to_jani(net, max_states=max_states))
+def export_jani(net: Net, max_states: int | None = None, until: str | None = None) -> str:
+    """``net`` as JANI text (explores the net for the variable bounds); with ``until``, the goal
+    properties of that target too."""
+    return dumps(to_jani(net, max_states=max_states, until=until))
 
 
 __all__ += ["export_jani"]

@@ -77,6 +77,24 @@ def write_bytes(path: str, data: bytes) -> None:
     _write_regular(target, path, data)
 
 
+def make_dirs(directory: str | Path) -> None:
+    """``mkdir -p`` without recursion (``Path.mkdir(parents=True)`` recurses once per missing
+    level: a path of 2,000 new folders was a RecursionError). Raises ``OSError``."""
+    missing = []
+    d = Path(directory)
+    while not d.is_dir():
+        missing.append(d)
+        if d.parent == d:
+            break
+        d = d.parent
+    for d in reversed(missing):
+        try:
+            os.mkdir(d)
+        except FileExistsError:
+            if not d.is_dir():
+                raise
+
+
 def _check_parents(target: Path, path: str) -> None:
     """'out.json/x' when out.json is a file: say so plainly."""
     for parent in target.parents:
@@ -94,7 +112,7 @@ def _write_regular(target: Path, path: str, data: bytes) -> None:
     if target.is_symlink():  # replace the file the link names, not the link
         target = Path(os.path.realpath(target))
     try:
-        target.parent.mkdir(parents=True, exist_ok=True)
+        make_dirs(target.parent)
         # a short prefix: the temporary name must fit NAME_MAX when the target's name does
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name[:64]}.", suffix=".tmp", dir=target.parent)
     except OSError as exc:

@@ -75,7 +75,9 @@ def show(value: Any) -> str:
     return repr(value)
 
 
-def _known_fields() -> frozenset[str]:
+def _known_fields(models: Any = None) -> frozenset[str]:
+    """Every field name (and alias) of the file models (``models``: default, the net, map and
+    mission files) and of the models they nest."""
     names: set[str] = set()
     seen: set[type] = set()
 
@@ -93,12 +95,23 @@ def _known_fields() -> frozenset[str]:
         for arg in typing.get_args(tp):
             visit(arg)
 
-    for model in KINDS.values():
+    for model in (KINDS.values() if models is None else models):
         visit(model)
     return frozenset(names)
 
 
 _FIELDS = _known_fields()
+_MODEL_FIELDS: dict[type, frozenset[str]] = {}
+
+
+def _fields_for(model: Any) -> frozenset[str]:
+    """The known field names when validating against ``model`` (another file kind's, e.g. an
+    execution config's, besides the net, map and mission fields)."""
+    if not (isinstance(model, type) and issubclass(model, BaseModel)):
+        return _FIELDS
+    if model not in _MODEL_FIELDS:
+        _MODEL_FIELDS[model] = _FIELDS | _known_fields([model])
+    return _MODEL_FIELDS[model]
 
 
 def _fields_of(model: Any, loc: tuple) -> list[str]:
@@ -143,7 +156,7 @@ def _step(tp: Any, part: Any) -> Any:
     return None
 
 
-def _strip_tags(data: Any, loc: tuple) -> tuple[tuple, bool]:
+def _strip_tags(data: Any, loc: tuple, fields: frozenset[str] = _FIELDS) -> tuple[tuple, bool]:
     """``loc`` without pydantic's union-member tags (``int``, ``literal['all']``, ...)."""
     out: list = []
     node: Any = data
@@ -153,7 +166,7 @@ def _strip_tags(data: Any, loc: tuple) -> tuple[tuple, bool]:
             node = node[part]
         elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
             node = node[part]
-        elif isinstance(part, str) and part in _FIELDS:
+        elif isinstance(part, str) and part in fields:
             node = None
         elif isinstance(part, int):
             node = None
@@ -212,12 +225,37 @@ def _expected(e: dict) -> str:
     return _EXPECTED.get(kind) or e["msg"].removeprefix("Value error, ").replace("Input should be ", "")
 
 
+def _unknown_first(errors: list[dict]) -> list[dict]:
+    """pydantic's errors with, per element, its unknown fields before its missing ones (a
+    misspelt field explains the missing one: ``sever`` for ``server``)."""
+    def parent(e: dict) -> tuple:
+        return tuple(e["loc"][:-1])
+
+    unknown = {parent(e) for e in errors if e["type"] == "extra_forbidden"}
+    first = [e for e in errors if e["type"] == "extra_forbidden"]
+    rank = {id(e): i for i, e in enumerate(errors)}
+    # an element's unknown field takes the place of its first error (file order kept otherwise)
+    out: list[dict] = []
+    placed: set[tuple] = set()
+    for e in errors:
+        if e["type"] == "extra_forbidden":
+            continue
+        key = parent(e)
+        if key in unknown and key not in placed:
+            out.extend(x for x in first if parent(x) == key)
+            placed.add(key)
+        out.append(e)
+    out.extend(x for x in first if parent(x) not in placed)
+    return sorted(out, key=lambda e: rank[id(e)]) if not unknown else out
+
+
 def validation_errors(exc: ValidationError, source: Source, model: Any = None) -> GspnrErrors:
     """One located line per problem pydantic found (union alternatives merged into one)."""
     groups: dict[tuple, list[dict]] = {}
     unions: set[tuple] = set()
-    for e in exc.errors():
-        loc, tagged = _strip_tags(source.data, tuple(e["loc"]))
+    fields = _fields_for(model)
+    for e in _unknown_first(exc.errors()):
+        loc, tagged = _strip_tags(source.data, tuple(e["loc"]), fields)
         at = (e.get("ctx") or {}).get("at")
         if isinstance(at, tuple):
             loc += at
@@ -232,6 +270,7 @@ def validation_errors(exc: ValidationError, source: Source, model: Any = None) -
     items = [(loc, errs) for loc, errs in groups.items() if loc in unions and len(errs) > 1] + \
             [(loc, [e]) for loc, errs in groups.items() if not (loc in unions and len(errs) > 1) for e in errs]
     order = {loc: i for i, loc in enumerate(groups)}
+    suggested: set[tuple] = set()  # (element, field) an unknown field's "did you mean" named
     items.sort(key=lambda item: order[item[0]])  # file order as pydantic reports it
     for loc, errs in items:
         label, depth = _element_at(source.data, loc)
@@ -244,7 +283,10 @@ def validation_errors(exc: ValidationError, source: Source, model: Any = None) -
             close = difflib.get_close_matches(field, allowed, n=1, cutoff=0.6)
             if close:
                 text += f" (did you mean '{close[0]}'?)"
+                suggested.add((loc[:-1], close[0]))
         elif e["type"] == "missing":
+            if (loc[:-1], loc[-1]) in suggested:  # the unknown field above is this one, misspelt
+                continue
             text = f"missing field '{inner[-1] if inner else loc[-1]}'"
         else:
             if len(errs) > 1:

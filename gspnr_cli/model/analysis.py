@@ -108,8 +108,16 @@ def summary(net: Net) -> dict[str, Any]:
         "initial_marking": {net.places[i]: int(v) for i, v in enumerate(net.initial.tolist()) if v},
         "rewards": rewards,
         "immediate_priorities": priorities,
-        "warnings": warnings(net),
+        "warnings": structural_warnings(net),
     }
 
 
-__all__ = ["class_balance", "warnings", "reward_groups", "summary", "ACTION", "RANDOM", "TIMED"]
+def structural_warnings(net: Net) -> list[str]:
+    """Every warning ``validate`` and ``info`` give for a net: :func:`warnings` (robot classes,
+    stuck places), then the reward warnings (:func:`gspnr_cli.model.warnings.reward_warnings`)."""
+    from gspnr_cli.model.warnings import reward_warnings
+
+    return warnings(net) + reward_warnings(net)
+
+
+__all__ = ["class_balance", "warnings", "structural_warnings", "reward_groups", "summary", "ACTION", "RANDOM", "TIMED"]

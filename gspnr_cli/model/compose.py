@@ -20,11 +20,15 @@ from typing import Iterable, Iterator
 from gspnr_cli import __version__
 from gspnr_cli.errors import GspnrError, GspnrErrors
 from gspnr_cli.model.located import Loc, Source
+from gspnr_cli.model.names import did_you_mean
 from gspnr_cli.model.spec import (ActionSpec, ApplySpec, MapFile, MissionFile, NetBody, NetFile, RewardSpec,
                               TemplateSpec, TransitionSpec)
 from gspnr_cli.model.net import INFINITE, ArcDef, Net, PlaceDef, TransitionDef, build_net, gc_paused
 
 MAX_ERRORS = 20
+# the largest rate a timed transition may have: exit rates sum a marking's rates (times their
+# servers), and eta adds 1; below 1e150 no such sum of a net's rates comes near float overflow
+MAX_RATE = 1e150
 _PLACEHOLDER = re.compile(r"<([A-Za-z0-9_]+)([+-]\d+)?>")
 _UNRESOLVED = re.compile(r"<[^<>\s]*>")
 
@@ -37,7 +41,9 @@ class Origin:
     loc: Loc
 
     def error(self, message: str) -> GspnrError:
-        return self.source.error(self.loc, message)
+        err = self.source.error(self.loc, message)
+        err.template_loc = self.loc if self.loc[:1] == ("templates",) else None  # see NetBuilder.fail
+        return err
 
     def describe(self) -> str:
         line, col = self.source.where(self.loc)
@@ -94,12 +100,27 @@ class NetBuilder:
         # names whose definition was already reported as wrong: arcs and robots naming them
         # are not reported again (one mistake, one error line)
         self.failed: set[str] = set()
+        # (file, line, col) -> [first error, more instances, its message, templates (ordered)]
+        self._instances: dict[tuple, list] = {}
 
     def fail(self, err: GspnrError) -> None:
         text = str(err)
         if text in self._seen:  # the same mistake in a template, once per instance
             return
         self._seen.add(text)
+        tloc = getattr(err, "template_loc", None)
+        if tloc is not None and err.line:
+            # one written element of a template, wrong in each of its instances: one line, counted
+            key = (err.file, err.line, err.col)
+            first = self._instances.get(key)
+            if first is not None:  # [error, more, message, templates]
+                first[1] += 1
+                first[3].setdefault(str(tloc[1]))
+                which = " and ".join(f"'{t}'" for t in first[3])
+                first[0].message = f"{first[2]} (and {first[1]} more instance{'s' if first[1] > 1 else ''} " \
+                                   f"of template{'s' if len(first[3]) > 1 else ''} {which})"
+                return
+            self._instances[key] = [err, 0, err.message, {str(tloc[1]): None}]
         self.errors.append(err)
         if len(self.errors) >= MAX_ERRORS:
             raise GspnrErrors(self.errors)
@@ -130,6 +151,12 @@ class NetBuilder:
 
     def add_transition(self, t: TransitionDef, origin: Origin) -> None:
         if not self.check_name(t.name, "transition", origin):
+            return
+        if t.kind == "timed" and not (t.rate is not None and t.rate <= MAX_RATE):
+            self.fail(origin.error(f"timed transition '{t.name}': rate {t.rate:g} is too large (at most "
+                                   f"{MAX_RATE:g}; a rate is 1/mean, or 1/duration on an edge): sums of such "
+                                   f"rates overflow to infinity"))
+            self.failed.add(t.name)
             return
         old = self.transitions.get(t.name)
         if old is None:
@@ -245,7 +272,8 @@ class NetBuilder:
                 what = "transition"
             if not hits:
                 pattern = spec.place if spec.place is not None else spec.transition
-                self.fail(origin.error(f"reward {what} '{pattern}' matches no {what}"))
+                pool = place_names if spec.place is not None else trans_names
+                self.fail(origin.error(f"reward {what} '{pattern}' matches no {what}{did_you_mean(pattern, pool)}"))
                 continue
             for h in hits:
                 target[h] = target.get(h, 0.0) + spec.value
@@ -435,7 +463,8 @@ def map_edges(spec: MapFile, source: Source) -> tuple[dict[str, int], dict[tuple
         loc = ("edges", i)
         for end, key in ((e.source, "from"), (e.target, "to")):
             if end not in nodes:
-                errors.append(source.error(loc + (key,), f"edge {e.source}->{e.target}: unknown node '{end}'"))
+                errors.append(source.error(loc + (key,), f"edge {e.source}->{e.target}: unknown node "
+                                                         f"'{end}'{did_you_mean(end, nodes)}"))
         pairs = [(e.source, e.target)] + ([(e.target, e.source)] if e.two_way else [])
         for a, b in pairs:
             if (a, b) in edges:
@@ -553,7 +582,9 @@ def _targets(rule: ApplySpec, template: TemplateSpec, rloc: Loc, nodes: dict[str
         if rule.tags is not None:
             chosen = [n for n in nodes if node_tags.get(n, set()) & set(rule.tags)]
             if not chosen:
-                builder.fail(source.error(rloc + ("tags",), f"no map node has tag(s) {', '.join(rule.tags)}"))
+                tags = sorted(set().union(*node_tags.values())) if node_tags else []
+                builder.fail(source.error(rloc + ("tags",), f"no map node has tag(s) {', '.join(rule.tags)}"
+                                          f"{did_you_mean(rule.tags[0], tags) if len(rule.tags) == 1 else ''}"))
         elif rule.nodes is None or rule.nodes == "all":
             chosen = list(nodes)
         else:
@@ -561,7 +592,7 @@ def _targets(rule: ApplySpec, template: TemplateSpec, rloc: Loc, nodes: dict[str
             for k, n in enumerate(rule.nodes):
                 if n not in nodes:
                     builder.fail(source.error(rloc + ("nodes", k), f"unknown node '{n}' in apply rule "
-                                              f"of template '{rule.template}'"))
+                                              f"of template '{rule.template}'{did_you_mean(n, nodes)}"))
                 else:
                     chosen.append(n)
         for n in chosen:
@@ -633,7 +664,7 @@ def _add_action(builder: NetBuilder, action: ActionSpec, loc: Loc, spec: Mission
     for k, n in enumerate(chosen):
         origin = Origin(source, loc + (("nodes", k) if action.nodes != "all" else ()))
         if n not in nodes:
-            builder.fail(origin.error(f"action '{action.name}': unknown node '{n}'"))
+            builder.fail(origin.error(f"action '{action.name}': unknown node '{n}'{did_you_mean(n, nodes)}"))
             continue
         here = Substitution({"node": n, "1": n}, spec.sets)(pattern)
         if not builder.check_name(here, "location place", origin):
@@ -658,7 +689,7 @@ def _add_robots(builder: NetBuilder, spec: MissionFile, source: Source, nodes: d
             continue  # reported: not declared under classes
         if nodes and r.at not in nodes:
             builder.fail(source.error(("robots", i, "at"), f"robot of class '{r.robot_class}' starts at "
-                                      f"unknown node '{r.at}'"))
+                                      f"unknown node '{r.at}'{did_you_mean(r.at, nodes)}"))
             continue
         values = {"node": r.at, "1": r.at, **r.state}
         for k, v in r.state.items():

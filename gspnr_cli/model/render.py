@@ -16,16 +16,21 @@ overlaps even on nets of a hundred elements and more):
 - when the net's map is known, the elements whose names mention exactly one map node are
   boxed per node (the moves between nodes stay outside): the picture follows the map;
 - a legend at the bottom names the robot classes by colour and the transition kinds.
+
+The other views of ``gspnr render`` (:mod:`gspnr_cli.model.drawing`): large nets by pattern
+(:mod:`gspnr_cli.model.render_grouped`), the map with robots and flows
+(:mod:`gspnr_cli.model.render_map`).
 """
 
 from __future__ import annotations
 
 import shutil
 import subprocess
-from typing import Collection, Iterable
+from typing import Iterable
 
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, RESOURCE, TIMED, Net
+from gspnr_cli.model.patterns import location_of
 
 PALETTE = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
 RESOURCE_COLOUR = "#7f7f7f"
@@ -72,39 +77,6 @@ def _attrs(d: dict[str, str]) -> str:
 def class_colours(net: Net) -> dict[str, str]:
     """Robot class -> outline colour (classes in name order, palette order)."""
     return {c: PALETTE[i % len(PALETTE)] for i, c in enumerate(net.robot_classes)}
-
-
-def _char_class(ch: str) -> int:
-    return 0 if ch.isdigit() else 1 if ch.islower() else 2 if ch.isupper() else 3
-
-
-def _boundary(a: str, b: str) -> bool:
-    """Whether a word of a name may end between characters ``a`` and ``b`` (and the next begin).
-
-    Words are separated by non-alphanumerics, by a change to upper case (``GoL1``), and by
-    letter/digit changes other than digit-then-lower-case: ``P1`` is not a word of ``P10``
-    nor of ``P1a``, nor ``Hall`` of ``Hallway``.
-    """
-    if not (a.isalnum() and b.isalnum()):
-        return True
-    ca, cb = _char_class(a), _char_class(b)
-    return not (ca == cb or (ca in (0, 2) and cb == 1))
-
-
-def location_of(name: str, locations: Collection[str]) -> str | None:
-    """The one map location an element's name mentions as a word, or None (none, or several:
-    an element of a move between locations). Longer locations win (``L10`` over ``L1``)."""
-    cuts = [0] + [i for i in range(1, len(name)) if _boundary(name[i - 1], name[i])] + [len(name)]
-    hits = [(i, j) for a, i in enumerate(cuts) for j in cuts[a + 1:] if name[i:j] in locations]
-    if not hits:
-        return None
-    found: set[str] = set()
-    taken: list[tuple[int, int]] = []
-    for i, j in sorted(hits, key=lambda h: (h[0] - h[1], name[h[0]:h[1]], h[0])):  # longest first
-        if not any(a < j and i < b for a, b in taken):
-            found.add(name[i:j])
-            taken.append((i, j))
-    return found.pop() if len(found) == 1 else None
 
 
 def _tokens(tokens: int) -> str:
@@ -239,11 +211,14 @@ def dot_program(fmt: str) -> str:
     return exe
 
 
-def render(net: Net, fmt: str, locations: Iterable[str] | None = None, legend: bool = True) -> bytes:
-    """The drawing of ``net`` in ``fmt`` ('dot', 'svg', 'png' or 'pdf')."""
+def render(net: Net, fmt: str, locations: Iterable[str] | None = None, legend: bool = True,
+           dot_text: str | None = None) -> bytes:
+    """The drawing of ``net`` in ``fmt`` ('dot', 'svg', 'png' or 'pdf'); ``dot_text``: another
+    drawing of it in DOT (e.g. :func:`gspnr_cli.model.render_grouped.to_dot_grouped`)."""
     fmt = check_format(fmt)
     exe = None if fmt in TEXT_FORMATS else dot_program(fmt)  # fail before the work
-    dot_text = to_dot(net, locations, legend)
+    if dot_text is None:
+        dot_text = to_dot(net, locations, legend)
     if exe is None:
         return dot_text.encode("utf-8")
     proc = subprocess.run([exe, f"-T{fmt}"], input=dot_text.encode("utf-8"), capture_output=True,

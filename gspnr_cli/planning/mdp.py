@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from gspnr_cli import jit
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import ParameterError
 from gspnr_cli.model.net import ACTION, RANDOM
 from gspnr_cli.planning import graphs
 from gspnr_cli.planning.reachability import DEAD, FIRE, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace, kernel_units
@@ -153,7 +153,7 @@ def _build_mdp(ss: StateSpace, eta: float | None, merge: bool) -> MDP:
     if eta is None:
         eta = top + 1.0
     elif not eta > top:
-        raise GspnrError(f"--eta {eta:g} must exceed the maximal exit rate {top:g}")
+        raise ParameterError("{} " + f"{eta:g} must exceed the maximal exit rate {top:g}", "eta")
     eta = float(eta)
     wait_edge = wait_edge[:n_wait]
     if n_wait:

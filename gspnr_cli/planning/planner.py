@@ -76,6 +76,10 @@ def solve(net: Net, options: SolveOptions | str | None = None, *,
         options = SolveOptions(objective=options)
     options = replace(options or SolveOptions(), **settings)
     options.check()
+    if options.until is not None:  # refused before any exploration
+        from gspnr_cli.model.predicates import parse_predicate
+
+        predicate = parse_predicate(options.until, net.places, "until")
     objective, gamma, epsilon, maximize = options.objective, options.gamma, options.epsilon, options.maximize
     method, allow_wait, eta, untimed = options.method, options.allow_wait, options.eta, options.untimed
     max_states, token_bound = options.max_states, options.token_bound
@@ -92,16 +96,34 @@ def solve(net: Net, options: SolveOptions | str | None = None, *,
         uss = explore(untimed_net(net), max_states=max_states, token_bound=token_bound, check_traps=False)
         umdp = build_mdp(uss)
         sol = project(ss, mdp, uss, umdp, _optimize(umdp, objective, gamma, epsilon, maximize, method, on_iterate))
+    elif options.until is not None:
+        from gspnr_cli.planning.goals import solve_goal, target_states
+
+        sol = solve_goal(mdp, target_states(ss.markings, mdp, predicate.holds), objective, maximize, epsilon,
+                         describe=lambda s: f"[{net.marking_str(ss.markings[int(mdp.marking[s])]) or '(empty)'}]")
+    elif options.time_rate is not None:
+        from gspnr_cli.planning.time_discount import solve_time_discounted
+
+        sol = solve_time_discounted(mdp, options.time_rate, epsilon, maximize, method, progress=on_iterate,
+                                    describe=lambda s: f"[{net.marking_str(ss.markings[int(mdp.marking[s])]) or '(empty)'}]")
+        gamma = sol.params["gamma"]
     else:
         sol = _optimize(mdp, objective, gamma, epsilon, maximize, method, on_iterate,
-                        describe=lambda s: f"[{net.marking_str(ss.markings[int(mdp.marking[s])]) or '(empty)'}]")
+                        describe=lambda s: f"[{net.marking_str(ss.markings[int(mdp.marking[s])]) or '(empty)'}]",
+                        transitions=net.transitions)
     t3 = time.perf_counter()
+    # a discount in time units: gamma is the per-step discount of the timed steps (immediate ones: none)
+    time_discount = {k: v for k, v in (("discount_rate", options.time_rate), ("half_life", options.half_life))
+                     if v is not None}
     params = {"objective": objective, "maximize": maximize, "epsilon": epsilon, "method": sol.method,
               "allow_wait": allow_wait, "eta": mdp.eta}
     if objective == "discounted":
         params["gamma"] = gamma
+        params.update(time_discount)
     if untimed:
         params["untimed"] = True
+    if options.until is not None:
+        params["until"] = options.until
     policy = from_solution(net, ss, mdp, sol, params)
     counts = ss.counts()
     summary = {
@@ -123,19 +145,23 @@ def solve(net: Net, options: SolveOptions | str | None = None, *,
     }
     if objective == "discounted":
         summary["gamma"] = gamma
+        summary.update(time_discount)
     if untimed:
         summary["untimed"] = True
+    if options.until is not None:
+        summary["until"] = options.until
     return Result(policy, ss, mdp, sol, summary)
 
 
 def _optimize(mdp: MDP, objective: str, gamma: float, epsilon: float, maximize: bool, method: str,
               on_iterate: Callable[[int, float], None] | None,
-              describe: Callable[[int], str] | None = None) -> Solution:
+              describe: Callable[[int], str] | None = None,
+              transitions: tuple[str, ...] | None = None) -> Solution:
     if objective == "discounted":
         return solve_discounted(mdp, gamma=gamma, epsilon=epsilon, maximize=maximize, method=method,
                                 progress=on_iterate)
     if objective == "total":
-        return solve_total(mdp, maximize=maximize, epsilon=epsilon)
+        return solve_total(mdp, maximize=maximize, epsilon=epsilon, describe=describe, transitions=transitions)
     # describe: an MDP state's marking text, for the messages refusing an undefined optimum
     return solve_average(mdp, maximize=maximize, epsilon=epsilon, method=method, progress=on_iterate,
                          describe=describe)

@@ -17,79 +17,25 @@ See ``docs/semantics.md`` section 4.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from gspnr_cli import jit
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.model.net import ACTION, INFINITE, TIMED, Net
 from gspnr_cli.planning import explore_kernels
+from gspnr_cli.planning.explain import path_steps, short_name, steps_text
+from gspnr_cli.planning.marking_hash import HashCollision, MarkingHasher
 from gspnr_cli.planning.options import DEFAULT_MAX_STATES, DEFAULT_TOKEN_BOUND
+from gspnr_cli.planning.state_space import (DEAD, FIRE, STATE_KIND_NAMES, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace,
+                                            find_marking)
+from gspnr_cli.planning.traps import refuse_traps
 
-TANGIBLE, VANISHING, DEAD = 0, 1, 2
-STATE_KIND_NAMES = ("tangible", "vanishing", "dead")
-# edge flags
-FIRE, WAIT_FIRE = 0, 1  # WAIT_FIRE: a timed firing offered by the wait action of a vanishing marking
-
-
-@dataclass(frozen=True, eq=False)
-class StateSpace:
-    """The reachable markings of a net and the firings between them.
-
-    ``markings[N, P]`` (smallest unsigned dtype that fits), state 0 is the initial marking;
-    ``kind[N]`` TANGIBLE/VANISHING/DEAD. Edges (sorted by source, then flag, then
-    transition): ``src``, ``trans``, ``dst`` and ``mult`` (timed firings: number of busy
-    servers, min(enabling degree, servers), so the effective rate is ``rate * mult``;
-    immediate firings: 1), ``flag`` (FIRE, or WAIT_FIRE for the timed firings a vanishing
-    marking offers through the wait action, present only with ``allow_wait``).
-
-    Dtypes, decided per net as small as the values allow (the values do not depend on them;
-    cast before arithmetic that could overflow them): ``markings`` the smallest unsigned
-    integer holding the most tokens of a place; ``src`` / ``dst`` int32 (int64 only when
-    ``max_states`` reaches 2**31 - 1); ``trans`` int16 (int32 from 32768 transitions: one
-    compiled variant of the edge kernels for almost every net); ``mult`` the smallest unsigned
-    integer holding the largest multiplicity (uint8 usually); ``parent``
-    int32 (int64 only past 2**31 - 1 edges); ``kind`` and ``flag`` uint8.
-    """
-
-    net: Net
-    markings: np.ndarray
-    kind: np.ndarray
-    src: np.ndarray
-    trans: np.ndarray
-    dst: np.ndarray
-    mult: np.ndarray
-    flag: np.ndarray
-    parent: np.ndarray  # BFS tree: index of the edge that first reached each state (-1 for 0)
-    allow_wait: bool
-    levels: int
-
-    @property
-    def n_states(self) -> int:
-        return int(self.markings.shape[0])
-
-    def counts(self) -> dict[str, int]:
-        return {"markings": self.n_states,
-                "vanishing": int((self.kind == VANISHING).sum()),
-                "tangible": int((self.kind == TANGIBLE).sum()),
-                "dead": int((self.kind == DEAD).sum())}
-
-    def path_to(self, state: int) -> list[int]:
-        """Edge indices of the BFS path from the initial marking to ``state``."""
-        path = []
-        while state != 0:
-            e = int(self.parent[state])
-            path.append(e)
-            state = int(self.src[e])
-        return path[::-1]
-
-    def describe_path(self, state: int) -> str:
-        steps = [self.net.transitions[int(self.trans[e])] for e in self.path_to(state)]
-        return _steps_text(steps) if steps else "(the initial marking)"
+# explore, and the state space's names (most stages import them from here)
+__all__ = ["DEAD", "FIRE", "STATE_KIND_NAMES", "TANGIBLE", "VANISHING", "WAIT_FIRE", "StateSpace", "explore",
+           "find_marking", "kernel_units"]
 
 
 class _Arcs:
@@ -182,40 +128,6 @@ class _Arcs:
 _MAX_INDEX = 1 << 31  # state indices must fit in 31 bits (int32 edge arrays)
 
 
-class _HashCollision(Exception):
-    pass
-
-
-class _Hasher:
-    """Two independent linear 64-bit hashes of markings, so successor hashes are parent hash
-    plus transition hash (no pass over the places per successor). ``h1`` (mixed) is the
-    lookup key; ``h2`` tells apart markings whose ``h1`` collide (a collision of both, below
-    1e-20 for a billion markings, is the only way two markings could be merged)."""
-
-    def __init__(self, n_places: int, seed: int):
-        rng = np.random.default_rng(seed)
-        self.m1 = rng.integers(1, 2**63, size=n_places, dtype=np.uint64) * np.uint64(2) + np.uint64(1)
-        self.m2 = rng.integers(1, 2**63, size=n_places, dtype=np.uint64) * np.uint64(2) + np.uint64(1)
-
-    def linear(self, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Linear hashes of rows of M (wrapping uint64 arithmetic; negative entries allowed)."""
-        with np.errstate(over="ignore"):
-            X = M.astype(np.int64).view(np.uint64)
-            return (X * self.m1).sum(axis=1, dtype=np.uint64), (X * self.m2).sum(axis=1, dtype=np.uint64)
-
-    def linear_rows(self, A: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`linear` of the rows of a sparse integer matrix (e.g. the incidence matrix)."""
-        rows = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
-        X = A.data.astype(np.int64).view(np.uint64)
-        out = []
-        with np.errstate(over="ignore"):
-            for m in (self.m1, self.m2):
-                h = np.zeros(A.shape[0], dtype=np.uint64)
-                np.add.at(h, rows, X * m[A.indices])
-                out.append(h)
-        return out[0], out[1]
-
-
 def kernel_units(steps: float) -> float:
     """The work units (:meth:`jit.Kernel.for_work`) of a job of about ``steps`` inner-loop
     steps, counting the work to come as a few times that (the kernels then run compiled once
@@ -235,10 +147,10 @@ def explore(net: Net, *, allow_wait: bool = False, max_states: int = DEFAULT_MAX
     for seed in (20260101, 7, 99991, 123456789):
         try:
             ss, unsafe = _explore(net, allow_wait, max_states, token_bound, progress, seed, check_traps)
-        except _HashCollision:
+        except HashCollision:
             continue
         if check_traps:
-            _check_traps(ss, unsafe)
+            refuse_traps(ss, unsafe)
         return ss
     raise RuntimeError("repeated 64-bit hash collisions during exploration")  # pragma: no cover
 
@@ -248,14 +160,14 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
              check_traps: bool = False) -> tuple[StateSpace, int | None]:
     """The state space, and (``check_traps``) the vanishing markings the compiled kernel's trap
     check left unsafe (``explore_kernels.explore_rows``; None when the last call ran
-    interpreted: :func:`_check_traps` then counts them by numpy)."""
+    interpreted: :func:`~gspnr_cli.planning.traps.refuse_traps` then counts them by numpy)."""
     K = explore_kernels
     arcs = _Arcs(net)
     init = net.initial.astype(np.int64)[None, :]
     top = int(init.max(initial=0))
     if top > token_bound:
         raise GspnrError(f"initial marking exceeds --token-bound {token_bound}")
-    ex = _Exploration(net, arcs, _Hasher(net.n_places, seed), allow_wait, _smallest_uint(top + arcs.max_gain),
+    ex = _Exploration(net, arcs, MarkingHasher(net.n_places, seed), allow_wait, _smallest_uint(top + arcs.max_gain),
                       np.int32 if max_states < 2**31 - 1 else np.int64, _smallest_uint(arcs.max_mult(top)))
     ex.start(init, top, min(max_states, _MAX_INDEX - 1), token_bound, each_level=progress is not None)
     while True:
@@ -282,7 +194,7 @@ class _Exploration:
     INTERPRETED_ROWS = 256  # rows per call of the interpreted kernel (the choice is made again after)
     CHUNK_STEPS = 32_000_000  # inner-loop steps of a chunk of rows (between the kernel's checkpoints)
 
-    def __init__(self, net: Net, arcs: _Arcs, hasher: _Hasher, allow_wait: bool, dtype, idx_dtype,
+    def __init__(self, net: Net, arcs: _Arcs, hasher: MarkingHasher, allow_wait: bool, dtype, idx_dtype,
                  mult_dtype) -> None:
         self.net, self.arcs, self.allow_wait = net, arcs, allow_wait
         self.T = T = net.n_transitions
@@ -372,7 +284,7 @@ class _Exploration:
 
     def raise_on_limits(self, status: int, max_states: int, token_bound: int) -> None:
         """Raise past the indexable states or ``max_states``; at the end of a chunk of rows (the
-        kernel's ``status``), on a marking over ``token_bound`` and (:class:`_HashCollision`)
+        kernel's ``status``), on a marking over ``token_bound`` and (:class:`HashCollision`)
         when two markings were merged."""
         K = explore_kernels
         if self.n >= _MAX_INDEX:
@@ -386,7 +298,7 @@ class _Exploration:
         if self.ctl[K.OVER_STATE] >= 0:
             raise self.token_error(token_bound)
         if self.ctl[K.MERGED]:  # a merge of two markings that the lookup hash confuses
-            raise _HashCollision
+            raise HashCollision
 
     def widen_to_top(self) -> None:
         """Widen the markings (and the multiplicities) for the most tokens in a place so far
@@ -446,10 +358,10 @@ class _Exploration:
         s, p = int(self.ctl[explore_kernels.OVER_STATE]), int(self.ctl[explore_kernels.OVER_PLACE])
         edge = int(self.parent.a[s])
         src, trans = self.e_src.a[:self.e], self.e_trans.a[:self.e]
-        steps = _path_steps(self.net, src, trans, self.parent.a[:self.n], int(src[edge]))
-        return GspnrError(f"place '{_short(self.net.places[p])}' exceeds --token-bound {token_bound} "
+        steps = path_steps(self.net, src, trans, self.parent.a[:self.n], int(src[edge]))
+        return GspnrError(f"place '{short_name(self.net.places[p])}' exceeds --token-bound {token_bound} "
                           f"(the net looks unbounded); reached after "
-                          f"{_steps_text(steps + [self.net.transitions[int(trans[edge])]])}")
+                          f"{steps_text(steps + [self.net.transitions[int(trans[edge])]])}")
 
     def finish(self) -> StateSpace:
         """The state space: the buffers trimmed (markings in the smallest dtype for the most
@@ -514,115 +426,3 @@ def _smallest_int(top: int):
     return np.int64
 
 
-def _path_steps(net: Net, src: np.ndarray, trans: np.ndarray, par: np.ndarray, state: int) -> list[str]:
-    """The transitions of the BFS path from the initial marking to ``state`` (during exploration:
-    the edges' sources and transitions, the states' parent edges so far)."""
-    steps = []
-    while state != 0 and state < len(par):
-        e = int(par[state])
-        steps.append(net.transitions[int(trans[e])])
-        state = int(src[e])
-    return steps[::-1]
-
-
-PATH_ENDS = 8  # steps shown at each end of a long path in an error message
-NAME_CHARS = 80  # characters of a name in an error message
-
-
-def _short(name: str, limit: int = NAME_CHARS) -> str:
-    return name if len(name) <= limit else name[:limit - 1] + "…"
-
-
-def _steps_text(steps: list[str]) -> str:
-    """A path for an error message, bounded: ``a -> b (2 steps)``; of a long path only its first
-    and last :data:`PATH_ENDS` steps, ``a -> … -> z (65,536 steps; the first 8 and last 8 shown)``."""
-    n = len(steps)
-    if n <= 2 * PATH_ENDS + 1:
-        return " -> ".join(map(_short, steps)) + f" ({n:,} step{'s' if n != 1 else ''})"
-    head, tail = " -> ".join(map(_short, steps[:PATH_ENDS])), " -> ".join(map(_short, steps[-PATH_ENDS:]))
-    return f"{head} -> … -> {tail} ({n:,} steps; the first {PATH_ENDS} and last {PATH_ENDS} shown)"
-
-
-def _check_traps(ss: StateSpace, unsafe: int | None = None, max_rounds: int = 64) -> None:
-    """Raise on a timeless trap: a closed set of vanishing markings (no policy can leave).
-
-    Fast path: a vanishing marking is safe when a firing leads from it to a non-vanishing
-    marking (or it offers the wait action), or to a safe marking; safety spreads backwards over
-    the vanishing firings. ``unsafe``: how many vanishing markings the compiled exploration
-    kernel's check left unsafe (0: none, -1: not settled); None: counted here, vectorized
-    (:func:`_unsafe_left`, at most ``max_rounds`` rounds). Markings left unsafe cannot reach
-    time passing: their closed SCCs are the traps (:func:`_raise_trap`, also used when the
-    rounds did not settle).
-    """
-    if not (ss.kind == VANISHING).any():
-        return
-    left = _unsafe_left(ss, max_rounds) if unsafe is None else unsafe
-    if left != 0:
-        _raise_trap(ss)
-
-
-def _unsafe_left(ss: StateSpace, max_rounds: int) -> int:
-    """The vanishing markings :func:`_check_traps` leaves unsafe, by numpy: the firings that
-    let time pass mark their sources, then each round the vanishing firings (flag FIRE) from
-    unsafe markings to safe ones mark theirs, over the firings still undecided. Returns how
-    many are left unsafe (0: no trap), or -1 when ``max_rounds`` rounds did not settle it."""
-    src, dst = ss.src, ss.dst
-    esc = ss.kind[dst] != VANISHING
-    esc |= ss.flag != FIRE
-    safe = np.zeros(ss.n_states, dtype=bool)
-    safe[src[esc]] = True
-    unsafe = ss.kind == VANISHING
-    unsafe &= ~safe
-    if not unsafe.any():
-        return 0
-    undecided = np.flatnonzero(unsafe[src] & ~esc)  # vanishing firings between vanishing markings
-    s, d = src[undecided], dst[undecided]
-    for _ in range(max_rounds):
-        hit = safe[d]
-        if not hit.any():
-            return int(np.count_nonzero(unsafe & ~safe))
-        safe[s[hit]] = True
-        keep = ~safe[s]
-        s, d = s[keep], d[keep]
-    return -1 if len(s) and safe[d].any() else int(np.count_nonzero(unsafe & ~safe))
-
-
-def _raise_trap(ss: StateSpace) -> None:
-    """Find the closed vanishing SCCs and raise on the first (no-op when there is none)."""
-    van = ss.kind == VANISHING
-    fire = ss.flag == FIRE
-    s, d = ss.src[fire], ss.dst[fire]
-    within = van[s] & van[d]
-    N = ss.n_states
-    g = sp.csr_matrix((np.ones(int(within.sum()), dtype=np.int8), (s[within], d[within])), shape=(N, N))
-    _, label = connected_components(g, directed=True, connection="strong")
-    # a vanishing SCC is left if any of its edges leads out of it (to any other state)
-    from_van = van[s]
-    leaves = np.zeros(N, dtype=bool)
-    out_edge = from_van & (label[s] != label[d])
-    leaves[label[s[out_edge]]] = True
-    # the wait action leaves too (to a wait copy that lets time pass)
-    if ss.allow_wait:
-        leaves[label[ss.src[ss.flag == WAIT_FIRE]]] = True
-    present = np.zeros(int(label.max()) + 1, dtype=bool)
-    present[label[van]] = True
-    van_labels = np.flatnonzero(present)
-    trapped = van_labels[~leaves[van_labels]]
-    if len(trapped):
-        members = np.flatnonzero(van & np.isin(label, trapped[:1]))
-        first_state = int(members.min())
-        net = ss.net
-        raise GspnrError(
-            f"timeless trap: {len(members)} vanishing marking(s) that immediate transitions can never "
-            f"leave, e.g. [{_short(net.marking_str(ss.markings[first_state]), 400)}], reached by "
-            f"{ss.describe_path(first_state)}")
-
-
-def find_marking(ss: StateSpace, marking: np.ndarray) -> int:
-    """The index of ``marking`` among the state space's markings, or -1 (one vectorized scan:
-    for the rare lookups outside an exploration, e.g. a resumed run's marking)."""
-    m = np.asarray(marking, dtype=np.int64)
-    if m.shape != (ss.markings.shape[1],) or m.min(initial=0) < 0 or m.max(initial=0) > np.iinfo(ss.markings.dtype).max:
-        return -1
-    hit = np.flatnonzero((ss.markings == m.astype(ss.markings.dtype)).all(axis=1))
-    return int(hit[0]) if len(hit) else -1

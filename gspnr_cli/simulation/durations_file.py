@@ -50,6 +50,17 @@ def _number(src: Source, loc: tuple, value: Any, what: str, lo: float, hi: float
     return float(value)
 
 
+def _close_to(keys: list[str], wanted: tuple[str, ...]) -> str | None:
+    """The first of ``keys`` that looks like a misspelling of one of ``wanted``."""
+    import difflib
+
+    for k in keys:
+        if k not in wanted and (difflib.get_close_matches(k, wanted, n=1, cutoff=0.6)
+                                or any(k.lower().startswith(w) for w in wanted)):
+            return k
+    return None
+
+
 def _dist(src: Source, loc: tuple, pattern: str, spec: Any) -> Dist:
     label = f"durations entry '{pattern}'"
     if isinstance(spec, str):
@@ -57,6 +68,15 @@ def _dist(src: Source, loc: tuple, pattern: str, spec: Any) -> Dist:
     if not isinstance(spec, dict):
         raise src.error(loc, f"{label}: expected a table like {{dist: deterministic}}, got {spec!r}")
     name = spec.get("dist")
+    if "dist" not in spec:
+        keys = [k for k in spec if isinstance(k, str)]
+        close = _close_to(keys, ("dist",)) if keys else None
+        if close is not None:
+            raise src.error(loc + (close,), f"{label}: unknown key '{close}' (did you mean 'dist'?)")
+        if keys and keys[0] not in set().union(*_PARAMS.values()):
+            raise src.error(loc + (keys[0],), f"{label}: unknown key '{keys[0]}' (an entry takes dist: "
+                                              f"{', '.join(DISTRIBUTIONS)}, and its parameters)")
+        raise src.error(loc, f"{label}: missing key 'dist' (one of {', '.join(DISTRIBUTIONS)})")
     if name not in DISTRIBUTIONS:
         raise src.error(loc + (("dist",) if "dist" in spec else ()),
                         f"{label}: dist must be one of {', '.join(DISTRIBUTIONS)}, got {name!r}")
@@ -101,6 +121,9 @@ def durations_from_source(src: Source, net: Net) -> Durations:
             raise src.error(base, "durations: expected a table of transition name or glob -> {dist: ...}")
     else:
         entries, base = {k: v for k, v in data.items() if k not in ("kind", "name")}, ()
+        close = _close_to([k for k in entries if isinstance(k, str)], ("durations",))
+        if close is not None and not any(n == close for n in net.transitions):
+            raise src.error((close,), f"unknown key '{close}' (did you mean 'durations'?)")
     timed = [i for i, k in enumerate(net.kind.tolist()) if k == TIMED]
     names = net.transitions
     dists: dict[int, Dist] = {}

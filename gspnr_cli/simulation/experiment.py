@@ -116,24 +116,46 @@ class ExperimentResult:
     series: dict[str, list[dict[str, Any]]]
     runs: list[tuple[Any, Any, Any]] = field(default_factory=list)
 
-    def files(self, net: Net, plots: bool = True) -> dict[str, bytes]:
+    def files(self, net: Net, plots: bool = True, group_by: Sequence[str] = ()) -> dict[str, bytes]:
         """The output directory's files, rendered in memory (``summary.json``, ``timeseries.csv``,
-        the plots, ``traces.jsonl`` when the runs kept traces)."""
+        the plots, ``traces.jsonl`` when the runs kept traces); ``group_by``: the rows of
+        ``firings.png`` (:func:`gspnr_cli.simulation.plots.group_transitions`)."""
         from gspnr_cli.planning.mdp import CODE_NAMES
-        from gspnr_cli.simulation.output import plot_bytes, summary_bytes, timeseries_bytes, traces_bytes
-        from gspnr_cli.simulation.statistics import ALL_TRACKED
+        from gspnr_cli.simulation.output import summary_bytes, timeseries_bytes, traces_bytes
 
         files = {"summary.json": summary_bytes(self.summary)}
         if any(self.series.values()):
             files["timeseries.csv"] = timeseries_bytes(self.series)
             if plots:
-                names = list(self.summary["tracked"])
-                files.update(plot_bytes(self.series, ([ALL_TRACKED] if len(names) > 1 else []) + names))
+                files.update(self.plots(net, group_by))
         if any(cfg.traces for _, cfg, _ in self.runs):
             files["traces.jsonl"] = b"".join(
                 traces_bytes(sub.label, data.traces, net.transitions, net.places, sub.states.markings, CODE_NAMES)
                 for sub, _, data in self.runs)
         return files
+
+
+    def plots(self, net: Net, group_by: Sequence[str] = ()) -> dict[str, bytes]:
+        """``firings.png`` (a row per group of tracked transitions, with all of them first when
+        there are several) and ``reward.png``, from the runs' grids (needs a horizon)."""
+        import numpy as np
+
+        from gspnr_cli.simulation.plots import ALL_TRACKED, group_transitions, plot_bytes
+
+        if not self.runs:
+            return {}
+        times = self.runs[0][1].grid_times
+        track = list(self.runs[0][1].track)
+        groups = group_transitions(net, track, group_by)
+        rows = []
+        for title, members in groups:
+            ks = [track.index(t) for t in members if t in track]
+            if ks:
+                rows.append((title, {sub.label: data.grid_tracked[:, ks, :].sum(axis=1) for sub, _, data in self.runs}))
+        if len(track) > 1 and not any(len(set(m) & set(track)) == len(track) for _, m in groups):
+            rows.insert(0, (ALL_TRACKED, {sub.label: data.grid_tracked.sum(axis=1) for sub, _, data in self.runs}))
+        reward = {sub.label: np.asarray(data.grid_reward) for sub, _, data in self.runs}
+        return plot_bytes(times, rows, reward)
 
 
 def run_experiment(net: Net, subjects: Sequence[Any], options: ExperimentOptions, *,
@@ -167,24 +189,32 @@ def run_experiment(net: Net, subjects: Sequence[Any], options: ExperimentOptions
         from gspnr_cli.model.predicates import parse_predicate
         predicate = parse_predicate(options.until, net.places, "until")
     H, G = options.model_horizon, options.grid_points
-    runs = []
+    runs, seen = [], []
     for sub in subjects:
         cfg = SimConfig(runs=options.runs, horizon=H, seed=options.seed, grid=G, track=tuple(options.tracked),
                         on_missing="error" if sub.missing_mode == "error" else "random", traces=options.traces,
                         max_events=options.event_limit, label=sub.label)
-        target = predicate.holds(sub.states.markings) if predicate is not None else None
         progress = on_start(sub) if on_start is not None else None
-        data = simulate(sub.states, sub.mdp, sub.controller, cfg, target=target, jobs=options.jobs,
-                        durations=options.durations, progress=progress)
+        if getattr(sub, "states", None) is None:  # a net-level subject: no state space
+            from gspnr_cli.simulation.net_engine import simulate_subject
+
+            data, markings, extra = simulate_subject(net, sub, cfg, predicate, tuple(options.token_places),
+                                                     options.jobs, options.durations, progress)
+        else:
+            target = predicate.holds(sub.states.markings) if predicate is not None else None
+            data = simulate(sub.states, sub.mdp, sub.controller, cfg, target=target, jobs=options.jobs,
+                            durations=options.durations, progress=progress)
+            markings = sub.states.markings
+            extra = {"mdp_states": int(sub.mdp.n_states), "markings": int(sub.states.n_states)}
         runs.append((sub, cfg, data))
+        seen.append((markings, extra))
     per_policy: dict[str, Any] = {}
     series: dict[str, list[dict[str, Any]]] = {}
-    for sub, cfg, data in runs:
+    for (sub, cfg, data), (markings, extra) in zip(runs, seen):
         per_policy[sub.label] = summarize(
-            data, net, cfg, until=options.until, missing_states=sub.missing_states,
-            extra={"spec": sub.spec, "kind": sub.kind, "allow_wait": sub.allow_wait,
-                   "mdp_states": int(sub.mdp.n_states), "markings": int(sub.states.n_states)})
-        series[sub.label] = timeseries(data, net, cfg, tuple(options.token_places), sub.states.markings)
+            data, net, cfg, until=options.until, missing_states=sub.missing_states or 0,
+            extra={"spec": sub.spec, "kind": sub.kind, "allow_wait": sub.allow_wait, **extra})
+        series[sub.label] = timeseries(data, net, cfg, tuple(options.token_places), markings)
     dur = options.durations
     summary = jsonable({
         "format": FORMAT, "net": net.name, "net_id": net.net_id, "runs": options.runs,

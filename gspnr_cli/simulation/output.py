@@ -1,7 +1,7 @@
 """Writing the artifacts of ``gspnr simulate`` into an output directory, all or nothing.
 
 Files: ``summary.json`` (pretty, sorted keys), ``timeseries.csv``, ``traces.jsonl`` (with
-``--traces``), ``firings.png`` and ``reward.png`` (matplotlib, Agg backend, no timestamps).
+``--traces``), ``firings.png`` and ``reward.png`` (:mod:`gspnr_cli.simulation.plots`).
 Everything is rendered in memory first, then written into a temporary directory beside the
 target and moved into place file by file (``os.replace``), so an error leaves the output
 directory as it was, and identical inputs give byte-identical files.
@@ -9,7 +9,6 @@ directory as it was, and identical inputs give byte-identical files.
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import shutil
@@ -20,11 +19,11 @@ from typing import Any
 import numpy as np
 
 from gspnr_cli.errors import GspnrError
+from gspnr_cli.io.files import make_dirs
 
-__all__ = ["summary_bytes", "timeseries_bytes", "traces_bytes", "plot_bytes", "write_outputs", "check_output_dir"]
+__all__ = ["summary_bytes", "timeseries_bytes", "traces_bytes", "write_outputs", "check_output_dir"]
 
 CSV_COLUMNS = ("policy", "quantity", "time", "mean", "std", "q05", "q50", "q95")
-MAX_PANELS = 12
 
 
 def summary_bytes(summary: dict[str, Any]) -> bytes:
@@ -67,66 +66,6 @@ def traces_bytes(label: str, traces: dict[str, np.ndarray], transitions: tuple[s
     return ("\n".join(lines) + "\n").encode("utf-8") if lines else b""
 
 
-def _figure_bytes(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
-    return buf.getvalue()
-
-
-def plot_bytes(rows_by_policy: dict[str, list[dict[str, Any]]], tracked: list[str]) -> dict[str, bytes]:
-    """``firings.png`` (cumulative firings of each tracked transition, mean +/- std band per
-    policy, one panel per transition) and ``reward.png`` (cumulative reward)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    def series(rows: list[dict[str, Any]], quantity: str):
-        sel = [r for r in rows if r["quantity"] == quantity]
-        t = np.array([r["time"] for r in sel]); m = np.array([r["mean"] for r in sel])
-        s = np.array([r["std"] for r in sel])
-        return t, m, s
-
-    out: dict[str, bytes] = {}
-    with plt.rc_context({"figure.max_open_warning": 0}):
-        shown = tracked[:MAX_PANELS]
-        if shown:
-            cols = min(3, len(shown))
-            nrows = -(-len(shown) // cols)
-            fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.0 * nrows), squeeze=False)
-            for ax, name in zip(axes.flat, shown):
-                for label, rows in rows_by_policy.items():
-                    t, m, s = series(rows, f"firings:{name}")
-                    ax.plot(t, m, label=label)
-                    ax.fill_between(t, m - s, m + s, alpha=0.2)
-                ax.set_title(name, fontsize=9)
-                ax.set_xlabel("time")
-                ax.set_ylabel("firings")
-            for ax in list(axes.flat)[len(shown):]:
-                ax.axis("off")
-            axes.flat[0].legend(fontsize=8)
-            title = "cumulative firings (mean ± std across runs)"
-            if len(tracked) > len(shown):
-                title += f"; first {len(shown)} of {len(tracked)} tracked transitions"
-            fig.suptitle(title, fontsize=10)
-            fig.tight_layout()
-            out["firings.png"] = _figure_bytes(fig)
-            plt.close(fig)
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for label, rows in rows_by_policy.items():
-            t, m, s = series(rows, "reward")
-            ax.plot(t, m, label=label)
-            ax.fill_between(t, m - s, m + s, alpha=0.2)
-        ax.set_xlabel("time")
-        ax.set_ylabel("cumulative reward")
-        ax.set_title("cumulative reward (mean ± std across runs)", fontsize=10)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        out["reward.png"] = _figure_bytes(fig)
-        plt.close(fig)
-    return out
-
-
 def check_output_dir(path: str) -> None:
     """Refuse an output directory that is a file (before any work)."""
     p = Path(path)
@@ -154,7 +93,7 @@ def write_outputs(path: str, files: dict[str, bytes], owned: tuple[str, ...] = A
     target = Path(path)
     parent = target.parent if str(target.parent) else Path(".")
     try:
-        parent.mkdir(parents=True, exist_ok=True)
+        make_dirs(parent)
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent))
     except OSError as exc:
         raise GspnrError(f"cannot write: {exc.strerror}", path) from None

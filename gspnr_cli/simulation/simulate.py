@@ -12,7 +12,7 @@ from typing import Any, Callable
 import numpy as np
 
 from gspnr_cli.control.controllers import Controller
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import ParameterError
 from gspnr_cli.planning.mdp import MDP
 from gspnr_cli.planning.reachability import StateSpace
 from gspnr_cli.simulation import durations as dmod
@@ -32,11 +32,11 @@ def simulate(ss: StateSpace, mdp: MDP, controller: Controller, cfg: SimConfig, *
     rebuilding them).
     """
     if cfg.runs < 1:
-        raise GspnrError(f"--runs must be >= 1, got {cfg.runs}")
+        raise ParameterError("{} must be >= 1, got " + str(cfg.runs), "runs")
     if not cfg.horizon > 0:
-        raise GspnrError(f"--horizon must be > 0, got {cfg.horizon:g}")
+        raise ParameterError("{} must be > 0, got " + f"{cfg.horizon:g}", "horizon")
     if math.isinf(cfg.horizon) and target is None:
-        raise GspnrError("give --horizon (or --until to stop each run when a condition holds)")
+        raise ParameterError("give {} (or {} to stop each run when a condition holds)", "horizon", "until")
     stop_hopeless = math.isinf(cfg.horizon)
     tab = tables if tables is not None else build_tables(ss, mdp, controller, target,
                                                          stop_hopeless=stop_hopeless)

@@ -53,10 +53,26 @@ class Cell:
     labels: dict[str, list[str]]  # stage -> policy labels (column names)
 
 
+def _spec_name(spec: str) -> str:
+    """A policy spec's label before de-duplication, as ``simulate`` and ``evaluate`` name it: a
+    rules or planner file's ``name:``, else the file stem."""
+    if spec in (SOLVED, "random", "first"):
+        return spec
+    from gspnr_cli.io.source import load as load_source
+
+    try:
+        data = load_source(spec).data
+    except GspnrError:
+        data = None  # reported when the cell loads it
+    name = data.get("name") if isinstance(data, dict) else None
+    return str(name) if isinstance(name, str) and name else Path(spec).stem
+
+
 def labels(specs: list[str]) -> list[str]:
+    """The policy labels of a stage (column names): the second ``a`` is ``a-2``."""
     out: list[str] = []
     for s in specs:
-        base = s if s in (SOLVED, "random", "first") else Path(s).stem
+        base = _spec_name(s)
         label, n = base, 1
         while label in out:
             n += 1

@@ -8,12 +8,12 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 from gspnr_cli.errors import GspnrError
+from gspnr_cli.io.files import make_dirs, write_bytes
 from gspnr_cli.sweep.cells import Cell, columns, one_line, run_cell
 from gspnr_cli.sweep.study import FORMAT, Study
 
@@ -21,10 +21,8 @@ Progress = Callable[[int, int, int], None]  # done, running, failed
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)
+    """Write ``path`` whole or not at all (the project's one atomic writer: fsync, then rename)."""
+    write_bytes(str(path), data)
 
 
 def _dump(data: Any) -> bytes:
@@ -52,7 +50,7 @@ def done_summary(out: Path, cell: Cell) -> dict[str, Any] | None:
 
 def write_cell(out: Path, cell: Cell, result: dict[str, Any]) -> None:
     d = cell_dir(out, cell)
-    d.mkdir(parents=True, exist_ok=True)
+    make_dirs(d)
     for name, data in sorted(result["files"].items()):
         _atomic_write(d / name, data)
     _atomic_write(d / "summary.json", _dump(result["summary"]))  # last: marks the cell done
@@ -142,7 +140,7 @@ def run(study: Study, cells: list[Cell], out: Path, *, jobs: int = 1, scheduler:
     if progress:
         progress(done, 0, failed)
     client = connect(scheduler) if scheduler else None  # before anything is written
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     stream = _dask(todo, client) if client is not None else _local(todo, jobs)
     for cell, res, running in stream:
         write_cell(out, cell, res)

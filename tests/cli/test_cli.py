@@ -62,7 +62,7 @@ def test_help(cmd):
 def test_validate_each_example(path):
     r = runner.invoke(app, ["validate", str(path)])
     assert r.exit_code == 0, r.output
-    assert r.stderr.startswith(f"ok: {path}")
+    assert r.stdout.startswith(f"ok: {path}")
 
 
 def test_validate_all_examples_json():

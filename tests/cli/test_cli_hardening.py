@@ -261,7 +261,7 @@ def test_internal_error_capped(monkeypatch):
      "error: gspnr solve: no such option '--gama' (did you mean '--gamma'?); see 'gspnr solve --help'"),
     (["solve"], "error: gspnr solve: missing argument 'SOURCE'; see 'gspnr solve --help'"),
     (["solve", "{nav}", "--objective", "forever"],
-     "error: gspnr solve: --objective must be discounted, total or average, got 'forever'; "
+     "error: gspnr solve: --objective must be discounted, total, average, probability or time, got 'forever'; "
      "see 'gspnr solve --help'"),
     (["solve", "{nav}", "--gamma", "abc"], "error: gspnr solve: --gamma must be a number, got 'abc'; "
                                            "see 'gspnr solve --help'"),
@@ -307,9 +307,9 @@ def test_help_flags(cmd, flag):
 
 
 @pytest.mark.parametrize("cmd, shown", [
-    (["solve"], "--objective [discounted|total|average]"),
+    (["solve"], "--objective [discounted|total|average|probability|time]"),
     (["solve"], "--method [value-iteration|policy-iteration]"),
-    (["evaluate"], "--objective [discounted|total|average]"),
+    (["evaluate"], "--objective [discounted|total|average|probability|time]"),
     (["evaluate"], "--solver [auto|direct|iterative]"),
     (["evaluate"], "--on-missing [random|first|error]"),
     (["simulate"], "--on-missing [error|random]"),

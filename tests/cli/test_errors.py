@@ -513,9 +513,9 @@ COMPOSE_CASES = [
     _case("place-defined-twice-differently",
           {"mission.yaml": edit(MISSION, l12='    places: [{name: "<node>", tokens: 1}, "Working<node>"]'),
            "map.yaml": MAP},
-          [("mission.yaml", 12, 14, "place 'L1' defined twice", "tokens 0 vs 1", "first at mission.yaml:6:14"),
-           ("mission.yaml", 12, 14, "place 'L2' defined twice", "first at mission.yaml:6:41"),
-           ("mission.yaml", 12, 14, "place 'L3' defined twice", "first at mission.yaml:6:41")]),
+          # one written element wrong in each of the template's 3 instances: one line, counted
+          [("mission.yaml", 12, 14, "place 'L1' defined twice", "tokens 0 vs 1", "first at mission.yaml:6:14",
+            "(and 2 more instances of template 'work')")]),
     _case("transition-defined-twice-other-rate",
           {"mission.yaml": edit(MISSION, l21="net:", l22="  transitions: [{name: DoneL1, kind: timed, rate: 2, "
                                                         "in: [WorkingL1], out: [L1]}]"), "map.yaml": MAP},
@@ -666,7 +666,7 @@ def test_validate_several_files_reports_each(gspnr, tmp_path):
     errors = [line for line in r.stderr.splitlines() if line.startswith("error: ")]
     assert errors == ["error: a.yaml:7:31: transition 'Back': rate: must be > 0 (got -1)",
                       "error: b.toml:13:1: transition 'Back': weight: must be > 0 (got 0)"]
-    assert "ok: ok.yaml: net" in r.stderr
+    assert "ok: ok.yaml: net" in r.stdout
     assert "Traceback" not in r.stderr + r.stdout
 
 
@@ -822,3 +822,137 @@ def test_subprocess_stdin(tmp_path):
     assert (p.returncode, p.stdout) == (2, "")
     assert p.stderr == ("error: <stdin>:3:1: invalid YAML: expected ',' or ']', but got the end of the file "
                         "(while parsing a flow sequence started at line 2, column 9)\n")
+
+
+# --- first lines in model terms (issue 25) ------------------------------------------------------
+
+def _errors(r) -> list[str]:
+    return [x for x in r.stderr.splitlines() if x.startswith("error:")]
+
+
+def test_a_misspelt_execution_field_comes_first_and_alone(tmp_path):
+    from conftest import invoke
+
+    text = (ROOT / "execution/navigation.yaml").read_text().replace("server:", "sever:")
+    f = tmp_path / "exec.yaml"
+    f.write_text(text)
+    r = invoke("validate", ROOT / "models/navigation.yaml", f)
+    assert r.exit_code == 2
+    errs = _errors(r)
+    line = 1 + next(i for i, x in enumerate(text.splitlines()) if x.strip().startswith("sever:"))
+    assert errs == [f"error: {f}:{line}:5: unknown field 'sever' (did you mean 'server'?)"]
+
+
+@pytest.mark.parametrize("body, expected", [
+    ('  "Arrived*": {distribution: deterministic}\n', "unknown key 'distribution' (did you mean 'dist'?)"),
+    ('  "Arrived*": {shape: 3}\n', "missing key 'dist'"),
+    ('  "Arrived*": {mean: 3}\n', "unknown key 'mean'"),
+])
+def test_a_durations_entry_with_a_wrong_key_names_the_key(tmp_path, body, expected):
+    from conftest import invoke
+
+    f = tmp_path / "d.yaml"
+    f.write_text("kind: durations\ndurations:\n" + body)
+    r = invoke("simulate", ROOT / "models/navigation.yaml", "--policy", "random", "--durations", f,
+               "--runs", 2, "--horizon", 5)
+    assert r.exit_code == 2
+    errs = _errors(r)
+    assert len(errs) == 1 and expected in errs[0] and "got None" not in errs[0], errs
+    f.write_text("kind: durations\nduration:\n" + body)
+    r = invoke("simulate", ROOT / "models/navigation.yaml", "--policy", "random", "--durations", f,
+               "--runs", 2, "--horizon", 5)
+    assert _errors(r) == [f"error: {f}:2:1: unknown key 'duration' (did you mean 'durations'?)"]
+
+
+def test_a_template_error_is_reported_once_with_its_instances_counted(tmp_path):
+    from conftest import invoke
+
+    text = (ROOT / "models/solar_farm.yaml").read_text().replace(
+        'out: ["InspectorNav_<from>_<to>_<battery>"]', 'out: ["InspectorNav_<from>_<to>_<battery>", "Ghost_<from>"]')
+    text = text.replace("map: ../maps/", f"map: {ROOT}/maps/")
+    f = tmp_path / "m.yaml"
+    f.write_text(text)
+    r = invoke("validate", f)
+    assert r.exit_code == 2
+    errs = _errors(r)
+    # the solar farm's map: 8 edges two ways, 2 battery levels -> 32 instances of the template line
+    from gspnr_cli.io import load_document
+
+    mp = load_document(str(ROOT / "maps/solar_farm.yaml")).model
+    n_edges = sum(2 if e.two_way else 1 for e in mp.edges)
+    assert len(errs) == 1, errs
+    assert "unknown place 'Ghost_" in errs[0]
+    assert errs[0].endswith(f"(and {2 * n_edges - 1} more instances of template 'inspector_navigation')")
+
+
+@pytest.mark.parametrize("field, value", [("rate", "1e308"), ("mean", "1e-308")])
+def test_rates_whose_sums_overflow_are_refused_at_compose(tmp_path, field, value):
+    import math
+
+    from conftest import invoke
+
+    assert math.isinf(1e308 + 1e308)  # why: two such rates summed are infinite
+    f = tmp_path / "n.yaml"
+    f.write_text("kind: net\nplaces: [{name: A, tokens: 1}, B]\ntransitions:\n"
+                 f"  - {{name: T, kind: timed, {field}: {value}, in: [A], out: [B]}}\n"
+                 "  - {name: U, kind: timed, rate: 1, in: [B], out: [A]}\n")
+    r = invoke("compose", f, "-o", tmp_path / "out.json")
+    assert r.exit_code == 2 and not (tmp_path / "out.json").exists()
+    errs = _errors(r)
+    assert len(errs) == 1 and errs[0].startswith(f"error: {f}:4:5: timed transition 'T': rate 1e+308 is too large")
+
+
+def test_an_error_naming_a_very_long_path_shortens_it_in_the_middle(tmp_path):
+    from conftest import invoke
+
+    path = "d/" * 2000 + "x.yaml"
+    r = invoke("validate", path)
+    assert r.exit_code == 2
+    (line,) = _errors(r)
+    assert len(line) < 200
+    assert line.startswith("error: d/d/") and line.endswith("d/x.yaml: no such file")
+    assert f"({len(path):,} characters)" in line
+
+
+def test_reward_patterns_and_node_names_that_match_nothing_say_what_was_meant(tmp_path):
+    from conftest import invoke
+
+    text = (ROOT / "models/navigation.yaml").read_text().replace("map: ../maps/", f"map: {ROOT}/maps/")
+    f = tmp_path / "m.yaml"
+    f.write_text(text.replace("{at: L1, count: 2}", "{at: L11, count: 2}"))
+    errs = _errors(invoke("validate", f))
+    assert len(errs) == 1 and errs[0].endswith("unknown node 'L11' (did you mean 'L1'?)"), errs
+    f.write_text(text.replace("{place: NavigatingL1-L3,", "{place: \"navigating*\",")
+                 .replace("{transition: GoL1-L3,", "{transition: GoL1-L4,"))
+    errs = _errors(invoke("validate", f))
+    assert len(errs) == 2, errs
+    assert errs[0].endswith("reward place 'navigating*' matches no place (names are case-sensitive: "
+                            "it would match 'NavigatingL1-L3')")
+    assert errs[1].endswith("reward transition 'GoL1-L4' matches no transition (did you mean 'GoL1-L3'?)")
+
+
+def test_total_refusal_names_a_marking_and_the_reason():
+    import re as _re
+
+    import numpy as np
+
+    from conftest import invoke
+    from gspnr_cli import load_net
+    from gspnr_cli.planning.reachability import explore
+
+    r = invoke("solve", ROOT / "models/navigation.yaml", "--objective", "total")
+    assert r.exit_code == 2
+    (line,) = _errors(r)
+    assert "MDP state" not in line and "choice -" not in line
+    m = _re.search(r"in marking \[([^\]]*)\] the robots can fire '([^']+)' \(reward ([^)]+)\) and come back", line)
+    assert m, line
+    net = load_net(str(ROOT / "models/navigation.yaml"))
+    marking = np.zeros(net.n_places, dtype=np.int64)
+    for part in m.group(1).split(", "):
+        name, _, n = part.partition("=")
+        marking[net.place_index[name]] = int(n)
+    ss = explore(net)
+    assert (np.asarray(ss.markings, dtype=np.int64) == marking).all(axis=1).any()  # a reachable marking
+    t = net.transition_index[m.group(2)]
+    assert float(m.group(3)) == net.transition_reward[t] != 0  # a rewarded firing
+    assert (marking >= net.pre.toarray()[t]).all()  # enabled there

@@ -94,7 +94,7 @@ def test_simulate_and_evaluate_key_their_outputs_by_label(nav, tmp_path):
     csv = (tmp_path / "sim" / "timeseries.csv").read_text().splitlines()
     assert {line.split(",")[0] for line in csv[1:]} == set(labels)
     for label in labels:
-        assert label in r.stderr
+        assert label in r.stdout
     r = cli("evaluate", NAV, *specs, "--objective", "discounted", "--json")
     assert r.returncode == 0, r.stderr
     pols = json.loads(r.stdout)["policies"]
@@ -120,18 +120,18 @@ def test_simulate_table_fits_80_columns_with_every_label_and_number(nav, tmp_pat
             "--until", "L3 >= 1", "--no-plots", "-o", tmp_path / "sim"]
     r = cli("simulate", *args)
     assert r.returncode == 0, r.stderr
-    fits(r.stderr)
+    fits(r.stdout)
     summary = json.loads((tmp_path / "sim" / "summary.json").read_text())
     assert len(summary["policy_order"]) == 4
     for label in summary["policy_order"]:
-        assert label in r.stderr
+        assert label in r.stdout
         for number in _numbers_of_simulation(summary["policies"][label]):
-            assert number in r.stderr, (label, number)
+            assert number in r.stdout, (label, number)
     if not long:  # still one table: a row per policy, each CI's mean and half-width stacked
-        assert r.stderr.count("┏") == 1
+        assert r.stdout.count("┏") == 1
     wide = cli("simulate", *args[:-1], tmp_path / "wide", columns=200)
     assert wide.returncode == 0, wide.stderr  # room enough: one line per policy
-    assert wide.stderr.count("┏") == 1 and max(len(x) for x in wide.stderr.splitlines()) > 80
+    assert wide.stdout.count("┏") == 1 and max(len(x) for x in wide.stdout.splitlines()) > 80
 
 
 @pytest.mark.parametrize("long", [False, True], ids=["short-labels", "long-labels"])
@@ -141,16 +141,16 @@ def test_evaluate_tables_fit_80_columns_with_every_label_and_number(nav, long):
     args = [NAV, "-p", pols[0], "-p", "random", "-p", pols[1], "-p", "first", "--objective", "average"]
     r = cli("evaluate", *args)
     assert r.returncode == 0, r.stderr
-    fits(r.stderr)
+    fits(r.stdout)
     res = json.loads(cli("evaluate", *args, "--json").stdout)["policies"]
     assert len(res) == 4
     for label, ev in res.items():
-        assert label in r.stderr
+        assert label in r.stdout
         f = ev["time_fraction"]
         for number in (f"{ev['value']:.10g}", f"{f['tangible']:.3f}/{f['wait']:.3f}/{f['dead']:.3f}"):
-            assert number in r.stderr, (label, number)
+            assert number in r.stdout, (label, number)
         for name, thr in sorted(ev["throughput"].items(), key=lambda kv: -kv[1])[:1]:
-            assert name in r.stderr and f"{thr:.6g}" in r.stderr
+            assert name in r.stdout and f"{thr:.6g}" in r.stdout
 
 
 def test_print_fitted_shortens_then_stacks(monkeypatch):

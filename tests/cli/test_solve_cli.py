@@ -102,7 +102,7 @@ def test_policy_net_mismatch_is_refused(root, nav, tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["--gamma", "1.0"], "--gamma must be in (0, 1)"),
     (["--gamma", "0"], "--gamma must be in (0, 1)"),
-    (["--objective", "forever"], "--objective must be discounted, total or average, got 'forever'"),
+    (["--objective", "forever"], "--objective must be discounted, total, average, probability or time, got 'forever'"),
     (["--method", "magic"], "--method must be value-iteration or policy-iteration, got 'magic'"),
     (["--epsilon", "0"], "--epsilon must be > 0"),
     (["--eta", "0.1"], "must exceed the maximal exit rate"),

@@ -471,11 +471,11 @@ def test_cli_json_and_table(root, tmp_path):
     assert d["policies"]["random"]["throughput"]["GoL1-L3"] == pytest.approx(
         float(lib.throughput[net.transitions.index("GoL1-L3")]), abs=1e-12)
     r = run("evaluate", nav, "--policy", pol, "--objective", "discounted", "--gamma", "0.9")
-    assert r.exit_code == 0 and "avg" in r.stderr and r.stdout == ""
+    assert r.exit_code == 0 and "avg" in r.stdout  # the table: a result, on stdout
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--policy", "random", "--objective", "bias"], "--objective must be discounted, total or average, got 'bias'"),
+    (["--policy", "random", "--objective", "bias"], "--objective must be discounted, total, average, probability or time, got 'bias'"),
     (["--policy", "random", "--objective", "total"], "total reward is infinite"),
     (["--policy", "random", "--objective", "discounted", "--gamma", "1"], "--gamma must be in"),
     (["--policy", "nope.txt", "--objective", "average"], "unknown policy type"),

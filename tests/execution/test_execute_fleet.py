@@ -6,24 +6,17 @@ a process of its own, with the faults real fleets show: feedback at 10 Hz, goals
 busy, slow or refused cancels, cancels answered with every return code, a process killed and
 restarted at once, a server of the wrong action type, two servers on one name.
 
-Network rule: every ROS process (these robots, the executors, this test process's backend) runs
-with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST in a domain of its own test (201..230); every
-process a test starts is stopped by it (its process group, SIGTERM then SIGKILL).
+Network rule and processes: ``tests/support/ros.py`` (loopback discovery, a ROS domain of each
+test's own, every process a test starts stopped by it).
 """
 
 from __future__ import annotations
 
-import contextlib
-import itertools
-import json
 import os
 import re
 import signal
 import subprocess
-import sys
-import threading
 import time
-from pathlib import Path
 
 import pytest
 
@@ -32,123 +25,14 @@ pytest.importorskip("test_msgs.action")
 
 from gspnr_cli.execution import backend as B
 from gspnr_cli.execution.ros2 import Ros2Backend
+from support.ros import GSPNR, NAV_CFG, Robots, compose, read_jsonl, robots, ros, stop  # noqa: F401
+from support.ros import wait_until
 
 pytestmark = pytest.mark.filterwarnings("ignore:module 'sre_:DeprecationWarning")
 
-ROOT = Path(__file__).resolve().parents[2]
-ROBOTS = ROOT / "tests" / "support" / "action_robots.py"
-NAV_CFG = ROOT / "execution" / "navigation.yaml"
 FIB = "test_msgs/action/Fibonacci"
 NESTED = "test_msgs/action/NestedMessage"
 SCALE = 100.0                    # model time units per wall second
-_G = Path(sys.executable).with_name("gspnr")
-GSPNR = [str(_G)] if _G.exists() else [sys.executable, "-m", "gspnr_cli"]
-_counter = itertools.count()
-
-# every participant announces itself every 0.5 s (discovery in well under a second) and a
-# killed one leaves the graph after 3 s
-PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <participant profile_name="gspnr_fleet_test" is_default_profile="true">
-    <rtps><builtin><discovery_config>
-      <leaseDuration><sec>3</sec></leaseDuration>
-      <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
-    </discovery_config></builtin></rtps>
-  </participant>
-</profiles>
-"""
-
-
-# ---------------------------------------------------------------------------- fixtures
-
-def _domain() -> int:
-    """201..230: a different one for each test of this process (there are fewer than 30)."""
-    return 201 + (os.getpid() + next(_counter)) % 30
-
-
-@pytest.fixture
-def ros(monkeypatch, tmp_path):
-    """This test's ROS environment (also set in this process, for in-process backends)."""
-    domain = _domain()
-    profile = tmp_path / "fleet_profile.xml"
-    profile.write_text(PROFILE)
-    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain),
-           "ROS_LOG_DIR": str(tmp_path / "roslog"), "PYTHONUNBUFFERED": "1",
-           "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile)}
-    for k, v in env.items():
-        monkeypatch.setenv(k, v)
-    return {"domain": domain, "env": {**os.environ, **env}, "tmp": tmp_path}
-
-
-def _kill_group(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 5.0) -> None:
-    """Stop a process this test started, and its process group: ``sig``, then SIGKILL."""
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, sig)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            pass
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGKILL)
-    with contextlib.suppress(subprocess.TimeoutExpired):
-        proc.wait(timeout)
-
-
-class Robots:
-    """One ``action_robots.py`` process."""
-
-    def __init__(self, ros, specs: list[dict], name: str, node: str, namespace: str):
-        self.ros, self.name = ros, name
-        self.spec = ros["tmp"] / f"{name}-spec.json"
-        self.spec.write_text(json.dumps(specs))
-        self.record = ros["tmp"] / f"{name}-record.jsonl"
-        self.node, self.namespace = node, namespace
-        self.proc: subprocess.Popen | None = None
-
-    def start(self) -> None:
-        cmd = [sys.executable, str(ROBOTS), "--spec", str(self.spec), "--record", str(self.record),
-               "--node", self.node, "--namespace", self.namespace]
-        err = open(self.ros["tmp"] / f"{self.name}.stderr", "a")
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, cwd=ROOT,
-                                     env=self.ros["env"], start_new_session=True)
-        err.close()
-        line: list[str] = []
-        reader = threading.Thread(target=lambda: line.append(self.proc.stdout.readline()), daemon=True)
-        reader.start()
-        reader.join(20)
-        if not line or line[0].strip() != "ready":
-            self.stop()
-            pytest.fail(f"robots {self.name} not ready: {line!r} "
-                        f"{(self.ros['tmp'] / f'{self.name}.stderr').read_text()}")
-
-    def kill(self) -> None:
-        """SIGKILL: the process leaves its DDS participant behind until its lease expires."""
-        assert self.proc is not None
-        os.killpg(self.proc.pid, signal.SIGKILL)
-        self.proc.wait(5)
-
-    def stop(self) -> None:
-        if self.proc is not None:
-            _kill_group(self.proc)
-            if self.proc.stdout:
-                self.proc.stdout.close()
-
-    def records(self) -> list[dict]:
-        if not self.record.exists():
-            return []
-        return [json.loads(x) for x in self.record.read_text().splitlines() if x.endswith("}")]
-
-
-@contextlib.contextmanager
-def robots(ros, specs: list[dict], name: str = "robots", node: str = "action_robots",
-           namespace: str = "/"):
-    r = Robots(ros, specs, name, node, namespace)
-    try:
-        r.start()
-        yield r
-    finally:
-        r.stop()
 
 
 def goal(goal_id: int, server: str, order: int = 5, action_type: str = FIB) -> B.GoalRequest:
@@ -187,25 +71,16 @@ def accepted_all(*ids: int):
     return lambda evs: all(any(e.goal_id == g and e.kind == B.ACCEPTED for e in evs) for g in ids)
 
 
-def wait_until(cond, wall: float, what: str) -> None:
-    deadline = time.monotonic() + wall
-    for _ in range(10_000):
-        if cond():
-            return
-        if time.monotonic() > deadline:
-            break
-        time.sleep(0.05)
-    pytest.fail(f"timed out after {wall} s waiting for {what}")
-
-
 # ---------------------------------------------------------------------------- cancel faults
 
 def test_cancel_answers_are_bounded(ros):
     """Every CancelGoal answer ends the goal within the cancel wait: refused (kept running),
-    ERROR_GOAL_TERMINATED without a result, no answer at all, or a slow answer (cancelled)."""
+    ERROR_GOAL_TERMINATED without a result, ERROR_UNKNOWN_GOAL_ID (at once), no answer at all,
+    or a slow answer (cancelled)."""
     hang = {"result": "hang", "feedback_hz": 0}
     specs = [{"name": "/r_refuse/work", "cancel": "refuse", **hang},
              {"name": "/r_term/work", "cancel_code": 3, **hang},
+             {"name": "/r_unknown/work", "cancel_code": 2, **hang},
              {"name": "/r_mute/work", "cancel_delay": 60, **hang},
              {"name": "/r_slow/work", "cancel_delay": 0.8, **hang}]
     wait = 2.0
@@ -215,17 +90,20 @@ def test_cancel_answers_are_bounded(ros):
         assert all(c.ok for c in b.preflight(reqs, timeout=15))
         for r in reqs:
             b.send_goal(r)
-        events = collect(b, [], accepted_all(1, 2, 3, 4), wall=10)
-        assert all(kinds(events, i) == [B.ACCEPTED] for i in (1, 2, 3, 4)), events
+        events = collect(b, [], accepted_all(1, 2, 3, 4, 5), wall=10)
+        assert all(kinds(events, i) == [B.ACCEPTED] for i in (1, 2, 3, 4, 5)), events
         t = time.monotonic()
         for r in reqs:
             b.cancel_goal(r.goal_id)
-        events = collect(b, events, ended(1, 2, 3, 4), wall=wait + 5)
+        events = collect(b, events, ended(1, 2, 3, 4, 5), wall=wait + 5)
         took = time.monotonic() - t
         assert took < wait + 1.5, took
-        refused, term, mute, slow = (terminal(events, i) for i in (1, 2, 3, 4))
+        refused, term, unknown, mute, slow = (terminal(events, i) for i in (1, 2, 3, 4, 5))
         assert refused.kind == B.LOST and "refused to cancel" in refused.detail
         assert term.kind == B.LOST and "ERROR_GOAL_TERMINATED" in term.detail
+        # lost on the answer (the detail names it), not when the cancel wait is over
+        assert unknown.kind == B.LOST and "ERROR_UNKNOWN_GOAL_ID" in unknown.detail
+        assert f"{wait:g} s" not in unknown.detail
         assert mute.kind == B.LOST and "no answer to the cancel request" in mute.detail
         assert slow.kind == B.CANCELLED
         for ev in (refused, term, mute):
@@ -253,12 +131,16 @@ def test_result_racing_a_refused_cancel_is_succeeded(ros):
         assert recs.index("cancel_answer") < recs.index("succeeded")     # refusal went first
 
 
-def test_restarted_robot_answers_unknown_goal(ros):
-    """Killed and restarted at once: the new process does not know the goal; the cancel's
-    ERROR_UNKNOWN_GOAL_ID loses the goal at once, and the next goal runs on the new process."""
+def test_restarted_robot_is_warned_about_and_its_goal_lost_on_its_answer(ros):
+    """Killed and restarted at once (the dead process stays in the graph: a 20 s lease): the
+    second server on the name is warned about once; a cancel sent once the new process knows
+    our client is answered by it (ERROR_UNKNOWN_GOAL_ID), or the result request the backend
+    sends on seeing the new process is (UNKNOWN): either way the goal is lost on the new
+    process's answer, well before the cancel wait; without feedback subscriptions no feedback
+    arrives (the robot sends it at 10 Hz)."""
     specs = [{"name": "/r1/work", "result": "hang", "feedback_hz": 10}]
-    wait = 4.0
-    fleet = Robots(ros, specs, "r1", "action_robots", "/")
+    wait = 20.0
+    fleet = Robots(ros, specs, "r1", env=ros.profile_env(lease=20))
     try:
         fleet.start()
         with Ros2Backend(time_scale=SCALE, domain_id=ros["domain"], cancel_wait=wait,
@@ -268,24 +150,62 @@ def test_restarted_robot_answers_unknown_goal(ros):
             events = collect(b, [], accepted_all(1), wall=5)
             fleet.kill()
             fleet.start()
-            # the dead participant is still in the graph (3 s lease): two servers on the name,
-            # which the backend warns about; then the new one is discovered and matched
-            events = collect(b, events, lambda evs: any(e.kind == B.WARNING for e in evs), wall=8)
+            new = fleet.proc.pid
+            events = collect(b, events, lambda evs: any(e.kind == B.WARNING for e in evs), wall=15)
             warnings = [e for e in events if e.kind == B.WARNING]
             assert len(warnings) == 1 and "/r1/work" in warnings[0].detail
             assert "2 servers" in warnings[0].detail
-            time.sleep(0.5)
-            t = time.monotonic()
+            wait_until(lambda: any(r["event"] == "clients" and r["pid"] == new and r["count"] >= 1
+                                   for r in fleet.records()), 10, "the restarted robot to see the client")
             b.cancel_goal(1)
-            events = collect(b, events, ended(1), wall=wait + 3)
+            events = collect(b, events, ended(1), wall=wait)
             lost = terminal(events, 1)
-            assert lost.kind == B.LOST and "ERROR_UNKNOWN_GOAL_ID" in lost.detail, events
-            assert time.monotonic() - t < wait, "lost on the answer, not at the deadline"
+            assert lost.kind == B.LOST, events
+            assert "ERROR_UNKNOWN_GOAL_ID" in lost.detail or "restarted" in lost.detail, lost.detail
+            mine = lost_uuid(events, 1)
+            answered = [r for r in fleet.records() if r["pid"] == new and r.get("uuid") == mine
+                        and ((r["event"] == "cancel_answer" and r["code"] == 2)
+                             or (r["event"] == "result_request" and r["known"] is False))]
+            assert answered, "the new process answered for the goal"
             assert not any(e.kind == B.FEEDBACK for e in events)          # feedback=False
-            recs = fleet.records()
-            assert any(r["event"] == "cancel_answer" and r["code"] == 2 for r in recs)
     finally:
         fleet.stop()
+
+
+def test_restart_loses_a_goal_without_timeout(ros):
+    """Killed and restarted at once, nobody cancelling: the goal (no timeout) is lost as soon as
+    the new process answers the result request the backend sends on seeing it (UNKNOWN), while
+    the dead process is still in the graph (its 20 s lease); the next goal runs on the new one."""
+    hang = [{"name": "/r1/work", "result": "hang", "feedback_hz": 0}]
+    fleet = Robots(ros, hang, "r1", env=ros.profile_env(lease=20))
+    try:
+        fleet.start()
+        with Ros2Backend(time_scale=SCALE, domain_id=ros["domain"], cancel_wait=3.0, feedback=False) as b:
+            assert b.preflight([goal(1, "/r1/work")], timeout=15)[0].ok
+            b.send_goal(goal(1, "/r1/work"))
+            events = collect(b, [], accepted_all(1), wall=5)
+            fleet.kill()
+            fleet.set_specs([{"name": "/r1/work", "duration": 0.1, "feedback_hz": 0}])
+            fleet.start()
+            new = fleet.proc.pid
+            events = collect(b, events, ended(1), wall=20)
+            lost = terminal(events, 1)
+            assert lost.kind == B.LOST and "restarted" in lost.detail and "'/r1/work'" in lost.detail, events
+            # lost on the new process's answer, not because the dead one left the graph
+            assert len(b._processes("/r1/work")) == 2
+            recs = fleet.records()
+            assert any(r["event"] == "result_request" and r["pid"] == new and r["known"] is False
+                       and r["uuid"] == lost_uuid(events, 1) for r in recs)
+            b.send_goal(goal(2, "/r1/work"))
+            events = collect(b, events, ended(2), wall=10)
+            assert kinds(events, 2) == [B.ACCEPTED, B.SUCCEEDED]
+            assert any(r["event"] == "succeeded" and r["pid"] == new for r in fleet.records())
+    finally:
+        fleet.stop()
+
+
+def lost_uuid(events, goal_id: int) -> str:
+    return next(e.uuid for e in events if e.goal_id == goal_id and e.kind == B.ACCEPTED)
 
 
 # ---------------------------------------------------------------------------- the graph
@@ -341,12 +261,8 @@ def test_second_server_appearing_is_warned_once(ros):
 
 # ---------------------------------------------------------------------------- end to end
 
-def _compose(ros) -> Path:
-    net = ros["tmp"] / "nav.json"
-    res = subprocess.run([*GSPNR, "compose", str(ROOT / "models" / "navigation.yaml"), "-o", str(net)],
-                         capture_output=True, text=True, cwd=ROOT, timeout=60)
-    assert res.returncode == 0, res.stderr
-    return net
+def _compose(ros):
+    return compose(ros.tmp)
 
 
 def _nav_specs(**kw) -> list[dict]:
@@ -354,23 +270,20 @@ def _nav_specs(**kw) -> list[dict]:
     return [{"name": f"/robot_{i}/navigate", "per_order": 1 / SCALE, **kw} for i in (1, 2)]
 
 
-def _execute(ros, net: Path, log: Path, *args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+def _execute(ros, net, log, *args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     cmd = [*GSPNR, "execute", str(net), "-p", "first", "--config", str(NAV_CFG), "--backend", "ros2",
            "--time-scale", str(SCALE), "--domain-id", str(ros["domain"]), "--log", str(log), *args]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                            env=ros["env"], start_new_session=True)
+    proc = ros.start(cmd, "execute", ready=False)
     try:
-        out, err = proc.communicate(timeout=timeout)
+        out, _ = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        _kill_group(proc)
+        stop(proc)
         pytest.fail(f"gspnr execute did not end within {timeout} s")
-    finally:
-        _kill_group(proc)
-    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, ros.stderr("execute"))
 
 
-def _events(log: Path) -> list[dict]:
-    return [json.loads(x) for x in log.read_text().splitlines() if x.endswith("}")] if log.exists() else []
+def _events(log) -> list[dict]:
+    return read_jsonl(log)
 
 
 def test_duplicate_servers_refused_at_preflight(ros):
@@ -397,14 +310,12 @@ def test_uuids_logged_then_cancelled_by_a_later_backend(ros):
            "--time-scale", str(SCALE), "--domain-id", str(ros["domain"]), "--log", str(log),
            "--max-time", "100000", "--server-timeout", "15"]
     with robots(ros, _nav_specs(result="hang", feedback_hz=0)) as fleet:
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                                env=ros["env"], start_new_session=True)
+        proc = ros.start(cmd, "execute", ready=False, stdout=subprocess.DEVNULL)
         try:
             wait_until(lambda: sum(e["event"] == "goal" and e["status"] == "accepted" for e in _events(log)) >= 1,
                        30, "an accepted goal")
         finally:
-            _kill_group(proc, signal.SIGKILL)
-            proc.stderr.close()
+            stop(proc, signal.SIGKILL)
         accepted = [e for e in _events(log) if e["event"] == "goal" and e["status"] == "accepted"]
         robot_side = {r["uuid"]: r["server"] for r in fleet.records() if r["event"] == "accepted"}
         assert accepted and all(robot_side.get(e["uuid"]) == e["server"] for e in accepted)
@@ -428,16 +339,14 @@ def test_stop_during_a_racing_cancel_logs_succeeded(ros):
            "--time-scale", str(SCALE), "--domain-id", str(ros["domain"]), "--log", str(log),
            "--max-time", "100000", "--server-timeout", "15"]
     with robots(ros, _nav_specs(result="hang", cancel="race", race_delay=0.3, feedback_hz=0)):
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                                env=ros["env"], start_new_session=True)
+        proc = ros.start(cmd, "execute", ready=False, stdout=subprocess.DEVNULL)
         try:
             wait_until(lambda: any(e["event"] == "goal" and e["status"] == "accepted" for e in _events(log)),
                        30, "an accepted goal")
             os.killpg(proc.pid, signal.SIGINT)
-            assert proc.wait(20) == 130, proc.stderr.read()
+            assert proc.wait(20) == 130, ros.stderr("execute")
         finally:
-            _kill_group(proc, signal.SIGKILL)
-            proc.stderr.close()
+            stop(proc, signal.SIGKILL)
     events = _events(log)
     accepted = {e["goal_id"] for e in events if e["event"] == "goal" and e["status"] == "accepted"}
     ends = {e["goal_id"]: e for e in events if e["event"] == "goal"
@@ -447,3 +356,46 @@ def test_stop_during_a_racing_cancel_logs_succeeded(ros):
     end = events[-1]
     assert end["event"] == "end" and end["reason"] == "interrupted"
     assert "lost" not in end["goals"] and end["goals"]["succeeded"] >= len(accepted)
+
+
+def test_restarted_robots_goals_are_lost_and_retried(ros):
+    """gspnr execute, goals without a timeout: the robots' process is killed and restarted at
+    once; each running goal is logged lost (restarted), retried (attempt 2) on the new process,
+    and succeeds there; the run goes on and stops cleanly."""
+    net = _compose(ros)
+    cfg = ros.tmp / "navigation-no-timeout.yaml"
+    cfg.write_text(NAV_CFG.read_text().replace("    timeout: 200", "    # no timeout"))
+    assert "timeout:" not in cfg.read_text().split("activities:")[1]
+    log = ros.tmp / "run.jsonl"
+    cmd = [*GSPNR, "execute", str(net), "-p", "first", "--config", str(cfg), "--backend", "ros2",
+           "--time-scale", str(SCALE), "--domain-id", str(ros["domain"]), "--log", str(log),
+           "--max-time", "100000", "--server-timeout", "15"]
+    fleet = Robots(ros, _nav_specs(result="hang", feedback_hz=0), env=ros.profile_env(lease=20))
+    try:
+        fleet.start()
+        proc = ros.start(cmd, "execute", ready=False, stdout=subprocess.DEVNULL)
+        wait_until(lambda: len({e["robot"] for e in _events(log) if e["event"] == "goal"
+                                and e["status"] == "accepted"}) == 2, 30, "both robots' goals accepted", proc)
+        running = {e["goal_id"]: e for e in _events(log) if e["event"] == "goal" and e["status"] == "sent"}
+        fleet.kill()
+        fleet.set_specs(_nav_specs(feedback_hz=0))
+        fleet.start()
+        new = fleet.proc.pid
+        wait_until(lambda: sum(e["event"] == "goal" and e["status"] == "succeeded" and e["attempt"] == 2
+                               for e in _events(log)) >= 2, 30, "both retries succeeded", proc)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(20) == 130, ros.stderr("execute")
+    finally:
+        fleet.stop()
+    events = _events(log)
+    lost = [e for e in events if e["event"] == "goal" and e["status"] == "lost"]
+    assert {e["goal_id"] for e in lost} == set(running)
+    assert all("restarted" in e["detail"] and e["server"] in e["detail"] for e in lost)
+    for e in lost:       # the retry: same robot and place, attempt 2, on the new process
+        retry = next(x for x in events if x["event"] == "goal" and x["status"] == "sent"
+                     and x["seq"] > e["seq"] and x["robot"] == e["robot"])
+        assert retry["place"] == e["place"] and retry["attempt"] == 2
+    got = [r for r in fleet.records() if r["pid"] == new and r["event"] == "accepted"]
+    assert len(got) >= 2
+    end = events[-1]
+    assert end["event"] == "end" and end["reason"] == "interrupted" and end["goals"]["lost"] == 2

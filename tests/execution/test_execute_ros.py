@@ -13,8 +13,7 @@ the net and the config, independently of the executor's own bookkeeping:
   replayed ones and the ``end`` event's marking is the final one;
 - every goal sent in a session ended (a terminal status) before that session's ``end``.
 
-Network rule: every ROS process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a
-ROS_DOMAIN_ID of its own test (100..200); every process a test starts is stopped by it.
+Network rule and processes: ``tests/support/ros.py``.
 """
 
 from __future__ import annotations
@@ -22,14 +21,10 @@ from __future__ import annotations
 import collections
 import contextlib
 import fnmatch
-import itertools
 import json
-import os
 import re
 import signal
 import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
@@ -44,31 +39,10 @@ from gspnr_cli.io import load_net
 from gspnr_cli.execution.runlog import read_log
 from gspnr_cli.model.net import ROBOT, marking_text
 
-ROOT = Path(__file__).resolve().parents[2]
-NAV_CFG = ROOT / "execution" / "navigation.yaml"
-SF_CFG = ROOT / "execution" / "solar_farm.yaml"
-_GSPNR = Path(sys.executable).with_name("gspnr")
-GSPNR = [str(_GSPNR)] if _GSPNR.exists() else [sys.executable, "-m", "gspnr_cli"]
-TERMINAL = {"succeeded", "aborted", "rejected", "cancelled", "timeout", "lost"}
-_counter = itertools.count()
+from support.ros import GSPNR, NAV_CFG, ROOT, read_jsonl, ros, stop, wait_until  # noqa: E402,F401
 
-# Fast DDS participant profiles (FASTRTPS_DEFAULT_PROFILES_FILE). Every process announces
-# itself every 0.5 s instead of every 3 s: with the default, a new executor often waits ~3 s in
-# preflight for the mock to see it. SHORT_LEASE also announces a 2 s lease, so that a SIGKILLed
-# process leaves the others' ROS graph in ~2 s instead of the default 20 s (as in
-# tests/execution/test_ros2_backend.py).
-_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <participant profile_name="gspnr_test" is_default_profile="true">
-    <rtps><builtin><discovery_config>
-      <leaseDuration><sec>{lease}</sec></leaseDuration>
-      <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
-    </discovery_config></builtin></rtps>
-  </participant>
-</profiles>
-"""
-FAST_DISCOVERY = _PROFILE.format(lease=20)
-SHORT_LEASE = _PROFILE.format(lease=2)
+SF_CFG = ROOT / "execution" / "solar_farm.yaml"
+TERMINAL = {"succeeded", "aborted", "rejected", "cancelled", "timeout", "lost"}
 
 
 # ---------------------------------------------------------------------------- fixtures
@@ -99,27 +73,6 @@ def models(tmp_path_factory):
     return get
 
 
-def _domains() -> list[int]:
-    """Domain ids 100..200 in a per-process order, without those tests/execution/test_ros2_backend.py
-    takes in this process (it may run in the same session; its killed mocks linger in theirs)."""
-    pid = os.getpid()
-    theirs = {100 + (pid * 7 + c * 13) % 101 for c in range(16)}
-    return [d for d in (100 + (pid * 11 + k * 17 + 50) % 101 for k in range(101)) if d not in theirs]
-
-
-@pytest.fixture
-def ros(tmp_path):
-    """This test's ROS environment: loopback discovery, a domain id of its own."""
-    free = _domains()
-    domain = free[next(_counter) % len(free)]
-    profile = tmp_path / "fast_discovery.xml"
-    profile.write_text(FAST_DISCOVERY)
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain),
-           "ROS_LOG_DIR": str(tmp_path / "roslog"), "PYTHONUNBUFFERED": "1",
-           "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile)}
-    return {"domain": domain, "env": env, "tmp": tmp_path}
-
-
 # ---------------------------------------------------------------------------- processes
 
 def gspnr(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
@@ -127,20 +80,6 @@ def gspnr(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     res = subprocess.run([*GSPNR, *args], check=False, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
     assert res.returncode == 0, (args, res.stderr)
     return res
-
-
-def _stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 5.0) -> int | None:
-    """Stop a process we started (its pid only): ``sig``, then SIGKILL after ``timeout``."""
-    if proc.poll() is None:
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-    try:
-        return proc.wait(timeout)
-    except subprocess.TimeoutExpired:
-        return None
 
 
 class Mock:
@@ -159,26 +98,16 @@ def mock_robots(ros, config: Path, *args: str, scale: float = 100.0, net: Path |
                 env: dict | None = None):
     """``gspnr mock-robots CONFIG --record ...`` in the background; waits (bounded) for its
     ``ready`` line; always stopped (SIGTERM, then SIGKILL)."""
-    tmp = ros["tmp"]
-    record = tmp / "mock-record.jsonl"
+    record = ros.tmp / "mock-record.jsonl"
     cmd = [*GSPNR, "mock-robots", str(config), "--time-scale", str(scale), "--seed", "7",
-           "--record", str(record), "--domain-id", str(ros["domain"]), *args]
+           "--record", str(record), "--domain-id", str(ros.domain), *args]
     if net is not None:
         cmd += ["--net", str(net)]
-    with open(tmp / "mock.stderr", "w") as err:
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, cwd=ROOT,
-                                env={**ros["env"], **(env or {})})
-        try:
-            line: list[str] = []
-            reader = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)
-            reader.start()
-            reader.join(30)
-            if not line or line[0].strip() != "ready":
-                pytest.fail(f"mock robots not ready: {line!r} {(tmp / 'mock.stderr').read_text()}")
-            yield Mock(proc, record)
-        finally:
-            _stop(proc)
-            proc.stdout.close()
+    proc = ros.start(cmd, "mock", env=env)
+    try:
+        yield Mock(proc, record)
+    finally:
+        stop(proc)
 
 
 def execute_cmd(ros, net: Path, policy: str, config: Path, *args: str, log: Path | None = None,
@@ -202,39 +131,16 @@ def execute(ros, *a, timeout: float = 60, env: dict | None = None, **kw) -> subp
 @contextlib.contextmanager
 def executor(ros, *a, env: dict | None = None, **kw):
     """The executor in the background (for signals); always stopped."""
-    with open(ros["tmp"] / "execute.stderr", "w") as err:
-        proc = subprocess.Popen(execute_cmd(ros, *a, **kw), stdout=subprocess.PIPE, stderr=err, text=True,
-                                cwd=ROOT, env={**ros["env"], **(env or {})})
-        try:
-            yield proc
-        finally:
-            _stop(proc, signal.SIGKILL)
-            proc.stdout.close()
+    proc = ros.start(execute_cmd(ros, *a, **kw), "execute", env=env, ready=False)
+    try:
+        yield proc
+    finally:
+        stop(proc, signal.SIGKILL)
 
 
 def log_events(path: Path) -> list[dict]:
     """The complete lines of a (possibly still growing) run log."""
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines(keepends=True):
-        if line.endswith("\n"):
-            out.append(json.loads(line))
-    return out
-
-
-def wait_until(cond, wall: float, what: str, proc: subprocess.Popen | None = None) -> None:
-    """Poll ``cond()`` (at most ``wall`` seconds, bounded loop)."""
-    deadline = time.monotonic() + wall
-    for _ in range(10_000):
-        if cond():
-            return
-        if proc is not None and proc.poll() is not None:
-            pytest.fail(f"the executor ended (code {proc.returncode}) before {what}")
-        if time.monotonic() > deadline:
-            break
-        time.sleep(0.02)
-    pytest.fail(f"timed out after {wall} s waiting for {what}")
+    return read_jsonl(path)
 
 
 # ---------------------------------------------------------------------------- log checks
@@ -529,8 +435,6 @@ def test_hanging_goals_time_out_and_are_cancelled(ros, models):
 
 def test_killed_mock_robots_are_lost(ros, models):
     """SIGKILL the mock mid-run: its goals are reported lost (robot, server) and the run fails."""
-    lease = ros["tmp"] / "short_lease.xml"
-    lease.write_text(SHORT_LEASE)
 
     def no_retry(data):                                  # the first loss stops the run
         data["activities"][0].pop("timeout", None)
@@ -538,7 +442,7 @@ def test_killed_mock_robots_are_lost(ros, models):
     cfg_path = variant(ros["tmp"], NAV_CFG, "navigation-noretry.yaml", no_retry)
     net_path, cfg = models("nav"), Config(cfg_path)
     log = ros["tmp"] / "run.jsonl"
-    with mock_robots(ros, NAV_CFG, "--hang", "navigate", env={"FASTRTPS_DEFAULT_PROFILES_FILE": str(lease)}) \
+    with mock_robots(ros, NAV_CFG, "--hang", "navigate", env=ros.profile_env(lease=2)) \
             as mock, executor(ros, net_path, str(models("nav_policy")), cfg_path, "--max-time", "100000",
                               log=log) as proc:
         wait_until(lambda: len(goal_events(log_events(log), "accepted")) >= 2, 20, "two accepted goals", proc)
@@ -606,9 +510,7 @@ def test_killed_executor_resumes(ros, models):
     # and while it does, the mock's answers to the next executor are held back (seen: 1-4 s with
     # the default 20 s lease). Short leases for everyone, and a wait for it to expire, keep the
     # resumed run's first goals from being counted as long ones (or timing out).
-    lease = ros["tmp"] / "short_lease.xml"
-    lease.write_text(SHORT_LEASE)
-    short = {"FASTRTPS_DEFAULT_PROFILES_FILE": str(lease)}
+    short = ros.profile_env(lease=2)
     with mock_robots(ros, NAV_CFG, env=short) as mock:
         with executor(ros, net_path, policy, NAV_CFG, "--max-time", "100000", "--seed", "2", log=log,
                       env=short) as proc:

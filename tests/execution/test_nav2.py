@@ -3,24 +3,17 @@ fleet: ``nav2_msgs/action/NavigateToPose`` built here from Nav2's public action 
 (``tests/support/nav2_msgs_build.py``, cached in ``.venv/nav2_msgs-build``), served by the
 kinematic fleet simulator ``tests/support/nav2_fleet.py`` (its own process).
 
-Network rule: every ROS process (the fleet, the executor) runs with
-ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST in a domain of its own test (231 or 232); every process a
-test starts is stopped by it (its process group, SIGTERM then SIGKILL).
+Network rule and processes: ``tests/support/ros.py``.
 """
 
 from __future__ import annotations
 
 import contextlib
-import itertools
 import json
 import math
-import os
-import signal
 import subprocess
 import sys
-import threading
 import time
-from pathlib import Path
 
 import pytest
 import yaml
@@ -28,34 +21,19 @@ import yaml
 pytest.importorskip("rclpy")
 pytest.importorskip("test_msgs.action")
 
-ROOT = Path(__file__).resolve().parents[2]
-SUPPORT = ROOT / "tests" / "support"
-sys.path.insert(0, str(SUPPORT))
-import nav2_msgs_build  # noqa: E402
+from support import nav2_msgs_build  # noqa: E402
+from support.ros import GSPNR, ROOT, SUPPORT, read_jsonl, stop  # noqa: E402
+from support.ros import ros as ros_base  # noqa: E402,F401
 
 FLEET = SUPPORT / "nav2_fleet.py"
 CFG = ROOT / "execution" / "solar_farm_nav2.yaml"
 MAP = ROOT / "maps" / "solar_farm.yaml"
 SCALE = 20.0            # model time units per wall second; travel: 1 m per time unit
 MAX_TIME = 400          # model time: 20 wall seconds
-_G = Path(sys.executable).with_name("gspnr")
-GSPNR = [str(_G)] if _G.exists() else [sys.executable, "-m", "gspnr_cli"]
-_counter = itertools.count()
-
-PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <participant profile_name="gspnr_nav2_test" is_default_profile="true">
-    <rtps><builtin><discovery_config>
-      <leaseDuration><sec>3</sec></leaseDuration>
-      <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
-    </discovery_config></builtin></rtps>
-  </participant>
-</profiles>
-"""
 
 
 @pytest.fixture(scope="session")
-def nav2_prefix() -> Path:
+def nav2_prefix():
     """The built nav2_msgs install prefix (built once, then reused from the cache)."""
     try:
         return nav2_msgs_build.ensure_built()
@@ -63,56 +41,23 @@ def nav2_prefix() -> Path:
         pytest.skip(str(e))
 
 
-def _domain() -> int:
-    """231 or 232: this file's share of the test domains (231..240) that Fast DDS can use (its
-    port formula stops at 232)."""
-    return 231 + (os.getpid() + next(_counter)) % 2
-
-
 @pytest.fixture
-def ros(nav2_prefix, tmp_path):
-    profile = tmp_path / "profile.xml"
-    profile.write_text(PROFILE)
-    env = nav2_msgs_build.runtime_env(nav2_prefix, {**os.environ})
-    domain = _domain()
-    env.update({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain),
-                "ROS_LOG_DIR": str(tmp_path / "roslog"), "PYTHONUNBUFFERED": "1",
-                "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile)})
-    return {"domain": domain, "env": env, "tmp": tmp_path}
-
-
-def _kill_group(proc: subprocess.Popen, timeout: float = 5.0) -> None:
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGTERM)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(timeout)
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGKILL)
-    with contextlib.suppress(subprocess.TimeoutExpired):
-        proc.wait(timeout)
+def ros(nav2_prefix, ros_base):
+    """The test's ROS environment, with the built nav2_msgs importable in child processes."""
+    ros_base.env = nav2_msgs_build.runtime_env(nav2_prefix, ros_base.env)
+    return ros_base
 
 
 @contextlib.contextmanager
 def fleet(ros, spec: dict):
-    path, record = ros["tmp"] / "fleet.json", ros["tmp"] / "fleet.jsonl"
+    path, record = ros.tmp / "fleet.json", ros.tmp / "fleet.jsonl"
     path.write_text(json.dumps(spec))
-    err = open(ros["tmp"] / "fleet.stderr", "w")
-    proc = subprocess.Popen([sys.executable, str(FLEET), "--spec", str(path), "--record", str(record)],
-                            stdout=subprocess.PIPE, stderr=err, text=True, cwd=ROOT, env=ros["env"],
-                            start_new_session=True)
-    err.close()
+    proc = ros.start([sys.executable, str(FLEET), "--spec", str(path), "--record", str(record)], "fleet",
+                     wall=20)
     try:
-        line: list[str] = []
-        reader = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)
-        reader.start()
-        reader.join(20)
-        if not line or line[0].strip() != "ready":
-            pytest.fail(f"fleet not ready: {line!r} {(ros['tmp'] / 'fleet.stderr').read_text()}")
-        yield lambda: [json.loads(x) for x in record.read_text().splitlines()] if record.exists() else []
+        yield lambda: read_jsonl(record)
     finally:
-        _kill_group(proc)
-        proc.stdout.close()
+        stop(proc)
 
 
 def _nodes() -> dict[str, tuple[float, float]]:
@@ -149,14 +94,15 @@ def test_solar_farm_nav2_run_reaches_max_time_with_nav2_error_codes(ros, tmp_pat
                "--max-time", str(MAX_TIME), "--server-timeout", "15", "--seed", "1"]
         t0 = time.monotonic()
         res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=ros["env"],
-                             timeout=MAX_TIME / SCALE + 40)
+                             timeout=MAX_TIME / SCALE + 120)      # a hang guard (start-up on a busy machine)
         wall = time.monotonic() - t0
         fleet_events = records()
     assert res.returncode == 0, res.stderr[-3000:]
     events = [json.loads(x) for x in log.read_text().splitlines()]
     end = events[-1]
     assert end["event"] == "end" and end["reason"] == "max_time", end
-    assert wall < MAX_TIME / SCALE + 20
+    # model time is wall time x SCALE from the start event (not from the process's start-up)
+    assert abs((end["wall"] - events[0]["wall"]) * SCALE - end["time"]) <= 0.1 * end["time"], end
 
     # every goal sent has exactly one outcome in the log (none left open at max-time)
     goals = [e for e in events if e.get("event") == "goal"]
@@ -210,7 +156,7 @@ def test_solar_farm_nav2_run_reaches_max_time_with_nav2_error_codes(ros, tmp_pat
                          capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert res.returncode == 0, res.stderr
     for code in want:
-        assert code in res.stderr
+        assert code in res.stdout + res.stderr      # the summary table names it
     table = (tmp_path / "report" / "table.md").read_text()
     assert "## Error codes" in table and all(f"`{c}`" in table for c in want)
 

@@ -347,8 +347,8 @@ def test_cli_writes_the_files(tmp_path):
     r = runner.invoke(app, [log, "-o", str(out)])
     assert r.exit_code == 0, r.output
     assert sorted(p.name for p in out.iterdir()) == sorted(REPORT_FILES)
-    assert r.stdout == ""
-    assert "end: until" in r.stderr and "68.8 %" in r.stderr and f"wrote {out}/" in r.stderr
+    assert "end: until" in r.stdout and "68.8 %" in r.stdout and "wrote" not in r.stdout  # the tables: stdout
+    assert f"wrote {out}/" in r.stderr and "end: until" not in r.stderr  # the note: stderr
     again = tmp_path / "again"
     assert runner.invoke(app, [log, "--output", str(again)]).exit_code == 0
     for name in REPORT_FILES:
@@ -374,7 +374,7 @@ def test_cli_torn_last_line_warns_and_reports(tmp_path):
     s = json.loads(r.stdout)
     assert s["complete"] is False and s["duration"] == 10.0 and s["warnings"] == [warn[0][len("warning: "):]]
     r = runner.invoke(app, [log])
-    assert r.exit_code == 0 and "INCOMPLETE" in r.stderr
+    assert r.exit_code == 0 and "INCOMPLETE" in r.stdout
 
 
 def test_cli_not_json_is_one_located_error(tmp_path):
@@ -416,3 +416,125 @@ def test_no_nan_in_summary_of_a_zero_length_run(tmp_path):
                    parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
     assert s["duration"] == 0.0 and s["reward_per_time"] is None and s["robots"]["r1"]["utilisation"] is None
     assert not any(isinstance(v, float) and math.isnan(v) for v in s.values())
+
+
+# --- the Gantt chart (gspnr_cli.execution.gantt) ---------------------------------------------
+
+from gspnr_cli.execution.gantt import MAX_GOALS_SHOWN, gantt_figure, gantt_layout, place_text  # noqa: E402
+
+
+def _spans(lay: dict, robot: str, kind: str) -> list[tuple[float, float]]:
+    return [(b["start"], b["end"]) for b in lay["bars"] if b["robot"] == robot and b["kind"] == kind]
+
+
+def test_place_text_gives_the_concrete_values_of_a_pattern():
+    assert place_text("Inspecting_<node>_<battery>", "Inspecting_P1_High") == "P1 High"
+    assert place_text("InspectorNav_<from>_<to>_<battery>", "InspectorNav_Center_P1_Low") == "Center→P1 Low"
+    assert place_text("Navigating<from>-<to>", "NavigatingL1-L2") == "L1→L2"
+    assert place_text("Nav_<from>_<to>", "Elsewhere") == "Elsewhere"   # does not match: the place itself
+    assert place_text("Inspecting", "Inspecting") == "" and place_text("Inspect", None) == ""
+
+
+def test_gantt_layout_goals_idle_and_retries():
+    """The main log (see the module's docstring): r1 has no goal in [7.5, 8] and [11.5, 16], r2
+    in [0, 1], [10, 12] and [13, 16]; goal 4 is r2's second attempt; no cooperative firing."""
+    lay = gantt_layout(_numbered(_events()))
+    assert lay["window"] == (0.0, 16.0) and lay["run"] == (0.0, 16.0) and not lay["shortened"]
+    assert lay["robots"] == ["r1", "r2"]
+    assert _spans(lay, "r1", "goal") == [(0.0, 5.0), (5.0, 7.5), (8.0, 11.5)]
+    assert _spans(lay, "r1", "idle") == [(7.5, 8.0), (11.5, 16.0)]
+    assert _spans(lay, "r2", "idle") == [(0.0, 1.0), (10.0, 12.0), (13.0, 16.0)]
+    assert not [b for b in lay["bars"] if b["kind"] == "wait"]
+    goals = {(b["robot"], b["start"]): b for b in lay["bars"] if b["kind"] == "goal"}
+    assert goals[("r2", 4.0)]["attempt"] == 2 and goals[("r2", 4.0)]["text"] == "↻2 B→A"
+    assert goals[("r1", 0.0)]["text"] == "A→B" and goals[("r1", 5.0)]["text"] == "Inspecting"  # no pattern: the place
+    assert [b["failed"] for b in lay["bars"] if b["robot"] == "r2" and b["kind"] == "goal"] == [True, False, True]
+    assert lay["activities"] == ["Inspect", "Nav_<from>_<to>"]
+
+
+def _coop_events() -> list[dict]:
+    """A and B start at 0; A's goal ends at 3 and it enters WaitA; B's goal ends at 7, and at 7
+    one firing moves both (a cooperative action): A waited for its partner from 3 to 7, B not at
+    all; both then work until 9; the run ends at 10 (idle from 9)."""
+    def goal(t, gid, status, robot, place):
+        return {"event": "goal", "time": t, "status": status, "goal_id": gid, "robot": robot,
+                "place": place, "transition": "T" + place, "activity": "Work_<node>", "attempt": 1}
+
+    def fired(t, moves):
+        return {"event": "fired", "time": t, "transition": "x", "kind": "timed", "reward": 0.0,
+                "robots": [{"robot": r, "from": f, "to": to} for r, f, to in moves], "marking": ""}
+
+    start = _start(robots=[{"id": "A", "place": "P"}, {"id": "B", "place": "P"}], activities=[])
+    return [start, goal(0, 1, "sent", "A", "Work_P1"), goal(0, 2, "sent", "B", "Work_P2"),
+            goal(3, 1, "succeeded", "A", "Work_P1"), fired(3, [("A", "Work_P1", "WaitA")]),
+            goal(7, 2, "succeeded", "B", "Work_P2"), fired(7, [("B", "Work_P2", "WaitB")]),
+            fired(7, [("A", "WaitA", "Work_P3"), ("B", "WaitB", "Work_P3")]),
+            goal(7, 3, "sent", "A", "Work_P3"), goal(7, 4, "sent", "B", "Work_P3"),
+            goal(9, 3, "succeeded", "A", "Work_P3"), goal(9, 4, "succeeded", "B", "Work_P3"),
+            {"event": "end", "time": 10.0, "reason": "max_time"}]
+
+
+def test_gantt_layout_waiting_for_a_partner():
+    lay = gantt_layout(_numbered(_coop_events()))
+    assert _spans(lay, "A", "wait") == [(3.0, 7.0)] and _spans(lay, "A", "idle") == [(9.0, 10.0)]
+    assert _spans(lay, "B", "wait") == [] and _spans(lay, "B", "idle") == [(9.0, 10.0)]
+    assert [b["text"] for b in lay["bars"] if b["robot"] == "A" and b["kind"] == "goal"] == ["P1", "P3"]
+
+
+def _long_events(n: int) -> list[dict]:
+    """One robot, goals [10 k, 10 k + 4] for k < n, then the end at 10 n."""
+    ev = [_start(robots=[{"id": "r1"}], activities=[])]
+    for k in range(n):
+        ev += [_goal(10.0 * k, k + 1, "sent", "r1", "InspectDone"),
+               _goal(10.0 * k + 4, k + 1, "succeeded", "r1", "InspectDone")]
+    return ev + [{"event": "end", "time": 10.0 * n, "reason": "max_time"}]
+
+
+def test_gantt_default_window_of_a_long_run_and_explicit_windows():
+    # 100 goals over 1000: about MAX_GOALS_SHOWN of them is 1000 * 25 / 100 = 250, rounded down to 200
+    assert MAX_GOALS_SHOWN == 25
+    ev = _numbered(_long_events(100))
+    lay = gantt_layout(ev)
+    assert lay["window"] == (0.0, 200.0) and lay["shortened"]
+    assert [b["start"] for b in lay["bars"] if b["kind"] == "goal"] == [10.0 * k for k in range(21)]
+    lay = gantt_layout(ev, window=(500.0, 530.0))
+    assert lay["window"] == (500.0, 530.0) and not lay["shortened"]
+    assert _spans(lay, "r1", "goal") == [(500.0, 504.0), (510.0, 514.0), (520.0, 524.0), (530.0, 534.0)]
+    assert _spans(lay, "r1", "idle") == [(494.0, 500.0), (504.0, 510.0), (514.0, 520.0), (524.0, 530.0)]
+    assert gantt_layout(ev, window=(900.0, None))["window"] == (900.0, 1000.0)  # the default span, to the end
+    assert gantt_layout(_numbered(_long_events(MAX_GOALS_SHOWN)))["window"] == (0.0, 250.0)  # short: all
+    for window, text in (((5.0, 5.0), "must be after"), ((2000.0, None), "not before the run's end"),
+                         ((None, -1.0), "not after the run's start")):
+        with pytest.raises(GspnrError, match=text):
+            gantt_layout(ev, window=window)
+
+
+def test_gantt_figure_marks_resumes_and_draws_nothing_clipped():
+    ev = _events()
+    ev.insert(14, {"event": "resume", "time": 8.0, "from_seq": 13, "marking": "AtA"})
+    lay = gantt_layout(_numbered(ev))
+    assert lay["resumes"] == [8.0]
+    fig = gantt_figure(_numbered(ev))
+    ax = fig.axes[0]
+    lo, hi = ax.get_xlim()
+    assert lo < 0.0 and hi > 16.0   # a margin: the last marks (the timeout's x at 13, the end) drawn whole
+    assert any(abs(line.get_xdata()[0] - 8.0) < 1e-12 and line.get_linestyle() == "--" for line in ax.lines)
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "idle (no goal)" in legend and "resumed (a new executor)" in legend
+    assert any(t.startswith("retry") for t in legend) and any(t.startswith("failed") for t in legend)
+    assert "A→B" in [t.get_text() for t in ax.texts]   # goal 1's bar is wide enough for its label
+    fig = gantt_figure(_numbered(_coop_events()))
+    assert any(t.get_text().startswith("waiting for a partner") for t in fig.axes[0].get_legend().get_texts())
+
+
+def test_cli_gantt_window(tmp_path):
+    log = _write(tmp_path / "run.jsonl", _events())
+    r = runner.invoke(app, [log, "-o", str(tmp_path / "a"), "--from", "4", "--to", "9"])
+    assert r.exit_code == 0, r.output
+    whole = runner.invoke(app, [log, "-o", str(tmp_path / "b")])
+    assert whole.exit_code == 0
+    assert (tmp_path / "a" / "gantt.png").read_bytes() != (tmp_path / "b" / "gantt.png").read_bytes()
+    assert (tmp_path / "a" / "summary.json").read_bytes() == (tmp_path / "b" / "summary.json").read_bytes()
+    r = runner.invoke(app, [log, "-o", str(tmp_path / "c"), "--from", "9", "--to", "4"])
+    assert r.exit_code == 2 and "--to 4 must be after --from 9" in _one_error_line(r)
+    assert not (tmp_path / "c").exists()

@@ -1,8 +1,6 @@
 """The ROS 2 backend against real rclpy action servers (the mock robots).
 
-Every ROS participant these tests start stays on the loopback interface
-(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) in a domain of its own (100..200, derived from the
-pid and a counter); every mock robot process is stopped by the test that started it.
+Network rule and processes: ``tests/support/ros.py``.
 """
 
 from __future__ import annotations
@@ -10,13 +8,11 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
-import os
 import signal
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
@@ -28,59 +24,22 @@ from gspnr_cli.execution import backend as B
 from gspnr_cli.execution import rosenv
 from gspnr_cli.execution.mock_robots import MockOptions, MockServer, serve
 from gspnr_cli.execution.ros2 import Ros2Backend
+from support.ros import ROOT, read_jsonl, ros, stop  # noqa: F401
 
 # rclpy's type support loader imports lark-parser 0.12, which imports deprecated modules
 pytestmark = pytest.mark.filterwarnings("ignore:module 'sre_:DeprecationWarning")
 
-ROOT = Path(__file__).resolve().parents[2]
 FIB = "test_msgs/action/Fibonacci"
 SCALE = 100.0            # model time units per wall second: an order-5 goal lasts ~50 ms
-_counter = itertools.count()
-
-# a Fast DDS profile with a 2 s participant lease, so that a SIGKILLed mock leaves the graph
-# in ~2 s instead of the default 20 s
-SHORT_LEASE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <participant profile_name="gspnr_test_short_lease" is_default_profile="true">
-    <rtps><builtin><discovery_config>
-      <leaseDuration><sec>2</sec></leaseDuration>
-      <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
-    </discovery_config></builtin></rtps>
-  </participant>
-</profiles>
-"""
-
-
-@pytest.fixture
-def ros(monkeypatch, tmp_path):
-    """This test's ROS environment: loopback discovery, a domain id of its own."""
-    domain = 100 + (os.getpid() * 7 + next(_counter) * 13) % 101
-    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain),
-           "ROS_LOG_DIR": str(tmp_path / "roslog")}
-    for k, v in env.items():
-        monkeypatch.setenv(k, v)
-    return {"domain": domain, "env": env, "tmp": tmp_path}
 
 
 class Mock:
-    def __init__(self, proc: subprocess.Popen, record: Path):
+    def __init__(self, proc: subprocess.Popen, record):
         self.proc = proc
         self.record_path = record
 
     def records(self) -> list[dict]:
-        if not self.record_path.exists():
-            return []
-        return [json.loads(line) for line in self.record_path.read_text().splitlines()]
-
-
-def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            return proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-    return proc.wait(timeout)
+        return read_jsonl(self.record_path)
 
 
 @contextlib.contextmanager
@@ -88,30 +47,18 @@ def mock_robots(ros, servers: list[tuple[str, str]], *args: str, name: str = "mo
                 env: dict | None = None):
     """Start ``python -m gspnr_cli.execution.mock_robots`` serving ``(server, robot)`` pairs;
     wait (bounded) for its ``ready`` line; always stop it."""
-    tmp = ros["tmp"]
-    spec = tmp / f"{name}-spec.json"
+    spec = ros.tmp / f"{name}-spec.json"
     spec.write_text(json.dumps([{"server": s, "action_type": FIB, "robot": r}
                                 for s, r in servers]))
-    record = tmp / f"{name}-record.jsonl"
+    record = ros.tmp / f"{name}-record.jsonl"
     cmd = [sys.executable, "-m", "gspnr_cli.execution.mock_robots", "--spec", str(spec),
            "--time-scale", str(SCALE), "--seed", "7", "--record", str(record),
-           "--domain-id", str(ros["domain"]), *args]
-    with open(tmp / f"{name}.stderr", "w") as err:
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, cwd=ROOT,
-                                env={**os.environ, **ros["env"], **(env or {})})
-        try:
-            line: list[str] = []
-            reader = threading.Thread(target=lambda: line.append(proc.stdout.readline()),
-                                      daemon=True)
-            reader.start()
-            reader.join(20)
-            if not line or line[0].strip() != "ready":
-                _stop(proc)
-                pytest.fail(f"mock robots not ready: {line!r} "
-                            f"{(tmp / f'{name}.stderr').read_text()}")
-            yield Mock(proc, record)
-        finally:
-            _stop(proc)
+           "--domain-id", str(ros.domain), *args]
+    proc = ros.start(cmd, name, env=env, wall=20)
+    try:
+        yield Mock(proc, record)
+    finally:
+        stop(proc)
 
 
 def goal(goal_id: int, robot: str, order: int, server: str = "work", **kw) -> B.GoalRequest:
@@ -345,10 +292,7 @@ def test_serve_in_a_thread_with_stop_event(ros):
 
 
 def test_killed_server_is_lost(ros):
-    lease = ros["tmp"] / "short_lease.xml"
-    lease.write_text(SHORT_LEASE)
-    with mock_robots(ros, [("/robot_1/work", "robot_1")], "--hang", "work",
-                     env={"FASTRTPS_DEFAULT_PROFILES_FILE": str(lease)}) as mock, \
+    with mock_robots(ros, [("/robot_1/work", "robot_1")], "--hang", "work", env=ros.profile_env(lease=2)) as mock, \
             Ros2Backend(time_scale=SCALE, domain_id=ros["domain"], lost_after=1.0) as b:
         assert b.preflight([goal(1, "robot_1", 1)], timeout=15)[0].ok
         b.send_goal(goal(1, "robot_1", 1))
@@ -362,3 +306,68 @@ def test_killed_server_is_lost(ros):
         assert "/robot_1/work" in events[-1].detail
         print(f"SIGKILL -> lost after {latency:.2f} s (2 s lease, lost_after 1 s)")
         assert latency < 10
+
+
+# ---------------------------------------------------------------------------- ROS arguments and parameters
+
+def test_split_ros_args():
+    rest, ros_args = rosenv.split_ros_args(["net.json", "-p", "first", "--ros-args", "-r", "__node:=a",
+                                            "-p", "lost_after:=10", "--", "--log", "x", "--ros-args",
+                                            "-p", "feedback:=false"])
+    assert rest == ["net.json", "-p", "first", "--log", "x"]
+    assert ros_args == ["--ros-args", "-r", "__node:=a", "-p", "lost_after:=10", "--",
+                        "--ros-args", "-p", "feedback:=false"]
+    assert rosenv.split_ros_args(["a", "b"]) == (["a", "b"], [])
+
+
+def test_parameters_defaults_overrides_and_errors(ros):
+    """The node's parameters have the constructor's values as defaults; --ros-args overrides win
+    (ints accepted for seconds); bad values and a time scale set there are refused."""
+    args = ["--ros-args", "-r", "__node:=exec_a", "-r", "__ns:=/fleet_a", "-p", "lost_after:=7",
+            "-p", "feedback:=false"]
+    with Ros2Backend(time_scale=SCALE, domain_id=ros.domain, lost_after=9.0, cancel_wait=4.0,
+                     ros_args=args) as b:
+        assert b.node_name == "/fleet_a/exec_a"
+        values = {n: b._node.get_parameter(n).value for n in rosenv.EXECUTOR_PARAMETERS}
+        assert values == {"lost_after": 7, "cancel_wait": 4.0, "feedback": False,
+                          "feedback_interval": 1.0, "time_scale": SCALE}
+        assert b.lost_after == 7.0 and b.cancel_wait == 4.0 and b._feedback is False
+        assert all(b._node.describe_parameter(n).read_only for n in rosenv.EXECUTOR_PARAMETERS)
+    with Ros2Backend(time_scale=SCALE, domain_id=ros.domain, lost_after=9.0) as b:
+        assert b.lost_after == 9.0 and b.node_name == "/gspnr_executor"     # no override: the default
+    bad = [(["-p", "lost_after:=-1"], "ROS parameter lost_after must be a number of seconds > 0, got -1"),
+           (["-p", "cancel_wait:=soon"], "ROS parameter cancel_wait must be a number of seconds > 0"),
+           (["-p", "feedback:=3"], "ROS parameter feedback must be true or false, got 3"),
+           (["-p", f"time_scale:={SCALE * 2}"], "ROS parameter time_scale cannot be set with --ros-args"),
+           (["-r"], "invalid --ros-args '--ros-args -r': failed to initialize rcl: Couldn't parse trailing -r")]
+    for extra, message in bad:
+        with pytest.raises(GspnrError) as e:
+            Ros2Backend(time_scale=SCALE, domain_id=ros.domain, ros_args=["--ros-args", *extra])
+        assert str(e.value).startswith(message), str(e.value)
+        assert "\n" not in str(e.value)
+
+
+def test_cli_ros_args_and_config_lost_after_checks(tmp_path):
+    """``--ros-args`` goes with the ros2 backend only; the config's ros.lost_after is checked
+    (file:line:col) before anything runs."""
+    from conftest import run_gspnr
+
+    net = tmp_path / "nav.json"
+    assert run_gspnr("compose", ROOT / "models" / "navigation.yaml", "-o", net).returncode == 0
+    cfg = ROOT / "execution" / "navigation.yaml"
+    res = run_gspnr("execute", net, "-p", "first", "-c", cfg, "--backend", "sim", "--time-scale", "0",
+                    "--max-time", "10", "--log", tmp_path / "a.jsonl", "--ros-args", "-p", "lost_after:=3")
+    assert res.returncode == 2 and res.stderr.strip() == "error: --ros-args goes with --backend ros2"
+    text = cfg.read_text()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text + "ros: {lost_after: 0}\n")
+    res = run_gspnr("execute", net, "-p", "first", "-c", bad, "--backend", "sim", "--time-scale", "0",
+                    "--max-time", "10", "--log", tmp_path / "b.jsonl")
+    line = len(text.splitlines()) + 1
+    assert res.returncode == 2 and res.stderr.strip() == \
+        f"error: {bad}:{line}:7: ros.lost_after: must be > 0 (got 0)", res.stderr
+    ok = tmp_path / "ok.yaml"
+    ok.write_text(text + "ros: {lost_after: 12.5}\n")
+    res = run_gspnr("execute", net, "-p", "first", "-c", ok, "--backend", "sim", "--time-scale", "0",
+                    "--max-time", "10", "--log", tmp_path / "c.jsonl")
+    assert res.returncode == 0, res.stderr

@@ -2,56 +2,28 @@
 ``~/pause``, ``~/resume_decisions`` and ``~/stop`` services, the stamped, latched state, the
 ``~/robots`` markers and ``--use-sim-time``, against a running ``gspnr execute --backend ros2``
 driving ``tests/support/action_robots.py``; the plain-data builders without ROS. Each ROS test
-runs in a child interpreter of its own (see :func:`_in_child`).
+runs in the pytest process (its probe node) beside the processes it starts.
 
-Network rule: every ROS process these tests start (robots, executor, the probe node in this
-process) runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST in a domain of its own test
-(241..250); every process a test starts is stopped by it (its process group, SIGTERM then
-SIGKILL).
+Network rule and processes: ``tests/support/ros.py``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import importlib.util
-import itertools
 import json
 import math
-import os
-import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import pytest
 
 from gspnr_cli.execution import ros_node as RN
+from support.ros import GSPNR, NAV_CFG, ROBOTS, ROOT, compose, read_jsonl, ros, stop  # noqa: F401
 
-ROOT = Path(__file__).resolve().parents[2]
-ROBOTS = ROOT / "tests" / "support" / "action_robots.py"
-NAV_CFG = ROOT / "execution" / "navigation.yaml"
 SCALE = 100.0                    # model time units per wall second
-_G = Path(sys.executable).with_name("gspnr")
-GSPNR = [str(_G)] if _G.exists() else [sys.executable, "-m", "gspnr_cli"]
-_counter = itertools.count()
-
-# Domains 241..250 are beyond what Fast DDS's default port mapping fits in 16 bits (7400 + 250 x
-# domain: 232 at most; ``gspnr execute --domain-id`` refuses them), so every process here reads
-# its domain from ROS_DOMAIN_ID and this profile maps domains at 200 ports apart (domain 250:
-# ports 57400..57600). A killed participant leaves the graph after 3 s.
-PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <participant profile_name="gspnr_ros_node_test" is_default_profile="true">
-    <rtps><builtin><discovery_config>
-      <leaseDuration><sec>3</sec></leaseDuration>
-      <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
-    </discovery_config></builtin>
-    <port><domainIDGain>200</domainIDGain></port></rtps>
-  </participant>
-</profiles>
-"""
 
 
 # ---------------------------------------------------------------------------- plain data (no ROS)
@@ -128,120 +100,43 @@ def _missing(*modules: str) -> list[str]:
     return out
 
 
-_CHILD_VAR = "GSPNR_TEST_ROS_NODE_CHILD"
-
-
-def _in_child(name: str, wall: float = 90.0) -> bool:
-    """Run test ``name`` of this file in a fresh interpreter (True: done there, and passed).
-
-    The probe node of these tests lives in the pytest process, and Fast DDS reads its XML
-    profile (the port mapping that domains 241..250 need) once per process: it would stay in
-    force for the in-process backends of the other test files, whose robots use the default
-    mapping. In the child the test runs for real (the variable set); on a timeout the child
-    gets SIGINT (its fixtures stop what it started), then SIGKILL."""
-    if os.environ.get(_CHILD_VAR) == "1":
-        return False
-    cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", f"{__file__}::{name}"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
-                            env={**os.environ, _CHILD_VAR: "1"})
-    try:
-        out, _ = proc.communicate(timeout=wall)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(signal.SIGINT)
-        try:
-            out, _ = proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, _ = proc.communicate()
-        pytest.fail(f"{name} did not end within {wall} s:\n{out[-6000:]}")
-    assert proc.returncode == 0, out[-8000:]
-    return True
-
-
 _MISSING = _missing("rclpy", "test_msgs.action", "diagnostic_msgs.msg", "std_srvs.srv")
 needs_ros = pytest.mark.skipif(bool(_MISSING), reason=f"not installed: {', '.join(_MISSING)} (gspnr[ros])")
 ros_warnings = pytest.mark.filterwarnings("ignore:module 'sre_:DeprecationWarning")
 
 
-def _domain() -> int:
-    """241..250: a different one for each test of this process."""
-    return 241 + (os.getpid() + next(_counter)) % 10
-
-
-@pytest.fixture
-def ros(monkeypatch, tmp_path):
-    domain = _domain()
-    profile = tmp_path / "profile.xml"
-    profile.write_text(PROFILE)
-    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain),
-           "ROS_LOG_DIR": str(tmp_path / "roslog"), "PYTHONUNBUFFERED": "1",
-           "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile)}
-    for k, v in env.items():       # this process's probe node too, before rclpy.init()
-        monkeypatch.setenv(k, v)
-    return {"domain": domain, "env": {**os.environ, **env}, "tmp": tmp_path}
-
-
-def _kill_group(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 5.0) -> None:
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, sig)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(timeout)
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGKILL)
-    with contextlib.suppress(subprocess.TimeoutExpired):
-        proc.wait(timeout)
-
-
 @contextlib.contextmanager
 def robots(ros, specs: list[dict], name: str = "robots"):
-    spec = ros["tmp"] / f"{name}-spec.json"
+    spec = ros.tmp / f"{name}-spec.json"
     spec.write_text(json.dumps(specs))
-    cmd = [sys.executable, str(ROBOTS), "--spec", str(spec), "--record", str(ros["tmp"] / f"{name}.jsonl")]
-    err = open(ros["tmp"] / f"{name}.stderr", "w")
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, cwd=ROOT, env=ros["env"],
-                            start_new_session=True)
-    err.close()
+    proc = ros.start([sys.executable, str(ROBOTS), "--spec", str(spec), "--record", str(ros.tmp / f"{name}.jsonl")],
+                     name, wall=20)
     try:
-        line: list[str] = []
-        reader = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)
-        reader.start()
-        reader.join(20)
-        if not line or line[0].strip() != "ready":
-            pytest.fail(f"robots not ready: {line!r} {(ros['tmp'] / f'{name}.stderr').read_text()}")
         yield proc
     finally:
-        _kill_group(proc)
-        proc.stdout.close()
+        stop(proc)
 
 
 @contextlib.contextmanager
 def executor(ros, log: Path, *args: str, scale: float = SCALE):
-    net = ros["tmp"] / "nav.json"
-    res = subprocess.run([*GSPNR, "compose", str(ROOT / "models" / "navigation.yaml"), "-o", str(net)],
-                         capture_output=True, text=True, cwd=ROOT, timeout=60)
-    assert res.returncode == 0, res.stderr
+    net = compose(ros.tmp)
     cmd = [*GSPNR, "execute", str(net), "-p", "first", "--config", str(NAV_CFG), "--backend", "ros2",
-           "--time-scale", str(scale), "--log", str(log),
-           "--server-timeout", "15", *args]
-    err = open(ros["tmp"] / "execute.stderr", "w")
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, text=True, cwd=ROOT, env=ros["env"],
-                            start_new_session=True)
-    err.close()
+           "--time-scale", str(scale), "--log", str(log), "--server-timeout", "15", *args]
+    proc = ros.start(cmd, "execute", ready=False, stdout=subprocess.DEVNULL)
     try:
         yield proc
     finally:
-        _kill_group(proc)
+        stop(proc)
 
 
 def _events(log: Path) -> list[dict]:
-    return [json.loads(x) for x in log.read_text().splitlines() if x.endswith("}")] if log.exists() else []
+    return read_jsonl(log)
 
 
 class Probe:
     """A test-side node: /diagnostics and the state topic recorded, Trigger services called."""
 
-    def __init__(self, domain: int):
+    def __init__(self, domain: int, executor: str = "/gspnr_executor"):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -261,8 +156,8 @@ class Probe:
 
         self.markers: list = []
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
-        self.node.create_subscription(MarkerArray, "/gspnr_executor/robots", self.markers.append, latched)
-        self.node.create_subscription(String, "/gspnr_executor/state",
+        self.node.create_subscription(MarkerArray, f"{executor}/robots", self.markers.append, latched)
+        self.node.create_subscription(String, f"{executor}/state",
                                       lambda m: self.states.append(json.loads(m.data)), latched)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
@@ -296,6 +191,27 @@ class Probe:
         finally:
             self.node.destroy_client(client)
 
+    def parameters(self, node: str, names: list[str], wall: float = 10.0) -> dict:
+        """``ros2 param get``: the values of ``names`` on ``node`` (its get_parameters service)."""
+        from rcl_interfaces.srv import DescribeParameters, GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        out = {}
+        for srv_type, suffix in ((GetParameters, "get_parameters"), (DescribeParameters, "describe_parameters")):
+            client = self.node.create_client(srv_type, f"{node}/{suffix}")
+            try:
+                self.spin_until(client.service_is_ready, wall, f"{node}/{suffix}")
+                future = client.call_async(srv_type.Request(names=names))
+                self.spin_until(future.done, wall, f"the answer of {node}/{suffix}")
+                res = future.result()
+            finally:
+                self.node.destroy_client(client)
+            if suffix == "get_parameters":
+                out.update(zip(names, (parameter_value_to_python(v) for v in res.values)))
+            else:
+                out["read_only"] = [d.read_only for d in res.descriptors]
+        return out
+
     def close(self) -> None:
         self.ex.shutdown(timeout_sec=0)
         self.node.destroy_node()
@@ -303,8 +219,8 @@ class Probe:
 
 
 @contextlib.contextmanager
-def probe(ros):
-    p = Probe(ros["domain"])
+def probe(ros, executor: str = "/gspnr_executor"):
+    p = Probe(ros["domain"], executor)
     try:
         yield p
     finally:
@@ -327,8 +243,6 @@ def test_diagnostics_pause_resume_and_stop(ros):
     goals in flight end; ~/resume_decisions takes them again; ~/stop ends the run cleanly
     (exit 0, reason stopped); the last state, stamped with run id, net id and end reason,
     stays latched."""
-    if _in_child("test_diagnostics_pause_resume_and_stop"):
-        return
     log = ros["tmp"] / "run.jsonl"
     # goals of order 10 / 20 run 0.5 / 1 wall s
     specs = [{"name": f"/robot_{i}/navigate", "per_order": 0.05, "feedback_hz": 0} for i in (1, 2)]
@@ -409,8 +323,6 @@ def _index(log: Path, kind: str) -> int:
 def test_lost_robot_in_diagnostics_and_latched_end(ros):
     """A robot whose server goes away is 'lost' (WARN, with the cause) in /diagnostics and the
     executor WARNs; the run's end (failure) is ERROR, and the last state carries it."""
-    if _in_child("test_lost_robot_in_diagnostics_and_latched_end"):
-        return
     log = ros["tmp"] / "run.jsonl"
     specs = [{"name": "/robot_1/navigate", "result": "hang", "feedback_hz": 0},
              {"name": "/robot_2/navigate", "result": "hang", "feedback_hz": 0}]
@@ -418,7 +330,7 @@ def test_lost_robot_in_diagnostics_and_latched_end(ros):
         with robots(ros, specs) as fleet, executor(ros, log, "--max-time", "1000000") as proc:
             p.spin_until(lambda: any(e["event"] == "goal" and e["status"] == "accepted" for e in _events(log)),
                          30, "an accepted goal")
-            _kill_group(fleet)    # a clean stop: the servers leave the graph at once
+            stop(fleet)    # a clean stop: the servers leave the graph at once
             p.spin_until(lambda: any(v[2].get("state") == "lost" for m in p.diagnostics
                                      for k, v in _statuses(m).items() if k != EXEC), 20, "a lost robot")
             m = next(m for m in p.diagnostics if any(v[2].get("state") == "lost" for k, v in _statuses(m).items()
@@ -441,8 +353,6 @@ def test_use_sim_time_follows_clock(ros):
     """--use-sim-time: model time is /clock's (here 50 simulated seconds per wall second), so a
     run to --max-time 150 (time scale 1: model units are simulated seconds) ends in ~3 wall s,
     and goals of 0.1-0.2 wall s last 5-10 model units."""
-    if _in_child("test_use_sim_time_follows_clock"):
-        return
     from rosgraph_msgs.msg import Clock
 
     log = ros["tmp"] / "run.jsonl"
@@ -470,3 +380,30 @@ def test_use_sim_time_follows_clock(ros):
     took = sorted(e["time"] - sent[e["goal_id"]] for e in events
                   if e["event"] == "goal" and e["status"] == "succeeded")
     assert took and 2.5 <= took[len(took) // 2] <= 30, took
+
+
+@needs_ros
+@ros_warnings
+def test_ros_args_name_namespace_and_parameters(ros):
+    """``gspnr execute ... --ros-args``: the node runs as /fleet_a/exec_a (state, services under
+    it), its read-only parameters hold the config's lost_after, the overrides given and the
+    documented defaults; ~/stop ends the run (exit 0)."""
+    log = ros.tmp / "run.jsonl"
+    cfg = ros.tmp / "navigation.yaml"
+    cfg.write_text(NAV_CFG.read_text() + "ros: {lost_after: 9}\n")
+    specs = [{"name": f"/robot_{i}/navigate", "per_order": 0.05, "feedback_hz": 0} for i in (1, 2)]
+    names = ["lost_after", "cancel_wait", "feedback", "feedback_interval", "time_scale", "use_sim_time"]
+    with robots(ros, specs), probe(ros, "/fleet_a/exec_a") as p, \
+            executor(ros, log, "--max-time", "1000000", "--config", str(cfg), "--ros-args", "-r", "__node:=exec_a",
+                     "-r", "__ns:=/fleet_a", "-p", "cancel_wait:=4", "-p", "feedback:=false") as proc:
+        p.spin_until(lambda: p.states, 30, "the state on /fleet_a/exec_a/state")
+        values = p.parameters("/fleet_a/exec_a", names)
+        assert values == {"lost_after": 9.0, "cancel_wait": 4, "feedback": False, "feedback_interval": 1.0,
+                          "time_scale": SCALE, "use_sim_time": False, "read_only": [True] * 5 + [False]}
+        p.spin_until(lambda: any(e["event"] == "goal" and e["status"] == "succeeded" for e in _events(log)), 20,
+                     "a succeeded goal")
+        res = p.trigger("/fleet_a/exec_a/stop")
+        assert res.success, res.message
+        assert proc.wait(20) == 0, ros.stderr("execute")
+    events = _events(log)
+    assert events[-1]["event"] == "end" and events[-1]["reason"] == "stopped"

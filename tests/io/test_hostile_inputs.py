@@ -313,7 +313,8 @@ def test_fifty_megabytes_of_places(tmp_path):
 
 # --- YAML 1.2 floats -------------------------------------------------------------------------
 
-@pytest.mark.parametrize("written, value", [("1e-3", 0.001), ("1e308", 1e308), ("2.5E+2", 250.0),
+# (1e308 itself is a float, but too large a rate: sums of such rates overflow; compose refuses it)
+@pytest.mark.parametrize("written, value", [("1e-3", 0.001), ("1e150", 1e150), ("2.5E+2", 250.0),
                                             (".5e1", 5.0)])
 def test_exponent_floats_are_numbers(gspnr, tmp_path, written, value):
     """YAML 1.1 reads `1e-3` (no dot) as a string: these are YAML 1.2 floats, as in TOML."""
@@ -413,7 +414,9 @@ SHARED = doc("""
                   '"kind": "timed", "rate": -3, "in": ["B"], "out": ["A"]}]}\n'}, "net.json",
      ["error: net.json:4:38: transition 'Back': rate: must be > 0 (got -3)"]),
     ({"mission.yaml": SHARED, "map.yaml": MAP}, "mission.yaml",
-     [f"error: mission.yaml:15:91: transition 'Done{n}': unknown place 'Nowhere'" for n in ("L1", "L2", "L3")]),
+     # one written element wrong in its template's 3 instances: one line, counted (issue 25)
+     ["error: mission.yaml:15:91: transition 'DoneL1': unknown place 'Nowhere' (and 2 more instances of "
+      "template 'again')"]),
     ({"net.yaml": "kind: net\nplaces: [A\n"}, "net.yaml",
      [("error: net.yaml:3:1: invalid YAML: expected ',' or ']', but got the end of the file "
        "(while parsing a flow sequence started at line 2, column 9)")]),
@@ -425,3 +428,32 @@ def test_positions_as_before(gspnr, tmp_path, files, main, expected):
     r = gspnr("validate", main)
     assert r.exit_code == 2 and r.stdout == "" and "Traceback" not in r.stderr
     assert r.stderr.splitlines() == expected
+
+
+# --- output paths ----------------------------------------------------------------------------
+
+def test_output_under_thousands_of_new_folders(gspnr, tmp_path):
+    """``-o d/d/.../x.json`` with 2,000 missing folders (a 4,000-character path) is written;
+    creating them once recursed per folder (RecursionError, an internal error)."""
+    deep = Path("out", *["d"] * 2000, "net.json")
+    try:
+        r = gspnr("compose", str(ROOT / "models" / "navigation.yaml"), "-o", str(deep))
+        assert r.exit_code == 0, r.stderr
+        assert json.loads((tmp_path / deep).read_text())["places"]
+    finally:  # bottom-up, without recursion: pytest's own clean-up (shutil.rmtree) recurses per folder
+        (tmp_path / deep).unlink(missing_ok=True)
+        for parent in (tmp_path / deep).parents:
+            if parent == tmp_path:
+                break
+            if parent.is_dir():
+                parent.rmdir()
+
+
+def test_output_path_too_long_is_one_line(gspnr, tmp_path):
+    """A folder name past NAME_MAX: exit 2, one line naming the (shortened) path, nothing written."""
+    deep = Path("out", *["d" * 300] * 3, "net.json")
+    r = gspnr("compose", str(ROOT / "models" / "navigation.yaml"), "-o", str(deep))
+    assert r.exit_code == 2
+    line = r.stderr.strip()
+    assert "\n" not in line and "cannot write" in line and "net.json" in line
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").rglob("net.json"))

@@ -167,6 +167,7 @@ places:
 transitions:
   - {name: Morph, kind: action, in: [A1], out: [B1]}
   - {name: Jam, kind: action, in: [B1], out: [Stuck]}
+rewards: [{transition: Jam, value: 1}]
 """
 
 

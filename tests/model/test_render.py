@@ -200,7 +200,7 @@ def test_render_cli_clusters_by_the_missions_map(root):
 @needs_dot
 @pytest.mark.parametrize("model", MODELS, ids=[m.stem for m in MODELS])
 def test_dot_accepts_every_example(model):
-    text = runner.invoke(app, ["render", str(model)]).stdout
+    text = runner.invoke(app, ["render", str(model), "--view", "full"]).stdout
     svg = dot_check(text)
     root = ET.fromstring(svg)
     titles = {t.text for t in root.iter("{http://www.w3.org/2000/svg}title")}
@@ -295,3 +295,109 @@ def test_empty_net_draws():
     assert text.startswith('digraph "net" {') and "label=<" not in text
     if HAVE_DOT:
         dot_check(text)
+
+
+# --- the grouped view and the map view (gspnr_cli.model.render_grouped, render_map, drawing) ----
+
+from gspnr_cli.model.drawing import FULL_LIMIT, choose_view  # noqa: E402
+from gspnr_cli.model.render_grouped import groups, to_dot_grouped  # noqa: E402
+from gspnr_cli.model.render_map import map_layout  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def rooms():
+    return load_net(str(ROOT / "models/cleaning_rooms.yaml"))
+
+
+@pytest.fixture(scope="module")
+def solar():
+    return load_net(str(ROOT / "models/solar_farm.yaml"))
+
+
+def test_groups_of_a_mission_by_hand(rooms):
+    """models/cleaning_rooms.yaml: rooms L1..L3 (a room template per node: 7 places, 7
+    transitions each, the node's own place among them) and 4 directed edges (navigation)."""
+    pg, tg = groups(rooms, ["L1", "L2", "L3"])
+    assert sorted(pg) == sorted(["<node>", "Navigating<from>-<to>", "Vacuuming_<node>", "Mopping_<node>",
+                                 "r.Dirty_<node>", "r.NeedsMop_<node>", "r.Clean_<node>", "Resting_<node>"])
+    assert {k: len(v) for k, v in pg.items()}["Navigating<from>-<to>"] == 4
+    assert sorted(tg) == sorted(["Go<from>-<to>", "Arrived<from>-<to>", "Vacuum_<node>", "FinishedVacuum_<node>",
+                                 "Mop_<node>", "FinishedMop_<node>", "GetsDirty_<node>", "Rest_<node>",
+                                 "RestDone_<node>"])
+    # a partition: every element in exactly one group
+    assert sorted(i for v in pg.values() for i in v) == list(range(rooms.n_places))
+    assert sorted(j for v in tg.values() for j in v) == list(range(rooms.n_transitions))
+
+
+def test_grouped_dot_has_one_arc_per_pair_of_patterns(rooms):
+    pg, tg = groups(rooms, ["L1", "L2", "L3"])
+    p_of = {rooms.places[i]: k for k, v in pg.items() for i in v}
+    t_of = {rooms.transitions[j]: k for k, v in tg.items() for j in v}
+    expected = set()
+    for a in rooms.arcs():
+        p, t = f'"p:{p_of[a.place]}"', f'"t:{t_of[a.transition]}"'
+        expected.add(f"{t} -> {p}" if a.direction == "out" else f"{p} -> {t}")
+    text = to_dot_grouped(rooms, ["L1", "L2", "L3"])
+    arcs = [ln.strip().split(" [")[0].rstrip(";") for ln in text.splitlines() if " -> " in ln]
+    assert sorted(arcs) == sorted(expected) and len(arcs) == len(set(arcs))
+    assert '"p:Navigating<from>-<to>" [shape="ellipse", label="Navigating<from>-<to> ×4' in text
+    assert 'label="template navigation"' in text and 'label="template room"' in text
+    assert "λ=1/45 r=15" in text           # FinishedMop_<node>: the same rate and reward for the three rooms
+    if HAVE_DOT:
+        dot_check(text)
+
+
+def test_auto_view(rooms, solar):
+    assert rooms.n_places + rooms.n_transitions <= FULL_LIMIT and choose_view(rooms, "auto") == "full"
+    assert solar.n_places + solar.n_transitions > FULL_LIMIT
+    assert choose_view(solar, "auto", list(solar.provenance["map"]["nodes"])) == "grouped"
+    assert choose_view(solar, "map") == "map"
+    with pytest.raises(Exception, match="unknown view 'x'"):
+        choose_view(solar, "x")
+
+
+def test_map_layout_of_the_solar_farm(solar):
+    """maps/solar_farm.yaml: Center (0, 0), P1 (11, 0), P2 (0, 17), P3 (-23, 0), P4 (0, -29), an
+    edge each way between Center and each panel (mean 11, 17, 23, 29); two inspectors and the
+    charger start at Center; +200 per inspection at each panel."""
+    lay = map_layout(solar)
+    assert lay["nodes"] == {"Center": (0.0, 0.0), "P1": (11.0, 0.0), "P2": (0.0, 17.0), "P3": (-23.0, 0.0),
+                            "P4": (0.0, -29.0)} and lay["placed"] == []
+    means = {"P1": 11.0, "P2": 17.0, "P3": 23.0, "P4": 29.0}
+    expected = {(a, b, c) for p in means for a, b in (("Center", p), (p, "Center")) for c in ("charger", "inspector")}
+    assert set(lay["flows"]) == expected
+    for (a, b, c), f in lay["flows"].items():
+        p = b if a == "Center" else a
+        assert f["mean"] == (means[p], means[p])
+        assert len(f["places"]) == (2 if c == "inspector" else 1)   # an inspector travels with high or low battery
+    assert lay["robots"] == {"Center": {"inspector": 2, "charger": 1}}
+    assert lay["tasks"] == {p: [("FinishedInspect_<node>_<battery>", 200.0)] for p in means}
+    assert lay["tags"]["P1"] == ["panel"] and lay["classes"] == ["charger", "inspector"]
+
+
+def test_map_layout_places_nodes_without_coordinates(rooms):
+    lay = map_layout(rooms)
+    assert sorted(lay["placed"]) == ["L1", "L2", "L3"]
+    assert lay == map_layout(rooms)                                     # seeded: the same layout
+    assert len({xy for xy in lay["nodes"].values()}) == 3
+    fixed = map_layout(rooms, {"L1": {"x": 0, "y": 0}, "L2": {"x": 5, "y": 0}, "L3": {}})
+    assert fixed["nodes"]["L1"] == (0.0, 0.0) and fixed["nodes"]["L2"] == (5.0, 0.0) and fixed["placed"] == ["L3"]
+
+
+def test_cli_views(tmp_path):
+    big = str(ROOT / "models/solar_farm.yaml")
+    r = runner.invoke(app, ["render", big])
+    assert r.exit_code == 0 and '"p:Inspecting_<node>_<battery>"' in r.stdout and "drawn by pattern" in r.stderr
+    r = runner.invoke(app, ["render", big, "--view", "full"])
+    assert r.exit_code == 0 and '"p:Inspecting_P1_High"' in r.stdout
+    out = tmp_path / "map.png"
+    r = runner.invoke(app, ["render", big, "--view", "map", "-o", str(out)])
+    assert r.exit_code == 0 and out.read_bytes().startswith(b"\x89PNG")
+    again = tmp_path / "again.png"
+    assert runner.invoke(app, ["render", big, "--view", "map", "-o", str(again)]).exit_code == 0
+    assert out.read_bytes() == again.read_bytes()
+    r = runner.invoke(app, ["render", big, "--view", "map"])
+    assert r.exit_code == 2 and "png, svg or pdf" in r.output
+    r = runner.invoke(app, ["render", str(ROOT / "models/navigation_manual.yaml"), "--view", "map",
+                            "-o", str(tmp_path / "x.png")])
+    assert r.exit_code == 2 and "needs the net's map" in r.output and not (tmp_path / "x.png").exists()

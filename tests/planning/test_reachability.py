@@ -170,7 +170,7 @@ def test_random_nets_match_reference(net, wait):
         return
     # the fast trap check (backward spreading of "time can pass") agrees with the SCC one, in
     # both forms (numpy, and the exploration kernel's at the end of a compiled run)
-    from gspnr_cli.planning import reachability as R
+    from gspnr_cli.planning import traps as T
 
     def raises(check) -> bool:
         try:
@@ -179,12 +179,12 @@ def test_random_nets_match_reference(net, wait):
             return True
         return False
 
-    assert raises(R._check_traps) == raises(R._raise_trap) == raises(lambda s: R._check_traps(s, max_rounds=0))
-    numpy_left = R._unsafe_left(ss, 64)  # the same fixed point when both settle (-1: not settled)
-    assert numpy_left != 0 or not raises(R._raise_trap)
+    assert raises(T.refuse_traps) == raises(T.raise_trap) == raises(lambda s: T.refuse_traps(s, max_rounds=0))
+    numpy_left = T.unsafe_left(ss, 64)  # the same fixed point when both settle (-1: not settled)
+    assert numpy_left != 0 or not raises(T.raise_trap)
     kernel_left = _kernel_unsafe(net, wait)
     assert numpy_left == kernel_left or -1 in (numpy_left, kernel_left)
-    assert raises(lambda s: R._check_traps(s, kernel_left)) == raises(R._raise_trap)
+    assert raises(lambda s: T.refuse_traps(s, kernel_left)) == raises(T.raise_trap)
 
 
 def _kernel_unsafe(net, wait, max_states=3000, token_bound=6):
@@ -229,7 +229,7 @@ def test_trap_check_long_immediate_chain(kernel, monkeypatch):
         explore(chain(True))
     if kernel:  # the counts: the kernel's backward sweep settles the open chain at once (numpy's
         # 64 rounds do not: -1), and leaves the n + 1 markings of the closed loop unsafe, as numpy
-        from gspnr_cli.planning.reachability import _unsafe_left
+        from gspnr_cli.planning.traps import unsafe_left as _unsafe_left
 
         assert _kernel_unsafe(chain(False), False, 1000, 1000) == 0
         assert _unsafe_left(explore(chain(False), check_traps=False), 64) == -1
@@ -245,7 +245,7 @@ def test_hash_collisions_are_detected_and_retried(root, monkeypatch):
 
     net = load_net(str(root / "models/cleaning.yaml"))
     expected = explore(net)
-    real_init = R._Hasher.__init__
+    real_init = R.MarkingHasher.__init__
     seeds = []
 
     def weak(self, n_places, seed):
@@ -254,7 +254,7 @@ def test_hash_collisions_are_detected_and_retried(root, monkeypatch):
         if len(seeds) == 1:
             self.m1[:] = self.m1[0]
 
-    monkeypatch.setattr(R._Hasher, "__init__", weak)
+    monkeypatch.setattr(R.MarkingHasher, "__init__", weak)
     got = explore(net)
     assert len(seeds) == 2  # the weak seed failed, the next one succeeded
     assert np.array_equal(got.markings, expected.markings)
@@ -497,7 +497,7 @@ def test_work_counts_places_transitions_firings_and_new_markings(root, monkeypat
     assert ex.rows == ss.n_states
     assert ex.work == (P + T) * ss.n_states + len(ss.src) + P * (ss.n_states - 1)
     monkeypatch.setattr(jit, "compiles_from", lambda: R.kernel_units(10 * (2 * P + T + 1)))
-    fresh = R._Exploration(net, R._Arcs(net), R._Hasher(P, 1), False, np.uint8, np.int32, np.uint8)
+    fresh = R._Exploration(net, R._Arcs(net), R.MarkingHasher(P, 1), False, np.uint8, np.int32, np.uint8)
     assert fresh._interpreted_rows() == 10
     # 29.5 rows of the steps per row seen so far left: 30 rows
     monkeypatch.setattr(jit, "compiles_from", lambda: R.kernel_units(ex.work + 29.5 * ex.work / ex.rows))

@@ -29,7 +29,9 @@ server does not know gets status UNKNOWN (result) or ERROR_UNKNOWN_GOAL_ID (canc
 that already ended ERROR_GOAL_TERMINATED, as rcl_action does.
 
 It prints ``ready`` on stdout once every server exists, records one JSON line per event with
-``--record`` (``t`` wall Unix time, ``server``, ``event``, ``uuid`` hex, details), and exits 0 on
+``--record`` (``t`` wall Unix time, ``pid``, ``server``, ``event``, ``uuid`` hex, details; event
+``clients`` with ``count`` whenever the number of cancel clients in its graph changes: a client
+it can answer), and exits 0 on
 SIGTERM/SIGINT. ROS environment rule: it refuses to start (exit 2) unless ``ROS_DOMAIN_ID`` is
 set and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``.
 """
@@ -96,13 +98,16 @@ class Robot:
         self.status_pub = node.create_publisher(GoalStatusArray, base + "status", status_qos)
         self._status_cls = GoalStatusArray
         self._pending_race: list[tuple[float, Goal]] = []
+        self._cancel_name = base + "cancel_goal"
+        self._clients = 0                   # cancel clients this server's graph shows
+        self._next_count = 0.0
 
     # --- helpers
 
     def record(self, event: str, goal: Goal | None = None, **extra) -> None:
         if self._record is None:
             return
-        line = {"t": time.time(), "server": self.name, "event": event,
+        line = {"t": time.time(), "pid": os.getpid(), "server": self.name, "event": event,
                 **({"uuid": goal.uuid.hex()} if goal is not None else {}), **extra}
         self._record.write(json.dumps(line) + "\n")
         self._record.flush()
@@ -161,6 +166,12 @@ class Robot:
 
     def poll(self) -> None:
         now = time.monotonic()
+        if now >= self._next_count:        # record when clients come and go (they can cancel)
+            self._next_count = now + 0.1
+            n = self.node.count_clients(self._cancel_name)
+            if n != self._clients:
+                self._clients = n
+                self.record("clients", count=n)
         while True:
             request, header = self._take(self.send_srv)
             if header is None:
@@ -177,7 +188,7 @@ class Robot:
                 break
             uuid = bytes(request.goal_id.uuid)
             g = self.goals.get(uuid)
-            self.record("result_request", g, known=g is not None)
+            self.record("result_request", g, known=g is not None, **({} if g else {"uuid": uuid.hex()}))
             if g is None:
                 response = self.cls.Impl.GetResultService.Response(status=UNKNOWN)
                 self.result_srv.send_response(response, header)

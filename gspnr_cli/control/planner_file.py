@@ -1,0 +1,138 @@
+"""Reading planner files (``kind: planner``, YAML or TOML) against a net.
+
+Format and semantics: ``docs/planner.md`` and :mod:`gspnr_cli.control.planner`. Every problem is
+one located line (``lookahead.yaml:3:7: base: ...``), as for rules files.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from gspnr_cli.errors import GspnrError, GspnrErrors
+from gspnr_cli.io.source import Source, load
+from gspnr_cli.model.net import TIMED, Net
+
+__all__ = ["PlannerFile", "PlannerSpec", "load_planner", "planner_from_source", "is_planner_file"]
+
+KIND = "planner"
+
+
+class PlannerFile(BaseModel):
+    """An online planner: rollouts of a base policy from each choice, the best one taken."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    kind: Literal["planner"] = Field(description="Always 'planner'.")
+    name: Optional[Annotated[str, Field(min_length=1)]] = Field(
+        None, description="The policy's label (default: the file name without suffix).")
+    base: Annotated[str, Field(min_length=1)] = Field(
+        description="The base policy the rollouts follow: random, first, or a rules file "
+                    "(a path relative to this file).")
+    budget_ms: Annotated[float, Field(gt=0)] = Field(
+        description="Wall time per decision (milliseconds): a hard cap; decisions cut by it are counted.")
+    seed: Annotated[int, Field(ge=0)] = Field(description="Seed of the rollouts' random numbers.")
+    method: Literal["rollout"] = Field("rollout", description="rollout: one-step lookahead over the base policy.")
+    rollouts: Annotated[int, Field(ge=1, le=100_000)] = Field(
+        16, description="Rollouts per candidate choice (the fixed work of a decision).")
+    batch: Annotated[int, Field(ge=1)] = Field(
+        4, description="Rollouts per candidate in one round (the budget is checked between rounds).")
+    horizon: Optional[Annotated[float, Field(gt=0)]] = Field(
+        None, description="Model time each rollout covers; its reward over that time is the choice's score "
+                          "(default: 3 mean delays of the net's median timed transition).")
+    margin_se: Annotated[float, Field(ge=0)] = Field(
+        1.0, description="A choice replaces the base policy's only when its mean rollout reward beats the "
+                         "base's by this many standard errors (0: always the best score).")
+    allow_wait: bool = Field(False, description="Offer the wait action (as --allow-wait).")
+
+
+class PlannerSpec:
+    """A validated planner file: its settings and the base policy (a RuleSet for a rules file)."""
+
+    def __init__(self, model: PlannerFile, name: str, source: str, base_kind: str, base_rules, net_id: str):
+        self.model, self.name, self.source = model, name, source
+        self.base_kind, self.base_rules, self.net_id = base_kind, base_rules, net_id
+        self.budget_ms, self.seed, self.rollouts = float(model.budget_ms), int(model.seed), int(model.rollouts)
+        self.batch, self.allow_wait = min(int(model.batch), int(model.rollouts)), bool(model.allow_wait)
+        self.horizon = float(model.horizon) if model.horizon is not None else 10.0
+        self.base = model.base
+        self.margin_se = float(model.margin_se)
+
+    def describe(self) -> dict:
+        return {"base": self.base, "budget_ms": self.budget_ms, "seed": self.seed, "method": self.model.method,
+                "rollouts": self.rollouts, "batch": self.batch, "horizon": self.horizon, "margin_se": self.margin_se,
+                "allow_wait": self.allow_wait}
+
+
+def is_planner_file(path: str) -> bool:
+    """Whether the YAML/TOML file at ``path`` declares ``kind: planner`` (False when unreadable:
+    the loader that follows reports the problem)."""
+    try:
+        data = load(path).data
+    except GspnrError:
+        return False
+    return isinstance(data, dict) and data.get("kind") == KIND
+
+
+def load_planner(path: str, net: Net) -> PlannerSpec:
+    """Parse a planner file and check it (and its base rules file) against ``net``."""
+    return planner_from_source(load(path), net)
+
+
+def planner_from_source(source: Source, net: Net) -> PlannerSpec:
+    data = source.data
+    if not isinstance(data, dict) or data.get("kind") != KIND:
+        raise source.error(("kind",) if isinstance(data, dict) and "kind" in data else (),
+                           f"not a planner file: expected 'kind: {KIND}'")
+    try:
+        model = PlannerFile.model_validate(data)
+    except ValidationError as exc:
+        raise _errors(exc, source) from None
+    base_kind, rules = model.base, None
+    if model.base not in ("random", "first"):
+        if Path(model.base).suffix.lower() not in (".yaml", ".yml", ".toml"):
+            raise source.error(("base",), f"base: expected random, first or a rules file (got {model.base!r})")
+        path = Path(model.base)
+        if not path.is_absolute() and source.name not in ("<stdin>", ""):
+            path = Path(source.name).parent / path
+        from gspnr_cli.control.rules_file import load_rules
+
+        if not path.exists():
+            raise source.error(("base",), f"base: rules file {str(path)!r} not found")
+        rules = load_rules(str(path), net)
+        base_kind = "rules"
+    name = model.name or (Path(source.name).stem if source.name != "<stdin>" else "planner")
+    spec = PlannerSpec(model, name, source.name, base_kind, rules, net.net_id)
+    if model.horizon is None:
+        spec.horizon = default_horizon(net)
+    return spec
+
+
+def default_horizon(net: Net) -> float:
+    """3 mean delays of the net's median timed transition (1/rate), 10 without timed ones."""
+    import numpy as np
+
+    rates = np.asarray(net.rate)[np.asarray(net.kind) == TIMED]
+    return float(3.0 / np.median(rates)) if len(rates) else 10.0
+
+
+def _errors(exc: ValidationError, source: Source) -> GspnrErrors:
+    from gspnr_cli.io import say
+
+    out = []
+    fields = list(PlannerFile.model_fields)
+    for e in exc.errors():
+        loc = tuple(p for p in e["loc"] if isinstance(p, (int, str)))
+        if e["type"] == "extra_forbidden":
+            import difflib
+
+            name = str(loc[-1])
+            close = difflib.get_close_matches(name, fields, n=1, cutoff=0.6)
+            out.append(source.error(loc, f"unknown field '{name}'" + (f" (did you mean '{close[0]}'?)" if close else "")))
+        elif e["type"] == "missing":
+            out.append(source.error((), f"missing field '{loc[-1]}'"))
+        else:
+            out.append(source.error(loc, f"{'.'.join(str(p) for p in loc)}: {say(e)}"))
+    return GspnrErrors(out[:20])
