@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 
 MAX_PATH = 120  # characters of a path in an error line; longer ones keep their two ends
-_LONG_PATH = re.compile(r"[^\s'\"()]*[/\\][^\s'\"()]*")
+_WORD_BREAK = re.compile(r"([\s'\"()]+)")  # words between these; a path is a word with a '/' or '\\'
 
 
 def shorten_path(path: str, limit: int = MAX_PATH) -> str:
@@ -25,9 +25,11 @@ def shorten_path(path: str, limit: int = MAX_PATH) -> str:
 
 def _shorten_paths(text: str) -> str:
     """Every path-like word of ``text`` longer than :data:`MAX_PATH`, shortened in the middle."""
-    if len(text) <= MAX_PATH:
+    if len(text) <= MAX_PATH or ("/" not in text and "\\" not in text):
         return text
-    return _LONG_PATH.sub(lambda m: shorten_path(m.group(0)), text)
+    # one linear split (a regex search for path-like words backtracked: 171 s on 100,000 characters)
+    parts = _WORD_BREAK.split(text)
+    return "".join(shorten_path(w) if len(w) > MAX_PATH and ("/" in w or "\\" in w) else w for w in parts)
 
 
 class GspnrError(Exception):

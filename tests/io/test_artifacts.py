@@ -597,18 +597,26 @@ def test_stdout_full(nav):
     assert process_error(p, "/dev/full").endswith("cannot write: No space left on device")
 
 
+def _shortened(line: str, path) -> None:
+    """The error names ``path`` by its two ends, cut in the middle (``errors.shorten_path``)."""
+    from gspnr_cli.errors import shorten_path
+
+    assert line.startswith(f"error: {shorten_path(str(path))}: ")
+    assert f"…({len(str(path)):,} characters)…" in line and str(path).endswith(shorten_path(str(path))[-20:])
+
+
 def test_names_too_long(nav, tmp_path):
     long_name = "n" * 300
     deep = "/".join(["d" * 200] * 25)  # past PATH_MAX
     for bad in (tmp_path / (long_name + ".yaml"), tmp_path / deep / "x.yaml"):
         line = one_error(gspnr("validate", bad))
-        assert line.startswith(f"error: {str(bad)[:200]}")  # (a 5000-character path is cut short)
+        _shortened(line, bad)
         assert "File name too long" in line or len(bad.name) < 255
         one_error(gspnr("policy", "show", str(bad)[:-5] + ".npz"))
         one_error(gspnr("simulate", nav["net"], "-p", str(bad)[:-5] + ".npz", "--runs", "2", "--horizon", "5"))
     for bad in (tmp_path / (long_name + ".json"), tmp_path / deep / "net.json"):
         line = one_error(gspnr("compose", NAV, "-o", bad))
-        assert line.startswith(f"error: {str(bad)[:200]}")
+        _shortened(line, bad)
         assert "File name too long" in line or len(bad.name) < 255
         one_error(gspnr("solve", nav["net"], "-o", str(bad)[:-5] + ".npz"))
         one_error(gspnr("simulate", nav["net"], "-p", "random", "--runs", "2", "--horizon", "5", "-o",
