@@ -13,6 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from gspnr_cli.errors import GspnrError, GspnrErrors
 from gspnr_cli.io.source import Source, load
+from gspnr_cli.model.names import did_you_mean
 from gspnr_cli.model.net import TIMED, Net
 
 __all__ = ["PlannerFile", "PlannerSpec", "load_planner", "planner_from_source", "is_planner_file"]
@@ -126,11 +127,8 @@ def _errors(exc: ValidationError, source: Source) -> GspnrErrors:
     for e in exc.errors():
         loc = tuple(p for p in e["loc"] if isinstance(p, (int, str)))
         if e["type"] == "extra_forbidden":
-            import difflib
-
             name = str(loc[-1])
-            close = difflib.get_close_matches(name, fields, n=1, cutoff=0.6)
-            out.append(source.error(loc, f"unknown field '{name}'" + (f" (did you mean '{close[0]}'?)" if close else "")))
+            out.append(source.error(loc, f"unknown field '{name}'" + did_you_mean(name, fields)))
         elif e["type"] == "missing":
             out.append(source.error((), f"missing field '{loc[-1]}'"))
         else:

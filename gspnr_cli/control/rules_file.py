@@ -6,7 +6,6 @@ line: ``greedy.yaml:7:11: rule 2: when: unknown place 'P1_Inspectorhigh' (did yo
 
 from __future__ import annotations
 
-import difflib
 import fnmatch
 import re
 from pathlib import Path
@@ -16,6 +15,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 
 from gspnr_cli.errors import GspnrError, GspnrErrors
 from gspnr_cli.io.source import Source, load
+from gspnr_cli.model.names import did_you_mean
 from gspnr_cli.model.net import ACTION, KIND_NAMES, Net
 from gspnr_cli.model.predicates import PredicateError, parse_predicate
 from gspnr_cli.control.rules import FALLBACKS, SPECIAL, Rule, RuleSet, pattern_transitions
@@ -97,8 +97,7 @@ def _validation_errors(exc: ValidationError, source: Source) -> GspnrErrors:
         if e["type"] == "extra_forbidden":
             name = str(e["loc"][-1])
             allowed = _FIELDS.get(("rules",) if label else (), [])
-            close = difflib.get_close_matches(name, allowed, n=1, cutoff=0.6)
-            text = f"unknown field '{name}'" + (f" (did you mean '{close[0]}'?)" if close else "")
+            text = f"unknown field '{name}'" + did_you_mean(name, allowed)
             loc = loc + (name,)
         elif e["type"] == "missing":
             text = f"missing field '{fields[-1]}'"
@@ -147,8 +146,7 @@ def _check_pattern(source: Source, net: Net, loc: tuple, label: str, pattern: st
     hint = " (the wait action is written @wait)" if pattern in ("wait", "random", "switch") else ""
     if not hint:
         actions = [t for j, t in enumerate(net.transitions) if int(net.kind[j]) == ACTION]
-        close = difflib.get_close_matches(pattern, actions, n=1)
-        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        hint = did_you_mean(pattern, actions)
     raise source.error(loc, f"{label}: prefer: '{pattern}' matches no transition of the net{hint}")
 
 

@@ -376,10 +376,9 @@ def _glob(text: str) -> str:
 
 
 def _close(name: str, names: tuple[str, ...]) -> str:
-    import difflib
+    from gspnr_cli.model.names import did_you_mean
 
-    close = difflib.get_close_matches(name, list(names), n=1)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+    return did_you_mean(name, names)
 
 
 

@@ -19,7 +19,6 @@ only; a pattern must match at least one place.
 
 from __future__ import annotations
 
-import difflib
 import fnmatch
 import re
 from dataclasses import dataclass, field
@@ -28,6 +27,7 @@ from typing import Callable
 import numpy as np
 
 from gspnr_cli.errors import GspnrError
+from gspnr_cli.model.names import did_you_mean
 
 __all__ = ["Predicate", "PredicateError", "parse_predicate", "OPERATORS"]
 
@@ -356,6 +356,5 @@ class _Parser:
             return i
         if _GLOB.search(t.text):
             raise self.fail(f"'{t.text}' is a pattern: write sum({t.text})", t.col)
-        close = difflib.get_close_matches(t.text, self.places, n=1)
-        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        hint = did_you_mean(t.text, self.places)
         raise self.fail(f"unknown place '{t.text}'{hint}", t.col)
