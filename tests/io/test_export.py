@@ -409,7 +409,9 @@ def _compare_jani(net, tmp_path: Path, ss=None, objectives=("average", "total", 
     return checked
 
 
-@pytest.mark.parametrize("model", [m for m in MODELS if "solar_farm" not in m])
+# the solar farm (192,885 markings) and its finite variant inspect_once (136,373) are the two
+# largest: the first has its own test below, which exercises the export at that size
+@pytest.mark.parametrize("model", [m for m in MODELS if "solar_farm" not in m and "inspect_once" not in m])
 def test_jani_shipped_models_match_ours(model, tmp_path):
     checked = _compare_jani(load_net(str(ROOT / model)), tmp_path)
     assert checked.get("average")
