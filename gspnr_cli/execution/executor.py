@@ -928,9 +928,13 @@ class Executor:
         return g.attempt + 1 if g.attempt <= self.plan.activities[g.place].retries else 1
 
     def _step_after_events(self) -> None:
+        # settle first: in a vanishing marking (e.g. a timer just fired and a decision is due) no
+        # timed transition is enabled, so a done robot's firing checked only there, before the
+        # decision, waited for the next goal event, and with none to come (the other robots done
+        # too, only timers running) it never fired: the run idled to --max-time
+        self._settle()
         while self._fire_done():
             self._settle()
-        self._settle()
         self._check_stop()
         self._dispatch()
         self._schedule_env()
