@@ -102,7 +102,8 @@ DEFAULT_LOST_AFTER = 3.0
 _CALL_TIMEOUT = 5.0       # wall seconds to wait for the ROS thread to run a posted call
 _JOIN_TIMEOUT = 3.0       # wall seconds close() waits for the spin thread
 _GRAPH_PERIOD = 2.0       # wall seconds between checks for duplicate servers during a run
-_SETTLE = 0.3             # wall seconds preflight keeps looking at the graph once all are up
+_SETTLE = 1.0             # wall seconds preflight keeps looking at the graph once all are up (0.3 s missed
+                          # a second server on a name now and then: endpoints arrive participant by participant)
 _FEEDBACK_SUFFIX = "_FeedbackMessage"
 _UNNAMED = "(a node not yet named in the graph)"
 _NAMES_WAIT = 2.0         # wall seconds preflight waits for the graph to name offering nodes
