@@ -43,7 +43,8 @@ class GspnrError(Exception):
         self.line = line
         self.col = col
 
-    def __str__(self) -> str:
+    def where(self) -> str:
+        """``file:line:col: `` (as much of it as is known), or ``''``."""
         where = ""
         if self.file:
             where = shorten_path(self.file)
@@ -52,7 +53,15 @@ class GspnrError(Exception):
                 if self.col:
                     where += f":{self.col}"
             where += ": "
-        return where + _shorten_paths(self.message.replace("\n", " "))
+        return where
+
+    def __str__(self) -> str:
+        return self.where() + _shorten_paths(self.message.replace("\n", " "))
+
+    def as_options(self) -> str:
+        """The message as the command line prints it: a :class:`ParameterError` names its
+        parameters as options; any other error is its ``str``."""
+        return str(self)
 
 
 class GspnrErrors(GspnrError):
@@ -65,20 +74,31 @@ class GspnrErrors(GspnrError):
     def __str__(self) -> str:
         return "\n".join(str(e) for e in self.errors)
 
+    def as_options(self) -> str:
+        return "\n".join(e.as_options() for e in self.errors)
+
+
+def literal(text: str) -> str:
+    """``text`` as a literal part of a :class:`ParameterError` template (braces doubled)."""
+    return text.replace("{", "{{").replace("}", "}}")
+
 
 class ParameterError(GspnrError):
     """A setting out of its range or in a combination that cannot work.
 
     ``template`` has one ``{}`` per name in ``parameters``: the library's message names the
     parameters as Python does (``gamma must be in (0, 1), got 1``); :meth:`as_options` names
-    them as the command line's options (``--gamma must be in (0, 1), got 1``).
+    them as the command line's options (``--gamma must be in (0, 1), got 1``). A parameter of
+    a file reader (``page``, ``const``) may come with the file's location.
     """
 
-    def __init__(self, template: str, *parameters: str):
-        super().__init__(template.format(*parameters))
+    def __init__(self, template: str, *parameters: str, file: str | None = None, line: int | None = None,
+                 col: int | None = None):
+        super().__init__(template.format(*parameters), file, line, col)
         self.template = template
         self.parameters = parameters
 
     def as_options(self) -> str:
         """The message with each parameter written as its option, ``--max-states`` for ``max_states``."""
-        return self.template.format(*("--" + p.replace("_", "-") for p in self.parameters))
+        text = self.template.format(*("--" + p.replace("_", "-") for p in self.parameters))
+        return self.where() + (_shorten_paths(text.replace("\n", " ")) if self.file else text)

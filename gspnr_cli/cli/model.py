@@ -27,10 +27,10 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
             docs.append(load_document(f))
         except GspnrErrors as e:
             errors.extend(e.errors)
-            results.append({"file": f, "ok": False, "errors": [str(x) for x in e.errors]})
+            results.append({"file": f, "ok": False, "errors": [x.as_options() for x in e.errors]})
         except GspnrError as e:
             errors.append(e)
-            results.append({"file": f, "ok": False, "errors": [str(e)]})
+            results.append({"file": f, "ok": False, "errors": [e.as_options()]})
     maps = [d for d in docs if d.kind == "map"]
     map_doc, map_failed = None, False
     try:
@@ -40,7 +40,7 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
             map_doc = maps[0]
     except GspnrError as e:
         errors.append(e)
-        results.append({"file": map_path, "kind": "map", "ok": False, "errors": [str(e)]})
+        results.append({"file": map_path, "kind": "map", "ok": False, "errors": [e.as_options()]})
         map_failed = True  # no mission is composed over another map in its place
     nets: dict[str, Any] = {}
     for d in sorted(docs, key=lambda d: d.kind in ("policy-rules", "execution")):  # these after the nets
@@ -51,7 +51,7 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
             elif d.kind == "execution":
                 entry.update(_validate_execution(d, nets))
             elif d.kind == "map":
-                from gspnr_cli.model.compose import map_edges
+                from gspnr_cli.model.map_graph import map_edges
 
                 nodes, edges = map_edges(d.model, d.source)  # nodes or edges listed twice, unknown ends
                 from gspnr_cli.model.map_checks import map_warnings
@@ -66,10 +66,10 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
                              warnings=_net_warnings(net, d, map_doc))
         except GspnrErrors as e:
             errors.extend(e.errors)
-            entry.update(ok=False, errors=[str(x) for x in e.errors])
+            entry.update(ok=False, errors=[x.as_options() for x in e.errors])
         except GspnrError as e:
             errors.append(e)
-            entry.update(ok=False, errors=[str(e)])
+            entry.update(ok=False, errors=[e.as_options()])
         results.append(entry)
     if json_out:
         emit_json({"ok": not errors, "files": results})

@@ -50,7 +50,7 @@ import re
 from pathlib import Path
 from typing import Mapping
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.io.pnpro_writer import layout, number
 from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, TIMED, ArcDef, Net, TransitionDef, build_net
 
@@ -280,8 +280,8 @@ def _parse_net(name: str, text: str, constants: Mapping[str, str | float], mdep:
             used.add(pname)
         v = _float(L, value, f"marking parameter '{pname}'", ln)
         if v == -7134:
-            raise L.error(f"marking parameter '{pname}' is a template without a value: give one with --const "
-                          f"{pname}=N", ln)
+            raise ParameterError(literal(f"marking parameter '{pname}' is a template without a value: give one with ")
+                                 + "{} " + literal(f"{pname}=N"), "const", file=L.name, line=ln)
         if v != int(v) or v < 0:
             raise L.error(f"marking parameter '{pname}': must be an integer >= 0 (got {value})", ln)
         mpars.append((pname, int(v)))
@@ -325,8 +325,8 @@ def _parse_net(name: str, text: str, constants: Mapping[str, str | float], mdep:
             used.add(pname)
         v = _float(L, value, f"rate parameter '{pname}'", ln)
         if v == -7134.0:
-            raise L.error(f"rate parameter '{pname}' is a template without a value: give one with --const "
-                          f"{pname}=X", ln)
+            raise ParameterError(literal(f"rate parameter '{pname}' is a template without a value: give one with ")
+                                 + "{} " + literal(f"{pname}=X"), "const", file=L.name, line=ln)
         rpars.append((pname, v))
 
     prio_of_group: list[int] = []
@@ -342,8 +342,8 @@ def _parse_net(name: str, text: str, constants: Mapping[str, str | float], mdep:
     unknown = sorted(set(given) - used)
     if unknown:
         known = ", ".join([n for n, _ in mpars] + [n for n, _ in rpars]) or "none"
-        raise GspnrError(f"--const {unknown[0]}: the file declares no parameter '{unknown[0]}' (declared: {known})",
-                         name)
+        raise ParameterError("{} " + literal(f"{unknown[0]}: the file declares no parameter '{unknown[0]}' "
+                                             f"(declared: {known})"), "const", file=name)
 
     transitions: list[TransitionDef] = []
     arcs: list[ArcDef] = []

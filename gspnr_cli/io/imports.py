@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Mapping
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import ParameterError, literal
 from gspnr_cli.io.pnml import from_pnml
 from gspnr_cli.io.pnpro import from_pnpro
 from gspnr_cli.io.xml import XmlFile, read_xml
@@ -23,7 +23,8 @@ def import_net(path: str, page: str | None = None,
 
     if path != "-" and (greatspn_net.is_greatspn_path(path) or greatspn_net.looks_like_net(path)):
         if page is not None:
-            raise GspnrError(f"--page {page}: a GreatSPN .net file holds one net (no pages)", path)
+            raise ParameterError("{} " + literal(f"{page}: a GreatSPN .net file holds one net (no pages)"), "page",
+                                 file=path)
         return greatspn_net.import_greatspn(path, constants)
     return import_xml(read_xml(path), page, constants)[0]
 

@@ -32,7 +32,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Mapping
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import ParameterError, literal
 from gspnr_cli.io.xml import (ArcSet, Constants, XmlFile, as_count, evaluate, place_def, read_xml,
                                 unique_names)
 from gspnr_cli.model.net import INFINITE, Net, TransitionDef, build_net
@@ -85,12 +85,13 @@ def from_pnml(xml: XmlFile, page: str | None = None,
         raise xml.error(root, "the PNML file has no <net>")
     if page is None:
         if len(nets) > 1:
-            raise xml.error(root, f"the file has {len(nets)} nets ({listing}): choose one with --page ID")
+            raise xml.parameter_error(root, literal(f"the file has {len(nets)} nets ({listing}): choose one with ")
+                                      + "{} ID", "page")
         net_el = nets[0]
     else:
         matching = [n for n in nets if n.get("id", "") == page]
         if not matching:
-            raise GspnrError(f"--page {page}: no such net (nets: {listing})", xml.name)
+            raise ParameterError("{} " + literal(f"{page}: no such net (nets: {listing})"), "page", file=xml.name)
         net_el = matching[0]
     for e in net_el.iter():
         if e.tag in _HIGH_LEVEL:
@@ -169,7 +170,8 @@ def from_pnml(xml: XmlFile, page: str | None = None,
 
     unused = sorted(set(consts.overrides) - consts.used)
     if unused:
-        raise GspnrError(f"--const {unused[0]}: no value in this file uses the constant '{unused[0]}'", xml.name)
+        raise ParameterError("{} " + literal(f"{unused[0]}: no value in this file uses the constant '{unused[0]}'"),
+                             "const", file=xml.name)
     name = _net_name(net_el) or ("stdin" if xml.name == "<stdin>" else Path(xml.name).stem)
     provenance = xml.provenance("PNML", net=net_el.get("id", ""), constants=consts.resolved())
     net = build_net(places, transitions, arcs.defs(), name=name, provenance=provenance)

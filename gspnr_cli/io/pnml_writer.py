@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.io.pnpro_writer import check_xml_names, layout, number
 from gspnr_cli.io.sidecar import TOOL, sidecar_text
 from gspnr_cli.model.net import ACTION, INFINITE, TIMED, Net
@@ -54,9 +54,9 @@ def check_pnml(net: Net, dialect: str = "pipe") -> None:
     if dialect == "pipe":
         for a in net.arcs():
             if a.direction == "inhibitor" and a.weight != 1:
-                raise GspnrError(f"inhibitor arc {a.place} -o {a.transition} has weight {a.weight}, which PIPE's "
-                                 f"PNML cannot hold (its inhibitor arcs have no weight): use --format pnml-storm, "
-                                 f".PNPRO or .net")
+                raise ParameterError(literal(f"inhibitor arc {a.place} -o {a.transition} has weight {a.weight}, "
+                                             f"which PIPE's PNML cannot hold (its inhibitor arcs have no weight): use ")
+                                     + "{} pnml-storm, .PNPRO or .net", "format")
 
 
 def _value(parent: ET.Element, tag: str, text: str, offset: bool = False) -> ET.Element:

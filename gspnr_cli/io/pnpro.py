@@ -32,7 +32,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Mapping
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import ParameterError, literal
 from gspnr_cli.io.xml import ArcSet, Constants, XmlFile, as_count, evaluate, place_def, unique_names
 from gspnr_cli.model.net import INFINITE, Net, PlaceDef, TransitionDef, build_net
 
@@ -62,7 +62,8 @@ def from_pnpro(xml: XmlFile, page: str | None = None,
     else:
         matching = [g for g in pages if g.get("name", "") == page]
         if not matching:
-            raise GspnrError(f"--page {page}: no such GSPN page (pages: {listing})", xml.name)
+            raise ParameterError("{} " + literal(f"{page}: no such GSPN page (pages: {listing})"), "page",
+                                 file=xml.name)
         if len(matching) > 1:
             raise xml.error(matching[1], f"two GSPN pages are named '{page}'")
         g = matching[0]

@@ -30,7 +30,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, literal
 from gspnr_cli.io.pnpro import from_pnpro
 from gspnr_cli.io.sidecar import yaml_float, yaml_str
 from gspnr_cli.io.xml import read_xml
@@ -72,7 +72,8 @@ def import_templates(path: str) -> TemplateImport:
     """The template pages of a GreatSPN project as a mission file, with notes on what was left out."""
     xml = read_xml(path)
     if xml.root.tag != "project":
-        raise xml.error(xml.root, f"--templates needs a GreatSPN project (.PNPRO), not <{xml.root.tag}>")
+        raise xml.parameter_error(xml.root, "{} " + literal(f"needs a GreatSPN project (.PNPRO), not <{xml.root.tag}>"),
+                                  "templates")
     pages = [g.get("name", "") for g in xml.root if g.tag == "gspn"]
     if not pages:
         raise xml.error(xml.root, "the project has no <gspn> page")

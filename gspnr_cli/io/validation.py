@@ -3,7 +3,6 @@ place 'P1': rate must be > 0``, with "did you mean" for unknown fields."""
 
 from __future__ import annotations
 
-import difflib
 import json
 import types
 import typing
@@ -13,6 +12,7 @@ from pydantic import BaseModel, ValidationError
 
 from gspnr_cli.errors import GspnrError, GspnrErrors
 from gspnr_cli.io.source import Source
+from gspnr_cli.model.names import closest
 from gspnr_cli.model.spec import KINDS
 
 
@@ -280,10 +280,10 @@ def validation_errors(exc: ValidationError, source: Source, model: Any = None) -
             field = inner[-1] if inner else str(loc[-1])
             text = f"unknown field '{field}'"
             allowed = _fields_of(model, loc[:-1]) if model is not None else []
-            close = difflib.get_close_matches(field, allowed, n=1, cutoff=0.6)
-            if close:
-                text += f" (did you mean '{close[0]}'?)"
-                suggested.add((loc[:-1], close[0]))
+            close = closest(field, allowed)
+            if close is not None:
+                text += f" (did you mean '{close}'?)"
+                suggested.add((loc[:-1], close))
         elif e["type"] == "missing":
             if (loc[:-1], loc[-1]) in suggested:  # the unknown field above is this one, misspelt
                 continue

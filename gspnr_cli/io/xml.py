@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Mapping
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.model.net import ArcDef, PlaceDef
 
 XML_SUFFIXES = (".pnpro", ".pnml", ".xml")
@@ -47,6 +47,11 @@ class XmlFile:
 
     def error(self, element: ET.Element | None, message: str) -> GspnrError:
         return GspnrError(message, self.name, *self.where(element))
+
+    def parameter_error(self, element: ET.Element | None, template: str, *parameters: str) -> ParameterError:
+        """A located :class:`ParameterError`: a reader's parameter (``page``, ``const``) is wrong."""
+        return ParameterError(template, *parameters, file=self.name, line=self.where(element)[0],
+                              col=self.where(element)[1])
 
     def provenance(self, fmt: str, **extra) -> dict:
         from gspnr_cli import __version__
@@ -157,10 +162,11 @@ class Constants:
         for k, v in (given or {}).items():
             if strict and k not in self.defs:
                 known = ", ".join(sorted(self.defs)) or "none"
-                raise GspnrError(f"--const {k}: {self.scope} declares no constant '{k}' (declared: {known})",
-                                 self.xml.name)
+                raise ParameterError("{} " + literal(f"{k}: {self.scope} declares no constant '{k}' (declared: {known})"),
+                                     "const", file=self.xml.name)
             if isinstance(v, bool) or not isinstance(v, (str, int, float)):
-                raise GspnrError(f"--const {k}: value must be a number (got {v!r})", self.xml.name)
+                raise ParameterError("{} " + literal(f"{k}: value must be a number (got {v!r})"), "const",
+                                     file=self.xml.name)
             self.overrides[k] = repr(float(v)) if isinstance(v, (int, float)) else str(v)
         for k in self.overrides:  # a bad value is an error even if nothing uses the constant
             self.value(k, None, f"--const {k}")
@@ -178,8 +184,9 @@ class Constants:
             text, ctype, where = self.defs[name]
             source = f"constant '{name}'"
             if text is None or not text.strip():
-                raise self.xml.error(where, f"template '{name}' has no value (no last-binding): "
-                                            f"give one with --const {name}=VALUE")
+                raise self.xml.parameter_error(where, literal(f"template '{name}' has no value (no last-binding): "
+                                                              f"give one with ") + "{} " + literal(f"{name}=VALUE"),
+                                               "const")
         else:
             known = ", ".join(sorted(set(self.defs) | set(self.overrides)))
             raise self.xml.error(element, f"{context}: unknown constant '{name}'"

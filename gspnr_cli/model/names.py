@@ -7,7 +7,7 @@ import fnmatch
 import re
 from typing import Iterable
 
-__all__ = ["did_you_mean"]
+__all__ = ["closest", "did_you_mean"]
 
 _GLOB = re.compile(r"[*?\[]")
 
@@ -28,8 +28,18 @@ def did_you_mean(name: str, names: Iterable[str]) -> str:
             return f" (names are case-sensitive: it would match '{hits[0]}')"
         close = difflib.get_close_matches(_GLOB.sub("", name), names, n=1, cutoff=0.5)
         return f" (did you mean a pattern matching '{close[0]}'?)" if close else ""
+    close = closest(name, names)
+    return f" (did you mean '{close}'?)" if close is not None else ""
+
+
+def closest(name: str, names: Iterable[str]) -> str | None:
+    """The one of ``names`` that ``name`` most likely misspells, or ``None``.
+
+    The name equal to ``name`` with the letters' case ignored, else the closest by
+    :func:`difflib.get_close_matches` (similarity ratio at least 0.6)."""
+    names = list(names)
     low = {n.lower(): n for n in names}
     if name.lower() in low:
-        return f" (did you mean '{low[name.lower()]}'?)"
+        return low[name.lower()]
     close = difflib.get_close_matches(name, names, n=1)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+    return close[0] if close else None

@@ -23,7 +23,7 @@ from __future__ import annotations
 import io
 from typing import Any, Mapping, Optional
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError
 from gspnr_cli.model.net import RESOURCE, TIMED, Net
 from gspnr_cli.model.patterns import _words, location_of, transition_key
 
@@ -93,7 +93,7 @@ def map_layout(net: Net, map_nodes: Optional[Mapping[str, Mapping[str, Any]]] = 
     if map_nodes is None:
         map_nodes = ((net.provenance or {}).get("map") or {}).get("nodes") or {}
     if not map_nodes:
-        raise GspnrError("the map view needs the net's map: compose it from a mission, or give --map FILE")
+        raise ParameterError("the map view needs the net's map: compose it from a mission, or give {} FILE", "map")
     names = list(map_nodes)
     nodes = frozenset(names)
     xy = {n: (float(v["x"]), float(v["y"])) for n, v in map_nodes.items()

@@ -14,6 +14,8 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 from pydantic_core import PydanticCustomError
 
+from gspnr_cli.model.names import closest
+
 MAX_INT = 2**31 - 1  # token counts, weights, priorities: far beyond any real net, safe for int64 sums
 
 
@@ -448,8 +450,6 @@ _ACTION_HINTS = {
 def _check_action_fields(value: dict) -> None:
     """An ``actions:`` entry's fields: the first one the shorthand does not take is an error
     that lists the fields it takes and says what to write instead (a template, mostly)."""
-    import difflib
-
     unknown = [k for k in value if k not in _ACTION_FIELDS and k != "robot_class"]
     if not unknown:
         return
@@ -457,9 +457,8 @@ def _check_action_fields(value: dict) -> None:
     hint = _ACTION_HINTS.get(field, _USE_TEMPLATE) if isinstance(field, str) else _USE_TEMPLATE
     name = value.get("name") if isinstance(value.get("name"), str) and value.get("name") else "<name>"
     hint = hint.replace("Finished<name>_*", f"Finished{name}_*")
-    close = difflib.get_close_matches(field, _ACTION_FIELDS, n=1, cutoff=0.6) \
-        if isinstance(field, str) and field not in _ACTION_HINTS else []
-    lead = f"did you mean '{close[0]}'? " if close else ""
+    close = closest(field, _ACTION_FIELDS) if isinstance(field, str) and field not in _ACTION_HINTS else None
+    lead = f"did you mean '{close}'? " if close is not None else ""
     more = [repr(k) for k in unknown[1:]]
     also = f"; also unknown here: {', '.join(more)}" if more else ""
     raise PydanticCustomError(

@@ -27,6 +27,7 @@ from typing import Any
 from gspnr_cli.simulation.durations import DISTRIBUTIONS, Dist, Durations
 from gspnr_cli.io.source import Source, load
 from gspnr_cli.model.net import TIMED, Net
+from gspnr_cli.model.names import closest
 
 __all__ = ["load_durations", "durations_from_source"]
 
@@ -52,11 +53,8 @@ def _number(src: Source, loc: tuple, value: Any, what: str, lo: float, hi: float
 
 def _close_to(keys: list[str], wanted: tuple[str, ...]) -> str | None:
     """The first of ``keys`` that looks like a misspelling of one of ``wanted``."""
-    import difflib
-
     for k in keys:
-        if k not in wanted and (difflib.get_close_matches(k, wanted, n=1, cutoff=0.6)
-                                or any(k.lower().startswith(w) for w in wanted)):
+        if k not in wanted and (closest(k, wanted) is not None or any(k.lower().startswith(w) for w in wanted)):
             return k
     return None
 

@@ -112,8 +112,9 @@ def test_template_pages(shared_data):
     assert roles == {"<1>": ROBOT, "Inspecting_<1>": ROBOT, "r.InspectionsGlobal": RESOURCE,
                      "r.RequiredInspection<1>": RESOURCE}
     assert insp.initial[insp.place_index["r.RequiredInspection<1>"]] == 1
-    with pytest.raises(GspnrError, match=r"--page mop: no such GSPN page \(pages: 'navigation', 'inspection'\)"):
+    with pytest.raises(GspnrError, match=r": page mop: no such GSPN page \(pages: 'navigation', 'inspection'\)") as e:
         import_net(path, page="mop")
+    assert ": --page mop: no such GSPN page" in e.value.as_options()  # the command line names its option
 
 
 def test_provenance_and_determinism(shared_data, tmp_path):
@@ -190,8 +191,9 @@ def test_pnpro_constants_templates_and_expressions(tmp_path):
 def test_pnpro_template_without_value(tmp_path):
     path = pnpro(tmp_path, '<template name="N" type="INTEGER"/><place name="P" marking="N"/>'
                            '<transition name="T" type="EXP"/>', '<arc head="T" tail="P" kind="INPUT"/>')
-    with pytest.raises(GspnrError, match=r":3:\d+: template 'N' has no value .*--const N=VALUE"):
+    with pytest.raises(GspnrError, match=r":3:\d+: template 'N' has no value .*: give one with const N=VALUE") as e:
         import_net(path)
+    assert e.value.as_options().endswith("give one with --const N=VALUE")
     assert import_net(path, constants={"N": 5}).initial[0] == 5
 
 
@@ -307,8 +309,9 @@ def test_pnml_constants(tmp_path):
     path = pnml(tmp_path, _place("p", "Default,N") + _trans("t", True, "mu*2") + _arc("p", "t"))
     net = import_pnml(path, constants={"N": 4, "mu": "0.5"})
     assert net.initial.tolist() == [4] and net.rate[0] == 1.0
-    with pytest.raises(GspnrError, match=r"--const k: no value in this file uses the constant 'k'"):
+    with pytest.raises(GspnrError, match=r": const k: no value in this file uses the constant 'k'") as e:
         import_pnml(path, constants={"N": 4, "mu": 1, "k": 2})
+    assert ": --const k: no value" in e.value.as_options()
 
 
 def test_loader_dispatch(shared_data, tmp_path):

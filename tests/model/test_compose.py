@@ -616,8 +616,9 @@ def test_mission_without_map_key_uses_map_option(tmp_path, line_map):
             "apply:\n  - {template: nav, edges: all}\nrobots: [{at: C}]\n")
     path = _mission(tmp_path, "nomap.yaml", body, map_file=None)
     assert "map:" not in Path(path).read_text()
-    with pytest.raises(GspnrError, match="--map"):
+    with pytest.raises(GspnrError, match="give map MAP") as caught:
         load_net(path)
+    assert "give --map MAP" in caught.value.as_options()  # the command line names its option
     net = load_net(path, line_map)
     # map edges A->B, B->A (duration 4), B->C (duration 5): 3 Go + 3 At
     assert _rates(net) == {"AtA_B": 0.25, "AtB_A": 0.25, "AtB_C": 0.2}
