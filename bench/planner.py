@@ -2,11 +2,13 @@
 and the rules/random baselines, with PASS/FAIL on issue 23's targets, every ratio measured in
 this run.
 
-    .venv/bin/python bench/planner.py [--parts latency,exact,large] [--runs 100] [--horizon 500]
+    .venv/bin/python bench/planner.py [--parts latency,budget,exact,large] [--runs 100] [--horizon 500]
 
 - ``latency``: the planner's wall time per planned decision (cache hits excluded) on
   ``models/large/cleaning_grid.yaml`` (20 robots, >= 1e17 markings), ``examples/cleaning_grid_planner.yaml``
   (budget 50 ms): PASS when the median <= 50 ms and the p99 <= 200 ms;
+- ``budget``: a planner that always needs more than its budget (``--budgets``, ms): its decisions'
+  wall and CPU times; PASS when the wall p99 <= 1.1 x budget + 2 ms;
 - ``exact``: where ``gspnr solve --objective average`` is feasible (``models/cleaning_rooms.yaml``,
   the solar farm, ``bench/grid_family.py`` up to 5x3): the optimum, then the planner's long-run
   reward per unit of time, exact (``gspnr_cli.evaluation`` on its decision at every decision
@@ -83,17 +85,55 @@ def part_latency(runs: int, horizon: float) -> bool:
     return ok
 
 
+def part_budget(budgets: list[float]) -> bool:
+    """A planner that always needs more than its budget (64 rollouts x 60 time units per choice)
+    on ``cleaning_grid``, one run x 100: the wall time of its decisions (the budget's clock) and
+    their CPU time (a second planner on the thread's CPU clock, which a busy machine's other
+    processes do not advance). PASS when the wall p99 <= 1.1 x budget + 2 ms."""
+    from dataclasses import replace
+
+    from gspnr_cli.control.net_policy import policy_for
+    from gspnr_cli.planning import net_step as ns
+    from gspnr_cli.simulation.net_engine import simulate_net
+    from gspnr_cli.simulation.tables import SimConfig
+
+    net = load_net(str(GRID))
+    ok_all = True
+    with tempfile.TemporaryDirectory() as d:
+        for budget in budgets:
+            spec = load_planner(planner_file(Path(d), "tight", base=str(GRID_RULES), budget_ms=budget, rollouts=64,
+                                             batch=8, horizon=60), net)
+            row = []
+            for clock in (time.perf_counter, time.thread_time):
+                pl = Planner(spec, net, clock=clock)
+                pol = replace(policy_for("rules", net, spec.base_rules), external=True)
+                simulate_net(ns.net_tables(net), pol, SimConfig(runs=1, horizon=100.0, seed=1, grid=0),
+                             decide=lambda m, run, event, pl=pl: pl.decide(m))
+                lat = np.asarray(pl.latencies) * 1000.0
+                row.append((np.median(lat), np.quantile(lat, 0.99), lat.max(), pl.stats["budget_hits"], len(lat)))
+            (wm, wp, wx, wh, n), (cm, cp, cx, _, _) = row
+            ok = wp <= 1.1 * budget + 2.0
+            ok_all &= ok
+            print(f"budget   cleaning_grid, budget {budget:g} ms, {n} decisions ({wh} cut): wall median {wm:.1f} ms, "
+                  f"p99 {wp:.1f}, max {wx:.1f}; CPU median {cm:.1f} ms, p99 {cp:.1f}, max {cx:.1f}  {verdict(ok)}",
+                  flush=True)
+    return ok_all
+
+
 def exact_or_simulated(net, spec_path: str, ss, mdp, limit: int, runs: int, horizon: float) -> tuple[float, str]:
     counts = np.diff(mdp.row_start)
     n_dec = int(((counts > 1) & (mdp.state_kind == 1)).sum())
     if n_dec <= limit:
         pl = Planner(load_planner(spec_path, net), net)
         ctl = planner_controller(pl, ss, mdp, "planner")
-        return float(evaluate(ss, mdp, ctl, "average").value), f"exact, {n_dec} decision states"
+        return float(evaluate(ss, mdp, ctl, "average").value), \
+            f"exact, {n_dec} decision states, {pl.stats['budget_hits']} cut by the budget"
     s = simulate(net, [spec_path], runs, horizon)
-    c = next(iter(s.values()))["reward"]["per_time"]
+    pol = next(iter(s.values()))
+    c = pol["reward"]["per_time"]
     half = (c["ci95"][1] - c["ci95"][0]) / 2
-    return float(c["mean"]), f"simulated, {runs} runs x {horizon:g}, +- {half:.3f}"
+    return float(c["mean"]), (f"simulated, {runs} runs x {horizon:g}, +- {half:.3f}, {pol['planner']['planned']} "
+                              f"planned, {pol['planner']['budget_hits']} cut by the budget")
 
 
 INSPECT_RULES = "kind: policy-rules\nname: inspect\nrules:\n  - prefer: ['Inspect_*']\n"
@@ -102,7 +142,9 @@ INSPECT_RULES = "kind: policy-rules\nname: inspect\nrules:\n  - prefer: ['Inspec
 def part_exact(limit: int, runs: int, horizon: float, models: list[str]) -> bool:
     """Per model: the optimum, the base policy's exact value, the planner's. Bases: ``random`` on
     cleaning_rooms and the solar farm; on the grid family, where a random walk earns nothing,
-    "inspect where you stand" (one rule), with rollouts long enough to see a trip pay (300)."""
+    "inspect where you stand" (one rule), with rollouts long enough to see a trip pay (300) and
+    depth 2 (a rollout over the depth-1 planner: at depth 1, 5x3 stops at a site worth 8 whose
+    neighbours are all worse, two steps short of the sites worth 10)."""
     from grid_family import grid_net
 
     from gspnr_cli.control.rules import controller_from_rules
@@ -122,7 +164,7 @@ def part_exact(limit: int, runs: int, horizon: float, models: list[str]) -> bool
             res = solve(net, "average")
             opt = float(res.summary["value"])
             if name.startswith("grid"):
-                spec = planner_file(Path(d), "planner", budget_ms=1000, base="inspect.yaml", horizon=300)
+                spec = planner_file(Path(d), "planner", budget_ms=1000, base="inspect.yaml", horizon=300, depth=2)
                 base_ctl = controller_from_rules(load_rules(str(Path(d) / "inspect.yaml"), net), res.states, res.mdp)
                 base_name = "inspect rules"
             else:
@@ -158,7 +200,8 @@ def part_large(runs: int, horizon: float) -> bool:
 
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--parts", default="latency,exact,large")
+    ap.add_argument("--parts", default="latency,budget,exact,large")
+    ap.add_argument("--budgets", default="10,50", help="budget: the budgets (ms) of the tight planner")
     ap.add_argument("--runs", type=int, default=100)
     ap.add_argument("--horizon", type=float, default=500.0)
     ap.add_argument("--latency-runs", type=int, default=3)
@@ -174,6 +217,8 @@ def main() -> int:
     ok = True
     if "latency" in parts:
         ok &= part_latency(a.latency_runs, a.horizon)
+    if "budget" in parts:
+        ok &= part_budget([float(b) for b in a.budgets.split(",")])
     if "exact" in parts:
         ok &= part_exact(a.exact_decisions, a.exact_runs, a.exact_horizon, [m for m in a.models.split(",") if m])
     if "large" in parts:

@@ -35,7 +35,14 @@ class PlannerFile(BaseModel):
     budget_ms: Annotated[float, Field(gt=0)] = Field(
         description="Wall time per decision (milliseconds): a hard cap; decisions cut by it are counted.")
     seed: Annotated[int, Field(ge=0)] = Field(description="Seed of the rollouts' random numbers.")
-    method: Literal["rollout"] = Field("rollout", description="rollout: one-step lookahead over the base policy.")
+    method: Literal["rollout"] = Field("rollout", description="rollout: lookahead over the base policy (see depth).")
+    depth: Annotated[int, Field(ge=1, le=3)] = Field(
+        1, description="1: the rollouts follow the base policy (one-step lookahead); d > 1: their first inner_steps "
+                       "decisions are the depth-(d-1) planner's, then the base's (nested rollout).")
+    inner_rollouts: Annotated[int, Field(ge=1, le=100_000)] = Field(
+        8, description="Rollouts per candidate choice of the inner planners (depth > 1).")
+    inner_steps: Annotated[int, Field(ge=1, le=1_000)] = Field(
+        8, description="Decisions of each rollout taken by the inner planner before the base takes over (depth > 1).")
     rollouts: Annotated[int, Field(ge=1, le=100_000)] = Field(
         16, description="Rollouts per candidate choice (the fixed work of a decision).")
     batch: Annotated[int, Field(ge=1)] = Field(
@@ -60,11 +67,14 @@ class PlannerSpec:
         self.horizon = float(model.horizon) if model.horizon is not None else 10.0
         self.base = model.base
         self.margin_se = float(model.margin_se)
+        self.depth, self.inner_rollouts, self.inner_steps = int(model.depth), int(model.inner_rollouts), \
+            int(model.inner_steps)
 
     def describe(self) -> dict:
         return {"base": self.base, "budget_ms": self.budget_ms, "seed": self.seed, "method": self.model.method,
                 "rollouts": self.rollouts, "batch": self.batch, "horizon": self.horizon, "margin_se": self.margin_se,
-                "allow_wait": self.allow_wait}
+                "allow_wait": self.allow_wait, "depth": self.depth, "inner_rollouts": self.inner_rollouts,
+                "inner_steps": self.inner_steps}
 
 
 def is_planner_file(path: str) -> bool:

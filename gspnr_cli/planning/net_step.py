@@ -267,6 +267,35 @@ def run_block(lo, hi, U, E, M, wc, t, rew, ev, zc, active, force, H, finite_h, m
     buf_d = np.zeros(T + 1, np.int64)
     ch = np.zeros(T + 3, np.int64)
     stack = np.zeros(len(prog) + 1, np.bool_)
+
+    def holds(i, r):
+        # program i (postfix; rule i's condition, or the target's at n_rules) on M[r]; empty: True
+        sp = 0
+        pc = prog_ptr[i]
+        while pc < prog_ptr[i + 1]:
+            op = prog[pc]
+            if op == 0:
+                a = prog[pc + 1]
+                val = atom_const[a]
+                for q in range(atom_ptr[a], atom_ptr[a + 1]):
+                    val += atom_coef[q] * M[r, atom_place[q]]
+                o = atom_op[a]
+                stack[sp] = (val < 0) if o == 0 else (val <= 0) if o == 1 else (val == 0) if o == 2 else \
+                    (val != 0) if o == 3 else (val >= 0) if o == 4 else (val > 0)
+                sp += 1
+                pc += 2
+            else:
+                if op == 1:
+                    stack[sp - 1] = not stack[sp - 1]
+                elif op == 2:
+                    sp -= 1
+                    stack[sp - 1] = stack[sp - 1] and stack[sp]
+                else:
+                    sp -= 1
+                    stack[sp - 1] = stack[sp - 1] or stack[sp]
+                pc += 1
+        return stack[0] if sp > 0 else True
+
     done = 0
     for r in range(lo, hi):
         if active[r] != 1:
@@ -389,35 +418,7 @@ def run_block(lo, hi, U, E, M, wc, t, rew, ev, zc, active, force, H, finite_h, m
                                 break
                         if pick < 0:
                             continue
-                        holds = True
-                        sp = 0
-                        pc = prog_ptr[i]
-                        while pc < prog_ptr[i + 1]:
-                            op = prog[pc]
-                            if op == 0:
-                                a = prog[pc + 1]
-                                val = atom_const[a]
-                                for q in range(atom_ptr[a], atom_ptr[a + 1]):
-                                    val += atom_coef[q] * M[r, atom_place[q]]
-                                o = atom_op[a]
-                                b = (val < 0) if o == 0 else (val <= 0) if o == 1 else (val == 0) if o == 2 else \
-                                    (val != 0) if o == 3 else (val >= 0) if o == 4 else (val > 0)
-                                stack[sp] = b
-                                sp += 1
-                                pc += 2
-                            else:
-                                if op == 1:
-                                    stack[sp - 1] = not stack[sp - 1]
-                                elif op == 2:
-                                    sp -= 1
-                                    stack[sp - 1] = stack[sp - 1] and stack[sp]
-                                else:
-                                    sp -= 1
-                                    stack[sp - 1] = stack[sp - 1] or stack[sp]
-                                pc += 1
-                        if sp > 0:
-                            holds = stack[0]
-                        if not holds:
+                        if not holds(i, r):
                             continue
                         k = int(u * nm)
                         if k >= nm:
@@ -520,33 +521,7 @@ def run_block(lo, hi, U, E, M, wc, t, rew, ev, zc, active, force, H, finite_h, m
                         mm = tmap[fired]
                         if mm >= 0:
                             hist[r, mm, gi[r]] += 1
-                if has_target:
-                    sp = 0
-                    pc = prog_ptr[n_rules]
-                    while pc < prog_ptr[n_rules + 1]:
-                        op = prog[pc]
-                        if op == 0:
-                            a = prog[pc + 1]
-                            val = atom_const[a]
-                            for q in range(atom_ptr[a], atom_ptr[a + 1]):
-                                val += atom_coef[q] * M[r, atom_place[q]]
-                            o = atom_op[a]
-                            b = (val < 0) if o == 0 else (val <= 0) if o == 1 else (val == 0) if o == 2 else \
-                                (val != 0) if o == 3 else (val >= 0) if o == 4 else (val > 0)
-                            stack[sp] = b
-                            sp += 1
-                            pc += 2
-                        else:
-                            if op == 1:
-                                stack[sp - 1] = not stack[sp - 1]
-                            elif op == 2:
-                                sp -= 1
-                                stack[sp - 1] = stack[sp - 1] and stack[sp]
-                            else:
-                                sp -= 1
-                                stack[sp - 1] = stack[sp - 1] or stack[sp]
-                            pc += 1
-                    if sp > 0 and stack[0]:
+                if has_target and prog_ptr[n_rules + 1] > prog_ptr[n_rules] and holds(n_rules, r):
                         o_hit[r] = tn
                         stop = True
                 if not stop and ev[r] >= max_events:

@@ -305,7 +305,7 @@ def _stages(cell: Cell, net, summary: dict[str, Any], files: dict[str, bytes]) -
     from gspnr_cli.evaluation import evaluate
     from gspnr_cli.planning.policy_file import to_bytes
     from gspnr_cli.planning.planner import SolveOptions, solve
-    from gspnr_cli.simulation import SimConfig, simulate, summarize
+    from gspnr_cli.simulation import SimConfig
 
     do, metrics = cell.do, summary["metrics"]
     keep = do_metrics = do["metrics"]
@@ -335,14 +335,65 @@ def _stages(cell: Cell, net, summary: dict[str, Any], files: dict[str, bytes]) -
     if do.get("simulate") is not None:
         sim = do["simulate"]
         summary["simulate"] = {}
+        too_large = False  # engine auto: the state space is past --max-states (found once per cell)
         for spec, label in zip(sim["policies"], cell.labels["simulate"]):
-            ss, mdp, ctl = subjects.get(spec, label, sim["allow_wait"])
             cfg = SimConfig(runs=int(sim["runs"]), horizon=float(sim["horizon"]), seed=cell.seed, grid=0,
                             track=tuple(track), label=label)
-            data = simulate(ss, mdp, ctl, cfg)
-            s = summarize(data, net, cfg, missing_states=int(ctl.missing.sum()))
+            s = None
+            if _on_table(spec, sim.get("engine", "auto"), too_large):
+                s = _simulate_table(subjects, spec, label, sim, cfg)
+                too_large = s is None
+            if s is None:
+                s = _simulate_net(net, spec, label, sim, cfg)
             summary["simulate"][label] = s
             got = {"value": s["reward"]["total"]["mean"], "reward_rate": s["reward"]["per_time"]["mean"],
                    "throughput": s["tracked"]["per_time"]["mean"] if "tracked" in s else None}
             for m in keep:
                 metrics[f"simulate.{label}.{m}"] = got[m]
+
+
+def _on_table(spec: str, engine: str, too_large: bool = False) -> bool:
+    """Whether a simulate stage's policy starts on the table engine (``engine: auto``: all but
+    planner files, as ``gspnr simulate --engine auto``, unless the state space is ``too_large``)."""
+    if spec == SOLVED or engine != "auto":
+        return engine != "net" or spec == SOLVED
+    if too_large or spec in ("random", "first"):
+        return not too_large
+    from gspnr_cli.control.specs import spec_kind
+
+    return spec_kind(spec) != "planner"
+
+
+def _simulate_table(subjects: _Subjects, spec: str, label: str, sim: dict[str, Any], cfg) -> dict[str, Any] | None:
+    """The table engine's summary of one policy, or None (``engine: auto``) when the state space
+    is past the default ``--max-states`` and the policy needs none: the net-level engine runs it."""
+    from gspnr_cli.control.specs import spec_kind
+    from gspnr_cli.simulation import simulate, summarize
+
+    try:
+        ss, mdp, ctl = subjects.get(spec, label, sim["allow_wait"])
+    except GspnrError as exc:
+        if sim.get("engine", "auto") != "auto" or "--max-states" not in str(exc) or spec == SOLVED \
+                or (spec not in ("random", "first") and spec_kind(spec) == "policy"):
+            raise
+        return None
+    data = simulate(ss, mdp, ctl, cfg)
+    return summarize(data, net=subjects.net, cfg=cfg, missing_states=int(ctl.missing.sum()))
+
+
+def _simulate_net(net, spec: str, label: str, sim: dict[str, Any], cfg) -> dict[str, Any]:
+    """The net-level engine's summary of one policy (``random``, ``first``, a rules or planner
+    file; no state space): the same numbers as ``gspnr simulate --engine net`` with the cell's
+    seed, runs and horizon (:mod:`gspnr_cli.simulation.net_engine`)."""
+    import dataclasses as dc
+
+    from gspnr_cli.control.specs import load_net_subjects
+    from gspnr_cli.simulation import summarize
+    from gspnr_cli.simulation.net_engine import simulate_subject
+
+    sub = load_net_subjects([spec], net, allow_wait=sim["allow_wait"])[0]
+    sub.label = label
+    cfg = dc.replace(cfg, on_missing="error" if sub.missing_mode == "error" else "random")
+    data, _, extra = simulate_subject(net, sub, cfg)
+    return summarize(data, net, cfg, extra={"engine": "net", "kind": sub.kind, "planner": extra.get("planner")}
+                     if sub.kind == "planner" else {"engine": "net", "kind": sub.kind})

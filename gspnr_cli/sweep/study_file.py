@@ -51,7 +51,8 @@ STAGES = ("solve", "evaluate", "simulate", "metrics", "track")
 SOLVE_KEYS = {"objective": "discounted", "gamma": DEFAULT_GAMMA, "epsilon": DEFAULT_EPSILON, "method": "value-iteration",
               "minimize": False, "allow_wait": False}
 EVALUATE_KEYS = ("policies", "objective", "gamma", "allow_wait", "solver")
-SIMULATE_KEYS = ("policies", "runs", "horizon", "allow_wait")
+SIMULATE_KEYS = ("policies", "runs", "horizon", "allow_wait", "engine")
+ENGINES = ("auto", "table", "net")
 
 
 def _num(v: Any) -> bool:
@@ -207,6 +208,12 @@ def read_study(path: str) -> dict[str, Any]:
             if not _num(horizon) or not horizon > 0:
                 raise src.error(("do", stage, "horizon") if "horizon" in raw else ("do", stage),
                                 "horizon: give the model time of each run, a number > 0")
+            if raw.get("engine", "auto") not in ENGINES:  # absent: auto (a cell's id stays what it was)
+                raise src.error(("do", stage, "engine"), f"engine: must be one of {', '.join(ENGINES)} "
+                                                         f"(got {raw['engine']!r})")
+            if raw.get("engine") == "net" and SOLVED in raw["policies"]:
+                raise src.error(("do", stage, "policies"), f"policies: '{SOLVED}' needs the state space "
+                                                           f"(engine: net runs random, first, rules and planner files)")
         do[stage] = raw
     metrics = do_raw.get("metrics", list(METRICS))
     if isinstance(metrics, str):

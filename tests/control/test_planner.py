@@ -112,16 +112,12 @@ def test_budget_is_a_counted_hard_cap(tmp_path):
     net = _choice_net()
     m = np.asarray(net.initial, np.int64)
     spec = _spec(tmp_path, net, budget_ms=10, rollouts=64, batch=8, horizon=5)
-    # every clock reading takes 20 ms: the budget is over after the first round (one kernel call)
+    # every clock reading takes 20 ms: the budget is over at the first reading after the first
+    # kernel call: nothing scored, the base decides
     slow = Planner(spec, net, clock=_FakeClock(0.020))
-    assert slow.decide(m) in (ns.DEFER, net.transition_index["do2"])
-    assert slow.stats["budget_hits"] == 1 and slow.stats["rollouts"] == 3 * 8
-    # rollouts too long for one kernel call: the first round is cut, nothing scored -> the base decides
-    long = Planner(_spec(tmp_path, net, budget_ms=10, rollouts=64, batch=8, horizon=2000), net,
-                   clock=_FakeClock(0.020))
-    assert long.decide(m) == ns.DEFER
-    assert long.stats["budget_hits"] == 1 and long.stats["rollouts"] == 0
-    # 1 ms a reading: a few rounds fit, then the cap (fewer rollouts than asked)
+    assert slow.decide(m) == ns.DEFER
+    assert slow.stats["budget_hits"] == 1 and slow.stats["rollouts"] == 0
+    # 1 ms a reading: a round fits (each call sized from the measured rate), then the cap
     mid = Planner(spec, net, clock=_FakeClock(0.001))
     code = mid.decide(m)
     assert mid.stats["budget_hits"] == 1 and 3 * 8 <= mid.stats["rollouts"] < 3 * 64
@@ -130,6 +126,71 @@ def test_budget_is_a_counted_hard_cap(tmp_path):
     fast = Planner(_spec(tmp_path, net, budget_ms=60000, rollouts=64, batch=8, horizon=5), net)
     assert fast.decide(m) == net.transition_index["do2"]
     assert fast.stats["budget_hits"] == 0 and fast.stats["rollouts"] == 3 * 64
+
+
+def test_kernel_call_sizes_change_no_result(tmp_path, root, monkeypatch):
+    """Calls sized for the budget (one event each, or full blocks) give the same rollouts: a
+    run's k-th event draws the same numbers however the events are split."""
+    import gspnr_cli.control.planner as pm
+
+    net = load_net(str(root / "models" / "cleaning_rooms.yaml"))
+    ss = explore(net)
+    ms = _decision_markings(ss, build_mdp(ss))[:10]
+    out = []
+    for slice_s in (1e-9, 10.0):
+        monkeypatch.setattr(pm, "SLICE_S", slice_s)
+        pl = Planner(_spec(tmp_path, net, margin_se=0, horizon=30, rollouts=8, batch=4), net)
+        samples = []
+        orig = pl.select
+        pl.select = lambda codes, s, m, top=True: samples.append(s.copy()) or orig(codes, s, m, top)
+        out.append(([pl.decide(m) for m in ms], samples, pl.stats["events"], pl.stats["rollouts"]))
+    assert out[0][0] == out[1][0] and out[0][2:] == out[1][2:]
+    assert all(np.array_equal(a, b) for a, b in zip(out[0][1], out[1][1]))
+
+
+def _trap_net():
+    """One robot on a line of four sites N0-N1-N2-N3 (moves take 1 on average) inspecting where it
+    stands (each inspection takes 1 on average and earns 1, 8, 3, 10): from N1, one step only
+    finds worse sites, two steps find the best one (a one-step trap)."""
+    worth = [1.0, 8.0, 3.0, 10.0]
+    places = [("N0", 1), ("N1", 0), ("N2", 0), ("N3", 0)] + [(f"I{i}", 0) for i in range(4)]
+    trans, arcs, trew = [], [], {}
+    for i in range(4):
+        trans += [(f"Inspect_{i}", "action"), (f"End_{i}", "timed", 1.0)]
+        arcs += [(f"N{i}", f"Inspect_{i}", "in"), (f"I{i}", f"Inspect_{i}", "out"), (f"I{i}", f"End_{i}", "in"),
+                 (f"N{i}", f"End_{i}", "out")]
+        trew[f"End_{i}"] = worth[i]
+        for j in (i - 1, i + 1):
+            if 0 <= j < 4:
+                places.append((f"G{i}{j}", 0))
+                trans += [(f"Go_{i}{j}", "action"), (f"Arrive_{i}{j}", "timed", 1.0)]
+                arcs += [(f"N{i}", f"Go_{i}{j}", "in"), (f"G{i}{j}", f"Go_{i}{j}", "out"),
+                         (f"G{i}{j}", f"Arrive_{i}{j}", "in"), (f"N{j}", f"Arrive_{i}{j}", "out")]
+    return net_of(places, trans, arcs, transition_rewards=trew)
+
+
+def test_depth_two_sees_past_a_one_step_trap(tmp_path):
+    """Exact values: over "inspect where you stand", depth 1 climbs to the local best site (8),
+    depth 2 (a rollout over the depth-1 planner) reaches the optimum (10); same seed, same decisions."""
+    from gspnr_cli.control.rules import controller_from_rules
+    from gspnr_cli.control.rules_file import load_rules
+    from gspnr_cli.planning.planner import solve
+
+    net = _trap_net()
+    (tmp_path / "inspect.yaml").write_text("kind: policy-rules\nname: inspect\nrules:\n  - prefer: ['Inspect_*']\n")
+    res = solve(net, "average")
+    ss, mdp, opt = res.states, res.mdp, float(res.summary["value"])
+    assert abs(opt - 10.0) < 1e-5  # a robot inspecting at N3 forever: 10 per unit of time
+    base = _rate(ss, mdp, controller_from_rules(load_rules(str(tmp_path / "inspect.yaml"), net), ss, mdp))
+    values, pls = [], []
+    for depth in (1, 2, 2):
+        pl = Planner(_spec(tmp_path, net, base="inspect.yaml", depth=depth, rollouts=64, batch=16, horizon=40,
+                           inner_rollouts=32, inner_steps=2), net)
+        values.append(_rate(ss, mdp, planner_controller(pl, ss, mdp, "pl")))
+        pls.append(pl)
+    assert abs(base - 1.0) < 1e-6 and abs(values[0] - 8.0) < 1e-6  # stays at N1 (8)
+    assert abs(values[1] - 10.0) < 1e-6 and pls[1].stats["inner_planned"] > 0
+    assert pls[1].cache == pls[2].cache and pls[1].stats == pls[2].stats | {"seconds": pls[1].stats["seconds"]}
 
 
 def test_agrees_with_the_optimum_where_it_wins_clearly(tmp_path):
@@ -218,6 +279,12 @@ def test_planner_file_errors(tmp_path):
     nobase.write_text("kind: planner\nbase: nothere.yaml\nseed: 1\nbudget_ms: 5\n")
     with pytest.raises(GspnrError, match="nobase.yaml:2.*not found"):
         load_planner(str(nobase), net)
+    deep = tmp_path / "deep.yaml"
+    deep.write_text("kind: planner\nbase: random\nseed: 1\nbudget_ms: 5\ndepth: 4\ninner_steps: 0\n")
+    with pytest.raises(GspnrError) as e:
+        load_planner(str(deep), net)
+    text = str(e.value)
+    assert "deep.yaml:5" in text and "depth" in text and "deep.yaml:6" in text and "inner_steps" in text
 
 
 def test_evaluate_execute_and_solve_take_the_planner(tmp_path, root):
