@@ -11,13 +11,23 @@ on IEEE doubles (no ``fastmath``), so they return the same bits; ``tests/plannin
 
 ``GSPNR_JIT=always`` / ``never`` overrides the choice (tests and benchmarks); the default is
 ``auto``.
+
+Time spent making compiled code, rather than running it, is counted here (:func:`seconds`,
+:func:`stats`) so that callers can report it on its own and leave it out of their stages' times:
+``load`` is numba's import and each kernel's first load from the cache in this process (about
+0.5 s, then a few ms per kernel); ``compile`` is compiling a kernel for argument types missing
+from the cache (seconds per kernel, once per machine: ``scripts/warm_up.py``, run by ``make``'s
+set-up, compiles those the shipped models use). The cache lives in ``__pycache__`` beside each
+kernel's module, or under ``NUMBA_CACHE_DIR`` when set.
 """
 
 from __future__ import annotations
 
 import os
 import sys
-from typing import Callable
+import threading
+import time
+from typing import Any, Callable
 
 THRESHOLD = 200_000  # work units (inner-loop steps) from which compiling pays off
 EARLY = 5_000  # ... once numba is loaded (by an earlier kernel): only the cache load is left to pay
@@ -34,9 +44,13 @@ class Kernel:
     @property
     def compiled(self) -> Callable:
         if self._compiled is None:
+            t0 = time.perf_counter()
             import numba
 
-            self._compiled = numba.njit(cache=True, nogil=True)(self.py)
+            dispatcher = numba.njit(cache=True, nogil=True)(self.py)
+            dispatcher.compile = _timed_compile(dispatcher, self.__name__)  # (numba calls self.compile)
+            self._compiled = dispatcher
+            _add("load", time.perf_counter() - t0)
         return self._compiled
 
     def for_work(self, units: float) -> Callable:
@@ -54,6 +68,54 @@ def compiles_from() -> float:
     if mode == "always":
         return 0.0
     return EARLY if "numba" in sys.modules else THRESHOLD
+
+
+_lock = threading.Lock()
+_stats: dict[str, Any] = {"compile": 0.0, "load": 0.0, "compiled": [], "loaded": []}
+
+
+def _add(key: str, dt: float, name: str | None = None) -> None:
+    with _lock:
+        _stats[key] += dt
+        if name is not None:
+            _stats[{"compile": "compiled", "load": "loaded"}[key]].append(name)
+
+
+def _timed_compile(dispatcher: Any, name: str) -> Callable:
+    """``dispatcher.compile`` (numba's entry on a call with new argument types), timed: a load
+    from the cache counts as ``load``, anything else (a cache miss compiles) as ``compile``."""
+    from numba.core.sigutils import normalize_signature
+
+    original = dispatcher.compile
+
+    def compile(sig: Any) -> Any:
+        if tuple(normalize_signature(sig)[0]) in dispatcher.overloads:
+            return original(sig)
+        hits = sum(dispatcher._cache_hits.values())
+        t0 = time.perf_counter()
+        try:
+            return original(sig)
+        finally:
+            loaded = sum(dispatcher._cache_hits.values()) > hits
+            _add("load" if loaded else "compile", time.perf_counter() - t0, name)
+
+    return compile
+
+
+def seconds() -> float:
+    """Seconds this process has spent so far importing numba, loading kernels from its cache
+    and compiling them: subtract the difference over a stage from the stage's time."""
+    with _lock:
+        return _stats["compile"] + _stats["load"]
+
+
+def stats() -> dict[str, Any]:
+    """What making compiled kernels has cost this process so far: ``compile`` and ``load``
+    seconds (see the module docstring) and the kernels ``compiled`` and ``loaded`` (one name per
+    argument-type signature)."""
+    with _lock:
+        return {"compile": _stats["compile"], "load": _stats["load"], "compiled": list(_stats["compiled"]),
+                "loaded": list(_stats["loaded"])}
 
 
 def kernel(fn: Callable) -> Kernel:

@@ -21,7 +21,7 @@ import typer
 from rich.console import Console
 from typer.core import TyperArgument, TyperCommand, TyperGroup, TyperOption
 
-from gspnr_cli.errors import GspnrError, ParameterError
+from gspnr_cli.errors import GspnrError
 
 err = Console(stderr=True, highlight=False, soft_wrap=True)  # progress, notes, warnings, errors
 out = Console(highlight=False, soft_wrap=True)  # results: tables (--json writes stdout itself)
@@ -48,11 +48,33 @@ def cap(text: str, limit: int = MAX_MESSAGE) -> str:
 
 def fail(e: GspnrError) -> None:
     """Print an input error, one line per problem; a :class:`ParameterError` names its options."""
-    lines = (e.as_options() if isinstance(e, ParameterError) else str(e)).splitlines() or ["invalid input"]
+    lines = e.as_options().splitlines() or ["invalid input"]
     for line in lines[:MAX_LINES]:
         err.print(cap(f"error: {line}"), markup=False)
     if len(lines) > MAX_LINES:
         err.print(f"error: … and {len(lines) - MAX_LINES:,} more errors", markup=False)
+
+
+def _compile_count() -> int:
+    """How many numba kernels this process has compiled so far (0 without numba loaded)."""
+    if "gspnr_cli.jit" not in sys.modules:
+        return 0
+    return len(sys.modules["gspnr_cli.jit"].stats()["compiled"])
+
+
+def _compile_note(before: int, seconds_before: float) -> None:
+    """On stderr, the time this command spent compiling numba kernels missing from the cache
+    (never counted in a stage's time; ``make``'s set-up compiles those the shipped models use)."""
+    if _compile_count() <= before:
+        return
+    st = sys.modules["gspnr_cli.jit"].stats()
+    n = len(st["compiled"]) - before
+    err.print(f"note: compiled {n} numba kernel{'s' * (n != 1)} in {st['compile'] - seconds_before:.1f} s "
+              f"(cached: once per machine; not in the stages' times)", markup=False)
+
+
+def _compile_seconds() -> float:
+    return sys.modules["gspnr_cli.jit"].stats()["compile"] if "gspnr_cli.jit" in sys.modules else 0.0
 
 
 def command(fn: Callable) -> Callable:
@@ -60,8 +82,11 @@ def command(fn: Callable) -> Callable:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        compiled, compile_s = _compile_count(), _compile_seconds()
         try:
-            return fn(*args, **kwargs)
+            result = fn(*args, **kwargs)
+            _compile_note(compiled, compile_s)
+            return result
         except GspnrError as e:
             fail(e)
             raise typer.Exit(2)

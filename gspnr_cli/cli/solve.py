@@ -120,6 +120,9 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
     t.add_row("iterations, bound", f"{s['iterations']:,}, {s['bound']:.3g}")
     sec = s["seconds"]
     t.add_row("seconds", f"explore {sec['explore']:.3f}, build {sec['build']:.3f}, solve {sec['solve']:.3f}")
+    if sec["compile"] or sec["jit_load"]:  # not in the stages' times (gspnr_cli.jit)
+        t.add_row("numba", f"compile {sec['compile']:.3f} ({s['compiled_kernels']} kernels, cached for next time), "
+                           f"load {sec['jit_load']:.3f}" if sec["compile"] else f"load {sec['jit_load']:.3f}")
     if output is not None and output != "-":
         t.add_row("policy", output)
     (err if output == "-" else out).print(t, markup=False)  # results on stdout, unless the policy is there

@@ -111,6 +111,9 @@ class SolveOptions:
     until : str or None
         A marking predicate (docs/rules.md), the target of ``probability``, ``time`` and
         ``total`` (:mod:`gspnr_cli.planning.goals`).
+    within : float or None
+        A time bound for ``probability``: the probability of reaching ``until`` within that
+        many time units (:mod:`gspnr_cli.planning.bounded`).
     """
 
     objective: str = "discounted"
@@ -126,6 +129,7 @@ class SolveOptions:
     discount_rate: float | None = None
     half_life: float | None = None
     until: str | None = None
+    within: float | None = None
 
     @property
     def time_rate(self) -> float | None:
@@ -158,6 +162,12 @@ class SolveOptions:
         if self.until is not None and self.objective not in GOAL_OBJECTIVES:
             raise ParameterError("{} goes with {} probability, time or total, not " + self.objective,
                                  "until", "objective")
+        if self.within is not None:
+            if self.objective != "probability" or self.until is None:
+                raise ParameterError("{} (a time bound) goes with {} probability and {} PREDICATE", "within",
+                                     "objective", "until")
+            if not (math.isfinite(self.within) and self.within > 0):
+                raise ParameterError("{} must be a finite number > 0, got " + f"{self.within:g}", "within")
         if self.until is not None and self.untimed:
             raise ParameterError("{} with {} is not supported (solve the timed net)", "until", "untimed")
         if self.untimed and self.allow_wait:

@@ -10,6 +10,7 @@ import time
 from dataclasses import dataclass, replace
 from typing import Any, Callable
 
+from gspnr_cli import jit
 from gspnr_cli.model.net import Net
 from gspnr_cli.planning.mdp import MDP, build_mdp
 from gspnr_cli.planning.options import OBJECTIVES, SolveOptions
@@ -83,12 +84,13 @@ def solve(net: Net, options: SolveOptions | str | None = None, *,
     objective, gamma, epsilon, maximize = options.objective, options.gamma, options.epsilon, options.maximize
     method, allow_wait, eta, untimed = options.method, options.allow_wait, options.eta, options.untimed
     max_states, token_bound = options.max_states, options.token_bound
-    t0 = time.perf_counter()
+    jit0 = jit.stats()
+    t0 = _clock()
     ss = explore(net, allow_wait=allow_wait, max_states=max_states, token_bound=token_bound,
                  progress=on_explore)
-    t1 = time.perf_counter()
+    t1 = _clock()
     mdp = build_mdp(ss, eta=eta)
-    t2 = time.perf_counter()
+    t2 = _clock()
     if untimed:
         from gspnr_cli.planning.untimed import project, untimed as untimed_net
 
@@ -96,6 +98,13 @@ def solve(net: Net, options: SolveOptions | str | None = None, *,
         uss = explore(untimed_net(net), max_states=max_states, token_bound=token_bound, check_traps=False)
         umdp = build_mdp(uss)
         sol = project(ss, mdp, uss, umdp, _optimize(umdp, objective, gamma, epsilon, maximize, method, on_iterate))
+    elif options.within is not None:  # time-bounded reachability: a time-dependent policy
+        from gspnr_cli.planning.bounded import solve_bounded
+        from gspnr_cli.planning.goals import target_states
+
+        sol = solve_bounded(mdp, target_states(ss.markings, mdp, predicate.holds), options.within, maximize, epsilon,
+                            describe=lambda s: f"[{net.marking_str(ss.markings[int(mdp.marking[s])]) or '(empty)'}]",
+                            progress=on_iterate)
     elif options.until is not None:
         from gspnr_cli.planning.goals import solve_goal, target_states
 
@@ -111,7 +120,7 @@ def solve(net: Net, options: SolveOptions | str | None = None, *,
         sol = _optimize(mdp, objective, gamma, epsilon, maximize, method, on_iterate,
                         describe=lambda s: f"[{net.marking_str(ss.markings[int(mdp.marking[s])]) or '(empty)'}]",
                         transitions=net.transitions)
-    t3 = time.perf_counter()
+    t3 = _clock()
     # a discount in time units: gamma is the per-step discount of the timed steps (immediate ones: none)
     time_discount = {k: v for k, v in (("discount_rate", options.time_rate), ("half_life", options.half_life))
                      if v is not None}
@@ -124,6 +133,8 @@ def solve(net: Net, options: SolveOptions | str | None = None, *,
         params["untimed"] = True
     if options.until is not None:
         params["until"] = options.until
+    if options.within is not None:
+        params["within"] = float(options.within)
     policy = from_solution(net, ss, mdp, sol, params)
     counts = ss.counts()
     summary = {
@@ -141,7 +152,9 @@ def solve(net: Net, options: SolveOptions | str | None = None, *,
         "bound": float(sol.bound),
         "epsilon": epsilon,
         "net_id": net.net_id,
-        "seconds": {"explore": round(t1 - t0, 6), "build": round(t2 - t1, 6), "solve": round(t3 - t2, 6)},
+        "seconds": {"explore": round(t1 - t0, 6), "build": round(t2 - t1, 6), "solve": round(t3 - t2, 6),
+                    **_jit_seconds(jit0, jit.stats())},
+        "compiled_kernels": len(jit.stats()["compiled"]) - len(jit0["compiled"]),
     }
     if objective == "discounted":
         summary["gamma"] = gamma
@@ -150,7 +163,23 @@ def solve(net: Net, options: SolveOptions | str | None = None, *,
         summary["untimed"] = True
     if options.until is not None:
         summary["until"] = options.until
+    if options.within is not None:  # the schedule: its intervals and switches
+        summary["within"] = float(options.within)
+        summary.update({k: sol.params[k] for k in ("switches", "policy_value", "optimum_bound")})
     return Result(policy, ss, mdp, sol, summary)
+
+
+def _clock() -> float:
+    """Seconds of a clock that stops while numba is imported or a kernel loaded or compiled
+    (:func:`gspnr_cli.jit.seconds`): the stages' times leave that out."""
+    return time.perf_counter() - jit.seconds()
+
+
+def _jit_seconds(before: dict[str, Any], after: dict[str, Any]) -> dict[str, Any]:
+    """What making compiled kernels cost between two :func:`gspnr_cli.jit.stats`: ``compile``
+    (kernels missing from numba's cache), ``jit_load`` (numba's import, loads from its cache)."""
+    return {"compile": round(after["compile"] - before["compile"], 6),
+            "jit_load": round(after["load"] - before["load"], 6)}
 
 
 def _optimize(mdp: MDP, objective: str, gamma: float, epsilon: float, maximize: bool, method: str,

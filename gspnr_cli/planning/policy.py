@@ -22,10 +22,11 @@ from gspnr_cli.planning.reachability import STATE_KIND_NAMES, StateSpace
 from gspnr_cli.planning.solvers import Solution
 
 FORMAT = "gspnr-policy/1"
+FORMAT_TIMED = "gspnr-policy/2"  # with a time-dependent decision rule (``--within``): older readers refuse it
 KIND_NAMES = STATE_KIND_NAMES + ("wait copy",)
 MAX_TOKENS = int(np.iinfo(np.int64).max)  # a --marking count (marking vectors are int64)
 
-__all__ = ["Policy", "from_solution", "parse_marking", "FORMAT", "RANDOM_SWITCH", "WAIT", "STAY"]
+__all__ = ["Policy", "from_solution", "parse_marking", "FORMAT", "FORMAT_TIMED", "RANDOM_SWITCH", "WAIT", "STAY"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,6 +45,17 @@ class Policy:
     iterations: int = 0
     bound: float = 0.0
     solver: str = f"gspnr {__version__}"
+    # a time-dependent policy (solve --within T, FORMAT_TIMED): state s takes ``switch_action[i]``
+    # for ptr[s] <= i < ptr[s + 1] while the time left to ``params["within"]`` is above
+    # ``switch_left[i]`` (up to the next one); a state without entries always takes ``action[s]``
+    switch_ptr: np.ndarray | None = None  # (states + 1,) int64
+    switch_left: np.ndarray | None = None  # float64, ascending per state, the first 0
+    switch_action: np.ndarray | None = None  # int32, as ``action``
+
+    @property
+    def timed(self) -> bool:
+        """Whether the policy's decisions depend on the time left (``solve --within``)."""
+        return self.switch_ptr is not None
 
     @property
     def n_states(self) -> int:
@@ -87,7 +99,19 @@ def from_solution(net: Net, ss: StateSpace, mdp: MDP, sol: Solution, params: dic
         n_choices=np.diff(mdp.row_start).astype(np.int32),
         places=net.places, transitions=net.transitions, net_id=net.net_id,
         objective=sol.objective, params=dict(params), eta=float(mdp.eta),
-        iterations=int(sol.iterations), bound=float(sol.bound))
+        iterations=int(sol.iterations), bound=float(sol.bound), **_switches(mdp, getattr(sol, "schedule", None)))
+
+
+def _switches(mdp: MDP, schedule) -> dict[str, Any]:
+    """The policy fields of a :class:`~gspnr_cli.planning.bounded.Schedule`: the segments of the
+    states whose choice changes with the time left (the others: ``action``)."""
+    if schedule is None:
+        return {}
+    counts = np.diff(schedule.ptr)
+    keep = np.repeat(counts > 1, counts)
+    ptr = np.concatenate([[0], np.cumsum(np.where(counts > 1, counts, 0))]).astype(np.int64)
+    return {"switch_ptr": ptr, "switch_left": schedule.left[keep].astype(np.float64),
+            "switch_action": mdp.code[schedule.choice[keep]].astype(np.int32)}
 
 
 def parse_marking(text: str, places: tuple[str, ...], what: str = "--marking") -> np.ndarray:

@@ -31,7 +31,7 @@ import numpy as np
 
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning.mdp import CODE_NAMES
-from gspnr_cli.planning.policy import FORMAT, KIND_NAMES, Policy
+from gspnr_cli.planning.policy import FORMAT, FORMAT_TIMED, KIND_NAMES, Policy
 
 __all__ = ["to_bytes", "load", "save_policy", "load_policy"]
 
@@ -50,9 +50,10 @@ _INT = ("iterations",)  # 0-d int
 _NAMES = ("places", "transitions")  # (n,) str
 _PER_STATE = ("kind", "action", "values", "n_choices")  # (states,)
 ENTRIES = _TEXT + _FLOAT + _INT + _NAMES + ("markings",) + _PER_STATE
-_KINDS = {**{k: "U" for k in _TEXT + _NAMES}, **{k: "f" for k in _FLOAT + ("values",)},
-          **{k: "iu" for k in _INT + ("markings", "kind", "action", "n_choices")}}
-_NDIM = {**{k: 0 for k in _TEXT + _FLOAT + _INT}, **{k: 1 for k in _NAMES + _PER_STATE}, "markings": 2}
+_SWITCHES = ("switch_ptr", "switch_left", "switch_action")  # FORMAT_TIMED only (a time-dependent policy)
+_KINDS = {**{k: "U" for k in _TEXT + _NAMES}, **{k: "f" for k in _FLOAT + ("values", "switch_left")},
+          **{k: "iu" for k in _INT + ("markings", "kind", "action", "n_choices", "switch_ptr", "switch_action")}}
+_NDIM = {**{k: 0 for k in _TEXT + _FLOAT + _INT}, **{k: 1 for k in _NAMES + _PER_STATE + _SWITCHES}, "markings": 2}
 _DTYPE_TEXT = {"U": "text", "f": "floating-point", "iu": "integer"}
 
 
@@ -66,7 +67,7 @@ def _smallest(markings: np.ndarray) -> np.ndarray:
 
 def to_bytes(p: Policy) -> bytes:
     arrays = {
-        "format": np.array(FORMAT),
+        "format": np.array(FORMAT_TIMED if p.timed else FORMAT),
         "net_id": np.array(p.net_id),
         "objective": np.array(p.objective),
         "params": np.array(json.dumps(p.params, sort_keys=True)),
@@ -82,6 +83,9 @@ def to_bytes(p: Policy) -> bytes:
         "values": p.values.astype(np.float64),
         "n_choices": p.n_choices.astype(np.int32),
     }
+    if p.timed:
+        arrays.update(switch_ptr=p.switch_ptr.astype(np.int64), switch_left=p.switch_left.astype(np.float64),
+                      switch_action=p.switch_action.astype(np.int32))
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         for name, arr in arrays.items():
@@ -320,19 +324,21 @@ def _load(fh: IO[bytes], name: str) -> Policy:
             return _read_data(zf, info, shape, fortran, dtype, skip)
 
         fmt = _text(entry("format"))
-        if fmt != FORMAT:
-            raise GspnrError(f"unsupported policy format {_q(fmt)} (this gspnr reads {FORMAT})", name)
+        if fmt not in (FORMAT, FORMAT_TIMED):
+            raise GspnrError(f"unsupported policy format {_q(fmt)} (this gspnr reads {FORMAT} and {FORMAT_TIMED})",
+                             name)
+        wanted = ENTRIES + (_SWITCHES if fmt == FORMAT_TIMED else ())
         files = {k.removesuffix(".npy") for k in by_name}
-        unexpected = sorted(k for k in by_name if not (k.endswith(".npy") and k[:-4] in ENTRIES))
+        unexpected = sorted(k for k in by_name if not (k.endswith(".npy") and k[:-4] in wanted))
         if unexpected:
             raise _Bad(f"unexpected entr{'y' if len(unexpected) == 1 else 'ies'} "
                        f"{', '.join(_q(k) for k in unexpected[:5])}")
-        missing = sorted(set(ENTRIES) - files)
+        missing = sorted(set(wanted) - files)
         if missing:
             raise GspnrError(f"corrupted policy.npz: missing {', '.join(missing)}", name)
 
         # every header before any data: the shapes must fit together, the total under the cap
-        for key in ENTRIES:
+        for key in wanted:
             if key not in headers:
                 headers[key] = _read_header(zf, by_name[key + ".npy"])
                 _check_header(key, headers[key], by_name[key + ".npy"])
@@ -382,11 +388,36 @@ def _load(fh: IO[bytes], name: str) -> Policy:
         values = entry("values").astype(np.float64)
         if np.isnan(values).any():
             raise _Bad("'values' holds NaN")
-        return Policy(markings=markings, kind=kind.astype(np.uint8), action=action.astype(np.int32),
+        within = params.get("within")
+        if fmt == FORMAT_TIMED and not (type(within) in (int, float) and math.isfinite(within) and within > 0):
+            raise _Bad("'params' of a time-dependent policy needs its time bound 'within' (a number > 0)")
+        switches = _switches(entry, n_states, low, n_trans) if fmt == FORMAT_TIMED else {}
+        return Policy(**switches,
+                      markings=markings, kind=kind.astype(np.uint8), action=action.astype(np.int32),
                       values=values, n_choices=n_choices.astype(np.int32), places=places,
                       transitions=transitions, net_id=_text(entry("net_id")),
                       objective=_text(entry("objective")), params=params, eta=eta,
                       iterations=iterations, bound=bound, solver=_text(entry("solver")))
+
+
+def _switches(entry, n_states: int, low: int, n_trans: int) -> dict[str, np.ndarray]:
+    """The time-dependent decision rule of a FORMAT_TIMED policy, checked: ``switch_ptr`` from 0
+    to the number of segments, non-decreasing; per state, ``switch_left`` from 0, increasing,
+    finite; ``switch_action`` codes or transition indices."""
+    ptr = entry("switch_ptr").astype(np.int64)
+    left = entry("switch_left").astype(np.float64)
+    if ptr.shape != (n_states + 1,) or ptr[0] != 0 or ptr[-1] != len(left) or (np.diff(ptr) < 0).any():
+        raise _Bad(f"'switch_ptr' must run from 0 to {len(left)} over {n_states + 1} entries, never decreasing")
+    action = _in_range(entry("switch_action"), "switch_action", low, n_trans - 1, "a transition index or a code")
+    if len(action) != len(left):
+        raise _Bad(f"'switch_action' has {len(action)} entries, 'switch_left' {len(left)}")
+    first = ptr[:-1][np.diff(ptr) > 0]
+    step = np.diff(left)
+    inner = np.ones(len(left), dtype=bool)
+    inner[first] = False
+    if not np.isfinite(left).all() or (left[first] != 0).any() or (step[inner[1:]] <= 0).any():
+        raise _Bad("'switch_left' must start at 0 for each state and increase (finite times left)")
+    return {"switch_ptr": ptr, "switch_left": left, "switch_action": action.astype(np.int32)}
 
 
 def _check_header(key: str, header: tuple[tuple[int, ...], bool, np.dtype, int], info: zipfile.ZipInfo) -> None:

@@ -34,7 +34,7 @@ def test_solve_json_summary_figure1(nav, tmp_path):
     assert s["states"] == 23 and s["eta"] == pytest.approx(1.2)  # max exit rate 0.2 (2 x 0.1) + 1
     assert s["objective"] == "discounted" and s["gamma"] == 0.99
     assert s["bound"] <= 1e-6 and s["iterations"] > 0
-    assert set(s["seconds"]) == {"explore", "build", "solve"}
+    assert set(s["seconds"]) == {"explore", "build", "solve", "compile", "jit_load"}  # (jit: tests/planning/test_jit.py)
     for key in ("choices", "nonzeros", "value", "net_id"):
         assert key in s
     pol = load_policy(str(out))

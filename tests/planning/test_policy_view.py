@@ -108,5 +108,6 @@ def test_cli_by_robot_json_and_hand_written_fallback(tmp_path):
     assert runner.invoke(app, ["solve", manual, "-o", str(pol2)]).exit_code == 0
     r = runner.invoke(app, ["policy", "show", str(pol2), "--by-robot", "--net", manual])
     assert r.exit_code == 0
-    assert r.stderr.count("\n") == 1 and "not composed from a mission" in r.stderr
+    notes = [x for x in r.stderr.splitlines() if not x.startswith("note: compiled")]  # a cold numba cache
+    assert len(notes) == 1 and "not composed from a mission" in notes[0]
     assert "marking" in r.stdout and "L1=2" in r.stdout
