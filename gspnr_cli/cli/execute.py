@@ -9,6 +9,7 @@ import typer
 from rich.table import Table
 
 from gspnr_cli.cli.common import GspnrCommand, MapOpt, check_number, command, emit_json, err, load, out
+from gspnr_cli.planning.options import DEFAULT_MAX_STATES
 
 _ROS_ARGS = "gspnr.ros_args"
 
@@ -30,7 +31,7 @@ def execute(ctx: typer.Context,
             source: str = typer.Argument(..., help="net.json, net, or mission file."),
             map_path: Optional[str] = MapOpt,
             policy: str = typer.Option(..., "--policy", "-p", metavar="SPEC",
-                                       help="policy.npz, a rules file, random or first."),
+                                       help="policy.npz, a rules file, a planner file, random or first."),
             config: str = typer.Option(..., "--config", "-c", metavar="FILE",
                                        help="The execution config (kind: execution)."),
             log: Optional[str] = typer.Option(None, "--log", metavar="FILE",
@@ -60,6 +61,9 @@ def execute(ctx: typer.Context,
             reject: float = typer.Option(0.0, "--reject", help="sim: probability that a goal is rejected."),
             abort: float = typer.Option(0.0, "--abort", help="sim: probability that a goal aborts."),
             hang: list[str] = typer.Option([], "--hang", help="sim: servers (globs) whose goals never end."),
+            max_states: int = typer.Option(DEFAULT_MAX_STATES, "--max-states", help="random, first and rules "
+                                           "files past this many markings (and planner files always) decide "
+                                           "on the net alone, marking by marking."),
             json_out: bool = typer.Option(False, "--json", help="Print the run's summary as JSON on stdout."),
             ) -> None:
     """Drive the robots by a policy: goals to ROS 2 action servers (or simulated robots), a run log.
@@ -75,7 +79,7 @@ def execute(ctx: typer.Context,
                              on_missing=on_missing, max_time=max_time, max_decisions=max_decisions, until=until,
                              server_timeout=server_timeout, domain_id=domain_id, cancel_wait=cancel_wait,
                              use_sim_time=use_sim_time, ros_args=ros_args, durations=durations, reject=reject,
-                             abort=abort, hang=tuple(hang))
+                             abort=abort, hang=tuple(hang), max_states=max_states)
     options.check()
     check_number("--time-scale", time_scale, ge=0.0)
     check_number("--max-time", max_time, gt=0.0)
@@ -84,6 +88,7 @@ def execute(ctx: typer.Context,
     check_number("--abort", abort, ge=0.0, le=1.0)
     check_number("--max-decisions", max_decisions, ge=0)
     check_number("--cancel-wait", cancel_wait, gt=0.0)
+    check_number("--max-states", max_states, ge=1)
     net = load(source, map_path)
     result = run_session(net, policy, config, options,
                          on_warning=lambda w: err.print(f"warning: {w}", markup=False))

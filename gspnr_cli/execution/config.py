@@ -119,12 +119,12 @@ class ExecutionFile(_Model):
     ros: Optional[RosEntry] = Field(None, description="ROS 2 settings (ros2 backend): lost_after.")
 
 
-def load_execution(path: str, net: Net, ss: StateSpace) -> ExecutionPlan:
+def load_execution(path: str, net: Net, ss: StateSpace | None) -> ExecutionPlan:
     """Parse an execution config and resolve it against ``net`` (whose markings are ``ss``)."""
     return execution_from_source(load(path), net, ss)
 
 
-def execution_from_source(source: Source, net: Net, ss: StateSpace) -> ExecutionPlan:
+def execution_from_source(source: Source, net: Net, ss: StateSpace | None) -> ExecutionPlan:
     data = source.data
     if not isinstance(data, dict) or not data:
         raise source.error((), f"not an execution config: expected a mapping with 'kind: {KIND}' and 'robots:'")
@@ -140,16 +140,20 @@ def execution_from_source(source: Source, net: Net, ss: StateSpace) -> Execution
 
 
 class _Resolver:
-    def __init__(self, source: Source, net: Net, ss: StateSpace):
+    def __init__(self, source: Source, net: Net, ss: StateSpace | None):
         self.src, self.net, self.ss = source, net, ss
         prov = net.provenance or {}
         self.origins: dict[str, dict] = (prov.get("origins") or {}).get("places") or {}
         self.nodes: dict[str, dict] = (prov.get("map") or {}).get("nodes") or {}
         self.robot_places = [p for p in range(net.n_places) if net.role[p] == ROBOT]
-        marked = ss.markings.max(axis=0) if ss.n_states else np.zeros(net.n_places)
+        if ss is not None:
+            marked = ss.markings.max(axis=0) if ss.n_states else np.zeros(net.n_places)
+            fired = set(np.unique(ss.trans).tolist())
+        else:  # no state space (a net too large to enumerate): what the net's structure allows
+            marked = np.asarray(net.initial) + np.asarray(net.post.sum(axis=0)).ravel()
+            fired = set(range(net.n_transitions))
         self.marked = {int(p) for p in np.flatnonzero(marked > 0)}
         pre = net.pre.tocsc()
-        fired = set(np.unique(ss.trans).tolist())
         self.timed_out: dict[int, list[int]] = {}
         for p in range(net.n_places):
             ts = pre.indices[pre.indptr[p]:pre.indptr[p + 1]]

@@ -11,7 +11,7 @@ many as the firing takes), a firing of the robot (or an ``on_failure`` firing of
 takes it out. So the resumed executor knows which robots are done with their part of a firing
 (their latest goal succeeded: not sent again), which goals to re-send (all other goals of those
 firings) and which goals the dead executor left open (cancelled by uuid and closed in the log
-before anything is sent): see :meth:`gspnr_cli.execution.executor.Executor._restore`.
+before anything is sent): see :meth:`gspnr_cli.execution.goals.GoalHandling._restore`.
 """
 
 from __future__ import annotations
@@ -21,9 +21,10 @@ from typing import Any
 import numpy as np
 
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.execution.executor import ExecutionState, PriorGoal
+from gspnr_cli.execution.records import ExecutionState, PriorGoal
 from gspnr_cli.execution.plan import ExecutionPlan
 from gspnr_cli.execution.runlog import TERMINAL
+from gspnr_cli.execution.tracking import NetTracker
 from gspnr_cli.model.net import Net
 from gspnr_cli.planning.reachability import TANGIBLE, StateSpace, find_marking
 
@@ -50,9 +51,10 @@ def resumes(events: list[dict[str, Any]]) -> int:
     return sum(1 for e in events if e.get("event") == "resume")
 
 
-def state_from_events(events: list[dict[str, Any]], net: Net, ss: StateSpace, plan: ExecutionPlan,
+def state_from_events(events: list[dict[str, Any]], net: Net, ss: StateSpace | None, plan: ExecutionPlan,
                       path: str) -> ExecutionState:
-    """The executor's state at the log's last event (see the module docstring)."""
+    """The executor's state at the log's last event (see the module docstring); ``ss`` (None for
+    a run on the net alone) tells whether the last marking is tangible."""
     ends = [e for e in events if e.get("event") == "end"]
     if ends and events[-1].get("event") == "end" and ends[-1].get("reason") == "dead":
         raise GspnrError("the run reached a dead marking: there is nothing to resume", path, len(events))
@@ -122,8 +124,12 @@ def state_from_events(events: list[dict[str, Any]], net: Net, ss: StateSpace, pl
             reward = float(e.get("reward", reward))
             t_fired = float(e["time"])
     last = float(events[-1].get("time", t_fired))
-    s = find_marking(ss, m)
-    if waiting or (s >= 0 and ss.kind[s] == TANGIBLE):
+    if ss is not None:
+        s = find_marking(ss, m)
+        tangible = s >= 0 and ss.kind[s] == TANGIBLE
+    else:
+        tangible = NetTracker(net).kind(-1, m) == TANGIBLE
+    if waiting or tangible:
         rate = float(net.place_reward[m > 0].sum() + (net.place_reward_per_token * m).sum())
         reward += rate * (last - t_fired)
     counts: dict[str, int] = {}

@@ -32,6 +32,7 @@ from typing import Any, Callable
 
 from gspnr_cli.errors import GspnrError, ParameterError
 from gspnr_cli.model.net import Net
+from gspnr_cli.planning.options import DEFAULT_MAX_STATES
 
 __all__ = ["BACKENDS", "SessionOptions", "SessionResult", "execute"]
 
@@ -70,6 +71,10 @@ class SessionOptions:
     durations, reject, abort, hang
         sim: an activity durations file, the probabilities that a goal is rejected or aborts,
         and server globs whose goals never end.
+    max_states : int
+        ``random``, ``first`` and rules files run on the state space when it has at most this
+        many markings, else (and planner files always) on the net alone, decided marking by
+        marking (:mod:`gspnr_cli.control.online`); a policy.npz needs its state space.
     """
 
     backend: str = "ros2"
@@ -90,6 +95,7 @@ class SessionOptions:
     reject: float = 0.0
     abort: float = 0.0
     hang: tuple[str, ...] = ()
+    max_states: int = DEFAULT_MAX_STATES
 
     def check(self) -> None:
         """Refuse settings that cannot run, before anything is loaded."""
@@ -213,8 +219,6 @@ def execute(net: Net, policy: str, config: str, options: SessionOptions | None =
         Bad settings, files that do not fit the net, a log from another run, or servers that
         are missing, duplicated or of another type (nothing is sent then).
     """
-    from gspnr_cli.control.controllers import Controller
-    from gspnr_cli.control.specs import load_controllers
     from gspnr_cli.execution.config import load_execution
     from gspnr_cli.execution.executor import ExecutionState
     from gspnr_cli.execution.runlog import LogWriter, read_log
@@ -222,11 +226,9 @@ def execute(net: Net, policy: str, config: str, options: SessionOptions | None =
 
     options = options or SessionOptions()
     options.check()
-    sub = load_controllers([policy], net, options.on_missing if options.on_missing != "wait" else None)[0]
-    ctl = sub.controller
-    if options.on_missing is None and sub.missing_mode != "error":
-        ctl = Controller(ctl.name, ctl.prob, ctl.missing & False)  # the rules' fallback decides there
-    plan = load_execution(config, net, sub.states)
+    sub, ctl = _controller(policy, net, options)
+    ss = getattr(sub, "states", None)
+    plan = load_execution(config, net, ss)
     pred = parse_predicate(options.until, net.places) if options.until else None
     policy_sha = _policy_sha(policy)
 
@@ -241,7 +243,7 @@ def execute(net: Net, policy: str, config: str, options: SessionOptions | None =
             if on_warning is not None:
                 on_warning(w)
         check_start(rl.start, net, policy_sha, plan, options.resume)
-        state = state_from_events(rl.events, net, sub.states, plan, options.resume)
+        state = state_from_events(rl.events, net, ss, plan, options.resume)
         n_resumes = resumes(rl.events) + 1
         if seed is None:
             seed = rl.start.get("seed")
@@ -264,6 +266,23 @@ def execute(net: Net, policy: str, config: str, options: SessionOptions | None =
     finally:
         be.close()
     return SessionResult(run, writer.path, warnings)
+
+
+def _controller(policy: str, net: Net, options: SessionOptions) -> tuple[Any, Any]:
+    """The policy's subject and controller: a table controller on the state space, or an online
+    one on the net alone (planner files; random, first and rules files past ``max_states``)."""
+    from gspnr_cli.control.controllers import Controller
+    from gspnr_cli.control.online import online_controller
+    from gspnr_cli.control.specs import load_subjects
+
+    on_missing = options.on_missing if options.on_missing != "wait" else None
+    sub = load_subjects([policy], net, on_missing, engine="auto", max_states=options.max_states)[0]
+    if getattr(sub, "states", None) is None:
+        return sub, online_controller(sub, net)
+    ctl = sub.controller
+    if options.on_missing is None and sub.missing_mode != "error":
+        ctl = Controller(ctl.name, ctl.prob, ctl.missing & False)  # the rules' fallback decides there
+    return sub, ctl
 
 
 def _first_event(path: str) -> dict:
@@ -291,7 +310,8 @@ def _run(net: Net, sub: Any, ctl: Any, plan: Any, be: Any, writer: Any, state: A
     opts = ExecuteOptions(seed=seed, on_missing=options.on_missing or "error", max_time=options.max_time,
                           max_decisions=options.max_decisions, until=pred, resumes=n_resumes,
                           time_scale=options.time_scale)
-    ex = Executor(net, sub.states, sub.mdp, ctl, plan, be, writer.write, opts, state)
+    ex = Executor(net, getattr(sub, "states", None), getattr(sub, "mdp", None), ctl, plan, be, writer.write, opts,
+                  state)
     if state is None:
         ex.log("start", format=FORMAT, version=__version__, net_id=net.net_id, net_name=net.name,
                policy={"spec": policy, "name": sub.label, "sha256": policy_sha},

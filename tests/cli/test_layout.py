@@ -113,8 +113,6 @@ def test_import_is_light():
 MAX_LINES = 600
 LONG_MODULES = {
     "simulation/engine.py": "the compiled per-event loop is one kernel with its table-driven driver",
-    "model/compose.py": "split pending: map + templates -> net (issue 21)",
-    "execution/executor.py": "split pending: the event loop, resume restore and retries (issue 21)",
     "execution/ros2.py": "split pending: the action-protocol client beside the backend (issue 21)",
 }
 
