@@ -7,7 +7,7 @@ one located line (``lookahead.yaml:3:7: base: ...``), as for rules files.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal, Optional
+from typing import Annotated, Any, Literal, Mapping, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -16,7 +16,8 @@ from gspnr_cli.io.source import Source, load
 from gspnr_cli.model.names import did_you_mean
 from gspnr_cli.model.net import TIMED, Net
 
-__all__ = ["PlannerFile", "PlannerSpec", "load_planner", "planner_from_source", "is_planner_file"]
+__all__ = ["PlannerFile", "PlannerSpec", "load_planner", "planner_from_source", "is_planner_file", "SETTINGS",
+           "check_setting"]
 
 KIND = "planner"
 
@@ -87,16 +88,21 @@ def is_planner_file(path: str) -> bool:
     return isinstance(data, dict) and data.get("kind") == KIND
 
 
-def load_planner(path: str, net: Net) -> PlannerSpec:
-    """Parse a planner file and check it (and its base rules file) against ``net``."""
-    return planner_from_source(load(path), net)
+def load_planner(path: str, net: Net, settings: Mapping[str, Any] | None = None) -> PlannerSpec:
+    """Parse a planner file and check it (and its base rules file) against ``net``.
+
+    ``settings`` replace the file's values of those keys (``gspnr sweep``'s ``planner.KEY``
+    parameters: a study tuning one planner file); each must pass :func:`check_setting`."""
+    return planner_from_source(load(path), net, settings)
 
 
-def planner_from_source(source: Source, net: Net) -> PlannerSpec:
+def planner_from_source(source: Source, net: Net, settings: Mapping[str, Any] | None = None) -> PlannerSpec:
     data = source.data
     if not isinstance(data, dict) or data.get("kind") != KIND:
         raise source.error(("kind",) if isinstance(data, dict) and "kind" in data else (),
                            f"not a planner file: expected 'kind: {KIND}'")
+    if settings:
+        data = {**data, **settings}
     try:
         model = PlannerFile.model_validate(data)
     except ValidationError as exc:
@@ -119,6 +125,28 @@ def planner_from_source(source: Source, net: Net) -> PlannerSpec:
     if model.horizon is None:
         spec.horizon = default_horizon(net)
     return spec
+
+
+# the keys a study may vary (``planner.KEY``): every setting but the file's kind and label
+SETTINGS = tuple(k for k in PlannerFile.model_fields if k not in ("kind", "name"))
+
+
+def check_setting(key: str, value: Any) -> str | None:
+    """Why ``value`` cannot be a planner file's ``key`` (one line, as the file's own check
+    words it), or None when it can."""
+    from pydantic import TypeAdapter
+
+    from gspnr_cli.io import say
+
+    if key not in SETTINGS:
+        return f"no planner setting '{key}'{did_you_mean(key, SETTINGS)} (settings: {', '.join(SETTINGS)})"
+    field = PlannerFile.model_fields[key]
+    try:
+        TypeAdapter(Annotated[(field.annotation, *field.metadata)] if field.metadata else field.annotation,
+                    config=ConfigDict(strict=False)).validate_python(value)
+    except ValidationError as exc:
+        return say(exc.errors()[0])
+    return None
 
 
 def default_horizon(net: Net) -> float:

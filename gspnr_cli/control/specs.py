@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 from gspnr_cli.control.controllers import Controller, first, from_policy, uniform
 from gspnr_cli.errors import GspnrError
@@ -113,13 +113,15 @@ def _rules_api():
 
 def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, *,
                      allow_wait: bool = False, max_states: int = DEFAULT_MAX_STATES,
-                     progress: Callable[[int, int], None] | None = None) -> list[Subject]:
+                     progress: Callable[[int, int], None] | None = None,
+                     planner_settings: Mapping[str, Any] | None = None) -> list[Subject]:
     """Resolve ``specs`` to controllers on ``net``.
 
     ``allow_wait`` is the exploration used for ``random``, ``first`` and rule files (a rule
     set that says ``allow_wait`` itself uses that); a policy.npz always uses its own.
     ``on_missing`` is passed to :func:`gspnr_cli.control.rules.controller_from_rules`. ``progress``
-    receives ``(markings, levels)`` during each exploration.
+    receives ``(markings, levels)`` during each exploration. ``planner_settings`` replace those
+    keys of every planner file (:func:`gspnr_cli.control.planner_file.load_planner`).
     """
     if not specs:
         raise GspnrError("no policy given (use --policy random, first, a policy.npz or a rules file)")
@@ -139,7 +141,7 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
         elif kind == "planner":
             from gspnr_cli.control.planner_file import load_planner
 
-            spec_obj = load_planner(spec, net)
+            spec_obj = load_planner(spec, net, planner_settings)
             loaded.append((spec_obj.allow_wait, spec_obj))
         else:
             loaded.append((allow_wait, None))
@@ -221,7 +223,7 @@ def load_subjects(specs: list[str], net: Net, on_missing: str | None = None, *, 
 
 
 def load_net_subjects(specs: list[str], net: Net, on_missing: str | None = None, *,
-                      allow_wait: bool = False) -> list[NetSubject]:
+                      allow_wait: bool = False, planner_settings: Mapping[str, Any] | None = None) -> list[NetSubject]:
     """``--policy`` specs resolved for the net-level engine: ``random``, ``first``, rules files and
     planner files (a ``policy.npz`` needs its state space: an error). Labels as
     :mod:`gspnr_cli.control.specs` gives them."""
@@ -240,7 +242,7 @@ def load_net_subjects(specs: list[str], net: Net, on_missing: str | None = None,
             objs.append(load_rules(spec, net))
         elif kind == "planner":
             from gspnr_cli.control.planner_file import load_planner
-            objs.append(load_planner(spec, net))
+            objs.append(load_planner(spec, net, planner_settings))
         else:
             objs.append(None)
     labels = _labels([_base_name(s, k, o) for s, k, o in zip(specs, kinds, objs)])

@@ -256,7 +256,7 @@ class _Subjects:
             self.spaces[allow_wait] = (ss, build_mdp(ss))
         return self.spaces[allow_wait]
 
-    def get(self, spec: str, label: str, allow_wait: bool):
+    def get(self, spec: str, label: str, allow_wait: bool, planner_settings: dict[str, Any] | None = None):
         from gspnr_cli.control.controllers import (
             Controller,
             first,
@@ -271,7 +271,7 @@ class _Subjects:
         if spec in ("random", "first"):
             ss, mdp = self.space(allow_wait)
             return ss, mdp, (uniform if spec == "random" else first)(mdp, label)
-        sub = load_controllers([spec], self.net, allow_wait=allow_wait)[0]
+        sub = load_controllers([spec], self.net, allow_wait=allow_wait, planner_settings=planner_settings)[0]
         return sub.states, sub.mdp, Controller(label, sub.controller.prob, sub.controller.missing)
 
 
@@ -321,11 +321,12 @@ def _stages(cell: Cell, net, summary: dict[str, Any], files: dict[str, bytes]) -
         if "value" in do_metrics:
             metrics["solve.value"] = float(result.summary["value"])
     subjects = _Subjects(net, result)
+    tuning = planner_settings(cell.values)
     if do.get("evaluate") is not None:
         e = do["evaluate"]
         summary["evaluate"] = {}
         for spec, label in zip(e["policies"], cell.labels["evaluate"]):
-            ss, mdp, ctl = subjects.get(spec, label, e["allow_wait"])
+            ss, mdp, ctl = subjects.get(spec, label, e["allow_wait"], tuning)
             ev = evaluate(ss, mdp, ctl, e["objective"], gamma=e["gamma"], solver=e.get("solver", "auto"))
             summary["evaluate"][label] = ev.to_dict()
             got = {"value": ev.value, "reward_rate": ev.reward_rate,
@@ -341,10 +342,10 @@ def _stages(cell: Cell, net, summary: dict[str, Any], files: dict[str, bytes]) -
                             track=tuple(track), label=label)
             s = None
             if _on_table(spec, sim.get("engine", "auto"), too_large):
-                s = _simulate_table(subjects, spec, label, sim, cfg)
+                s = _simulate_table(subjects, spec, label, sim, cfg, tuning)
                 too_large = s is None
             if s is None:
-                s = _simulate_net(net, spec, label, sim, cfg)
+                s = _simulate_net(net, spec, label, sim, cfg, tuning)
             summary["simulate"][label] = s
             got = {"value": s["reward"]["total"]["mean"], "reward_rate": s["reward"]["per_time"]["mean"],
                    "throughput": s["tracked"]["per_time"]["mean"] if "tracked" in s else None}
@@ -364,14 +365,20 @@ def _on_table(spec: str, engine: str, too_large: bool = False) -> bool:
     return spec_kind(spec) != "planner"
 
 
-def _simulate_table(subjects: _Subjects, spec: str, label: str, sim: dict[str, Any], cfg) -> dict[str, Any] | None:
+def planner_settings(values: dict[str, Any]) -> dict[str, Any]:
+    """A cell's ``planner.KEY`` parameters as planner-file settings (``{KEY: value}``)."""
+    return {k.split(".", 1)[1]: v for k, v in values.items() if k.startswith("planner.")}
+
+
+def _simulate_table(subjects: _Subjects, spec: str, label: str, sim: dict[str, Any], cfg,
+                    tuning: dict[str, Any] | None = None) -> dict[str, Any] | None:
     """The table engine's summary of one policy, or None (``engine: auto``) when the state space
     is past the default ``--max-states`` and the policy needs none: the net-level engine runs it."""
     from gspnr_cli.control.specs import spec_kind
     from gspnr_cli.simulation import simulate, summarize
 
     try:
-        ss, mdp, ctl = subjects.get(spec, label, sim["allow_wait"])
+        ss, mdp, ctl = subjects.get(spec, label, sim["allow_wait"], tuning)
     except GspnrError as exc:
         if sim.get("engine", "auto") != "auto" or "--max-states" not in str(exc) or spec == SOLVED \
                 or (spec not in ("random", "first") and spec_kind(spec) == "policy"):
@@ -381,7 +388,8 @@ def _simulate_table(subjects: _Subjects, spec: str, label: str, sim: dict[str, A
     return summarize(data, net=subjects.net, cfg=cfg, missing_states=int(ctl.missing.sum()))
 
 
-def _simulate_net(net, spec: str, label: str, sim: dict[str, Any], cfg) -> dict[str, Any]:
+def _simulate_net(net, spec: str, label: str, sim: dict[str, Any], cfg,
+                  tuning: dict[str, Any] | None = None) -> dict[str, Any]:
     """The net-level engine's summary of one policy (``random``, ``first``, a rules or planner
     file; no state space): the same numbers as ``gspnr simulate --engine net`` with the cell's
     seed, runs and horizon (:mod:`gspnr_cli.simulation.net_engine`)."""
@@ -391,7 +399,7 @@ def _simulate_net(net, spec: str, label: str, sim: dict[str, Any], cfg) -> dict[
     from gspnr_cli.simulation import summarize
     from gspnr_cli.simulation.net_engine import simulate_subject
 
-    sub = load_net_subjects([spec], net, allow_wait=sim["allow_wait"])[0]
+    sub = load_net_subjects([spec], net, allow_wait=sim["allow_wait"], planner_settings=tuning)[0]
     sub.label = label
     cfg = dc.replace(cfg, on_missing="error" if sub.missing_mode == "error" else "random")
     data, _, extra = simulate_subject(net, sub, cfg)

@@ -12,6 +12,7 @@ from typing import Any
 
 from gspnr_cli.io.source import load
 from gspnr_cli.model.located import Source
+from gspnr_cli.model.names import did_you_mean
 from gspnr_cli.planning.options import DEFAULT_EPSILON, DEFAULT_GAMMA, OBJECTIVES
 
 METRICS = ("value", "reward_rate", "throughput")
@@ -27,9 +28,10 @@ _KEYS = [
     (re.compile(r"mean\[(.+)\]"), "mean"),
     (re.compile(r"reward\[(.+)\]"), "reward"),
     (re.compile(r"(objective|gamma|allow_wait)"), "solver"),
+    (re.compile(r"planner\.(.+)"), "planner"),
 ]
 KEY_FORMS = ("robots[I].count", "robots.NODE", "robots.CLASS@NODE", "edges.scale", "edge[A->B].duration",
-             "rate[GLOB]", "mean[GLOB]", "reward[PATTERN]", "objective", "gamma", "allow_wait")
+             "rate[GLOB]", "mean[GLOB]", "reward[PATTERN]", "objective", "gamma", "allow_wait", "planner.KEY")
 
 
 def parse_key(key: str) -> tuple[str, Any] | None:
@@ -90,6 +92,10 @@ def check_value(src: Source, loc: tuple, kind: str, key: str, v: Any) -> None:
             bad = "must be a number in (0, 1)"
     elif key == "allow_wait" and not isinstance(v, bool):
         bad = "must be true or false"
+    elif kind == "planner":
+        from gspnr_cli.control.planner_file import check_setting
+
+        bad = check_setting(key.split(".", 1)[1], v)
     if bad:
         raise src.error(loc, f"{key}: {bad} (got {v!r})")
 
@@ -103,6 +109,12 @@ def _params(src: Source, loc: tuple, value: Any, mode: str) -> list[tuple]:
         parsed = parse_key(str(key))
         if parsed is None:
             raise src.error(at, f"unknown parameter '{key}' (expected one of {', '.join(KEY_FORMS)})")
+        if parsed[0] == "planner":
+            from gspnr_cli.control.planner_file import SETTINGS
+
+            if parsed[1] not in SETTINGS:
+                raise src.error(at, f"unknown parameter '{key}': no planner setting '{parsed[1]}'"
+                                    f"{did_you_mean(parsed[1], SETTINGS)} (settings: {', '.join(SETTINGS)})")
         if not isinstance(values, list) or not values:
             raise src.error(at, f"{key}: must be a non-empty list of values")
         for i, v in enumerate(values):
@@ -133,6 +145,32 @@ def _policies(src: Source, loc: tuple, value: Any, directory: Path) -> list[str]
             raise src.error(loc + (i,), f"policies: unknown policy '{v}' (use solved, random, first or a "
                                         f"rules file .yaml/.yml/.toml)")
     return out
+
+
+def _planner_paths(params: list[tuple], directory: Path) -> list[tuple]:
+    """``planner.base`` values naming rules files, resolved against the study file's folder
+    (as its policies are); ``random`` and ``first`` stay."""
+    out = []
+    for key, kind, target, values, at in params:
+        if kind == "planner" and target == "base":
+            values = tuple(v if v in ("random", "first") else os.path.normpath(str(directory / v)) for v in values)
+        out.append((key, kind, target, values, at))
+    return out
+
+
+def _check_planner_params(src: Source, params: list[tuple], do: dict[str, Any]) -> None:
+    """A ``planner.KEY`` parameter changes the planner files among the stages' policies: refuse
+    one with no planner file to change (it would vary nothing)."""
+    planner_params = [p for p in params if p[1] == "planner"]
+    if not planner_params:
+        return
+    from gspnr_cli.control.specs import spec_kind
+
+    specs = [s for stage in ("evaluate", "simulate") if do.get(stage) for s in do[stage]["policies"]
+             if s not in (SOLVED, "random", "first")]
+    if not any(spec_kind(s) == "planner" for s in specs):
+        key, at = planner_params[0][0], planner_params[0][4]
+        raise src.error(at, f"{key}: no planner file among the policies of do.evaluate or do.simulate to change")
 
 
 def read_study(path: str) -> dict[str, Any]:
@@ -170,6 +208,7 @@ def read_study(path: str) -> dict[str, Any]:
     for p in product + zipped:
         if keys.count(p[0]) > 1:
             raise src.error(p[4], f"parameter '{p[0]}' is in both product and zip")
+    product, zipped = _planner_paths(product, directory), _planner_paths(zipped, directory)
     do_raw = _check_mapping(src, ("do",), data.get("do"), STAGES, "do")
     if not any(do_raw.get(s) is not None for s in ("solve", "evaluate", "simulate")):
         raise src.error(("do",) if "do" in data else (), "do: name at least one of solve, evaluate, simulate")
@@ -215,6 +254,7 @@ def read_study(path: str) -> dict[str, Any]:
                 raise src.error(("do", stage, "policies"), f"policies: '{SOLVED}' needs the state space "
                                                            f"(engine: net runs random, first, rules and planner files)")
         do[stage] = raw
+    _check_planner_params(src, product + zipped, do)
     metrics = do_raw.get("metrics", list(METRICS))
     if isinstance(metrics, str):
         metrics = [metrics]
