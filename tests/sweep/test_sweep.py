@@ -176,6 +176,11 @@ def test_shipped_navigation_study_loads():
     assert len(cells) == 6 and len({c.id for c in cells}) == 6
     s = load_study(os.path.join(ROOT, "studies", "solar_farm_team.yaml"))
     assert len(s.cells()) == 4
+    s = load_study(os.path.join(ROOT, "studies", "planner_tuning.yaml"))  # 20 robots: composed, not run
+    cells = prepare(s)
+    assert [c.values for c in cells][:2] == [{"planner.rollouts": 4, "planner.horizon": 15},
+                                             {"planner.rollouts": 4, "planner.horizon": 30}]
+    assert len({c.id for c in cells}) == 6 and cells[0].do["simulate"]["engine"] == "net"
 
 
 def test_grid_order_and_edge_split():
