@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.model.net import Net
 from gspnr_cli.model.predicates import Predicate
 from gspnr_cli.planning import net_step as ns
@@ -86,7 +86,7 @@ def policy_for(kind: str, net: Net, rules: Any = None, on_missing: str | None = 
     if kind == "first":
         return ns.policy_tables(ns.FIRST_MODE, T, target=target)
     if kind != "rules":
-        raise GspnrError(f"a {kind} policy needs the state space (use --engine table)")
+        raise ParameterError(literal(f"a {kind} policy needs the state space ") + "(use {} table)", "engine")
     from gspnr_cli.control.rules import _lookup, fallback_mode
 
     if rules.net_id and rules.net_id != net.net_id:

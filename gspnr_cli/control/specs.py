@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 from gspnr_cli.control.controllers import Controller, first, from_policy, uniform
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.planning.mdp import MDP, build_mdp
 from gspnr_cli.model.net import Net
 from gspnr_cli.planning.policy import Policy
@@ -73,8 +73,8 @@ def spec_kind(spec: str) -> str:
         from gspnr_cli.control.planner_file import is_planner_file
 
         return "planner" if is_planner_file(spec) else "rules"
-    raise GspnrError(f"--policy {spec}: unknown policy type (use 'random', 'first', a policy.npz from "
-                     f"'gspnr solve', a rules file or a planner file .yaml/.yml/.toml)")
+    raise ParameterError("{} " + literal(f"{spec}: unknown policy type (use 'random', 'first', a policy.npz from "
+                                         f"'gspnr solve', a rules file or a planner file .yaml/.yml/.toml)"), "policy")
 
 
 def _base_name(spec: str, kind: str, obj: Any = None) -> str:
@@ -124,7 +124,7 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
     keys of every planner file (:func:`gspnr_cli.control.planner_file.load_planner`).
     """
     if not specs:
-        raise GspnrError("no policy given (use --policy random, first, a policy.npz or a rules file)")
+        raise ParameterError("no policy given (use {} random, first, a policy.npz or a rules file)", "policy")
     kinds = [spec_kind(s) for s in specs]
     loaded: list[tuple[bool, Any]] = []  # (allow_wait, policy or rules)
     for spec, kind in zip(specs, kinds):
@@ -193,7 +193,7 @@ def load_subjects(specs: list[str], net: Net, on_missing: str | None = None, *, 
     the others on the table engine unless the state space is past ``max_states`` (then on the net,
     a policy.npz still needs its state space). Subjects keep the order of ``specs``."""
     if engine not in ENGINES:
-        raise GspnrError(f"--engine {engine}: unknown engine (use {', '.join(ENGINES)})")
+        raise ParameterError("{} " + literal(f"{engine}: unknown engine (use {', '.join(ENGINES)})"), "engine")
     if engine == "table":
         return load_controllers(specs, net, on_missing, allow_wait=allow_wait, max_states=max_states,
                                 progress=progress)
@@ -230,13 +230,14 @@ def load_net_subjects(specs: list[str], net: Net, on_missing: str | None = None,
     from gspnr_cli.control.net_policy import NetSubject
 
     if not specs:
-        raise GspnrError("no policy given (use --policy random, first, a rules file or a planner file)")
+        raise ParameterError("no policy given (use {} random, first, a rules file or a planner file)", "policy")
     kinds = [spec_kind(s) for s in specs]
     objs: list[Any] = []
     for spec, kind in zip(specs, kinds):
         if kind == "policy":
-            raise GspnrError(f"--policy {spec}: a solved policy needs the state space; the net-level engine "
-                             f"runs random, first, rules files and planner files (use --engine table)")
+            raise ParameterError("{} " + literal(f"{spec}: a solved policy needs the state space; the net-level "
+                                                 f"engine runs random, first, rules files and planner files ")
+                                 + "(use {} table)", "policy", "engine")
         if kind == "rules":
             from gspnr_cli.control.rules_file import load_rules
             objs.append(load_rules(spec, net))

@@ -32,7 +32,7 @@ import math
 import re
 from typing import Any, Optional
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import ParameterError
 from gspnr_cli.execution.report import FAILED, gantt_rows, policy_text, summarize
 
 __all__ = ["gantt_layout", "gantt_png", "gantt_figure", "default_window", "place_text", "MAX_GOALS_SHOWN"]
@@ -146,15 +146,15 @@ def gantt_layout(events: list[dict[str, Any]], summary: Optional[dict[str, Any]]
     t0, t1 = float(s["start_time"]), float(s["end_time"])
     lo, hi = window
     if lo is not None and hi is not None and hi <= lo:
-        raise GspnrError(f"--to {hi:g} must be after --from {lo:g}")
+        raise ParameterError("{} " + f"{hi:g} must be after " + "{} " + f"{lo:g}", "to", "from")
     if lo is None and hi is None:
         lo, hi = default_window(rows, t0, t1)
         shortened = (lo, hi) != (t0, t1)
     else:
         if lo is not None and lo >= t1 > t0:
-            raise GspnrError(f"--from {lo:g} is not before the run's end (model time {t0:g} to {t1:g})")
+            raise ParameterError("{} " + f"{lo:g} is not before the run's end (model time {t0:g} to {t1:g})", "from")
         if hi is not None and hi <= t0 < t1:
-            raise GspnrError(f"--to {hi:g} is not after the run's start (model time {t0:g} to {t1:g})")
+            raise ParameterError("{} " + f"{hi:g} is not after the run's start (model time {t0:g} to {t1:g})", "to")
         if lo is None:
             lo = t0
         if hi is None:

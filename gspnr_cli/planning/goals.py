@@ -35,7 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from gspnr_cli import jit
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.planning import graphs
 from gspnr_cli.planning.bellman import unsigned
 from gspnr_cli.planning.mdp import MDP, STAY, maximal_end_components
@@ -365,7 +365,8 @@ def solve_goal(mdp: MDP, target: np.ndarray, objective: str, maximize: bool, eps
         return solve_until(mdp, target, mdp.duration, maximize, epsilon, "time", describe)
     if objective == "total":
         return solve_until(mdp, target, mdp.reward, maximize, epsilon, "total", describe)
-    raise GspnrError(f"unknown objective with --until '{objective}' (use {', '.join(GOAL_OBJECTIVES)})")
+    raise ParameterError("unknown objective with {} " + literal(f"'{objective}' (use {', '.join(GOAL_OBJECTIVES)})"),
+                         "until")
 
 
 # --- a fixed controller's values -------------------------------------------------------------------

@@ -27,7 +27,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError
 from gspnr_cli.planning import net_step as ns
 from gspnr_cli.simulation.tables import BATCH, RunData, SimConfig
 
@@ -189,13 +189,13 @@ def simulate_net(tabs: ns.NetTables, pol: ns.PolicyTables, cfg: SimConfig, *, to
     from gspnr_cli.simulation.engine import run_batches
 
     if cfg.runs < 1:
-        raise GspnrError(f"--runs must be >= 1, got {cfg.runs}")
+        raise ParameterError("{} must be >= 1, got " + str(cfg.runs), "runs")
     if not cfg.horizon > 0:
-        raise GspnrError(f"--horizon must be > 0, got {cfg.horizon:g}")
+        raise ParameterError("{} must be > 0, got " + f"{cfg.horizon:g}", "horizon")
     if math.isinf(cfg.horizon) and not pol.has_target:
-        raise GspnrError("give --horizon (or --until to stop each run when a condition holds)")
+        raise ParameterError("give {} (or {} to stop each run when a condition holds)", "horizon", "until")
     if cfg.traces:
-        raise GspnrError("--traces needs the state space: use --engine table")
+        raise ParameterError("{} needs the state space: use {} table", "traces", "engine")
     kernel = choose_kernel(tabs, pol, cfg, token_places, target0)
     if pol.external:
         jobs = 1  # the planner decides in this process
@@ -226,7 +226,7 @@ def simulate_subject(net, sub: Any, cfg: SimConfig, predicate: Any = None, token
     from gspnr_cli.control.net_policy import policy_for
 
     if durations is not None and getattr(durations, "active", False):
-        raise GspnrError("--durations needs the state space: use --engine table")
+        raise ParameterError("{} needs the state space: use {} table", "durations", "engine")
     tabs = ns.net_tables(net, sub.allow_wait)
     extra: dict[str, Any] = {"engine": "net", "mdp_states": None, "markings": None}
     decide = None

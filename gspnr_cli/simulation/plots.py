@@ -32,7 +32,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import ParameterError, literal
 from gspnr_cli.model.patterns import GROUPINGS, map_nodes, transition_key
 
 __all__ = ["GROUPINGS", "ALL_TRACKED", "group_transitions", "panel_data", "firings_figure", "reward_figure",
@@ -71,8 +71,8 @@ def group_transitions(net, tracked: Sequence[int], group_by: Sequence[str]) -> l
         rx = re.compile(fnmatch.translate(pat))
         hits = [i for i, n in enumerate(net.transitions) if rx.match(n)]
         if not hits:
-            raise GspnrError(f"--group-by {g}: matches no transition of the net (use "
-                             f"{', '.join(GROUPINGS)}, a glob or NAME=GLOB)")
+            raise ParameterError("{} " + literal(f"{g}: matches no transition of the net (use "
+                                                 f"{', '.join(GROUPINGS)}, a glob or NAME=GLOB)"), "group_by")
         out.setdefault(title, []).extend(h for h in hits if h not in out.get(title, []))
     return list(out.items())
 

@@ -12,7 +12,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import ParameterError, literal
 from gspnr_cli.io.files import make_dirs, write_bytes
 from gspnr_cli.sweep.cells import Cell, columns, one_line, run_cell
 from gspnr_cli.sweep.study import FORMAT, Study
@@ -97,11 +97,11 @@ def connect(address: str, timeout: str = "20s") -> Any:
     try:
         from dask.distributed import Client
     except ImportError:
-        raise GspnrError("--scheduler needs Dask: pip install 'gspnr[dask]' (dask[distributed])") from None
+        raise ParameterError("{} needs Dask: pip install 'gspnr[dask]' (dask[distributed])", "scheduler") from None
     try:
         return Client(address, timeout=timeout)
     except Exception as e:  # noqa: BLE001 - unreachable, refused, bad address
-        raise GspnrError(f"--scheduler {address}: cannot connect ({one_line(e)})") from None
+        raise ParameterError("{} " + literal(f"{address}: cannot connect ({one_line(e)})"), "scheduler") from None
 
 
 def _dask(todo: list[Cell], client: Any) -> Iterable[tuple[Cell, dict[str, Any], int]]:

@@ -661,8 +661,9 @@ def test_greatspn_reader(tmp_path):
     assert net.pre[i2, net.place_index["P3"]] == 1  # a negative multiplicity: a 'broken' arc
     over = import_net(str(tmp_path / "m.def"), constants={"N": 4, "lam": 2})  # the .def names the pair too
     assert over.initial[over.place_index["P1"]] == 4 and over.rate[over.transition_index["t1"]] == 2.0
-    with pytest.raises(GspnrError, match=r"--const K: the file declares no parameter 'K' \(declared: N, lam\)"):
+    with pytest.raises(GspnrError, match=r"m.net: const K: the file declares no parameter 'K' \(declared: N, lam\)") as e:
         import_net(str(tmp_path / "m.net"), constants={"K": 1})
+    assert "m.net: --const K: the file declares" in e.value.as_options()  # the command line's words
     assert import_net(str(_write(tmp_path, NET, defs=None))).net_id == net.net_id  # no .def: fine
 
 
@@ -775,8 +776,9 @@ def test_templates_refuse_other_placeholders(tmp_path):
     with pytest.raises(GspnrError, match=r"page 'g': '<3>' has the placeholder <3>: only <1>"):
         import_templates(str(p))
     p.write_text('<pnml><net id="n"/></pnml>', encoding="utf-8")
-    with pytest.raises(GspnrError, match=r"--templates needs a GreatSPN project"):
+    with pytest.raises(GspnrError, match=r"t.PNPRO:1:1: templates needs a GreatSPN project") as e:
         import_templates(str(p))
+    assert "t.PNPRO:1:1: --templates needs a GreatSPN project" in e.value.as_options()
 
 
 # --- the command -------------------------------------------------------------------------------------

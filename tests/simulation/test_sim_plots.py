@@ -49,8 +49,9 @@ def test_groupings_of_a_mission(rooms):
         {rooms.transitions[t]: [rooms.transitions[t]] for t in tracked}
     globbed = _names(rooms, group_transitions(rooms, tracked, ["Finished*_L1", "mops=FinishedMop_*"]))
     assert globbed == {"Finished*_L1": ["FinishedMop_L1", "FinishedVacuum_L1"], "mops": by_pattern["FinishedMop_<node>"]}
-    with pytest.raises(GspnrError, match="--group-by Nothing_\\*: matches no transition"):
+    with pytest.raises(GspnrError, match="group_by Nothing_\\*: matches no transition") as e:
         group_transitions(rooms, tracked, ["Nothing_*"])
+    assert e.value.as_options().startswith("--group-by Nothing_*: matches no transition")  # the CLI's words
 
 
 def test_a_net_without_templates_groups_per_transition():
