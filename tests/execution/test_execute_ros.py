@@ -581,3 +581,27 @@ def test_bad_input_is_refused_before_the_run(ros, models, edit, message):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and re.search(message, lines[0]), res.stderr
     assert not log.exists()
+
+
+def test_planner_drives_twenty_robots_on_a_net_too_large_to_enumerate(ros, models):
+    """The online planner (no state space: the grid has > 1e17 markings) over real ROS 2: 20
+    robots, 60 action servers; the log replays against the net and the mocks saw its goals."""
+    net_path = ros["tmp"] / "grid.json"
+    gspnr("compose", str(ROOT / "models" / "large" / "cleaning_grid.yaml"), "-o", str(net_path))
+    cfg_path = ROOT / "execution" / "cleaning_grid.yaml"
+    planner = ros["tmp"] / "planner.yaml"
+    planner.write_text(f"kind: planner\nbase: {ROOT / 'models' / 'large' / 'cleaning_grid_rules.yaml'}\n"
+                       "budget_ms: 20\nseed: 1\nrollouts: 4\nhorizon: 20\n")
+    log = ros["tmp"] / "grid.jsonl"
+    with mock_robots(ros, cfg_path) as mock:
+        res = execute(ros, net_path, str(planner), cfg_path, "--max-time", "100", "--seed", "1", "--json", log=log,
+                      timeout=120)
+        assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["reason"] == "max_time"
+    events = log_events(log)
+    cfg = Config(cfg_path)
+    found = check_log(events, load_net(str(net_path)), cfg)
+    check_record(events, mock, cfg)
+    assert len(found["fired"]) > 40 and len(goal_events(events, "succeeded")) > 20
+    assert len({mv["robot"] for e in found["fired"] for mv in e["robots"]}) >= 10
