@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import re
 
+__all__ = ["GspnrError", "GspnrErrors", "MAX_PATH", "ParameterError", "literal", "shorten_path"]
+
 MAX_PATH = 120  # characters of a path in an error line; longer ones keep their two ends
 _WORD_BREAK = re.compile(r"([\s'\"()]+)")  # words between these; a path is a word with a '/' or '\\'
 
@@ -33,7 +35,21 @@ def _shorten_paths(text: str) -> str:
 
 
 class GspnrError(Exception):
-    """An input problem, located in a file when the location is known."""
+    """An input problem, located in a file when the location is known.
+
+    Every library function raises it (or a subclass) for bad input; anything else is a bug.
+    ``message``, ``file``, ``line`` and ``col`` are kept as given; ``str`` is the one line
+    ``file:line:col: message`` (as much of the location as is known, long paths shortened in
+    the middle, newlines as spaces).
+
+    Example
+    -------
+    >>> e = GspnrError("rate: must be > 0 (got -1)", "examples/broken.yaml", 9, 5)
+    >>> str(e)
+    'examples/broken.yaml:9:5: rate: must be > 0 (got -1)'
+    >>> e.line, str(GspnrError("no policy given"))
+    (9, 'no policy given')
+    """
 
     def __init__(self, message: str, file: str | None = None, line: int | None = None,
                  col: int | None = None):
@@ -90,6 +106,16 @@ class ParameterError(GspnrError):
     parameters as Python does (``gamma must be in (0, 1), got 1``); :meth:`as_options` names
     them as the command line's options (``--gamma must be in (0, 1), got 1``). A parameter of
     a file reader (``page``, ``const``) may come with the file's location.
+
+    Example
+    -------
+    >>> e = ParameterError("{} must be in (0, 1), got 1", "gamma")
+    >>> str(e), e.as_options()
+    ('gamma must be in (0, 1), got 1', '--gamma must be in (0, 1), got 1')
+    >>> ParameterError("more than {} markings", "max_states").as_options()
+    'more than --max-states markings'
+    >>> isinstance(e, GspnrError)
+    True
     """
 
     def __init__(self, template: str, *parameters: str, file: str | None = None, line: int | None = None,

@@ -117,11 +117,54 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
                      planner_settings: Mapping[str, Any] | None = None) -> list[Subject]:
     """Resolve ``specs`` to controllers on ``net``.
 
-    ``allow_wait`` is the exploration used for ``random``, ``first`` and rule files (a rule
-    set that says ``allow_wait`` itself uses that); a policy.npz always uses its own.
-    ``on_missing`` is passed to :func:`gspnr_cli.control.rules.controller_from_rules`. ``progress``
-    receives ``(markings, levels)`` during each exploration. ``planner_settings`` replace those
-    keys of every planner file (:func:`gspnr_cli.control.planner_file.load_planner`).
+    Each spec becomes a :class:`Subject`: its label, the state space and MDP it acts in, and
+    its :class:`~gspnr_cli.control.controllers.Controller`, in the order of ``specs`` (the
+    module docstring lists the specs and how labels are made unique). Specs that need the
+    same exploration share one state space; a policy.npz gets the MDP it was solved on (its
+    own ``eta``), the others the default one.
+
+    Parameters
+    ----------
+    specs : list of str
+        ``random``, ``first``, a ``policy.npz`` path, a rules file or a planner file
+        (``.yaml``, ``.yml``, ``.toml``).
+    net : Net
+        The net the controllers act on.
+    on_missing : str, optional
+        Passed to :func:`gspnr_cli.control.rules.controller_from_rules`: how states a rules
+        file does not decide are filled (``random``, ``first`` or ``error``; None: the file's
+        ``fallback``).
+    allow_wait : bool
+        The exploration used for ``random``, ``first`` and rule files (a rule set that says
+        ``allow_wait`` itself uses that); a policy.npz always uses its own.
+    max_states : int
+        Passed to :func:`~gspnr_cli.planning.reachability.explore`.
+    progress : callable, optional
+        Receives ``(markings, levels)`` during each exploration.
+    planner_settings : mapping, optional
+        Replace those keys of every planner file (:func:`gspnr_cli.control.planner_file.load_planner`).
+
+    Returns
+    -------
+    list of Subject
+
+    Raises
+    ------
+    ParameterError
+        No spec, or a spec of unknown type.
+    GspnrError
+        A policy.npz solved for another net, an invalid rules or planner file (located), or a
+        net :func:`~gspnr_cli.planning.reachability.explore` refuses.
+
+    Example
+    -------
+    >>> from gspnr_cli import load_net
+    >>> subjects = load_controllers(["random", "examples/navigation_rules.yaml", "random"],
+    ...                             load_net("models/navigation.yaml"))
+    >>> [(s.label, s.kind) for s in subjects]
+    [('random', 'random'), ('nearest-first', 'rules'), ('random-2', 'random')]
+    >>> subjects[0].states is subjects[1].states  # one exploration for all three
+    True
     """
     if not specs:
         raise ParameterError("no policy given (use {} random, first, a policy.npz or a rules file)", "policy")

@@ -147,7 +147,42 @@ def net_from_documents(doc: Document, map_doc: Document | None = None) -> Net:
 
 
 def load_net(path: str, map_path: str | None = None) -> Net:
-    """Any net source as a :class:`Net`: a net.json, a hand-written net, or a mission (+ map)."""
+    """Read any net source as a :class:`Net`: a net.json, a hand-written net, or a mission (+ map).
+
+    The file's kind is taken from its content (``kind:``, or the fields of a ``net.json``) or,
+    for GreatSPN projects and PNML, from the suffix ``.pnpro``/``.pnml``/``.xml`` or XML content
+    (imported with their defaults: :func:`load_document`). A hand-written net is normalized and a
+    mission composed over its map (:mod:`gspnr_cli.model.compose`); places and transitions are
+    sorted by name, so two files describing the same net give the same :attr:`Net.net_id`.
+
+    Parameters
+    ----------
+    path : str
+        The file to read (YAML, TOML, JSON or XML); ``"-"`` reads standard input.
+    map_path : str, optional
+        The map a mission is composed over, instead of the file named by its ``map:`` (a path
+        relative to the mission's directory).
+
+    Returns
+    -------
+    Net
+        The validated net, with the files it came from in ``provenance``.
+
+    Raises
+    ------
+    GspnrError
+        A missing or unreadable file, a map or rules file given as the net, or any invalid
+        element, located as ``file:line:col`` (:class:`~gspnr_cli.errors.GspnrErrors` when
+        several are found in one pass).
+
+    Example
+    -------
+    >>> net = load_net("models/navigation.yaml")  # a mission over maps/three_locations.yaml
+    >>> net.name, net.n_places, net.n_transitions
+    ('navigation', 7, 8)
+    >>> load_net("models/navigation_manual.yaml").net_id == net.net_id  # the same net by hand
+    True
+    """
     doc = load_document(path)
     map_doc = load_document(map_path, expect="map") if map_path else None
     return net_from_documents(doc, map_doc)

@@ -24,6 +24,8 @@ from pathlib import Path
 
 from gspnr_cli.errors import GspnrError
 
+__all__ = ["make_dirs", "write_bytes", "write_text"]
+
 
 def _why(exc: OSError) -> str:
     return exc.strerror or str(exc) or type(exc).__name__

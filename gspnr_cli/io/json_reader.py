@@ -14,6 +14,8 @@ from gspnr_cli.io.positions import Positions, line_col
 from gspnr_cli.io.yaml_reader import SafeLoader, walk_yaml
 from gspnr_cli.model.located import Source
 
+__all__ = ["parse_json"]
+
 
 # everything up to the next bracket, comma or colon outside strings (possessive: no backtracking)
 _JSON_BLANK = re.compile(r"[ \t\r\n]*")

@@ -10,6 +10,9 @@ from dataclasses import dataclass
 
 from gspnr_cli.errors import GspnrError
 
+__all__ = ["LimitError", "Limits", "MAX_ALIAS_NODES", "MAX_DEPTH", "MAX_INPUT_BYTES", "MAX_NODES", "depth_error",
+           "limits", "nodes_error", "over_limit", "size_error", "size_text"]
+
 
 MAX_INPUT_BYTES = 64 * 1024 * 1024  # per input file (or standard input)
 MAX_DEPTH = 100                     # nested collections (lists, mappings, tables)

@@ -16,6 +16,9 @@ from gspnr_cli.errors import GspnrError
 from gspnr_cli.io.source import Source, parse
 from gspnr_cli.model.net import FORMAT, ArcDef, Net, PlaceDef, TransitionDef, build_net, gc_paused, INFINITE
 
+__all__ = ["JArc", "JClass", "JPlace", "JPlaceReward", "JRewards", "JTransition", "JTransitionReward", "NetJson",
+           "dumps", "from_source", "is_netjson", "loads", "to_dict"]
+
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", populate_by_name=True)

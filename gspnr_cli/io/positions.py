@@ -7,6 +7,8 @@ from typing import Any
 
 from gspnr_cli.model.located import Loc
 
+__all__ = ["Positions", "line_col"]
+
 
 class Positions(dict):
     """``path -> (line, column)``, where the paths through a YAML alias (or a merge key) lead to

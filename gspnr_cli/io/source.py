@@ -27,6 +27,8 @@ from gspnr_cli.io.toml_reader import parse_toml
 from gspnr_cli.io.yaml_reader import parse_yaml
 from gspnr_cli.model.located import Source
 
+__all__ = ["Source", "lines", "load", "parse", "read_bytes", "read_text"]
+
 
 def _read_stdin(limit: int) -> bytes:
     """Standard input, reading no more than one byte past ``limit``."""

@@ -12,6 +12,8 @@ from gspnr_cli.io.limits import Limits, depth_error, nodes_error
 from gspnr_cli.io.positions import line_col
 from gspnr_cli.model.located import Loc, Source
 
+__all__ = ["parse_toml"]
+
 
 _TOML_AT = re.compile(r"\s*\(at line (\d+), column (\d+)\)")
 _TOML_END = re.compile(r"\s*\(at end of document\)")

@@ -15,6 +15,8 @@ from gspnr_cli.io.source import Source
 from gspnr_cli.model.names import closest
 from gspnr_cli.model.spec import KINDS
 
+__all__ = ["say", "show", "validation_errors"]
+
 
 _SINGULAR = {"places": "place", "transitions": "transition", "arcs": "arc", "nodes": "node",
              "edges": "edge", "robots": "robot", "rewards": "reward", "apply": "apply rule",

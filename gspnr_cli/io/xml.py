@@ -21,6 +21,9 @@ from typing import Callable, Iterable, Mapping
 from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.model.net import ArcDef, PlaceDef
 
+__all__ = ["ArcSet", "Constants", "XML_SUFFIXES", "XmlFile", "as_count", "evaluate", "is_xml_path",
+           "looks_like_xml", "parse_xml", "place_def", "read_xml", "starts_like_xml", "unique_names"]
+
 XML_SUFFIXES = (".pnpro", ".pnml", ".xml")
 
 

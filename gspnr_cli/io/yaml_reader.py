@@ -14,6 +14,8 @@ from gspnr_cli.io.limits import LimitError, Limits, depth_error, nodes_error, ov
 from gspnr_cli.io.positions import Positions
 from gspnr_cli.model.located import Loc, Source
 
+__all__ = ["SafeLoader", "parse_yaml", "parse_yaml_nodes", "parse_yaml_python", "walk_yaml"]
+
 
 # YAML 1.1 reads `1e-3` and `1e308` (no dot) as strings: these loaders read them, and every
 # other YAML 1.2 float (`1.5e3`, `-.5`), as numbers. Ints stay ints (`1`, `1_000`, `0x1f`: no

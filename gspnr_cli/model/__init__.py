@@ -1,1 +1,3 @@
 """."""
+
+__all__: list[str] = []  # the stage's modules are imported by name

@@ -31,7 +31,41 @@ __all__ = ["compose_mission", "compose_net_file", "map_edges", "add_body", "NetB
 
 @gc_paused
 def compose_net_file(spec: NetFile, source: Source) -> Net:
-    """Normalize a hand-written net."""
+    """Normalize a hand-written net: the same builder as a mission, so this is ``compose`` of a net file.
+
+    Elements of the same name merge (identical definitions merge, different ones are an error);
+    places and transitions are sorted by name, so the same net written in any order gets the
+    same :attr:`~gspnr_cli.model.net.Net.net_id`. The net is named by the file's ``name:`` or,
+    without one, its file stem.
+
+    Parameters
+    ----------
+    spec : NetFile
+        The validated file (a ``kind: net`` document's ``model``,
+        :func:`gspnr_cli.io.documents.load_document`).
+    source : Source
+        The parsed file ``spec`` came from: it locates every error.
+
+    Returns
+    -------
+    Net
+        The net, with ``source`` in its ``provenance``.
+
+    Raises
+    ------
+    GspnrError
+        An invalid net: a :class:`GspnrErrors` lists every problem found in one pass, each
+        located as ``file:line:col`` and naming its element (an unknown place, a transition
+        without input place, ...).
+
+    Example
+    -------
+    >>> from gspnr_cli.io.documents import load_document
+    >>> doc = load_document("models/navigation_manual.yaml")
+    >>> net = compose_net_file(doc.model, doc.source)
+    >>> net.name, net.places[:3]
+    ('navigation_manual', ('L1', 'L2', 'L3'))
+    """
     builder = NetBuilder()
     ctx = BodyContext(source, (), Substitution({}, {}), "robot", _classes_of_body(spec))
     add_body(builder, spec, ctx)
@@ -51,7 +85,51 @@ def _stem(source: Source) -> str:
 @gc_paused
 def compose_mission(spec: MissionFile, source: Source, map_spec: MapFile | None,
                     map_source: Source | None) -> Net:
-    """Compose a mission over a map (Algorithm 1 with dictionary merges)."""
+    """Compose a mission over a map (Algorithm 1 with dictionary merges).
+
+    For every node its templates are instantiated with the node name, for every edge the edge
+    templates with source/target (the single timed transition of an edge instance gets rate
+    1/duration); then the mission's ``actions`` and ``net``, one token per robot in its class's
+    location place, and the rewards. The map is not read here: ``map_spec`` is the one the
+    caller resolved (:func:`gspnr_cli.io.documents.load_net` reads the mission's ``map:``).
+
+    Parameters
+    ----------
+    spec : MissionFile
+        The validated mission (a ``kind: mission`` document's ``model``).
+    source : Source
+        The parsed mission file: it locates every error.
+    map_spec : MapFile or None
+        The map; None for a mission that applies no template to one.
+    map_source : Source or None
+        The parsed map file (None with ``map_spec``).
+
+    Returns
+    -------
+    Net
+        The net, named by the mission's ``name:`` (else its file stem), with both files in its
+        ``provenance``.
+
+    Raises
+    ------
+    ParameterError
+        A mission that applies templates (``apply``, ``actions``) without a map.
+    GspnrError
+        An invalid mission or map, located as ``file:line:col``: a :class:`GspnrErrors` lists
+        every problem found in one pass (an unknown template, set or robot class, an edge
+        template without exactly one timed transition, ...).
+
+    Example
+    -------
+    >>> from gspnr_cli.io.documents import load_document
+    >>> mission = load_document("models/navigation.yaml")
+    >>> grid = load_document("maps/three_locations.yaml", expect="map")
+    >>> net = compose_mission(mission.model, mission.source, grid.model, grid.source)
+    >>> net.name, [s["path"] for s in net.provenance["sources"]]
+    ('navigation', ['models/navigation.yaml', 'maps/three_locations.yaml'])
+    >>> net.marking_str(net.initial)  # robots: [{at: L1, count: 2}]
+    'L1=2'
+    """
     builder = NetBuilder()
     nodes: dict[str, int] = {}
     edges: dict[tuple[str, str], MapEdge] = {}

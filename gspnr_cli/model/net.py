@@ -20,6 +20,9 @@ import scipy.sparse as sp
 
 from gspnr_cli.errors import GspnrError
 
+__all__ = ["ACTION", "ArcDef", "FORMAT", "INFINITE", "KIND_NAMES", "Net", "PlaceDef", "RANDOM", "RESOURCE", "ROBOT",
+           "ROLE_NAMES", "TIMED", "TransitionDef", "build_net", "gc_paused", "marking_text", "with_provenance"]
+
 FORMAT = "gspnr-net/1"
 
 ROBOT, RESOURCE = 0, 1
@@ -87,19 +90,57 @@ def _frozen_csr(m: sp.csr_matrix) -> sp.csr_matrix:
 
 @dataclass(frozen=True, eq=False)
 class Net:
-    """A validated GSPNR.
+    """A validated GSPNR: places, transitions, arcs and rewards as read-only numpy arrays.
 
-    Arrays (P places, T transitions, all read-only):
+    Immutable (a frozen dataclass; every array and sparse matrix is read-only), built by
+    :func:`build_net` (or :func:`gspnr_cli.io.load_net` from a file). Places and transitions
+    are sorted by name, so indices are canonical and :attr:`net_id` identifies the net itself:
+    the same net from any file has the same id. Semantics of every field:
+    ``docs/semantics.md``. Arrays below are over P places and T transitions.
 
-    - ``initial[P]``: initial marking; ``role[P]``: ROBOT or RESOURCE; ``place_class[P]``:
-      robot class name ('' for resources).
-    - ``kind[T]``: ACTION, RANDOM or TIMED; ``rate[T]`` (timed, else nan); ``weight[T]``
-      (random, else nan); ``servers[T]`` (timed, 0 = infinite); ``priority[T]`` (immediate,
-      0 for timed).
-    - ``pre``, ``post``, ``inhibit``: sparse T x P integer matrices of arc weights.
-    - ``place_reward[P]`` earned per unit of time while the place holds >= 1 token,
-      ``place_reward_per_token[P]`` per unit of time per token, ``transition_reward[T]`` per
-      firing.
+    Attributes
+    ----------
+    places, transitions : tuple of str
+        The names, sorted; :attr:`place_index` and :attr:`transition_index` map them back.
+    initial : ndarray of int, shape (P,)
+        The initial marking.
+    role : ndarray of uint8, shape (P,)
+        ROBOT or RESOURCE.
+    place_class : tuple of str, length P
+        Robot class name ('' for resources).
+    kind : ndarray of uint8, shape (T,)
+        ACTION, RANDOM or TIMED (ACTION and RANDOM transitions are immediate).
+    rate : ndarray of float, shape (T,)
+        Firing rate (timed, else nan).
+    weight : ndarray of float, shape (T,)
+        Weight among the enabled random transitions (random, else nan).
+    servers : ndarray of int, shape (T,)
+        Servers (timed, 0 = infinite).
+    priority : ndarray of int, shape (T,)
+        Priority (immediate, default 1; 0 for timed).
+    pre, post, inhibit : scipy.sparse.csr_matrix, shape (T, P)
+        Sparse T x P integer matrices of arc weights (input, output, inhibitor arcs).
+    place_reward : ndarray of float, shape (P,)
+        Earned per unit of time while the place holds >= 1 token.
+    place_reward_per_token : ndarray of float, shape (P,)
+        Earned per unit of time per token.
+    transition_reward : ndarray of float, shape (T,)
+        Earned per firing.
+    name : str
+        The net's name (not part of :attr:`net_id`).
+    provenance : mapping
+        Where the net came from (tool, source files with their sha256, template origins; not
+        part of :attr:`net_id`).
+
+    Example
+    -------
+    >>> from gspnr_cli import load_net
+    >>> net = load_net("models/navigation.yaml")
+    >>> t = net.transition_index["ArrivedL1-L3"]
+    >>> KIND_NAMES[net.kind[t]], float(net.rate[t]), net.pre.shape
+    ('timed', 0.1, (8, 7))
+    >>> net.marking_str(net.incidence[t].toarray()[0])  # -1 NavigatingL1-L3, +1 L3
+    'L3=1, NavigatingL1-L3=-1'
     """
 
     places: tuple[str, ...]

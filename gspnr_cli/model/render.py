@@ -32,6 +32,10 @@ from gspnr_cli.errors import GspnrError
 from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, RESOURCE, TIMED, Net
 from gspnr_cli.model.patterns import location_of
 
+__all__ = ["BINARY_FORMATS", "FORMATS", "KIND_LEGEND", "PALETTE", "RESOURCE_COLOUR", "TEXT_FORMATS",
+           "TRANSITION_STYLE", "check_format", "class_colours", "dot_program", "location_of", "render", "to_dot"]
+__all__ += ["_attrs", "_legend", "_num", "_q", "_rate", "_tokens"]  # shared with render_grouped
+
 PALETTE = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
 RESOURCE_COLOUR = "#7f7f7f"
 BINARY_FORMATS = ("svg", "png", "pdf")

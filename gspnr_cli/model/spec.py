@@ -16,6 +16,10 @@ from pydantic_core import PydanticCustomError
 
 from gspnr_cli.model.names import closest
 
+__all__ = ["ActionSpec", "ApplySpec", "ArcSpec", "ArcsField", "ClassSpec", "EdgeSpec", "FileModel", "KINDS",
+           "MAX_INT", "MapFile", "MissionFile", "Name", "NetBody", "NetFile", "NodeSpec", "PlaceSpec", "RewardSpec",
+           "RobotSpec", "TemplateSpec", "TransitionSpec", "Weight", "infer_kind"]
+
 MAX_INT = 2**31 - 1  # token counts, weights, priorities: far beyond any real net, safe for int64 sums
 
 

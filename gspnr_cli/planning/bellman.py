@@ -16,6 +16,9 @@ import numpy as np
 
 from gspnr_cli import jit
 
+__all__ = ["average_sweeps", "gauss_seidel_sweeps", "largest_row_sum", "row_self_loops", "self_loops",
+           "unit_successors", "unsigned", "zero_time_greedy"]
+
 
 def unsigned(a: np.ndarray) -> np.ndarray:
     """A non-negative index array viewed as unsigned (same bytes): compiled loops over unsigned

@@ -22,6 +22,11 @@ import numpy as np
 
 from gspnr_cli import jit
 
+__all__ = ["ALLOW_WAIT", "BOUND", "CHECK", "CHECKPOINT", "CHUNK", "CTL_SIZE", "DONE", "E", "EACH_LEVEL", "FULL",
+           "IN_TABLE", "LEVEL", "LEVELS", "LEVEL_END", "LIMIT", "MAX_STATES", "MAX_SWEEPS", "MERGED", "N",
+           "N_CHUNK", "OVER_PLACE", "OVER_STATE", "ROOM", "ROW", "ROW_LIMIT", "TOP", "TOP_LIMIT", "TRAPS", "UNSAFE",
+           "explore_rows", "table_size"]
+
 # explore_rows' control array ``ctl`` (int64), read on entry and written back on return:
 # the next row, the states and edges so far, the states already in the hash table, the end of
 # the current level (its last row + 1), the next checkpoint row, the levels started, the states

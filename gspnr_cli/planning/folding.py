@@ -27,6 +27,8 @@ from gspnr_cli.planning.graphs import choice_states, index_dtype
 from gspnr_cli.planning.mdp import MDP
 from gspnr_cli.planning.bellman import unsigned
 
+__all__ = ["Fold", "fold_deterministic"]
+
 
 @dataclass(frozen=True, eq=False)
 class Fold:

@@ -17,6 +17,9 @@ import numpy as np
 from gspnr_cli import jit
 from gspnr_cli.planning.bellman import unsigned
 
+__all__ = ["attractor", "can_reach", "choice_states", "end_components", "enters", "flatnonzero", "index_dtype",
+           "reverse_entries", "rows_by_level", "topological_levels"]
+
 
 @jit.kernel
 def _reverse_count(indptr, indices, keep, into, rev_ptr):

@@ -21,6 +21,9 @@ from gspnr_cli.model.net import ACTION, RANDOM
 from gspnr_cli.planning import graphs
 from gspnr_cli.planning.reachability import DEAD, FIRE, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace, kernel_units
 
+__all__ = ["CODE_NAMES", "MDP", "RANDOM_SWITCH", "STAY", "WAIT", "WAIT_COPY", "build_mdp", "code_dtype",
+           "max_exit_rate", "maximal_end_components"]
+
 RANDOM_SWITCH, WAIT, STAY = -1, -2, -3
 WAIT_COPY = 3  # state kind of the copy state entered by the wait action
 CODE_NAMES = {RANDOM_SWITCH: "random switch", WAIT: "wait", STAY: "stay (dead)"}
@@ -28,7 +31,48 @@ CODE_NAMES = {RANDOM_SWITCH: "random switch", WAIT: "wait", STAY: "stay (dead)"}
 
 @dataclass(frozen=True, eq=False)
 class MDP:
-    """A finite MDP in row-group CSR form; state ``i < n_markings`` is marking ``i``."""
+    """A finite MDP in row-group CSR form; state ``i < n_markings`` is marking ``i``.
+
+    The choices of state ``s`` are rows ``row_start[s] : row_start[s+1]`` of ``P`` (as in
+    Storm's sparse models), ordered: actions by transition index, the random switch, then
+    wait (or stay, in a dead marking). States past ``n_markings`` are the wait copies of
+    ``allow_wait`` (``state_kind`` WAIT_COPY), each standing for the marking ``marking[s]``.
+    Built by :func:`build_mdp`; semantics in ``docs/semantics.md`` section 5.
+
+    Attributes
+    ----------
+    P : scipy.sparse.csr_matrix, shape (n_choices, n_states)
+        Transition probabilities of each choice (each row sums to 1).
+    row_start : ndarray, shape (n_states + 1,)
+        The first choice of each state (int32 below 2**31 - 1 choices).
+    reward : ndarray of float, shape (n_choices,)
+        Expected reward of each choice (of a uniformized timed step: place rewards / eta plus
+        the expected transition rewards of the step).
+    timed : ndarray of bool, shape (n_choices,)
+        The choice takes 1/eta of model time (:attr:`tau`), else none.
+    code : ndarray, shape (n_choices,)
+        What the choice does: an action transition's index, ``RANDOM_SWITCH``, ``WAIT`` or
+        ``STAY`` (absorbing dead marking); int16 below 32,767 transitions, else int32.
+    state_kind : ndarray of uint8, shape (n_states,)
+        TANGIBLE, VANISHING, DEAD or WAIT_COPY.
+    marking : ndarray, shape (n_states,)
+        Index of each state's marking in the state space (int32 below 2**31 markings).
+    eta : float
+        The uniformization constant, above the largest exit rate.
+    n_markings : int
+        Markings of the state space: the first ``n_markings`` states.
+
+    Example
+    -------
+    >>> from gspnr_cli import build_mdp, explore, load_net
+    >>> net = load_net("models/navigation.yaml")
+    >>> mdp = build_mdp(explore(net))
+    >>> first, end = mdp.row_start[0], mdp.row_start[1]  # state 0: two robots at L1
+    >>> [net.transitions[c] for c in mdp.code[first:end]]
+    ['GoL1-L2', 'GoL1-L3']
+    >>> mdp.P[first:end].toarray().sum(axis=1)  # each choice a distribution over states
+    array([1., 1.])
+    """
 
     P: sp.csr_matrix
     row_start: np.ndarray  # (n_states + 1,): int32 below 2**31 - 1 choices
@@ -130,11 +174,48 @@ def _reward_rates(markings, cols, token, marked, use_token, use_marked, rate):
 def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
     """The uniformized MDP of a state space (eta default: max exit rate + 1).
 
+    A vanishing marking gets one choice per enabled action transition (deterministic
+    successor) and one random switch when random transitions are enabled (outcomes in
+    proportion to their weights), plus, explored with ``allow_wait`` and where a timed
+    transition is enabled too, a wait choice to its copy state; a tangible marking (and a
+    wait copy) its single wait choice, uniformized: ``P(m, m') = (effective rates m -> m') /
+    eta``, self loop ``1 - E(m)/eta``; a dead marking stays (reward 0). Rewards and durations
+    as ``docs/semantics.md`` section 5 defines them.
+
     Built in two passes over the edges, which the state space keeps sorted by source, flag
     and transition (:func:`_layout`, then :func:`_fill`, compiled or not by the work): each
     state's choices are laid out directly in their final order (actions by transition, the
     random switch, then wait or stay), then each choice's entries are written in column
     order, firings to one marking merged; no sort of choices, no COO arrays.
+
+    Parameters
+    ----------
+    ss : StateSpace
+        From :func:`~gspnr_cli.planning.reachability.explore`.
+    eta : float, optional
+        The uniformization constant; must exceed the largest exit rate
+        (:func:`max_exit_rate`). Default: that rate + 1 (the MATLAB toolbox's choice).
+
+    Returns
+    -------
+    MDP
+
+    Raises
+    ------
+    ParameterError
+        ``eta`` not above the largest exit rate.
+
+    Example
+    -------
+    >>> from gspnr_cli import explore, load_net
+    >>> ss = explore(load_net("models/navigation.yaml"))
+    >>> mdp = build_mdp(ss)
+    >>> mdp.n_states, mdp.n_choices, mdp.eta  # eta: the largest exit rate (0.2) + 1
+    (23, 28, 1.2)
+    >>> build_mdp(ss, eta=0.1)
+    Traceback (most recent call last):
+    ...
+    gspnr_cli.errors.ParameterError: eta 0.1 must exceed the maximal exit rate 0.2
     """
     return _build_mdp(ss, eta, merge=True)
 

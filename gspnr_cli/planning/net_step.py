@@ -33,6 +33,11 @@ import numpy as np
 from gspnr_cli import jit
 from gspnr_cli.model.net import ACTION, RANDOM, TIMED, Net
 
+__all__ = ["BAD_FORCE", "CMP_CODES", "DEFER", "DONE", "FALLBACK_CODES", "FIRST_MODE", "MISSING", "NO_ERROR",
+           "NO_FORCE", "NetTables", "OP_AND", "OP_ATOM", "OP_NOT", "OP_OR", "PAUSED", "PolicyTables", "RANDOM_MODE",
+           "RULES_MODE", "RUNNING", "SWITCH", "WAIT", "ZENO", "ZENO_STEPS", "block_numbers", "choices", "enabled",
+           "net_tables", "place_rate", "policy_tables", "run_block", "run_keys"]
+
 SWITCH, WAIT = -1, -2  # the MDP's codes (planning.mdp.RANDOM_SWITCH, WAIT)
 NO_FORCE = -9  # force[r]: no choice imposed on run r's next decision
 DEFER = -8  # force[r]: the next decision is the controller's own (the planner defers to its base)

@@ -140,9 +140,51 @@ def explore(net: Net, *, allow_wait: bool = False, max_states: int = DEFAULT_MAX
             check_traps: bool = True) -> StateSpace:
     """All markings reachable from ``net.initial`` under GSPN rules (breadth-first).
 
-    Raises :class:`GspnrError` past ``max_states`` markings, when a place exceeds
-    ``token_bound`` tokens (the net is probably unbounded), and (``check_traps``) on a
-    timeless trap: vanishing markings that can never be left, with a path to it.
+    A marking is vanishing when an immediate (action or random) transition is enabled (no time
+    passes; only the immediate transitions of the highest enabled priority may fire, timed ones
+    are pre-empted), tangible when only timed ones are, dead when none is
+    (``docs/semantics.md`` section 4). States are numbered breadth-first, the successors of
+    a marking in transition order: state 0 is the initial marking, and the same net always
+    gets the same numbering (it does not depend on the hash that looks markings up).
+
+    Parameters
+    ----------
+    net : Net
+        The net to explore.
+    allow_wait : bool
+        Also record the timed firings a vanishing marking where an action transition and a
+        timed transition are both enabled offers through the wait action (edges flagged
+        ``WAIT_FIRE``), for the MDP's wait choice (``docs/semantics.md`` section 5).
+    max_states : int
+        Reachable markings explored before giving up.
+    token_bound : int
+        Tokens in one place before giving up (the net is probably unbounded).
+    progress : callable, optional
+        Called as ``progress(markings, levels)`` with the markings found and the breadth-first
+        levels done.
+    check_traps : bool
+        Refuse timeless traps (below).
+
+    Returns
+    -------
+    StateSpace
+        The markings, their kinds and the firings between them.
+
+    Raises
+    ------
+    GspnrError
+        Past ``max_states`` markings, when a place exceeds ``token_bound`` tokens (naming the
+        place and a firing sequence that gets there), and (``check_traps``) on a timeless
+        trap: vanishing markings that can never be left, with a path to it.
+
+    Example
+    -------
+    >>> from gspnr_cli import load_net
+    >>> ss = explore(load_net("models/navigation.yaml"))
+    >>> ss.counts()
+    {'markings': 23, 'vanishing': 13, 'tangible': 10, 'dead': 0}
+    >>> ss.net.marking_str(ss.markings[0])  # state 0: the initial marking
+    'L1=2'
     """
     for seed in (20260101, 7, 99991, 123456789):
         try:

@@ -22,6 +22,11 @@ __all__ = ["Solution", "best_values", "greedy", "policy_matrix", "q_values"]
 class Solution:
     """An optimal (or, when not ``converged``, the best found) policy and its values.
 
+    What every solver returns: values per MDP state and the chosen choice per state (a
+    deterministic, stationary policy), with ``bound``, a sound bound on ``max_s |value(s) -
+    optimum(s)|`` computed from the last Bellman residual. :func:`gspnr_cli.solve` returns it
+    as ``result.solution``.
+
     Attributes
     ----------
     values : ndarray
@@ -42,6 +47,22 @@ class Solution:
     converged : bool
         True when the stopping criterion was met (``bound <= epsilon``, or a stable policy);
         False when the solver stopped at its iteration limit first.
+    status : str
+        ``"converged"`` or ``"iteration limit"`` (from ``converged``).
+
+    Example
+    -------
+    >>> from gspnr_cli import build_mdp, explore, load_net
+    >>> from gspnr_cli.planning.solvers import solve_discounted
+    >>> mdp = build_mdp(explore(load_net("models/navigation.yaml")))
+    >>> sol = solve_discounted(mdp, gamma=0.99, epsilon=1e-6)
+    >>> sol.status, sol.bound <= 1e-6, sol.params
+    ('converged', True, {'gamma': 0.99, 'epsilon': 1e-06})
+    >>> int(sol.choice[0]) in range(mdp.row_start[0], mdp.row_start[1])  # a choice of state 0
+    True
+    >>> cut = solve_discounted(mdp, gamma=0.99, epsilon=1e-6, max_iterations=5)
+    >>> cut.converged, cut.status, cut.bound > 1e-6
+    (False, 'iteration limit', True)
     """
 
     values: np.ndarray

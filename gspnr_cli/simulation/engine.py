@@ -43,6 +43,10 @@ from gspnr_cli import jit
 from gspnr_cli.simulation.tables import (BATCH, BLOCK, F_DEAD, F_HOPELESS, F_MISSING, F_TARGET, F_ZENO, GUIDE,
                                         RunData, SimConfig, Tables, _missing_error, _zeno_error)
 
+__all__ = ["EVENT_UNITS", "F_GUIDE", "GROUP", "NUMBA_LOADED_FACTOR", "PILOT", "choose_kernel", "estimate_events",
+           "packed", "run_batches"]
+__all__ += ["_run_data", "_run_group"]  # shared with simulate and durations
+
 _NO_ERROR = np.iinfo(np.int64).max
 GROUP = 64  # runs the compiled kernel advances together through a block
 

@@ -31,6 +31,8 @@ from gspnr_cli.errors import GspnrError, ParameterError
 from gspnr_cli.planning import net_step as ns
 from gspnr_cli.simulation.tables import BATCH, RunData, SimConfig
 
+__all__ = ["EVENT_UNITS", "NET_BLOCK", "PILOT_RUNS", "choose_kernel", "simulate_net", "simulate_subject"]
+
 NET_BLOCK = 256  # events per kernel call and run
 PILOT_RUNS = 4
 EVENT_UNITS = 40  # jit work units per net-level event (a scan of the marked places and their transitions)

@@ -10,6 +10,8 @@ import numpy as np
 
 from gspnr_cli.simulation.tables import CI_METHOD, RunData, SimConfig
 
+__all__ = ["ALL_TRACKED", "QUANTILES", "confidence", "summarize", "time_averaged_tokens", "timeseries"]
+
 
 # ------------------------------------------------------------------ statistics
 
@@ -40,7 +42,51 @@ def time_averaged_tokens(data: RunData, net_incidence: np.ndarray, m0: np.ndarra
 
 def summarize(data: RunData, net, cfg: SimConfig, *, until: str | None = None, missing_states: int = 0,
               extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The per-policy section of summary.json."""
+    """The per-policy section of summary.json.
+
+    Every statistic is across runs: a mean, the sample std and a Student-t 95% confidence
+    interval of the mean (:func:`confidence`; non-finite values left out). A finite-horizon
+    mean is the long-run rate plus the bias of the initial marking over the horizon: compare
+    it with long-run values only with a long horizon (``docs/simulation.md``, Outputs).
+
+    Parameters
+    ----------
+    data : RunData
+        From :func:`gspnr_cli.simulation.simulate.simulate` with ``cfg``.
+    net : Net
+        The net simulated (for transition and place names, incidence and initial marking).
+    cfg : SimConfig
+        The settings simulated with (``runs``, ``horizon``, ``seed``, ``track``).
+    until : str, optional
+        The ``--until`` predicate the runs stopped on: adds ``until`` (runs that reached it,
+        the probability, and the time to reach over the runs that did).
+    missing_states : int
+        States the controller has no decision for, reported under ``missing``.
+    extra : dict, optional
+        Keys added to the section as they are.
+
+    Returns
+    -------
+    dict
+        ``runs``, ``horizon`` (None when infinite), ``seed``, ``events``, ``time`` (run
+        lengths), ``reward`` (``total`` and ``per_time``), ``ci``, per transition ``firings``
+        (mean per run) and ``throughput`` (mean over runs of firings / run length), ``tokens``
+        (mean over runs of the time-averaged tokens of each place), ``missing``; with tracked
+        transitions ``tracked``, with truncated runs ``truncated_runs``.
+
+    Example
+    -------
+    >>> from gspnr_cli import SimConfig, build_mdp, explore, first, load_net, simulate
+    >>> net = load_net("models/navigation.yaml")
+    >>> ss = explore(net)
+    >>> mdp = build_mdp(ss)
+    >>> cfg = SimConfig(runs=50, horizon=1000.0, seed=3)
+    >>> s = summarize(simulate(ss, mdp, first(mdp), cfg), net, cfg)
+    >>> s["runs"], s["time"]["mean"], s["ci"]
+    (50, 1000.0, 'Student t, 95%, across runs')
+    >>> round(sum(s["tokens"].values()), 9)  # the two robots are always somewhere
+    2.0
+    """
     T = data.end_time
     inc = np.asarray(net.incidence.toarray(), dtype=np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):

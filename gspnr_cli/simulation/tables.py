@@ -21,6 +21,10 @@ from gspnr_cli.planning.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
 from gspnr_cli.model.net import RANDOM, marking_text
 from gspnr_cli.planning.reachability import DEAD, TANGIBLE, WAIT_FIRE, StateSpace
 
+__all__ = ["BATCH", "BLOCK", "CI_METHOD", "F_DEAD", "F_HOPELESS", "F_MISSING", "F_TARGET", "F_ZENO", "GUIDE",
+           "MissingStateError", "RunData", "SimConfig", "Tables", "build_tables", "sample_outcomes", "sampling_keys"]
+__all__ += ["_missing_error", "_zeno_error"]  # shared with engine and durations
+
 BATCH = 64  # runs per random stream
 BLOCK = 64  # events per block of random numbers (and per flush of the firing buffer)
 GUIDE = 8  # guide-table buckets per state (a power of two: state + j/GUIDE is exact)
@@ -211,6 +215,48 @@ def _can_reach(src: np.ndarray, dst: np.ndarray, target: np.ndarray, S: int) -> 
 
 @dataclass(frozen=True)
 class SimConfig:
+    """How to simulate: the number of runs, their horizon, the seed and what to record.
+
+    Runs are cut into batches of :data:`BATCH` runs; batch ``b`` draws its random numbers from
+    ``numpy.random.SeedSequence(seed, spawn_key=(b,))``, so the numbers run ``r`` uses depend
+    only on ``(seed, r)``: the same seed gives the same results, whatever the number of jobs,
+    and policies simulated with one seed share their streams (common random numbers).
+
+    Attributes
+    ----------
+    runs : int
+        Runs to simulate (>= 1).
+    horizon : float
+        Model time each run covers (the sojourn in progress is cut there); ``inf`` only with a
+        target (``--until``), each run then ending when it is reached.
+    seed : int
+        The seed of all random streams.
+    grid : int
+        Points of the time grid from 0 to ``horizon`` (:attr:`grid_times`) at which
+        ``RunData.grid_*`` record each run (0: none).
+    track : tuple of int
+        Transitions (indices) whose cumulative firings are recorded on the grid and summed
+        under ``tracked`` in the summary.
+    on_missing : str
+        ``"random"`` (visits to states the controller has no decision for are counted) or
+        ``"error"`` (the first such visit raises, naming ``label`` and the marking).
+    traces : bool
+        Record every event (``RunData.traces``).
+    max_events : int or None
+        Events per run before it is stopped and counted as truncated (default: unbounded
+        with a finite horizon).
+    label : str
+        The policy's name in error messages.
+
+    Example
+    -------
+    >>> cfg = SimConfig(runs=10, horizon=100.0, grid=5)
+    >>> cfg.grid_times
+    array([  0.,  25.,  50.,  75., 100.])
+    >>> len(SimConfig(runs=10, horizon=float("inf")).grid_times)  # no grid without a horizon
+    0
+    """
+
     runs: int
     horizon: float  # model time; inf with --until only
     seed: int = 0
@@ -223,6 +269,8 @@ class SimConfig:
 
     @property
     def grid_times(self) -> np.ndarray:
+        """``grid`` evenly spaced times from 0 to ``horizon``; none when ``grid <= 0`` or the
+        horizon is infinite."""
         if self.grid <= 0 or not math.isfinite(self.horizon):
             return np.zeros(0)
         return np.linspace(0.0, self.horizon, self.grid)

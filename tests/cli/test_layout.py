@@ -128,3 +128,69 @@ def test_no_module_is_longer_than_the_limit_without_a_reason():
 def test_io_imports_nothing_above_the_model():
     bad = sorted((a, b) for a, b in _graph().edges if _stage(a) == "io" and _stage(b) not in ("io", "errors", "model"))
     assert bad == [], f"io/ imports above the model: {bad}"
+
+
+# Modules that define no ``__all__`` yet (issue 21), each to leave the list when it gets one.
+# Every other module under gspnr_cli/ (but cli/ and private ``_*.py`` ones) lists in ``__all__``
+# its public names and those other modules import from it.
+NO_ALL_YET = {
+    "control/__init__.py", "execution/__init__.py", "execution/backend.py", "execution/mock_robots.py",
+    "execution/plan.py", "execution/rosenv.py", "execution/runlog.py", "interop/__init__.py", "interop/storm.py",
+    "jit.py", "sweep/__init__.py", "sweep/cells.py", "sweep/runner.py", "sweep/study_file.py",
+}
+
+
+def _all_modules() -> dict[str, Path]:
+    """``folder/module.py`` -> path of every module that must define ``__all__``."""
+    out = {}
+    for p in ROOT.rglob("*.py"):
+        rel = p.relative_to(ROOT)
+        if rel.parts[0] == "cli" or (p.name.startswith("_") and p.name != "__init__.py"):
+            continue
+        out[rel.as_posix()] = p
+    return out
+
+
+def _top_level(body: list[ast.stmt]):
+    """The module-level statements, those under a top-level ``if``/``try`` included."""
+    for node in body:
+        yield node
+        if isinstance(node, (ast.If, ast.Try)):
+            yield from _top_level(node.body + node.orelse + getattr(node, "finalbody", []) +
+                                  [s for h in getattr(node, "handlers", []) for s in h.body])
+
+
+def _all_names(path: Path) -> tuple[bool, list[str] | None, set[str]]:
+    """Whether the module assigns ``__all__``, the names it lists (None when built by code, not
+    literals), and the names the module level binds."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    has, names, bound = False, [], set()
+    for node in _top_level(tree.body):
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            bound.update((a.asname or a.name).split(".")[0] for a in node.names)
+        elif isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            bound.add(node.name)
+        targets = (node.targets if isinstance(node, ast.Assign) else
+                   [node.target] if isinstance(node, (ast.AugAssign, ast.AnnAssign)) else [])
+        for t in targets:
+            bound.update(n.id for n in ast.walk(t) if isinstance(n, ast.Name))
+            if isinstance(t, ast.Name) and t.id == "__all__" and node.value is not None:
+                has = True
+                try:
+                    value = ast.literal_eval(node.value)
+                except ValueError:  # built by code (the package root's sorted(_API)): not checked by name
+                    names = None
+                    continue
+                if names is not None:
+                    names += list(value)
+    return has, names, bound
+
+
+def test_every_module_lists_its_public_names_in_all():
+    found = {m: _all_names(p) for m, p in sorted(_all_modules().items())}
+    missing = sorted(m for m, (has, _, _) in found.items() if not has and m not in NO_ALL_YET)
+    assert missing == [], f"modules without __all__ (list their public names and those others import): {missing}"
+    stale = sorted(m for m in NO_ALL_YET if m not in found or found[m][0])
+    assert stale == [], f"define __all__ now or are gone (drop them from NO_ALL_YET): {stale}"
+    unbound = sorted((m, n) for m, (_, names, bound) in found.items() for n in names or () if n not in bound)
+    assert unbound == [], f"names in __all__ that the module neither defines nor imports: {unbound}"
