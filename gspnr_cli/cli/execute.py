@@ -11,19 +11,38 @@ from rich.table import Table
 from gspnr_cli.cli.common import GspnrCommand, MapOpt, check_number, command, emit_json, err, load, out
 from gspnr_cli.planning.options import DEFAULT_MAX_STATES
 
+try:  # typer vendors click from 0.2x on (as cli/common.py imports it)
+    from typer._click.exceptions import UsageError
+except ImportError:  # pragma: no cover
+    from click.exceptions import UsageError  # type: ignore[no-redef]
+
 _ROS_ARGS = "gspnr.ros_args"
 
 
 class ExecuteCommand(GspnrCommand):
     """``gspnr execute``: ROS's own ``--ros-args ... [--]`` blocks are taken off the command line
     before the options are parsed (their ``-p``, ``-r`` are not gspnr's) and handed to the ROS 2
-    backend (``rclpy.init()``)."""
+    backend (``rclpy.init()``, which names a bad one in one line). A block runs to ``--`` or the
+    end: a long option of gspnr's inside one is refused as a usage error naming it."""
 
     def parse_args(self, ctx, args):
         from gspnr_cli.execution.rosenv import split_ros_args
 
-        rest, ctx.meta[_ROS_ARGS] = split_ros_args(list(args))
+        rest, ros_args = split_ros_args(list(args))
+        ours = _gspnr_option_in(self, ros_args)
+        if ours is not None:
+            raise UsageError(f"--ros-args: {ours!r} is a gspnr option, not a ROS argument (ROS arguments run to "
+                             f"the end or to '--'): put it before --ros-args, or end the ROS arguments with --",
+                             ctx=ctx)
+        ctx.meta[_ROS_ARGS] = ros_args
         return super().parse_args(ctx, rest)
+
+
+def _gspnr_option_in(command, ros_args: list[str]) -> str | None:
+    """The first of ``ros_args`` that is one of ``command``'s long options (``--log``,
+    ``--log=FILE``): a gspnr option written after ``--ros-args`` without a closing ``--``."""
+    names = {o for p in command.params for o in (*p.opts, *p.secondary_opts) if o.startswith("--")}
+    return next((a for a in ros_args if a.split("=", 1)[0] in names), None)
 
 
 @command

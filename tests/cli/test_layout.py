@@ -113,7 +113,6 @@ def test_import_is_light():
 MAX_LINES = 600
 LONG_MODULES = {
     "simulation/engine.py": "the compiled per-event loop is one kernel with its table-driven driver",
-    "execution/ros2.py": "split pending: the action-protocol client beside the backend (issue 21)",
 }
 
 

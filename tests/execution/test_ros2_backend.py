@@ -24,7 +24,10 @@ from gspnr_cli.execution import backend as B
 from gspnr_cli.execution import rosenv
 from gspnr_cli.execution.mock_robots import MockOptions, MockServer, serve
 from gspnr_cli.execution.ros2 import Ros2Backend
-from support.ros import ROOT, read_jsonl, ros, stop  # noqa: F401
+from support import ros as ros_support
+from support.ros import ROOT, read_jsonl, stop
+
+ros = ros_support.ros    # the ROS environment fixture (tests/support/ros.py)
 
 # rclpy's type support loader imports lark-parser 0.12, which imports deprecated modules
 pytestmark = pytest.mark.filterwarnings("ignore:module 'sre_:DeprecationWarning")
@@ -339,12 +342,66 @@ def test_parameters_defaults_overrides_and_errors(ros):
            (["-p", "cancel_wait:=soon"], "ROS parameter cancel_wait must be a number of seconds > 0"),
            (["-p", "feedback:=3"], "ROS parameter feedback must be true or false, got 3"),
            (["-p", f"time_scale:={SCALE * 2}"], "ROS parameter time_scale cannot be set with --ros-args"),
-           (["-r"], "invalid --ros-args '--ros-args -r': failed to initialize rcl: Couldn't parse trailing -r")]
+           (["-r"], "--ros-args: '-r' needs a value after it"),
+           (["-r", "foo"], "--ros-args: cannot parse remap rule '-r foo' (the form is -r FROM:=TO"),
+           (["-p", "lost_after"], "--ros-args: cannot parse parameter override rule '-p lost_after' (the form "
+                                  "is -p NAME:=VALUE"),
+           (["--bogus"], "--ros-args: unknown ROS argument '--bogus' (ROS arguments: -r/--remap")]
     for extra, message in bad:
         with pytest.raises(GspnrError) as e:
             Ros2Backend(time_scale=SCALE, domain_id=ros.domain, ros_args=["--ros-args", *extra])
         assert str(e.value).startswith(message), str(e.value)
         assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("bad, named", [
+    (["-r", "foo"], "remap rule '-r foo'"),
+    (["-r", "__node:=1bad"], "remap rule '-r __node:=1bad'"),
+    (["--log-level", "nope"], "log level '--log-level nope'"),
+    (["--params-file", "/nonexistent/p.yaml"], "params file '--params-file /nonexistent/p.yaml' (Error opening"),
+    (["--bogus", "-x"], "unknown ROS arguments '--bogus', '-x'")])
+def test_cli_bad_ros_args_one_line(ros, tmp_path, bad, named):
+    """``gspnr execute ... --ros-args BAD``: one line naming the bad argument (rcl's own log lines
+    about it are held back), exit 2, no log written, nothing sent."""
+    from conftest import run_gspnr
+
+    net = tmp_path / "nav.json"
+    assert run_gspnr("compose", ROOT / "models" / "navigation.yaml", "-o", net).returncode == 0
+    log = tmp_path / "run.jsonl"
+    res = run_gspnr("execute", net, "-p", "first", "-c", ROOT / "execution" / "navigation.yaml",
+                    "--server-timeout", "1", "--log", log, "--ros-args", *bad, env=ros.env)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --ros-args: ") and named in lines[0], res.stderr
+    assert not log.exists()
+
+
+def test_cli_gspnr_option_after_ros_args_is_named(tmp_path):
+    """A gspnr option written inside an unclosed ``--ros-args`` block is named in one line (it
+    used to vanish into the ROS arguments: 'give --log FILE' although --log was given)."""
+    from conftest import run_gspnr
+
+    log = tmp_path / "run.jsonl"
+    for tail, named in ((["--log", log], "'--log'"), (["--backend=sim"], "'--backend=sim'")):
+        res = run_gspnr("execute", tmp_path / "net.json", "-p", "first", "-c", ROOT / "execution" / "navigation.yaml",
+                        "--ros-args", "-r", "__node:=x", *tail)
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1, res.stderr
+        assert lines[0].startswith(f"error: gspnr execute: --ros-args: {named} is a gspnr option"), lines[0]
+    assert not log.exists()
+
+
+def test_ros_args_leave_an_rcl_log_level_they_set(ros):
+    """Holding rcl's parse messages back does not undo ``--log-level rcl:=LEVEL`` (nor leave the
+    ``rcl`` logger silenced when they do not set it)."""
+    import rclpy.logging as rlog
+
+    with Ros2Backend(time_scale=SCALE, domain_id=ros.domain,
+                     ros_args=["--ros-args", "--log-level", "rcl:=error"]):
+        assert rlog.get_logger_level("rcl") == rlog.LoggingSeverity.ERROR
+    rlog.set_logger_level("rcl", rlog.LoggingSeverity.UNSET)
+    with Ros2Backend(time_scale=SCALE, domain_id=ros.domain):
+        assert rlog.get_logger_level("rcl") == rlog.LoggingSeverity.UNSET
 
 
 def test_cli_ros_args_and_config_lost_after_checks(tmp_path):

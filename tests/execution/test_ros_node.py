@@ -21,7 +21,10 @@ from pathlib import Path
 import pytest
 
 from gspnr_cli.execution import ros_node as RN
-from support.ros import GSPNR, NAV_CFG, ROBOTS, ROOT, compose, read_jsonl, ros, stop  # noqa: F401
+from support import ros as ros_support
+from support.ros import GSPNR, NAV_CFG, ROBOTS, ROOT, compose, read_jsonl, stop
+
+ros = ros_support.ros    # the ROS environment fixture (tests/support/ros.py)
 
 SCALE = 100.0                    # model time units per wall second
 
