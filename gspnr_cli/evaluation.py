@@ -23,6 +23,15 @@ loop over states:
   time (a loop of immediate choices, "zeno"): refused when reachable from the initial
   marking, ``nan`` on the states that can reach it otherwise.
 
+- ``probability`` with ``until`` and ``within`` T: the probability of reaching the target
+  within T units of model time (:func:`~gspnr_cli.planning.bounded.evaluate_bounded`:
+  uniformization, the Poisson tail dropped, so the value is at most ``bound`` <= 1e-12 below the
+  exact one), for a stationary controller or a time-dependent one
+  (:class:`~gspnr_cli.control.controllers.TimedController`, ``solve --within``): that one's
+  time left is its own ``deadline`` minus the elapsed model time, piecewise constant between
+  its breakpoints, each piece evaluated exactly. A time-dependent controller is refused for
+  every other objective (its value is defined against a clock).
+
 For ``average`` the evaluation also gives, from the initial marking, the long-run time
 fractions and firing rates. With ``a_C`` the probability of ending in class ``C``, a state's
 long-run *steps per unit of time* is ``x(s) = sum_C a_C pi_C(s) / (pi_C . tau)``; then:
@@ -50,7 +59,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
-from gspnr_cli.control.controllers import Controller
+from gspnr_cli.control.controllers import Controller, TimedController
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.model.net import RANDOM, TIMED
 from gspnr_cli.planning.linear import SOLVERS, LinearSystem, Progress, quiet
@@ -90,6 +99,7 @@ class Evaluation:
     reward_rate: float | None = None  # sum_s x(s) r_pi(s): equals ``value`` (a consistency figure)
     seconds: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
+    within: float | None = None  # the time bound (probability within T), else None
 
     def to_dict(self, values: bool = False) -> dict[str, Any]:
         """JSON-ready data (``nan`` as ``None``); per-state values only when asked."""
@@ -99,6 +109,8 @@ class Evaluation:
                              "eta": self.eta, "seconds": round(self.seconds, 6)}
         if self.gamma is not None:
             d["gamma"] = self.gamma
+        if self.within is not None:
+            d.update(within=self.within, bound=self.extra.get("bound"), timed=bool(self.extra.get("timed")))
         if self.throughput is not None:
             d["throughput"] = {t: _num(x) for t, x in zip(self.transitions, self.throughput.tolist())}
             d["tokens"] = {p: _num(x) for p, x in zip(self.places, self.tokens.tolist())}
@@ -249,7 +261,8 @@ def check_options(objective: str, gamma: float, solver: str) -> None:
 
 def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *,
              gamma: float = 0.99, solver: str = "auto", progress: Progress | None = None,
-             discount_rate: float | None = None, until: str | None = None) -> Evaluation:
+             discount_rate: float | None = None, until: str | None = None,
+             within: float | None = None) -> Evaluation:
     """The exact value of ``controller`` for ``objective`` (see the module docstring).
 
     ``solver``: ``direct`` (sparse LU), ``iterative`` (Krylov, checked residuals) or ``auto``
@@ -259,9 +272,12 @@ def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *
     ``gamma`` per step (:func:`~gspnr_cli.planning.time_discount.evaluate_time_discounted`).
     ``until`` (a marking predicate; ``probability``, ``time``, ``total``): the probability of
     reaching it, or the expected time or reward until it, infinite where it is missed with
-    positive probability (:func:`~gspnr_cli.planning.goals.chain_values`).
+    positive probability (:func:`~gspnr_cli.planning.goals.chain_values`). ``within`` (with
+    ``probability`` and ``until``): the probability of reaching it within that many time units
+    (the module docstring; the only objective of a :class:`TimedController`).
     """
     check_options(objective, gamma, solver)
+    _check_within(controller, objective, until, within)
     if (until is None and objective in ("probability", "time")) or \
             (until is not None and objective not in ("probability", "time", "total")):
         raise GspnrError(f"objective {objective}: probability and time need a target (until), and a target goes "
@@ -283,6 +299,11 @@ def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *
         from gspnr_cli.planning.goals import chain_values, target_states
 
         target = target_states(ss.markings, mdp, parse_predicate(until, ss.net.places, "until").holds)
+        if within is not None:
+            report(f"probability within {within:g}", None, None)
+            v = _within(mdp, controller, target, within, stats)
+            return Evaluation(values=v, value=float(v[0]), seconds=time.perf_counter() - t0, within=float(within),
+                              **base)
         report(f"{objective} until the target", None, None)
         v = chain_values(P, target, objective, tau if objective == "time" else r, solver, stats)
         return Evaluation(values=v, value=float(v[0]), seconds=time.perf_counter() - t0, **base)
@@ -301,6 +322,37 @@ def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *
         v = _total(ss, mdp, P, r, cls, solver, stats, report)
         return Evaluation(values=v, value=float(v[0]), seconds=time.perf_counter() - t0, **base)
     return _average(ss, mdp, controller, P, r, tau, cls, solver, stats, base, t0, report)
+
+
+def _check_within(controller: Controller, objective: str, until: str | None, within: float | None) -> None:
+    """Refuse a time bound without ``probability`` and a target, and a time-dependent controller
+    without a time bound."""
+    if within is not None:
+        from gspnr_cli.planning.bounded import check_within
+
+        check_within(within, "within")
+        if objective != "probability" or until is None:
+            raise GspnrError("within (a time bound) goes with objective probability and a target (until)")
+    elif isinstance(controller, TimedController):
+        raise GspnrError(f"{controller.name}: a time-dependent policy (solve --within) is evaluated with "
+                         f"--objective probability --until PRED --within T")
+
+
+def _within(mdp: MDP, controller: Controller, target: np.ndarray, within: float, stats: dict) -> np.ndarray:
+    """The probability of reaching ``target`` within ``within`` under ``controller`` (stationary
+    or time-dependent), per state; ``stats["bound"]``: how far below the exact values at most."""
+    from gspnr_cli.planning.bounded import Schedule, evaluate_bounded
+
+    schedule = None
+    if isinstance(controller, TimedController):
+        base = np.minimum.reduceat(np.where(controller.prob >= 1.0, np.arange(mdp.n_choices), mdp.n_choices),
+                                   mdp.row_start[:-1])
+        schedule = Schedule.from_segments(controller.seg_ptr, controller.seg_left, controller.seg_choice, base,
+                                          controller.deadline)
+        stats["timed"] = True
+    v, stats["bound"] = evaluate_bounded(mdp, target, within, np.asarray(controller.prob, dtype=np.float64),
+                                         schedule)
+    return v
 
 
 def _transient_system(P: sp.csr_matrix, T: np.ndarray, solver: str, stats: dict,

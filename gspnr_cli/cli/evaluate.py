@@ -28,6 +28,9 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
              until: Optional[str] = typer.Option(None, "--until", metavar="PRED",
                                                  help="The target (a marking predicate): probability of reaching "
                                                       "it, expected time (time) or reward (total) until it."),
+             within: Optional[float] = typer.Option(None, "--within", metavar="T",
+                                                    help="With --objective probability: the probability of "
+                                                         "reaching --until within T time units."),
              gamma: Optional[float] = typer.Option(None, "--gamma", show_default=False,
                                                    help=f"Discount per MDP step (discounted), in (0, 1); "
                                                         f"default {DEFAULT_GAMMA}."),
@@ -47,7 +50,8 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
              max_states: int = typer.Option(DEFAULT_MAX_STATES, "--max-states", help="Stop past this many markings."),
              values: bool = typer.Option(False, "--values", help="With --json: also every state's value."),
              json_out: bool = typer.Option(False, "--json", help="Machine-readable output on stdout.")) -> None:
-    """Exact value of fixed policies (no sampling): discounted, total or long-run average."""
+    """Exact value of fixed policies (no sampling): discounted, total, long-run average, or until a
+    target (probability, within a time bound too; time; total)."""
     from gspnr_cli.evaluation import check_options
     from gspnr_cli.evaluation import evaluate as run
 
@@ -56,7 +60,10 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
     gamma = check_time_discount(gamma, discount_rate, half_life, objective)
     rate = time_discount_rate(discount_rate, half_life)
     check_number("--max-states", max_states, ge=1)
+    check_number("--within", within, gt=0.0)
     check_options(objective, gamma, solver)
+    if within is not None and (objective != "probability" or until is None):
+        raise GspnrError("--within T (a time bound) goes with --objective probability and --until PRED")
     if (until is None and objective in ("probability", "time")) or \
             (until is not None and objective not in ("probability", "time", "total")):
         raise GspnrError("--objective probability and time need --until PRED; --until goes with --objective "
@@ -74,8 +81,8 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
             bar.update(task, description=f"evaluating {sub.label}", info="")
             _refuse_missing(sub)
             try:
-                ev = run(sub.states, sub.mdp, sub.controller, objective, gamma=gamma, solver=solver,
-                         discount_rate=rate if objective == "discounted" else None, until=until,
+                ev = run(sub.states, sub.mdp, _controller(sub), objective, gamma=gamma, solver=solver,
+                         discount_rate=rate if objective == "discounted" else None, until=until, within=within,
                          progress=lambda phase, it, res: bar.update(task, info=progress_info(phase, it, res)))
             except GspnrError as e:
                 raise GspnrError(f"--policy {sub.spec}: {e.message}", e.file, e.line, e.col) from None
@@ -84,10 +91,21 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
     if json_out:
         times = {k: v for k, v in (("discount_rate", rate), ("half_life", half_life)) if v is not None}
         goal = {"until": until} if until is not None else {}
+        if within is not None:
+            goal["within"] = within
         emit_json({"net_id": net.net_id, "objective": objective, **goal, **times, "policies": results})
     else:
-        _print_table(net, objective + (f" until {until}" if until is not None else ""), gamma, evals, rate,
-                     half_life)
+        _print_table(net, objective + (f" until {until}" if until is not None else "") +
+                     (f" within {within:g}" if within is not None else ""), gamma, evals, rate, half_life)
+
+
+def _controller(sub):
+    """The subject's controller; a time-dependent policy file's own (its choices by time left)."""
+    if sub.policy is None or not sub.policy.timed:
+        return sub.controller
+    from gspnr_cli.control.controllers import from_policy
+
+    return from_policy(sub.policy, sub.states, sub.mdp, sub.label)
 
 
 def _refuse_missing(sub) -> None:

@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from gspnr_cli.cli.common import MapOpt, command, err, load
+from gspnr_cli.cli.common import MapOpt, check_number, command, err, load
 from gspnr_cli.errors import GspnrError
 
 FORMATS = ("pnpro", "pnml", "pnml-storm", "net", "jani")
@@ -47,7 +47,8 @@ def _needs_sidecar(net) -> bool:
 
 
 def render_export(net, fmt: str, output: str, *, source: str = "", rewards: bool = True,
-                  layout_engine: str = "auto", until: str | None = None) -> list[tuple[str, str]]:
+                  layout_engine: str = "auto", until: str | None = None,
+                  within: float | None = None) -> list[tuple[str, str]]:
     """The files of an export, ``[(path, text), ...]`` (nothing written): checks first, so a net
     the format cannot hold raises before any file exists."""
     from gspnr_cli import __version__
@@ -61,7 +62,7 @@ def render_export(net, fmt: str, output: str, *, source: str = "", rewards: bool
         about += f"; rewards, resources and robot classes: {Path(side).name}"
     if fmt == "jani":
         from gspnr_cli.interop.jani import export_jani
-        files.append((output, export_jani(net, until=until)))
+        files.append((output, export_jani(net, until=until, within=within)))
         return files
     from gspnr_cli.io.pnpro_writer import layout
 
@@ -103,7 +104,10 @@ def export(source: str = typer.Argument(..., help="Mission, hand-written net, ne
                                                                              "(NAME.rewards.yaml beside the output)"),
            until: Optional[str] = typer.Option(None, "--until", metavar="PRED",
                                                help="JANI: also the properties of this target (probability, "
-                                                    "time and reward until it; docs/objectives.md).")
+                                                    "time and reward until it; docs/objectives.md)."),
+           within: Optional[float] = typer.Option(None, "--within", metavar="T",
+                                                  help="JANI, with --until: also the probability of reaching "
+                                                       "it within T time units (max and min).")
            ) -> None:
     """Export a net to GreatSPN (.PNPRO, .net/.def), PIPE (.pnml) or JANI for Storm (.jani).
 
@@ -115,13 +119,17 @@ def export(source: str = typer.Argument(..., help="Mission, hand-written net, ne
     kind = format_of(output, fmt)
     if until is not None and kind != "jani":
         raise GspnrError(f"--until: only JANI holds properties (this export is {kind})")
+    if within is not None:
+        if until is None:
+            raise GspnrError("--within (a time bound) goes with --until PRED")
+        check_number("--within", within, gt=0.0)
     net = load(source, map_path)
     if until is not None:
         from gspnr_cli.model.predicates import parse_predicate
 
         parse_predicate(until, net.places, "--until")
     files = render_export(net, kind, output, source=source if source != "-" else "", rewards=rewards,
-                          until=until)
+                          until=until, within=within)
     for path, text in files:
         write_text(path, text)
     if output == "-":

@@ -42,6 +42,9 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
              horizon: Optional[float] = typer.Option(None, "--horizon", help="Model time per run (> 0)."),
              until: Optional[str] = typer.Option(None, "--until", help="Stop a run when this marking predicate "
                                                                        "holds (e.g. 'sum(r.Required*) == 0')."),
+             within: Optional[float] = typer.Option(None, "--within", metavar="T",
+                                                    help="With --until: runs last T time units (the horizon), "
+                                                         "so P(until) is the probability of reaching it within T."),
              seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same bytes)."),
              jobs: int = typer.Option(1, "--jobs", "-j", help="Processes (results do not depend on it)."),
              grid: int = typer.Option(100, "--grid", help="Time-grid points of timeseries.csv (>= 2)."),
@@ -78,6 +81,13 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
     # --- checks before any work
     check_number("--runs", runs, ge=1)
     check_number("--horizon", horizon, gt=0.0)
+    check_number("--within", within, gt=0.0)
+    if within is not None:
+        if until is None:
+            raise GspnrError("--within T (a time bound) goes with --until PRED")
+        if horizon is not None and horizon != within:
+            raise GspnrError(f"--within {within:g} is the runs' horizon: drop --horizon {horizon:g} (or give the same)")
+        horizon = within
     if horizon is None and until is None:
         raise GspnrError("give --horizon (model time per run) or --until (a condition that ends each run)")
     check_number("--jobs", jobs, ge=1)
@@ -104,7 +114,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
         dur = load_durations(durations, net)
     options = ExperimentOptions(runs=runs, horizon=horizon, until=until, seed=seed, jobs=jobs, grid=grid,
                                 tracked=tuple(tracked), token_places=tuple(token_places), durations=dur,
-                                traces=traces, max_events=max_events)
+                                traces=traces, max_events=max_events, within=within)
     _check_memory(runs, options.grid_points, len(policy), net.n_transitions, net.n_places, len(tracked),
                   len(token_places))
 
@@ -145,11 +155,13 @@ def _check_memory(runs: int, grid: int, policies: int, transitions: int, places:
 def _table(summary: dict[str, Any], net, tracked: list[int], output: Optional[str]) -> None:
     h = summary["horizon"]
     title = f"simulate {summary['net'] or ''}: {summary['runs']} runs" + (f", horizon {h:g}" if h else "") + \
-        (f", until {summary['until']}" if summary["until"] else "") + f", seed {summary['seed']}"
+        (f", until {summary['until']}" if summary["until"] else "") + \
+        (f" within {summary['within']:g}" if summary.get("within") is not None else "") + f", seed {summary['seed']}"
     columns = [("policy", "left"), ("reward / time (95% CI)", "right"), ("total reward", "right"),
                ("tracked firings / time", "right")]
     if summary["until"]:
-        columns += [("P(until)", "right"), ("time to until", "right")]
+        columns += [("P(until)" if summary.get("within") is None else f"P(until within {summary['within']:g})",
+                     "right"), ("time to until", "right")]
     columns.append(("events", "right"))
     names = [net.transitions[i] for i in tracked]
     groups = []

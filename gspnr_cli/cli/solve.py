@@ -24,6 +24,9 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
           until: Optional[str] = typer.Option(None, "--until", metavar="PRED",
                                               help="The target: a marking predicate (docs/rules.md) for "
                                                    "probability, time and total (docs/objectives.md)."),
+          within: Optional[float] = typer.Option(None, "--within", metavar="T",
+                                                 help="With --objective probability: reach --until within T "
+                                                      "time units (the policy depends on the time left)."),
           gamma: Optional[float] = typer.Option(None, "--gamma", show_default=False,
                                                 help=f"Discount per MDP step (discounted), in (0, 1); default "
                                                      f"{DEFAULT_GAMMA}."),
@@ -63,6 +66,9 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
     check_number("--eta", eta, gt=0.0, note=" (it must also exceed the largest exit rate of the net)")
     check_number("--max-states", max_states, ge=1)
     check_number("--token-bound", token_bound, ge=1)
+    check_number("--within", within, gt=0.0)
+    if within is not None and (objective != "probability" or until is None):
+        raise GspnrError("--within T (a time bound) goes with --objective probability and --until PRED")
     if minimize and maximize:
         raise GspnrError("--minimize and --maximize: give one of them")
     net = load(source, map_path)
@@ -83,7 +89,7 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
         options = SolveOptions(objective=objective, gamma=gamma, epsilon=epsilon, maximize=maximize or not (minimize or objective == "time"),
                                method=method, allow_wait=allow_wait, eta=eta, max_states=max_states,
                                token_bound=token_bound, untimed=untimed, discount_rate=discount_rate,
-                               half_life=half_life, until=until)
+                               half_life=half_life, until=until, within=within)
         try:
             result = plan(net, options, on_explore=on_explore, on_iterate=on_iterate)
         except GspnrError as exc:
@@ -113,7 +119,12 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
     obj = s["objective"] + (f" ({discount_text(s)})" if "gamma" in s else "")
     t.add_row("objective", f"{'maximize' if s['maximize'] else 'minimize'} {obj}, {s['method']}")
     if s.get("until") is not None:
-        t.add_row("until", s["until"])
+        t.add_row("until", s["until"] + (f", within {s['within']:g}" if s.get("within") is not None else ""))
+    if s.get("within") is not None:  # a time-dependent policy: its schedule and its two-sided bound
+        t.add_row("schedule", f"{s['switches']:,} switches of choice with the time left, over "
+                              f"{s['iterations']:,} intervals")
+        t.add_row("bounds", f"{s['policy_value']:.10g} (policy) <= optimum <= {s['optimum_bound']:.10g}"
+                  if s["maximize"] else f"{s['optimum_bound']:.10g} <= optimum <= {s['policy_value']:.10g} (policy)")
     if s.get("untimed"):
         t.add_row("untimed", "solved on the untimed net (MOPN), projected; values are the untimed MDP's")
     t.add_row("value at initial marking", f"{s['value']:.10g}")

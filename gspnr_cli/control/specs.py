@@ -20,7 +20,7 @@ the specs are given.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
@@ -207,7 +207,7 @@ def load_controllers(specs: list[str], net: Net, on_missing: str | None = None, 
             ctl = first(mdp, label)
         elif kind == "policy":
             ctl = from_policy(obj, ss, mdp, spec)
-            ctl = Controller(label, ctl.prob, ctl.missing)  # named after its file, not 'policy'
+            ctl = replace(ctl, name=label)  # named after its file, not 'policy' (a timed one stays timed)
         mode = "random"
         if kind == "planner":  # its decision at every decision state (keyed by the marking: exact)
             from gspnr_cli.control.planner import Planner, planner_controller

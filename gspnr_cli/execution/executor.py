@@ -280,7 +280,7 @@ class Executor(GoalHandling):
         if missing:
             c = lo + int(self.rng.integers(hi - lo))
         else:
-            prob = self.ctl.prob[lo:hi]
+            prob = self.ctl.decision(s, lo, hi, self.now)  # a time-dependent policy: by the model time
             c = lo + (int(np.argmax(prob)) if prob.max() >= 1.0 else int(self.rng.choice(hi - lo, p=prob / prob.sum())))
         self._apply(s, int(self.mdp.code[c]), t_start, missing)
 

@@ -27,7 +27,7 @@ import hashlib
 import json
 import signal
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 from gspnr_cli.errors import GspnrError, ParameterError
@@ -271,7 +271,6 @@ def execute(net: Net, policy: str, config: str, options: SessionOptions | None =
 def _controller(policy: str, net: Net, options: SessionOptions) -> tuple[Any, Any]:
     """The policy's subject and controller: a table controller on the state space, or an online
     one on the net alone (planner files; random, first and rules files past ``max_states``)."""
-    from gspnr_cli.control.controllers import Controller
     from gspnr_cli.control.online import online_controller
     from gspnr_cli.control.specs import load_subjects
 
@@ -281,7 +280,7 @@ def _controller(policy: str, net: Net, options: SessionOptions) -> tuple[Any, An
         return sub, online_controller(sub, net)
     ctl = sub.controller
     if options.on_missing is None and sub.missing_mode != "error":
-        ctl = Controller(ctl.name, ctl.prob, ctl.missing & False)  # the rules' fallback decides there
+        ctl = replace(ctl, missing=ctl.missing & False)  # the rules' fallback decides there
     return sub, ctl
 
 

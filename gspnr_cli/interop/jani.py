@@ -50,7 +50,9 @@ marking is dead, ``time_to_dead_min`` / ``time_to_dead_max`` (expected time unti
 marking); with a target (``until``, ``gspnr export --until PRED``): ``reach_max`` / ``reach_min``
 (``Pmax/Pmin`` of ``F goal``: ``--objective probability``), ``time_to_goal_min`` / ``_max``
 (``--objective time``) and ``reward_to_goal_min`` / ``_max`` (``--objective total --until``),
-the predicate written out over the place variables. Discounted values (discount per uniformized MDP step) have no JANI counterpart.
+the predicate written out over the place variables; with a time bound too (``within``):
+``reach_within_max`` / ``_min`` (``Pmax/Pmin`` of ``true U[0,T] goal``: ``--objective probability
+--within T``). Discounted values (discount per uniformized MDP step) have no JANI counterpart.
 
 State counts: Storm's automaton has exactly our reachable markings (tangible, vanishing and
 dead) as states: the guards already apply the priorities and maximal progress, so Storm
@@ -68,7 +70,8 @@ from typing import Any, Iterable
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, TIMED, Net
 
-__all__ = ["to_jani", "dumps", "variable_names", "goal_expression", "PROPERTIES", "GOAL_PROPERTIES", "REWARD",
+__all__ = ["to_jani", "dumps", "variable_names", "goal_expression", "PROPERTIES", "GOAL_PROPERTIES",
+           "WITHIN_PROPERTIES", "REWARD",
            "LOCATION"]
 
 REWARD = "reward"
@@ -78,6 +81,8 @@ AUTOMATON = "gspnr"
 PROPERTIES = ("average_max", "average_min", "total_max", "total_min", "time_to_dead_min", "time_to_dead_max")
 GOAL_PROPERTIES = ("reach_max", "reach_min", "time_to_goal_min", "time_to_goal_max", "reward_to_goal_min",
                    "reward_to_goal_max")
+WITHIN_PROPERTIES = ("reach_within_max", "reach_within_min")
+"""With a target and a time bound (``within``): the probability of reaching it within the bound."""
 """With a target (``until``): probability of reaching it, expected time and reward until it."""
 
 Expr = Any  # a JANI expression: a number, a bool, a variable name or {"op": ...}
@@ -225,13 +230,14 @@ class _Encoder:
 
 
 def to_jani(net: Net, bounds: Iterable[int] | None = None, *, dead_reachable: bool | None = None,
-            max_states: int | None = None, until: str | None = None) -> dict[str, Any]:
+            max_states: int | None = None, until: str | None = None, within: float | None = None) -> dict[str, Any]:
     """The JANI model (a dict, ready for :func:`json.dumps`) of ``net`` (module doc).
 
     ``bounds``: the largest token count of each place (default: explored); ``dead_reachable``:
     whether a dead marking is reachable (adds the time-to-dead properties; default: explored);
     ``until``: a marking predicate (docs/rules.md), the target of the goal properties
-    (:data:`GOAL_PROPERTIES`: ``gspnr solve --until``).
+    (:data:`GOAL_PROPERTIES`: ``gspnr solve --until``); ``within`` (with ``until``): also
+    :data:`WITHIN_PROPERTIES`, the probability of reaching it within that many time units.
     """
     if bounds is None or dead_reachable is None:
         from gspnr_cli.planning.reachability import DEAD as DEAD_KIND
@@ -340,8 +346,10 @@ def to_jani(net: Net, bounds: Iterable[int] | None = None, *, dead_reachable: bo
     if until is not None:
         from gspnr_cli.model.predicates import parse_predicate
 
-        properties += _goal_properties(goal_expression(parse_predicate(until, net.places, "until"),
-                                                       [var[p] for p in net.places]))
+        goal = goal_expression(parse_predicate(until, net.places, "until"), [var[p] for p in net.places])
+        properties += _goal_properties(goal) + (_within_properties(goal, within) if within is not None else [])
+    elif within is not None:
+        raise GspnrError("within (a time bound) needs a target (until)")
     return {
         "jani-version": 1,
         "name": net.name or "gspnr",
@@ -396,6 +404,17 @@ def _goal_properties(goal: Expr) -> list[dict]:
     return out
 
 
+def _within_properties(goal: Expr, within: float) -> list[dict]:
+    """``solve --objective probability --until PRED --within T``: ``Pmax``/``Pmin`` of ``true U[0, T]
+    goal`` (Storm: ``Pmax=? [F<=T goal]`` on the Markov automaton, a time bound in model time)."""
+    from gspnr_cli.planning.bounded import check_within
+
+    bound = {"upper": _num(check_within(within, "within"))}
+    return [_filtered(f"reach_within_{d}", {"op": f"P{d}", "exp": {"op": "U", "left": True, "right": goal,
+                                                                   "time-bounds": bound}})
+            for d in ("max", "min")]
+
+
 def goal_expression(predicate, variables: list[str]) -> Expr:
     """A marking predicate (:class:`~gspnr_cli.model.predicates.Predicate`) as a JANI boolean
     expression over the place variables ``variables`` (one per place, in place order)."""
@@ -443,10 +462,11 @@ def _walk(x: Any, fn) -> None:
             fn(y)
 
 
-def export_jani(net: Net, max_states: int | None = None, until: str | None = None) -> str:
+def export_jani(net: Net, max_states: int | None = None, until: str | None = None,
+                within: float | None = None) -> str:
     """``net`` as JANI text (explores the net for the variable bounds); with ``until``, the goal
-    properties of that target too."""
-    return dumps(to_jani(net, max_states=max_states, until=until))
+    properties of that target too (and with ``within``, the time-bounded ones)."""
+    return dumps(to_jani(net, max_states=max_states, until=until, within=within))
 
 
 __all__ += ["export_jani"]

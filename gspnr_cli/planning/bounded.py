@@ -27,11 +27,22 @@ bound): working backwards from time left 0, per interval of length ``d``
   scheduler achieves; the Poisson tail is counted the other way.
 
 So after the last interval, for every state, ``pol <= optimum <= opt`` (maximizing) and the
-stored schedule's value lies in ``[pol, opt]`` too. An interval whose widening of the gap
-``max_s (opt - pol)`` exceeds ``epsilon d / T`` is halved and redone (unif+'s refinement), so
-the final gap is at most ``epsilon`` unless the smallest interval is reached (``converged``
-is then false). The values reported are the midpoint, ``bound`` half the gap: the value is
-within ``bound`` of the optimum and of the value of the stored schedule.
+stored schedule's value lies in ``[pol, opt]`` too. A sweep has a working budget ``B``: the gap
+``max_s (opt - pol)`` may reach ``B ((t + d) / T) ** BUDGET_POWER`` once the time left ``t + d``
+is done; an interval that would exceed it is halved and redone (unif+'s refinement), down to
+:data:`MIN_STEP`; one well within it is followed by one twice as long. The gap contracts as the
+time left grows (what is reached is reached under both bounds), so a sweep with a budget looser
+than ``epsilon`` often ends within ``epsilon``: :func:`solve_bounded` tries budgets of 1000, 100,
+10 and 1 times ``epsilon`` (at most :data:`MAX_WORKING`) and keeps the first sweep whose final
+gap is at most ``epsilon`` (``converged``; else the last, with its gap). The values reported are
+the midpoint, ``bound`` half the gap: the value is within ``bound`` of the optimum and of the
+value of the stored schedule, and that schedule within the gap of the optimum.
+
+The clairvoyant bound is loose where the best choice after ``n`` more uniformized jumps
+changes with ``n`` at a fixed time left (one jump is a large step when exit rates are close to
+``eta``): uniformizing at ``kappa * eta`` (more self-loops, the same CTMC) makes a jump a
+smaller step, which narrows the gap per interval (longer intervals) at the cost of more jumps
+per unit of time; :func:`solve_bounded` picks ``kappa`` by the MDP's size (:func:`auto_kappa`).
 
 Immediate choices are resolved in zero time by levels (an immediate state's successors are
 Markovian, target or of a lower level), which needs the immediate choices to be free of
@@ -42,7 +53,7 @@ in zero time is refused.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -54,10 +65,14 @@ from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning.mdp import MDP
 from gspnr_cli.planning.solution import Solution
 
-__all__ = ["Schedule", "BoundedSolution", "solve_bounded", "evaluate_bounded", "check_within", "poisson_weights"]
+__all__ = ["Schedule", "BoundedSolution", "solve_bounded", "evaluate_bounded", "check_within", "poisson_weights",
+           "auto_kappa"]
 
 MIN_STEP = 1e-6  # the shortest interval (in jumps, eta d) the refinement goes down to
 START_STEP = 2.0  # the first interval length, in expected jumps (eta d)
+SMALL_NNZ = 50_000  # auto_kappa: an MDP this small is uniformized at 16 eta
+MAX_WORKING = 1e-3  # the loosest working budget of a first sweep
+BUDGET_POWER = 0.5  # the gap allowed at time left t: epsilon (t / T) ** BUDGET_POWER (all of it at T)
 EVAL_TAIL = 1e-12  # the Poisson mass evaluate_bounded may leave out (in total)
 
 
@@ -98,6 +113,21 @@ class Schedule:
         first[self.ptr[:-1][np.diff(self.ptr) > 0]] = True
         return np.unique(self.left[~first])
 
+    @classmethod
+    def from_segments(cls, ptr: np.ndarray, left: np.ndarray, choice: np.ndarray, base: np.ndarray,
+                      deadline: float) -> "Schedule":
+        """A schedule from the segments of some states (``ptr``, ``left``, ``choice``, as a
+        policy file stores them) and ``base``, the choice of every state without segments."""
+        counts = np.diff(ptr)
+        none = counts == 0
+        n = len(counts)
+        own = np.repeat(np.arange(n), counts)
+        state = np.concatenate([own, np.flatnonzero(none)])
+        order = np.argsort(state, kind="stable")
+        full = np.concatenate([[0], np.cumsum(np.maximum(counts, 1))]).astype(np.int64)
+        return cls(full, np.concatenate([left, np.zeros(int(none.sum()))])[order],
+                   np.concatenate([choice, base[none]])[order].astype(np.int64), float(deadline))
+
     @property
     def switches(self) -> int:
         """How many choice changes the schedule holds (segments past each state's first)."""
@@ -115,7 +145,10 @@ class BoundedSolution(Solution):
 def poisson_weights(lam: float, tail: float) -> tuple[np.ndarray, np.ndarray]:
     """``(p, psi)`` for ``N ~ Poisson(lam)``: ``p[k] = P(N = k)`` for ``k <= K`` and ``psi[k] =
     P(N >= k)`` for ``k <= K + 1``, with ``K`` the least such that ``P(N > K) <= tail``."""
-    K = int(stats.poisson.isf(tail, lam)) if lam > 0 else 0
+    guess = stats.poisson.isf(tail, lam) if lam > 0 else 0.0
+    if not np.isfinite(guess):  # a tail below what isf resolves: start past it
+        guess = lam + 40.0 * math.sqrt(lam) + 40.0
+    K = int(guess)
     while K > 0 and stats.poisson.sf(K - 1, lam) <= tail:
         K -= 1
     while stats.poisson.sf(K, lam) > tail:
@@ -129,7 +162,8 @@ def poisson_weights(lam: float, tail: float) -> tuple[np.ndarray, np.ndarray]:
 class _Automaton:
     """The Markov automaton of an MDP with a target: Markovian rows, immediate levels."""
 
-    def __init__(self, mdp: MDP, target: np.ndarray, describe: Callable[[int], str] | None = None):
+    def __init__(self, mdp: MDP, target: np.ndarray, describe: Callable[[int], str] | None = None,
+                 rate: float | None = None):
         n = mdp.n_states
         self.n, self.mdp = n, mdp
         self.target = np.asarray(target, dtype=bool)
@@ -140,6 +174,12 @@ class _Automaton:
             raise AssertionError("bounded: a state mixes timed and immediate choices")
         self.markov = np.flatnonzero(timed & ~self.target)
         self.PM = mdp.P[mdp.row_start[self.markov]].tocsr()
+        self.rate = mdp.eta if rate is None else float(rate)
+        if self.rate != mdp.eta:  # uniformized again at a higher rate: more self-loop, same CTMC
+            q = mdp.eta / self.rate
+            self.PM = (q * self.PM + sp.csr_matrix(((1.0 - q) * np.ones(len(self.markov)),
+                                                    (np.arange(len(self.markov)), self.markov)),
+                                                   shape=self.PM.shape)).tocsr()
         imm = ~timed & ~self.target
         self.levels = _levels(mdp, imm, describe)
 
@@ -267,26 +307,60 @@ class _Switches:
 
 def solve_bounded(mdp: MDP, target: np.ndarray, within: float, maximize: bool = True, epsilon: float = 1e-6,
                   describe: Callable[[int], str] | None = None,
-                  progress: Callable[[int, float], None] | None = None) -> BoundedSolution:
+                  progress: Callable[[int, float], None] | None = None,
+                  kappa: float | None = None) -> BoundedSolution:
     """Optimal probability of reaching ``target`` within ``within`` time units, per state (the
-    module docstring: a piecewise-constant time-positional schedule and a two-sided bound)."""
+    module docstring: a piecewise-constant time-positional schedule and a two-sided bound).
+
+    The gap contracts as the time left grows (what is reached is reached under both bounds), so
+    a sweep with a looser working budget often ends within ``epsilon``: sweeps are tried with
+    budgets ``1000, 100, 10, 1`` times ``epsilon`` (those <= :data:`MAX_WORKING`), the first
+    whose final gap is at most ``epsilon`` kept. ``kappa``: uniformize at ``kappa * eta``
+    (default :func:`auto_kappa`)."""
     T = check_within(within)
-    ma = _Automaton(mdp, target, describe)
-    eta, n = mdp.eta, mdp.n_states
+    kappa = auto_kappa(mdp) if kappa is None else float(kappa)
+    ma = _Automaton(mdp, target, describe, kappa * mdp.eta)
+    work = [epsilon * f for f in (1000.0, 100.0, 10.0) if epsilon * f <= MAX_WORKING] + [epsilon]
+    done = 0
+    for budget in work:
+        w_pol, w_opt, gap, sw, intervals = _sweep(ma, T, maximize, budget, epsilon, progress, done)
+        done += intervals
+        if gap <= epsilon:
+            break
+    sched = sw.schedule(T)
+    values = 0.5 * (w_pol + w_opt)
+    values[ma.target] = 1.0
+    return BoundedSolution(np.clip(values, 0.0, 1.0), sched.at(T), intervals, 0.5 * gap, "probability", "unif+",
+                           maximize, {"epsilon": epsilon, "within": T, "switches": sched.switches,
+                                      "policy_value": float(w_pol[0]), "optimum_bound": float(w_opt[0]),
+                                      "sweeps": work.index(budget) + 1, "kappa": kappa},
+                           converged=gap <= epsilon, schedule=sched)
+
+
+def auto_kappa(mdp: MDP) -> float:
+    """The uniformization factor of :func:`solve_bounded`: on small MDPs an interval's cost is
+    mostly fixed overhead, so fewer, longer intervals (16: a jump a sixteenth of a step) pay; on
+    large ones (past :data:`SMALL_NNZ` non-zeros) each jump's sparse product dominates (1)."""
+    return 16.0 if mdp.P.nnz <= SMALL_NNZ else 1.0
+
+
+def _sweep(ma: _Automaton, T: float, maximize: bool, budget: float, epsilon: float,
+           progress: Callable[[int, float], None] | None, done: int):
+    """One backward sweep over the time left ``0 .. T`` with the working ``budget`` (the module
+    docstring); returns ``(pol, opt, gap, switches, intervals)``."""
+    mdp, eta, n = ma.mdp, ma.rate, ma.n
     w_pol = np.zeros(n)
     w_pol[ma.target] = 1.0
     w_opt = w_pol.copy()
     choice = mdp.row_start[:-1].astype(np.int64).copy()
     prob = np.zeros(mdp.n_choices)
     sw = _Switches(n)
-    t, d, intervals = 0.0, min(T, START_STEP / eta), 0
+    t, d, intervals, gap0 = 0.0, min(T, START_STEP / eta), 0, 0.0
     d_min = MIN_STEP / eta
-    gap0 = 0.0
     sign = 1.0 if maximize else -1.0
-    converged = True
     while t < T * (1 - 1e-15):
         d = min(d, T - t)
-        tail = 1e-3 * epsilon * d / T  # the Poisson tails: a small part of the budget
+        tail = 1e-3 * epsilon * d / T  # the Poisson tails: a small part of the final guarantee
         opt = ma.clairvoyant(w_opt, eta * d, tail, maximize)
         v = 0.5 * (w_pol + opt)  # about the values at the interval's middle: greedy for them
         ma.closure(v, maximize, keep=choice, choice=choice)
@@ -294,28 +368,18 @@ def solve_bounded(mdp: MDP, target: np.ndarray, within: float, maximize: bool = 
         prob[choice] = 1.0
         pol = ma.fixed_interval(w_pol, eta * d, tail, prob, upper=not maximize)
         gap = float(np.max(sign * (opt - pol)))
-        if gap - gap0 > epsilon * d / T and d > d_min:
-            d /= 2.0
+        if gap > budget * ((t + d) / T) ** BUDGET_POWER and d > d_min:  # over the budget of time left t + d
+            d /= 2.0  # unif+'s refinement: a shorter interval, a finer schedule
             continue
-        if gap - gap0 > epsilon * d / T:
-            converged = False
         sw.add(t, choice)
-        grew = gap - gap0
         w_pol, w_opt, gap0 = pol, opt, gap
         t += d
         intervals += 1
         if progress is not None:
-            progress(intervals, gap)
-        if grew < epsilon * d / (4.0 * T):
-            d *= 2.0  # the gap barely grows: longer intervals
-    sched = sw.schedule(T)
-    values = 0.5 * (w_pol + w_opt)
-    values[ma.target] = 1.0
-    bound = 0.5 * gap0
-    return BoundedSolution(np.clip(values, 0.0, 1.0), sched.at(T), intervals, bound, "probability", "unif+",
-                           maximize, {"epsilon": epsilon, "within": T, "switches": sched.switches,
-                                      "policy_value": float(w_pol[0]), "optimum_bound": float(w_opt[0])},
-                           converged=converged and gap0 <= epsilon, schedule=sched)
+            progress(done + intervals, gap)
+        if gap < 0.5 * budget * (t / T) ** BUDGET_POWER:
+            d *= 2.0  # well within the budget: longer intervals
+    return w_pol, w_opt, gap0, sw, intervals
 
 
 def evaluate_bounded(mdp: MDP, target: np.ndarray, within: float, prob: np.ndarray,

@@ -73,6 +73,9 @@ class ExperimentOptions:
         Keep every run's events.
     max_events : int or None
         Events per run before a run is cut (runs without a horizon: 10,000,000 by default).
+    within : float or None
+        A time bound (``simulate --within T``, with ``until``): the horizon is ``T``, so the
+        runs' probability of reaching ``until`` is the probability of reaching it within ``T``.
     """
 
     runs: int = 100
@@ -86,6 +89,7 @@ class ExperimentOptions:
     durations: Any = None
     traces: bool = False
     max_events: int | None = None
+    within: float | None = None
 
     @property
     def model_horizon(self) -> float:
@@ -202,7 +206,7 @@ def run_experiment(net: Net, subjects: Sequence[Any], options: ExperimentOptions
                                                      options.jobs, options.durations, progress)
         else:
             target = predicate.holds(sub.states.markings) if predicate is not None else None
-            data = simulate(sub.states, sub.mdp, sub.controller, cfg, target=target, jobs=options.jobs,
+            data = simulate(sub.states, sub.mdp, _controller(sub), cfg, target=target, jobs=options.jobs,
                             durations=options.durations, progress=progress)
             markings = sub.states.markings
             extra = {"mdp_states": int(sub.mdp.n_states), "markings": int(sub.states.n_states)}
@@ -218,13 +222,24 @@ def run_experiment(net: Net, subjects: Sequence[Any], options: ExperimentOptions
     dur = options.durations
     summary = jsonable({
         "format": FORMAT, "net": net.name, "net_id": net.net_id, "runs": options.runs,
-        "horizon": options.horizon, "until": options.until, "seed": options.seed, "grid": G,
+        "horizon": options.horizon, "until": options.until, **({"within": options.within} if options.within is not None else {}),
+        "seed": options.seed, "grid": G,
         "ci": CI_METHOD, "tracked": [net.transitions[i] for i in options.tracked],
         "token_places": [net.places[i] for i in options.token_places],
         "durations": dur.describe(net.transitions) if dur is not None else None,
         "policies": per_policy, "policy_order": list(per_policy),
     })
     return ExperimentResult(summary, series, runs)
+
+
+def _controller(sub: Any) -> Any:
+    """The subject's controller; a time-dependent policy file's own (its choices by time left)."""
+    policy = getattr(sub, "policy", None)
+    if policy is None or not policy.timed:
+        return sub.controller
+    from gspnr_cli.control.controllers import from_policy
+
+    return from_policy(policy, sub.states, sub.mdp, sub.label)
 
 
 def memory_estimate(runs: int, grid: int, policies: int, transitions: int, places: int, tracked: int,

@@ -11,7 +11,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gspnr_cli.control.controllers import Controller
+from gspnr_cli.control.controllers import Controller, TimedController
 from gspnr_cli.errors import ParameterError
 from gspnr_cli.planning.mdp import MDP
 from gspnr_cli.planning.reachability import StateSpace
@@ -94,6 +94,14 @@ def simulate(ss: StateSpace, mdp: MDP, controller: Controller, cfg: SimConfig, *
     if math.isinf(cfg.horizon) and target is None:
         raise ParameterError("give {} (or {} to stop each run when a condition holds)", "horizon", "until")
     stop_hopeless = math.isinf(cfg.horizon)
+    if isinstance(controller, TimedController):  # choices by the time left: the vectorized simulator
+        if durations is not None and durations.active:
+            raise ParameterError("{}: a time-dependent policy (solve --within) runs with exponential delays only",
+                                 "durations")
+        from gspnr_cli.simulation.timed import build_timed_tables, run_group_timed
+
+        return run_batches(run_group_timed, build_timed_tables(ss, mdp, controller, target, stop_hopeless), cfg, jobs,
+                           ss.net.places, progress)
     tab = tables if tables is not None else build_tables(ss, mdp, controller, target,
                                                          stop_hopeless=stop_hopeless)
     places = ss.net.places

@@ -168,3 +168,72 @@ def test_jani_goal_properties_match_ours(root, tmp_path, name, pred):
         assert abs(ours - storm[prop]) <= RTOL * abs(storm[prop]) + ATOL, (prop, ours, storm[prop])
         checked += 1
     assert checked >= 3
+
+
+# --- time-bounded reachability: Storm's Pmax/Pmin=? [F<=T "goal"] on the Markov automaton ----------
+
+TB_PRECISION = 1e-6  # Storm's unif+ (absolute) and our epsilon
+_tb_set = []
+
+
+def _timebounded_precision() -> None:
+    """Storm's time-bounded precision is a process-wide setting (``--timebounded:*``), set once."""
+    from stormpy import developer
+
+    if _tb_set:
+        return
+    _tb_set.append(True)
+    try:
+        developer.set_from_exploded_string(["--timebounded:precision", repr(TB_PRECISION), "--timebounded:absolute"])
+    except RuntimeError as e:  # already set in this process
+        if "set multiple times" not in str(e):
+            raise
+
+
+WITHIN = [("navigation", "L3", 2.0, False), ("navigation", "L3 and NavigatingL1-L3 == 0", 1.5, True),
+          ("cleaning", "Mopping_L2 >= 1", 3.0, False), ("inspection_team", "r.Photos >= 2", 40.0, False)]
+
+
+@pytest.mark.parametrize("name,pred,T,wait", WITHIN)
+@pytest.mark.parametrize("maximize", [True, False])
+def test_time_bounded_matches_storm(root, name, pred, T, wait, maximize):
+    from gspnr_cli.planning.bounded import evaluate_bounded, solve_bounded
+
+    _timebounded_precision()
+    net = load_net(str(root / f"models/{name}.yaml"))
+    ss = explore(net, allow_wait=wait)
+    mdp = build_mdp(ss)
+    target = target_states(ss.markings, mdp, parse_predicate(pred, net.places).holds)
+    d = "max" if maximize else "min"
+    storm = sb.check(storm_model(mdp, target, ma=True), f'P{d}=? [F<={T!r} "goal"]', mdp.n_states).values[0]
+    sol = solve_bounded(mdp, target, T, maximize, epsilon=TB_PRECISION)
+    assert sol.converged
+    assert abs(sol.values[0] - storm) <= sol.bound + TB_PRECISION, (sol.values[0], storm, sol.bound)
+    # the stored schedule, evaluated exactly, is epsilon-optimal against Storm's optimum
+    v = evaluate_bounded(mdp, target, T, np.zeros(mdp.n_choices), sol.schedule)[0][0]
+    if maximize:
+        assert storm - 2 * TB_PRECISION <= v <= storm + TB_PRECISION
+    else:
+        assert storm - TB_PRECISION <= v <= storm + 2 * TB_PRECISION
+    if name == "inspection_team" and maximize:
+        assert storm > 0.05  # a deadline that matters
+
+
+def test_jani_within_properties_match_ours(root, tmp_path):
+    from gspnr_cli.interop import jani
+    from gspnr_cli.planning.bounded import solve_bounded
+
+    _timebounded_precision()
+    net = load_net(str(root / "models/inspection_team.yaml"))
+    ss = explore(net)
+    mdp = build_mdp(ss)
+    pred, T = "r.Photos >= 2", 40.0
+    text = jani.dumps(jani.to_jani(net, ss.markings.max(axis=0).tolist(), dead_reachable=False, until=pred,
+                                   within=T))
+    n, storm = _jani_values(text, tmp_path / "m.jani", list(jani.WITHIN_PROPERTIES))
+    assert n == ss.n_states and set(storm) == set(jani.WITHIN_PROPERTIES)
+    target = target_states(ss.markings, mdp, parse_predicate(pred, net.places).holds)
+    for prop, maximize in (("reach_within_max", True), ("reach_within_min", False)):
+        ours = solve_bounded(mdp, target, T, maximize, epsilon=TB_PRECISION)
+        assert abs(ours.values[0] - storm[prop]) <= ours.bound + TB_PRECISION, (prop, ours.values[0], storm[prop])
+    assert storm["reach_within_max"] > storm["reach_within_min"]
