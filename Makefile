@@ -5,6 +5,7 @@ BIN    := $(VENV)/bin
 DEMO_STAMP := $(VENV)/.demo-stamp
 ROS_STAMP  := $(VENV)/.ros-stamp
 TEST_STAMP := $(VENV)/.test-stamp
+WARM_STAMP := $(VENV)/.warm-stamp
 OUT    := out/demo
 PIP    := $(BIN)/python -m pip install -q --disable-pip-version-check
 
@@ -24,7 +25,17 @@ $(TEST_STAMP): pyproject.toml | $(BIN)/python
 	$(PIP) -e '.[test,storm,ros,dask]'
 	@touch $@ $(ROS_STAMP) $(DEMO_STAMP)
 
-install: $(DEMO_STAMP)
+# numba's cache (in __pycache__ beside the modules of the editable install): the kernels the shipped
+# models run, compiled once after installing and again when a module with kernels changes, so that
+# no command compiles on first use (scripts/warm_up.py, about a minute; it also writes the .pyc files)
+KERNEL_SRC := gspnr_cli/jit.py $(shell grep -rl --include='*.py' '@jit.kernel' gspnr_cli 2>/dev/null)
+$(WARM_STAMP): pyproject.toml $(KERNEL_SRC) scripts/warm_up.py | $(DEMO_STAMP)
+	$(BIN)/python scripts/warm_up.py
+	@touch $@
+
+# `make demo`, `make test` and `make install` share this set-up: install, then warm the cache
+install: $(WARM_STAMP)
+test: $(WARM_STAMP)
 
 # Graphviz's `dot` renders SVG/PNG; installed from Debian's packages when missing and we are root.
 system-deps:
@@ -32,7 +43,7 @@ system-deps:
 
 # Two cleaning robots keep three rooms clean (models/cleaning_rooms.yaml): compose, solve the
 # long-run average, simulate and evaluate it against random, execute it on simulated robots, report.
-demo: $(DEMO_STAMP) system-deps
+demo: $(DEMO_STAMP) system-deps $(WARM_STAMP)
 	$(BIN)/gspnr validate models/cleaning_rooms.yaml execution/cleaning_rooms.yaml
 	$(BIN)/gspnr compose models/cleaning_rooms.yaml -o $(OUT)/net.json
 	$(BIN)/gspnr info $(OUT)/net.json
