@@ -76,10 +76,47 @@ __all__ = ["Evaluation", "evaluate", "OBJECTIVES", "markov_chain", "firing_matri
 class Evaluation:
     """The exact value of one controller on one MDP (plain data).
 
-    ``values[s]`` per MDP state (``nan`` where undefined, see the module docstring);
-    ``value`` at the initial marking (state 0). For ``average`` only (else ``None``):
-    ``throughput[t]`` firings per unit of time, ``tokens[p]`` time-averaged tokens,
-    ``time_fraction`` by state kind, all from the initial marking.
+    Attributes
+    ----------
+    objective, controller : str
+        What was evaluated, and the controller's name.
+    values : ndarray of float, shape (n_states,)
+        ``values[s]`` per MDP state (``nan`` where undefined, see the module docstring).
+    value : float
+        The value at the initial marking (state 0).
+    transitions, places : tuple of str
+        The net's names (for ``throughput`` and ``tokens``).
+    n_states, recurrent_classes : int
+        MDP states; recurrent classes of the controller's chain.
+    missing : int
+        States the controller decided by its fallback.
+    eta : float
+        The MDP's uniformization constant.
+    gamma : float or None
+        The discount per timed step (``discounted``), else None.
+    throughput, tokens, time_fraction : ndarray, ndarray, dict, or None
+        For ``average`` only (else ``None``): ``throughput[t]`` firings per unit of time,
+        ``tokens[p]`` time-averaged tokens, ``time_fraction`` by state kind, all from the
+        initial marking.
+    reward_rate : float or None
+        ``sum_s x(s) r_pi(s)`` (``average``): equals ``value`` (a consistency figure).
+    seconds : float
+        Time the evaluation took.
+    extra : dict
+        Solver statistics (``bound``, ``methods``, residuals).
+    within : float or None
+        The time bound (probability within T), else None.
+
+    Example
+    -------
+    >>> from gspnr_cli import build_mdp, explore, first, load_net
+    >>> ss = explore(load_net("models/navigation.yaml"))
+    >>> mdp = build_mdp(ss)
+    >>> ev = evaluate(ss, mdp, first(mdp), "average")
+    >>> ev.objective, ev.controller, ev.n_states, abs(ev.reward_rate - ev.value) < 1e-9
+    ('average', 'first', 23, True)
+    >>> round(sum(ev.time_fraction.values()), 12)
+    1.0
     """
 
     objective: str
@@ -265,16 +302,65 @@ def evaluate(ss: StateSpace, mdp: MDP, controller: Controller, objective: str, *
              within: float | None = None) -> Evaluation:
     """The exact value of ``controller`` for ``objective`` (see the module docstring).
 
-    ``solver``: ``direct`` (sparse LU), ``iterative`` (Krylov, checked residuals) or ``auto``
-    (direct up to :data:`~gspnr_cli.planning.linear.DIRECT_MAX_STATES` unknowns per system). ``progress`` (a :data:`Progress`)
-    is told each phase and, for the iterative solver, its iterations and residual.
-    ``discount_rate`` (``discounted`` only): discount per unit of model time instead of
-    ``gamma`` per step (:func:`~gspnr_cli.planning.time_discount.evaluate_time_discounted`).
-    ``until`` (a marking predicate; ``probability``, ``time``, ``total``): the probability of
-    reaching it, or the expected time or reward until it, infinite where it is missed with
-    positive probability (:func:`~gspnr_cli.planning.goals.chain_values`). ``within`` (with
-    ``probability`` and ``until``): the probability of reaching it within that many time units
-    (the module docstring; the only objective of a :class:`TimedController`).
+    No sampling, no optimization: the controller turns the MDP into a Markov chain, solved by
+    sparse linear algebra (``discounted``: ``(I - gamma P_pi)^-1 r_pi``; ``total``: until a
+    dead marking; ``average``: the long-run reward per unit of model time, with time
+    fractions, tokens and throughputs; ``probability``, ``time`` with a target).
+
+    Parameters
+    ----------
+    ss : StateSpace
+        The state space the controller acts in.
+    mdp : MDP
+        Its MDP (built from ``ss``).
+    controller : Controller
+        The decision rule to evaluate.
+    objective : str
+        ``discounted``, ``total``, ``average``, ``probability`` or ``time``.
+    gamma : float
+        The discount per MDP step (``discounted``), in (0, 1).
+    solver : str
+        ``direct`` (sparse LU), ``iterative`` (Krylov, checked residuals) or ``auto`` (direct
+        up to :data:`~gspnr_cli.planning.linear.DIRECT_MAX_STATES` unknowns per system).
+    progress : Progress, optional
+        Told each phase and, for the iterative solver, its iterations and residual.
+    discount_rate : float, optional
+        ``discounted`` only: discount per unit of model time instead of ``gamma`` per step
+        (:func:`~gspnr_cli.planning.time_discount.evaluate_time_discounted`).
+    until : str, optional
+        A marking predicate (``probability``, ``time``, ``total``): the probability of
+        reaching it, or the expected time or reward until it, infinite where it is missed
+        with positive probability (:func:`~gspnr_cli.planning.goals.chain_values`).
+    within : float, optional
+        With ``probability`` and ``until``: the probability of reaching it within that many
+        time units (the module docstring; the only objective of a :class:`TimedController`).
+
+    Returns
+    -------
+    Evaluation
+
+    Raises
+    ------
+    GspnrError
+        An unknown objective or solver, ``gamma`` outside (0, 1), ``probability``/``time``
+        without ``until`` (or ``until`` with another objective), ``within`` without both, a
+        time-dependent controller without ``within``; ``total`` with a reachable recurrent
+        class that earns reward, ``average`` with a reachable loop of immediate choices (both
+        naming a marking); an MDP not built from ``ss``.
+
+    Example
+    -------
+    >>> from gspnr_cli import build_mdp, explore, load_net, uniform
+    >>> ss = explore(load_net("models/navigation.yaml"))
+    >>> mdp = build_mdp(ss)
+    >>> ev = evaluate(ss, mdp, uniform(mdp), "average")
+    >>> # each robot alone: L2 (20 + 20 time units) or L3 (10 + 10), each with probability 1/2,
+    >>> # so it is on its way to L3 1/6 of the time and fires GoL1-L3 (reward 5) 1/60 per unit
+    >>> # of time; the place reward (1) counts while >= 1 robot is there: 1 - (5/6)**2
+    >>> abs(ev.value - (1 - (5 / 6) ** 2 + 2 * 5 / 60)) < 1e-12
+    True
+    >>> round(float(ev.tokens.sum()), 12)  # time-averaged tokens: the two robots
+    2.0
     """
     check_options(objective, gamma, solver)
     _check_within(controller, objective, until, within)

@@ -35,6 +35,33 @@ __all__ = ["Controller", "TimedController", "from_policy", "uniform", "first", "
 
 @dataclass(frozen=True, eq=False)
 class Controller:
+    """A stationary, possibly randomized, decision rule over an MDP: a probability per choice.
+
+    Simulation (:func:`gspnr_cli.simulate`) and exact evaluation (:func:`gspnr_cli.evaluate`)
+    both consume controllers, so a policy is evaluated on exactly the MDP it acts in. Made by
+    :func:`uniform`, :func:`first`, :func:`from_policy`, :func:`deterministic` and the rules
+    files (:func:`gspnr_cli.control.rules.controller_from_rules`).
+
+    Attributes
+    ----------
+    name : str
+        Its label (tables, summaries, error messages).
+    prob : ndarray of float64, shape (n_choices,)
+        ``prob[c]``: the probability of taking choice ``c`` in its state; the choices of each
+        state sum to 1.
+    missing : ndarray of bool, shape (n_states,)
+        States decided by the fallback, not by the policy (``on_missing='random'``);
+        simulators count visits to them.
+
+    Example
+    -------
+    >>> from gspnr_cli import build_mdp, explore, load_net
+    >>> mdp = build_mdp(explore(load_net("models/navigation.yaml")))
+    >>> ctl = uniform(mdp)
+    >>> lo, hi = mdp.row_start[0], mdp.row_start[1]  # state 0: GoL1-L2 or GoL1-L3
+    >>> ctl.decision(0, lo, hi, time=0.0)  # a stationary controller ignores the time
+    array([0.5, 0.5])
+    """
     name: str
     prob: np.ndarray  # (n_choices,) float64, sums to 1 over each state's choices
     missing: np.ndarray  # (n_states,) bool: decided by the fallback, not by the policy
@@ -117,21 +144,103 @@ def deterministic(name: str, mdp: MDP, choice: np.ndarray, missing: np.ndarray |
 
 
 def uniform(mdp: MDP, name: str = "random") -> Controller:
-    """Uniform over the choices of each state."""
+    """Uniform over the choices of each state (the ``random`` policy spec).
+
+    Every enabled action transition, the random switch and the wait action count as one
+    choice each.
+
+    Parameters
+    ----------
+    mdp : MDP
+        The MDP the controller acts in.
+    name : str
+        Its label.
+
+    Returns
+    -------
+    Controller
+        With no missing state.
+
+    Example
+    -------
+    >>> from gspnr_cli import build_mdp, explore, load_net
+    >>> mdp = build_mdp(explore(load_net("models/navigation.yaml")))
+    >>> ctl = uniform(mdp)
+    >>> ctl.name, ctl.prob[mdp.row_start[0]:mdp.row_start[1]], bool(ctl.missing.any())
+    ('random', array([0.5, 0.5]), False)
+    """
     n = np.diff(mdp.row_start)
     return Controller(name, 1.0 / np.repeat(n, n).astype(np.float64), np.zeros(mdp.n_states, dtype=bool))
 
 
 def first(mdp: MDP, name: str = "first") -> Controller:
-    """The first choice of each state."""
+    """The first choice of each state (the ``first`` policy spec).
+
+    The choices of a state are ordered by the MDP: action transitions by index, then the
+    random switch, then wait; so this is the lowest action transition index, then the random
+    switch, then wait. Deterministic (probability 1 on one choice).
+
+    Parameters
+    ----------
+    mdp : MDP
+        The MDP the controller acts in.
+    name : str
+        Its label.
+
+    Returns
+    -------
+    Controller
+
+    Example
+    -------
+    >>> from gspnr_cli import build_mdp, explore, load_net
+    >>> net = load_net("models/navigation.yaml")
+    >>> mdp = build_mdp(explore(net))
+    >>> ctl = first(mdp)
+    >>> lo, hi = mdp.row_start[0], mdp.row_start[1]
+    >>> [net.transitions[c] for c, p in zip(mdp.code[lo:hi], ctl.prob[lo:hi]) if p == 1]
+    ['GoL1-L2']
+    """
     return deterministic(name, mdp, mdp.row_start[:-1])
 
 
 def from_policy(policy: Policy, ss: StateSpace, mdp: MDP, name: str = "policy") -> Controller:
     """The controller of a solved policy on the MDP of the same net (same exploration options).
 
-    Refuses a policy from another net (``net_id``), or one solved with other exploration
-    options (``--allow-wait``), which shows as different states.
+    The policy's action in each state becomes probability 1 on that choice; a time-dependent
+    policy (``solve --within``) becomes a :class:`TimedController`.
+
+    Parameters
+    ----------
+    policy : Policy
+        From :func:`gspnr_cli.solve` (``result.policy``) or :func:`gspnr_cli.load_policy`.
+    ss : StateSpace
+        The state space of the net, explored with the policy's own ``allow_wait``.
+    mdp : MDP
+        Its MDP (the policy's ``eta``).
+    name : str
+        The controller's label (and the policy's name in errors).
+
+    Returns
+    -------
+    Controller
+        A :class:`TimedController` for a time-dependent policy.
+
+    Raises
+    ------
+    GspnrError
+        A policy from another net (``net_id``), or one solved with other exploration options
+        (``--allow-wait``), which shows as different states; a policy naming an action that is
+        not enabled in its state.
+
+    Example
+    -------
+    >>> from gspnr_cli import evaluate, load_net, solve
+    >>> result = solve(load_net("models/navigation.yaml"), "average")
+    >>> ctl = from_policy(result.policy, result.states, result.mdp)
+    >>> ev = evaluate(result.states, result.mdp, ctl, "average")
+    >>> abs(ev.value - result.summary["value"]) < 1e-6  # its exact value is the optimum solved
+    True
     """
     policy.check_net(ss.net, name)
     same = (policy.n_states == mdp.n_states and

@@ -31,6 +31,57 @@ __all__ = ["Policy", "from_solution", "parse_marking", "FORMAT", "FORMAT_TIMED",
 
 @dataclass(frozen=True, eq=False)
 class Policy:
+    """A solved policy: the action in every state of the MDP it was solved on, as plain arrays.
+
+    It covers the markings, then the wait copies (see the module docstring for the codes);
+    :func:`from_solution` makes it, :mod:`gspnr_cli.planning.policy_file` writes and reads it
+    (``policy.npz``), :func:`gspnr_cli.from_policy` turns it back into a controller on the
+    same net (checked by ``net_id``).
+
+    Attributes
+    ----------
+    markings : ndarray, shape (states, places)
+        Each state's marking (smallest unsigned dtype).
+    kind : ndarray of uint8, shape (states,)
+        Tangible, vanishing, dead, wait copy (:data:`KIND_NAMES`).
+    action : ndarray of int32, shape (states,)
+        A transition index or a code (``RANDOM_SWITCH``, ``WAIT``, ``STAY``).
+    values : ndarray of float64, shape (states,)
+        The solved values.
+    n_choices : ndarray, shape (states,)
+        How many choices the state had (:meth:`decisions`: those with more than one).
+    places, transitions : tuple of str
+        The net's names.
+    net_id : str
+        The net it was solved for (:meth:`check_net`).
+    objective : str
+        What was solved.
+    params : dict
+        The settings solved with (``gamma``, ``epsilon``, ``allow_wait``, ``within``, ...).
+    eta : float
+        The MDP's uniformization constant (a controller needs the same MDP).
+    iterations : int
+        The solver's iterations.
+    bound : float
+        The solver's error bound.
+    solver : str
+        What solved it (``gspnr VERSION``).
+    switch_ptr, switch_left, switch_action : ndarray or None
+        A time-dependent policy (``solve --within T``, ``FORMAT_TIMED``): state ``s`` takes
+        ``switch_action[i]`` for ``ptr[s] <= i < ptr[s + 1]`` while the time left to
+        ``params["within"]`` is above ``switch_left[i]`` (up to the next one); a state without
+        entries always takes ``action[s]``. None otherwise (:attr:`timed` is False).
+
+    Example
+    -------
+    >>> from gspnr_cli import load_net, solve
+    >>> net = load_net("models/navigation.yaml")
+    >>> pol = solve(net, "average").policy
+    >>> pol.marking_str(0), pol.action_name(0), pol.net_id == net.net_id, pol.timed
+    ('L1=2', 'GoL1-L2', True, False)
+    >>> [pol.action_name(s) for s in pol.decisions()][:2]
+    ['GoL1-L2', 'GoL1-L3']
+    """
     markings: np.ndarray  # (states, places), smallest unsigned dtype
     kind: np.ndarray  # (states,) uint8: tangible, vanishing, dead, wait copy
     action: np.ndarray  # (states,) int32: transition index or a code

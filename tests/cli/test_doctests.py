@@ -11,7 +11,8 @@ from conftest import ROOT
 
 MODULES = ["gspnr_cli", "gspnr_cli.errors", "gspnr_cli.io.documents", "gspnr_cli.model.compose", "gspnr_cli.model.net",
            "gspnr_cli.planning.reachability", "gspnr_cli.planning.mdp", "gspnr_cli.planning.solution",
-           "gspnr_cli.planning.options", "gspnr_cli.planning.planner", "gspnr_cli.control.specs",
+           "gspnr_cli.planning.options", "gspnr_cli.planning.planner", "gspnr_cli.planning.policy",
+           "gspnr_cli.control.controllers", "gspnr_cli.control.specs", "gspnr_cli.evaluation",
            "gspnr_cli.simulation.tables", "gspnr_cli.simulation.simulate", "gspnr_cli.simulation.statistics",
            "gspnr_cli.execution.session", "gspnr_cli.execution.report_files"]
 
