@@ -93,9 +93,11 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
         try:
             result = plan(net, options, on_explore=on_explore, on_iterate=on_iterate)
         except GspnrError as exc:
-            if "--max-states" not in str(exc) or exc.__class__ is not GspnrError:
+            from gspnr_cli.planning.reachability import StateLimitError
+
+            if not isinstance(exc, StateLimitError):
                 raise
-            raise GspnrError(f"{exc}, or plan online without the state space: gspnr simulate "
+            raise GspnrError(f"{exc.as_options()}, or plan online without the state space: gspnr simulate "
                              f"{source} -p planner.yaml (docs/planner.md)") from None
     if output is not None:
         write_bytes(output, to_bytes(result.policy))

@@ -29,7 +29,7 @@ from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.planning.mdp import MDP, build_mdp
 from gspnr_cli.model.net import Net
 from gspnr_cli.planning.policy import Policy
-from gspnr_cli.planning.reachability import DEFAULT_MAX_STATES, StateSpace, explore
+from gspnr_cli.planning.reachability import DEFAULT_MAX_STATES, StateLimitError, StateSpace, explore
 
 if TYPE_CHECKING:  # control.net_policy imports this module
     from gspnr_cli.control.net_policy import NetSubject
@@ -251,7 +251,7 @@ def load_subjects(specs: list[str], net: Net, on_missing: str | None = None, *, 
             table = load_controllers(table_specs, net, on_missing, allow_wait=allow_wait, max_states=max_states,
                                      progress=progress)
         except GspnrError as exc:
-            if "--max-states" not in str(exc) or "policy" in [spec_kind(s) for s in table_specs]:
+            if not isinstance(exc, StateLimitError) or "policy" in [spec_kind(s) for s in table_specs]:
                 raise
             on_net = [True] * len(specs)
             table = []

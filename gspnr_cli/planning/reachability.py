@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from gspnr_cli import jit
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.model.net import ACTION, INFINITE, TIMED, Net
 from gspnr_cli.planning import explore_kernels
 from gspnr_cli.planning.explain import path_steps, short_name, steps_text
@@ -34,8 +34,8 @@ from gspnr_cli.planning.state_space import (DEAD, FIRE, STATE_KIND_NAMES, TANGIB
 from gspnr_cli.planning.traps import refuse_traps
 
 # explore, and the state space's names (most stages import them from here)
-__all__ = ["DEAD", "FIRE", "STATE_KIND_NAMES", "TANGIBLE", "VANISHING", "WAIT_FIRE", "StateSpace", "explore",
-           "find_marking", "kernel_units"]
+__all__ = ["DEAD", "FIRE", "STATE_KIND_NAMES", "TANGIBLE", "VANISHING", "WAIT_FIRE", "StateLimitError", "StateSpace",
+           "explore", "find_marking", "kernel_units"]
 
 
 class _Arcs:
@@ -128,6 +128,11 @@ class _Arcs:
 _MAX_INDEX = 1 << 31  # state indices must fit in 31 bits (int32 edge arrays)
 
 
+class StateLimitError(ParameterError):
+    """The net has more reachable markings than ``max_states``: too large to enumerate (the
+    online planner and the net-level engine need no state space, docs/planner.md)."""
+
+
 def kernel_units(steps: float) -> float:
     """The work units (:meth:`jit.Kernel.for_work`) of a job of about ``steps`` inner-loop
     steps, counting the work to come as a few times that (the kernels then run compiled once
@@ -208,7 +213,7 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
     init = net.initial.astype(np.int64)[None, :]
     top = int(init.max(initial=0))
     if top > token_bound:
-        raise GspnrError(f"initial marking exceeds --token-bound {token_bound}")
+        raise ParameterError("initial marking exceeds {} " + str(token_bound), "token_bound")
     ex = _Exploration(net, arcs, MarkingHasher(net.n_places, seed), allow_wait, _smallest_uint(top + arcs.max_gain),
                       np.int32 if max_states < 2**31 - 1 else np.int64, _smallest_uint(arcs.max_mult(top)))
     ex.start(init, top, min(max_states, _MAX_INDEX - 1), token_bound, each_level=progress is not None)
@@ -332,9 +337,9 @@ class _Exploration:
         if self.n >= _MAX_INDEX:
             raise GspnrError(f"more than {_MAX_INDEX - 1:,} markings: beyond what exploration indexes")
         if self.n > max_states:
-            raise GspnrError(f"more than --max-states {max_states} reachable markings "
-                             f"(explored {int(self.ctl[K.N_CHUNK])} so far, {self.levels} levels); raise "
-                             f"--max-states or simplify the model")
+            raise StateLimitError("more than {} " + f"{max_states} reachable markings (explored "
+                                  f"{int(self.ctl[K.N_CHUNK])} so far, {self.levels} levels); raise "
+                                  + "{} or simplify the model", "max_states", "max_states")
         if status not in (K.DONE, K.LEVEL, K.CHECKPOINT):
             return
         if self.ctl[K.OVER_STATE] >= 0:
@@ -401,9 +406,10 @@ class _Exploration:
         edge = int(self.parent.a[s])
         src, trans = self.e_src.a[:self.e], self.e_trans.a[:self.e]
         steps = path_steps(self.net, src, trans, self.parent.a[:self.n], int(src[edge]))
-        return GspnrError(f"place '{short_name(self.net.places[p])}' exceeds --token-bound {token_bound} "
-                          f"(the net looks unbounded); reached after "
-                          f"{steps_text(steps + [self.net.transitions[int(trans[edge])]])}")
+        return ParameterError(literal(f"place '{short_name(self.net.places[p])}' exceeds ") + "{} "
+                              + literal(f"{token_bound} (the net looks unbounded); reached after "
+                                        f"{steps_text(steps + [self.net.transitions[int(trans[edge])]])}"),
+                              "token_bound")
 
     def finish(self) -> StateSpace:
         """The state space: the buffers trimmed (markings in the smallest dtype for the most

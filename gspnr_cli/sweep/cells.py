@@ -375,12 +375,13 @@ def _simulate_table(subjects: _Subjects, spec: str, label: str, sim: dict[str, A
     """The table engine's summary of one policy, or None (``engine: auto``) when the state space
     is past the default ``--max-states`` and the policy needs none: the net-level engine runs it."""
     from gspnr_cli.control.specs import spec_kind
+    from gspnr_cli.planning.reachability import StateLimitError
     from gspnr_cli.simulation import simulate, summarize
 
     try:
         ss, mdp, ctl = subjects.get(spec, label, sim["allow_wait"], tuning)
     except GspnrError as exc:
-        if sim.get("engine", "auto") != "auto" or "--max-states" not in str(exc) or spec == SOLVED \
+        if sim.get("engine", "auto") != "auto" or not isinstance(exc, StateLimitError) or spec == SOLVED \
                 or (spec not in ("random", "first") and spec_kind(spec) == "policy"):
             raise
         return None

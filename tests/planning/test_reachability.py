@@ -11,7 +11,7 @@ from gspnr_cli.errors import GspnrError
 from gspnr_cli.io import load_net
 from gspnr_cli.planning.mdp import WAIT_COPY, build_mdp, max_exit_rate
 from gspnr_cli.model.net import PlaceDef, TransitionDef, build_net
-from gspnr_cli.planning.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE, explore
+from gspnr_cli.planning.reachability import StateLimitError, DEAD, TANGIBLE, VANISHING, WAIT_FIRE, explore
 
 import reference
 from strategies import net_of, random_nets
@@ -86,15 +86,16 @@ def test_shipped_examples_match_reference(root):
 def test_unbounded_net_is_refused():
     net = net_of([("A", 1), ("B", 0)], [TransitionDef("grow", "timed", rate=1.0)],
                  [("A", "grow", "in"), ("A", "grow", "out"), ("B", "grow", "out")])
-    with pytest.raises(GspnrError, match="place 'B' exceeds --token-bound 100"):
+    with pytest.raises(GspnrError, match="place 'B' exceeds token_bound 100"):
         explore(net, token_bound=100)
 
 
 def test_max_states_is_refused():
     net = net_of([("A", 1), ("B", 0)], [TransitionDef("grow", "timed", rate=1.0)],
                  [("A", "grow", "in"), ("A", "grow", "out"), ("B", "grow", "out")])
-    with pytest.raises(GspnrError, match="more than --max-states 50"):
+    with pytest.raises(StateLimitError, match="more than max_states 50") as e:  # a ParameterError, a GspnrError
         explore(net, max_states=50)
+    assert e.value.as_options().startswith("more than --max-states 50 reachable markings")
 
 
 def test_timeless_trap_behind_a_vanishing_chain():
@@ -476,7 +477,8 @@ def test_checkpoints_within_levels_change_nothing(mode, monkeypatch):
         assert getattr(rows, k).tobytes() == getattr(wide, k).tobytes(), k
     with pytest.raises(GspnrError) as chunked:
         explore(net, token_bound=100)
-    assert str(chunked.value) == str(whole.value) and "exceeds --token-bound 100" in str(whole.value)
+    assert str(chunked.value) == str(whole.value) and "exceeds token_bound 100" in str(whole.value)
+    assert "exceeds --token-bound 100" in whole.value.as_options()
 
 
 def test_work_counts_places_transitions_firings_and_new_markings(root, monkeypatch):
