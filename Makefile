@@ -65,8 +65,11 @@ demo: $(DEMO_STAMP) system-deps $(WARM_STAMP)
 demo-ros: $(ROS_STAMP)
 	BIN=$(BIN) OUT=out/demo-ros DOMAIN=77 bash scripts/demo_ros.sh
 
+# TEST_WORKERS pytest-xdist processes share the suite (each ROS test still gets a domain of its own:
+# tests/support/ros.py); TEST_WORKERS=0 runs it in this one process
+TEST_WORKERS ?= 2
 test: $(TEST_STAMP) system-deps
-	$(BIN)/python -m pytest -rs
+	$(BIN)/python -m pytest -rs -n $(TEST_WORKERS) --dist loadgroup
 
 bench: $(TEST_STAMP)
 	$(BIN)/python bench/compose_scaling.py

@@ -55,3 +55,21 @@ def gspnr_in(tmp_path, monkeypatch):
     """:func:`invoke` run from ``tmp_path`` (so messages show short relative file names)."""
     monkeypatch.chdir(tmp_path)
     return invoke
+
+
+# --- parallel runs (pytest-xdist, `make test`) ---------------------------------------------------
+
+_SHARED_SCOPES = ("class", "module", "package")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under ``--dist loadgroup``, the tests of a module that share a fixture of class, module
+    or package scope (a composed net, a solved policy, a sweep's first run) run on one worker,
+    so the fixture is computed once, not once per worker; other tests go wherever a worker
+    is free. A test's own ``xdist_group`` marker is kept."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None or item.get_closest_marker("xdist_group"):
+            continue
+        if any(fd.scope in _SHARED_SCOPES for defs in info.name2fixturedefs.values() for fd in defs):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))

@@ -8,6 +8,7 @@ one located line that says which fields it takes and what to write instead.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -21,7 +22,7 @@ import pytest
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.io import load_net
 
-from conftest import BIN, ROOT, run_gspnr
+from conftest import BIN, ROOT, invoke, run_gspnr
 
 DOC = ROOT / "docs" / "missions.md"
 MISSION = ROOT / "models" / "inspection_team.yaml"
@@ -151,8 +152,9 @@ def _shorthand_error(tmp_path: Path, entry: str, head: str = "") -> str:
     (tmp_path / "site.yaml").write_text(MAP, encoding="utf-8")
     (tmp_path / "m.yaml").write_text(textwrap.dedent(head) + "map: site.yaml\nactions:\n  - " + entry
                                      + "\nrobots: [{at: A}]\n", encoding="utf-8")
-    r = _gspnr("validate", str(tmp_path / "m.yaml"), cwd=tmp_path)
-    assert r.returncode == 2
+    with contextlib.chdir(tmp_path):  # in this process: the CLI's exit code and error line, no start-up
+        r = invoke("validate", tmp_path / "m.yaml")
+    assert r.exit_code == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1, r.stderr
     with pytest.raises(GspnrError) as err:
@@ -220,8 +222,9 @@ def test_shorthand_class_located_over_a_set(tmp_path):
     text = textwrap.dedent(head) + ("map: site.yaml\nactions:\n  - {name: Photo, class: drone}\n"
                                     "robots: [{class: drone, at: A, state: {battery: High}}]\n")
     (tmp_path / "m.yaml").write_text(text, encoding="utf-8")
-    r = _gspnr("validate", "m.yaml", cwd=tmp_path)
-    assert r.returncode == 2
+    with contextlib.chdir(tmp_path):
+        r = invoke("validate", "m.yaml")
+    assert r.exit_code == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1, r.stderr
     row = text.splitlines().index("  - {name: Photo, class: drone}") + 1

@@ -120,8 +120,18 @@ def test_readme_has_shell_blocks():
     assert len(README_BLOCKS) >= 8
 
 
-def test_readme_blocks_run_as_printed(workdir):
-    env = _env(100 + os.getpid() % 90)
+@pytest.fixture
+def domain():
+    """A ROS domain of this test's own (tests/support/ros.py: no other test or xdist worker has it)."""
+    from support.ros import claim_domain, release_domain
+
+    d, lock = claim_domain()
+    yield d
+    release_domain(lock)
+
+
+def test_readme_blocks_run_as_printed(workdir, domain):
+    env = _env(domain)
     for directive, lines, line_no in README_BLOCKS:
         where = f"README.md:{line_no}"
         if directive == "skip":

@@ -18,6 +18,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from pathlib import Path
@@ -432,21 +433,27 @@ def test_positions_as_before(gspnr, tmp_path, files, main, expected):
 
 # --- output paths ----------------------------------------------------------------------------
 
-def test_output_under_thousands_of_new_folders(gspnr, tmp_path):
+def test_output_under_thousands_of_new_folders(gspnr, monkeypatch):
     """``-o d/d/.../x.json`` with 2,000 missing folders (a 4,000-character path) is written;
-    creating them once recursed per folder (RecursionError, an internal error)."""
+    creating them once recursed per folder (RecursionError, an internal error). Run from a
+    short temporary folder: under pytest's own (``.../pytest-N/popen-gwK/test_...0``) the
+    absolute path came within a few characters of Linux's PATH_MAX (4,096), and past it with
+    the atomic writer's temporary name under pytest-xdist (ENAMETOOLONG, exit 2)."""
+    base = Path(tempfile.mkdtemp(prefix="g"))
+    monkeypatch.chdir(base)
     deep = Path("out", *["d"] * 2000, "net.json")
+    assert len(str(base / deep)) + 64 < 4096, f"{base}: too long a temporary folder for this test"
     try:
         r = gspnr("compose", str(ROOT / "models" / "navigation.yaml"), "-o", str(deep))
         assert r.exit_code == 0, r.stderr
-        assert json.loads((tmp_path / deep).read_text())["places"]
-    finally:  # bottom-up, without recursion: pytest's own clean-up (shutil.rmtree) recurses per folder
-        (tmp_path / deep).unlink(missing_ok=True)
-        for parent in (tmp_path / deep).parents:
-            if parent == tmp_path:
-                break
+        assert json.loads((base / deep).read_text())["places"]
+    finally:  # bottom-up, without recursion: shutil.rmtree recurses per folder
+        (base / deep).unlink(missing_ok=True)
+        for parent in (base / deep).parents:
             if parent.is_dir():
                 parent.rmdir()
+            if parent == base:
+                break
 
 
 def test_output_path_too_long_is_one_line(gspnr, tmp_path):

@@ -20,7 +20,7 @@ from gspnr_cli.errors import GspnrError
 from gspnr_cli.io import load_net, netjson
 from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, RESOURCE, ROBOT, TIMED, Net
 
-from conftest import ROOT, run_gspnr
+from conftest import ROOT, invoke, run_gspnr
 
 
 
@@ -723,20 +723,21 @@ def test_toml_net_equals_yaml_net(tmp_path):
 
 # --- net.json --------------------------------------------------------------------------------
 
-def test_compose_is_byte_identical_across_runs_and_round_trip(tmp_path):
+def test_compose_is_byte_identical_across_runs_and_round_trip(tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)
     for model in ("models/cleaning.yaml", "models/solar_farm.yaml", "models/navigation_manual.toml"):
         out1, out2, out3 = (tmp_path / f"{i}.json" for i in (1, 2, 3))
-        for out in (out1, out2):
+        for out in (out1, out2):  # two processes (each its own hash seed)
             r = _gspnr("compose", model, "-o", str(out))
             assert r.returncode == 0, r.stderr
         assert out1.read_bytes() == out2.read_bytes()
-        # compose of the net.json itself: load -> dump gives the same bytes
-        r = _gspnr("compose", str(out1), "-o", str(out3))
-        assert r.returncode == 0, r.stderr
+        # in this process (a third run): compose of the net.json itself, load -> dump, gives the same bytes
+        r = invoke("compose", out1, "-o", out3)
+        assert r.exit_code == 0, r.output
         assert out3.read_bytes() == out1.read_bytes()
         # stdout output is the same text as the file
-        r = _gspnr("compose", model)
-        assert r.returncode == 0 and r.stdout == out1.read_bytes()
+        r = invoke("compose", model)
+        assert r.exit_code == 0 and r.stdout_bytes == out1.read_bytes()
         # in-process: loads -> dumps is the identity on the text
         text = out1.read_text(encoding="utf-8")
         assert netjson.dumps(netjson.loads(text, str(out1))) == text

@@ -400,16 +400,19 @@ def _random_net(rng: random.Random):
     return net_of(places, trans, sorted(arcs), place_rewards=prew, transition_rewards=trew)
 
 
-def _check_against_brute_force(net, maximize: bool, stats: dict, wait: bool = False) -> bool:
+def _brute_forced(net, wait: bool = False):
+    """What both directions' checks need of ``net`` (the reference MDP, every deterministic
+    policy's gains, our MDP and our state of each reference key), or None when the net is
+    beyond the brute force (more than 12 states, or no policy of it evaluated)."""
     try:
         markings, _, states, _ = reference.mdp(net, allow_wait=wait)
     except reference.TooBig:
-        return False
+        return None
     if len(states) > 12:
-        return False
+        return None
     bf = brute_force(states)
     if bf is None:
-        return False
+        return None
     keys, pols, gains = bf
     ss = explore(net, allow_wait=wait, check_traps=False)
     mdp = build_mdp(ss)
@@ -417,6 +420,15 @@ def _check_against_brute_force(net, maximize: bool, stats: dict, wait: bool = Fa
     # our state of each reference key: markings in the same order, then wait copies by marking
     waits = sorted(k[1] for k in keys if isinstance(k, tuple))
     ours = [k if not isinstance(k, tuple) else mdp.n_markings + waits.index(k[1]) for k in keys]
+    return states, keys, pols, gains, mdp, ours
+
+
+def _check_against_brute_force(bf, maximize: bool, stats: dict, wait: bool = False) -> bool:
+    """Our solution of ``bf``'s MDP in direction ``maximize`` against the brute force (``bf``:
+    :func:`_brute_forced`'s answer, computed once for both directions); False when None."""
+    if bf is None:
+        return False
+    states, keys, pols, gains, mdp, ours = bf
     trapped = [i for i in range(len(keys)) if best(gains, i, maximize) is None]
     zeno_somewhere = any(any(x is None for x in g) for g in gains)
     witness = None if trapped else pumping_witness(states, keys, pols, maximize)
@@ -459,8 +471,9 @@ def test_random_nets_match_brute_force_over_time_divergent_policies():
     for _ in range(600):
         net = _random_net(rng)
         wait = rng.random() < 0.25  # --allow-wait: wait copies are timed states of vanishing markings
+        bf = _brute_forced(net, wait)
         for maximize in (True, False):
-            checked += _check_against_brute_force(net, maximize, stats, wait)
+            checked += _check_against_brute_force(bf, maximize, stats, wait)
     print(f"\n{checked} (net, direction) pairs checked; per method: {stats}")
     # every kind of net was met (counts are per method and direction)
     assert checked >= 1000

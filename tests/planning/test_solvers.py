@@ -186,6 +186,9 @@ def test_total_unbounded_is_refused(root):
 @given(random_nets(), st.booleans(), st.booleans())
 def test_random_nets_average_and_total_match_brute_force(net, wait, maximize):
     try:
+        # more than 40 markings: rejected below; TooBig here stops exploring at the 41st
+        # (the full exploration of a net rejected anyway took most of this test's time)
+        reference.explore(net, allow_wait=wait, max_states=40)
         markings, kinds, states, eta = reference.mdp(net, allow_wait=wait)
     except reference.TooBig:
         reject()  # beyond the reference: an invalid example, not a pass

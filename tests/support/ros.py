@@ -2,10 +2,14 @@
 
 - **Network rule.** Every participant a test starts (robots, executors, probes in this process)
   runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` in a ROS domain of its own test:
-  :func:`claim_domain` hands out ids in ``DOMAINS`` (100..232; Fast DDS's port formula stops
-  at 232), never the same one twice in a process (a killed robot lingers in its domain until
-  its lease expires) and, through a lock file per id in :data:`LOCK_DIR`, never one that
-  another test process holds or released in the last :data:`REUSE_AFTER` seconds.
+  :func:`claim_domain` hands out ids in ``DOMAINS`` (1..101 and 215..232: the ids whose Fast DDS
+  ports lie outside Linux's ephemeral range 32768..60999, so no outgoing socket of another
+  program can hold one; 0, every ROS program's default, and 77, ``make demo-ros``'s, left out),
+  never the same one twice in a process (a killed robot lingers in its domain until its
+  lease expires) and, through a lock file per id in :data:`LOCK_DIR`, never one that another
+  test process (another pytest-xdist worker, another run) holds or released in the last
+  :data:`REUSE_AFTER` seconds. Each process starts its search at another place of the list
+  (its xdist worker number, else its pid), so parallel workers seldom contend for a lock.
 - **One Fast DDS profile per process.** Fast DDS reads its XML profile file
   (``FASTRTPS_DEFAULT_PROFILES_FILE``) once per process, when the first participant is
   created; a file named later is ignored. A test that set its own profile only in a fixture
@@ -48,7 +52,9 @@ NAV_CFG = ROOT / "execution" / "navigation.yaml"
 _G = Path(sys.executable).with_name("gspnr")
 GSPNR = [str(_G)] if _G.exists() else [sys.executable, "-m", "gspnr_cli"]
 
-DOMAINS = range(100, 233)        # 232: the largest id Fast DDS's default port mapping fits
+# Fast DDS ports of domain d: 7400 + 250 d (+ participant offsets); outside 32768..60999 for these
+DOMAINS = [d for d in (*range(1, 102), *range(215, 233)) if d != 77]
+assert len(DOMAINS) % 11, "claim_domain steps through DOMAINS by 11: its length must not be a multiple of 11"
 LOCK_DIR = Path(tempfile.gettempdir()) / "gspnr-test-ros-domains"
 REUSE_AFTER = 10.0               # wall seconds a released domain rests before another process takes it
 LEASE = 3                        # seconds: a killed participant leaves the others' graph after this
@@ -88,7 +94,15 @@ PROCESS_PROFILE = _set_process_environment()
 # ---------------------------------------------------------------------------- domains
 
 _used: set[int] = set()          # domains this process has had (never given twice)
-_offset = itertools.count(os.getpid() * 7)
+
+
+def _first_offset() -> int:
+    """Where this process starts looking: xdist worker ``gwK`` at K * 37 (workers far apart), else its pid."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    return int(worker[2:]) * 37 if worker[2:].isdigit() else os.getpid() * 7
+
+
+_offset = itertools.count(_first_offset())
 
 
 def claim_domain() -> tuple[int, object]:
@@ -115,7 +129,7 @@ def claim_domain() -> tuple[int, object]:
                 continue
             _used.add(d)
             return d, f
-    raise RuntimeError(f"no free ROS domain in {DOMAINS.start}..{DOMAINS.stop - 1} for this test")
+    raise RuntimeError(f"no free ROS domain among the {n} of tests/support/ros.py's DOMAINS for this test")
 
 
 def release_domain(lock) -> None:
@@ -246,12 +260,21 @@ def wait_until(cond, wall: float, what: str, proc: subprocess.Popen | None = Non
     pytest.fail(f"timed out after {wall} s waiting for {what}")
 
 
+_COMPOSED: dict[str, bytes] = {}   # mission -> its net.json, composed once per test process
+
+
 def compose(tmp: Path, mission: str = "navigation") -> Path:
-    """``gspnr compose models/<mission>.yaml`` into ``tmp``."""
+    """``gspnr compose models/<mission>.yaml`` into ``tmp``: run once per test process, and
+    its bytes written again for each later test (compose is byte-identical across runs:
+    tests/model/test_compose.py), so a test still has a file of its own to change."""
     net = tmp / f"{mission}.json"
-    res = subprocess.run([*GSPNR, "compose", str(ROOT / "models" / f"{mission}.yaml"), "-o", str(net)],
-                         capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert res.returncode == 0, res.stderr
+    if mission not in _COMPOSED:
+        res = subprocess.run([*GSPNR, "compose", str(ROOT / "models" / f"{mission}.yaml"), "-o", str(net)],
+                             capture_output=True, text=True, cwd=ROOT, timeout=120)
+        assert res.returncode == 0, res.stderr
+        _COMPOSED[mission] = net.read_bytes()
+    else:
+        net.write_bytes(_COMPOSED[mission])
     return net
 
 
