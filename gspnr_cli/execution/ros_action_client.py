@@ -54,7 +54,7 @@ from gspnr_cli.errors import GspnrError
 from gspnr_cli.execution import rosenv
 from gspnr_cli.execution.backend import (ABORTED, ACCEPTED, CANCELLED, FEEDBACK, LOST, REJECTED, SUCCEEDED,
                                          WARNING, GoalRequest)
-from gspnr_cli.execution.ros_graph import duplicate_detail, offers, processes, takeover
+from gspnr_cli.execution.ros_graph import NAMES_WAIT, UNNAMED, duplicate_detail, offers, processes, takeover
 from gspnr_cli.execution.ros_nav2 import complete_poses, failure_detail
 from gspnr_cli.execution.ros_responses import never_group, request, responses_waitable
 
@@ -121,6 +121,7 @@ class ActionServer:
     goals: dict[bytes, ActionGoal] = field(default_factory=dict)   # accepted goals by uuid
     unready_since: float | None = None
     warned: bool = False             # duplicate servers were warned about
+    unnamed_since: float | None = None   # a second server seen before the graph named its node
     processes: dict[tuple, str] | None = None   # its servers' endpoint gids -> node, last seen
 
     def ready(self) -> bool:
@@ -494,12 +495,18 @@ class ActionProtocolClient:
 
     def warn_duplicates(self) -> None:
         """Warn, once per server name, when more than one server offers it (a ``warning``
-        event with goal id -1, and a logging warning)."""
+        event with goal id -1, and a logging warning). The warning names the nodes: while the
+        graph has not named one yet it waits, up to :data:`ros_graph.NAMES_WAIT` s."""
+        now = time.monotonic()
         for srv in self.servers.values():
             if srv.warned:
                 continue
             found = offers(self._node, srv.name)
             if len(found) > 1:
+                if any(n == UNNAMED for n, _ in found):
+                    srv.unnamed_since = srv.unnamed_since if srv.unnamed_since is not None else now
+                    if now - srv.unnamed_since < NAMES_WAIT:
+                        continue  # the next check names it (or gives up waiting and says so)
                 srv.warned = True
                 message = (duplicate_detail(srv.name, srv.action_type, found)
                            + " (or a restarted robot whose old process is still in the graph)")
