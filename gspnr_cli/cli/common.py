@@ -79,13 +79,16 @@ def _compile_seconds() -> float:
 
 def command(fn: Callable) -> Callable:
     """Turn input errors into one-line messages and exit 2; internal errors into exit 1. A
-    command that compiled numba kernels says so last, whatever its outcome (:func:`_compile_note`)."""
+    command that succeeded after compiling numba kernels says so last (:func:`_compile_note`); a
+    failing one prints its error alone (bad input is one line)."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         compiled, compile_s = _compile_count(), _compile_seconds()
         try:
-            return fn(*args, **kwargs)
+            result = fn(*args, **kwargs)
+            _compile_note(compiled, compile_s)
+            return result
         except GspnrError as e:
             fail(e)
             raise typer.Exit(2)
@@ -99,8 +102,6 @@ def command(fn: Callable) -> Callable:
             hint = " (set GSPNR_DEBUG=1 for a traceback)"
             err.print(cap(f"internal error: {type(e).__name__}: {e}", MAX_MESSAGE - len(hint)) + hint, markup=False)
             raise typer.Exit(1)
-        finally:  # after the error lines, if any: an error's first line stays the first line
-            _compile_note(compiled, compile_s)
 
     return wrapper
 

@@ -154,7 +154,8 @@ def test_the_compile_note_counts_this_commands_kernels(tmp_path, monkeypatch, ca
     assert "not in the stages' times" in lines[0]
 
 
-def test_a_failing_command_gives_its_error_first_then_the_compile_note(tmp_path, monkeypatch, capsys):
+def test_a_failing_command_gives_its_error_alone(tmp_path, monkeypatch, capsys):
+    """Bad input is one line even when the command compiled a kernel before failing."""
     import typer
 
     from gspnr_cli.cli.common import command
@@ -170,9 +171,7 @@ def test_a_failing_command_gives_its_error_first_then_the_compile_note(tmp_path,
     with pytest.raises(typer.Exit) as failed:
         run()
     assert failed.value.exit_code == 2
-    lines = capsys.readouterr().err.splitlines()
-    assert lines[0] == "error: bad input"
-    assert len(lines) == 2 and lines[1].startswith("note: compiled 1 numba kernel in ")
+    assert capsys.readouterr().err.splitlines() == ["error: bad input"]
 
 
 def _solve(cache, tmp_path):
