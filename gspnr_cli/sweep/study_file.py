@@ -147,13 +147,16 @@ def _policies(src: Source, loc: tuple, value: Any, directory: Path) -> list[str]
     return out
 
 
-def _planner_paths(params: list[tuple], directory: Path) -> list[tuple]:
+def _planner_paths(src: Source, params: list[tuple], directory: Path) -> list[tuple]:
     """``planner.base`` values naming rules files, resolved against the study file's folder
-    (as its policies are); ``random`` and ``first`` stay."""
+    (as its policies are; a missing file is a located error); ``random`` and ``first`` stay."""
     out = []
     for key, kind, target, values, at in params:
         if kind == "planner" and target == "base":
             values = tuple(v if v in ("random", "first") else os.path.normpath(str(directory / v)) for v in values)
+            for i, v in enumerate(values):
+                if v not in ("random", "first") and not Path(v).is_file():
+                    raise src.error(at + (i,), f"{key}: rules file not found (looked at {v})")
         out.append((key, kind, target, values, at))
     return out
 
@@ -208,7 +211,7 @@ def read_study(path: str) -> dict[str, Any]:
     for p in product + zipped:
         if keys.count(p[0]) > 1:
             raise src.error(p[4], f"parameter '{p[0]}' is in both product and zip")
-    product, zipped = _planner_paths(product, directory), _planner_paths(zipped, directory)
+    product, zipped = _planner_paths(src, product, directory), _planner_paths(src, zipped, directory)
     do_raw = _check_mapping(src, ("do",), data.get("do"), STAGES, "do")
     if not any(do_raw.get(s) is not None for s in ("solve", "evaluate", "simulate")):
         raise src.error(("do",) if "do" in data else (), "do: name at least one of solve, evaluate, simulate")

@@ -95,6 +95,7 @@ def test_evaluate_cells_equal_evaluate_with_the_settings_written_in(tmp_path, ro
     ("planner.depth: [1, 4]", "{pl}", r"study.yaml:7:\d+: planner.depth: must be <= 3 \(got 4\)"),
     ("planner.budget_ms: [0]", "{pl}", r"study.yaml:7:\d+: planner.budget_ms: must be > 0"),
     ("planner.rollouts: [2]", "random", r"study.yaml:7:\d+: planner.rollouts: no planner file among the policies"),
+    ("planner.base: [random, nowhere.yaml]", "{pl}", r"study.yaml:7:\d+: planner.base: rules file not found"),
 ])
 def test_bad_planner_parameters_are_located(tmp_path, root, vary, policies, message):
     pl = tmp_path / "tiny.yaml"
