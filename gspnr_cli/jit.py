@@ -29,6 +29,8 @@ import threading
 import time
 from typing import Any, Callable
 
+__all__ = ["EARLY", "THRESHOLD", "Kernel", "compiles_from", "kernel", "seconds", "stats", "warm_up"]
+
 THRESHOLD = 200_000  # work units (inner-loop steps) from which compiling pays off
 EARLY = 5_000  # ... once numba is loaded (by an earlier kernel): only the cache load is left to pay
 

@@ -7,11 +7,11 @@ from typing import Any, Literal, Optional
 import numpy as np
 import typer
 
-from gspnr_cli.cli.common import (MapOpt, check_number, command, emit_json, load, out, progress, progress_info,
-                                  resolve_policies)
-from gspnr_cli.errors import GspnrError
-from gspnr_cli.cli.policy import check_time_discount
-from gspnr_cli.planning.options import DEFAULT_GAMMA, DEFAULT_MAX_STATES, time_discount_rate
+from gspnr_cli.cli.common import (JsonOpt, MapOpt, check_number, command, emit_json, load, out, progress,
+                                  progress_info, resolve_policies)
+from gspnr_cli.cli.options import GammaOpt, MaxStatesOpt, Objective, check_discount
+from gspnr_cli.errors import GspnrError, ParameterError, literal
+from gspnr_cli.planning.options import time_discount_rate
 
 TOP_THROUGHPUTS = 5  # transitions listed per policy in the table
 
@@ -22,7 +22,7 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
              policy: list[str] = typer.Option(..., "--policy", "-p", metavar="SPEC",
                                               help="random, first, a policy.npz from 'gspnr solve', or a rules "
                                                    "file (repeatable)."),
-             objective: Literal["discounted", "total", "average", "probability", "time"] = typer.Option(
+             objective: Objective = typer.Option(
                  "discounted", "--objective", help="The value to compute (as gspnr solve: discounted by default; "
                                                    "probability and time need --until)."),
              until: Optional[str] = typer.Option(None, "--until", metavar="PRED",
@@ -31,9 +31,7 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
              within: Optional[float] = typer.Option(None, "--within", metavar="T",
                                                     help="With --objective probability: the probability of "
                                                          "reaching --until within T time units."),
-             gamma: Optional[float] = typer.Option(None, "--gamma", show_default=False,
-                                                   help=f"Discount per MDP step (discounted), in (0, 1); "
-                                                        f"default {DEFAULT_GAMMA}."),
+             gamma: Optional[float] = GammaOpt,
              discount_rate: Optional[float] = typer.Option(None, "--discount-rate", metavar="R",
                                                            help="Discount per unit of model time instead of "
                                                                 "--gamma (as gspnr solve)."),
@@ -47,17 +45,16 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
                                             "(default: the file's fallback)."),
              solver: Literal["auto", "direct", "iterative"] = typer.Option(
                  "auto", "--solver", help="direct (sparse LU), iterative (BiCGSTAB, checked) or auto."),
-             max_states: int = typer.Option(DEFAULT_MAX_STATES, "--max-states", help="Stop past this many markings."),
+             max_states: int = MaxStatesOpt,
              values: bool = typer.Option(False, "--values", help="With --json: also every state's value."),
-             json_out: bool = typer.Option(False, "--json", help="Machine-readable output on stdout.")) -> None:
+             json_out: bool = JsonOpt) -> None:
     """Exact value of fixed policies (no sampling): discounted, total, long-run average, or until a
     target (probability, within a time bound too; time; total)."""
     from gspnr_cli.evaluation import check_options
     from gspnr_cli.evaluation import evaluate as run
 
     # before exploring: every number finite and in range
-    check_number("--gamma", gamma, **({"gt": 0.0, "lt": 1.0} if objective == "discounted" else {}))
-    gamma = check_time_discount(gamma, discount_rate, half_life, objective)
+    gamma = check_discount(gamma, discount_rate, half_life, objective)
     rate = time_discount_rate(discount_rate, half_life)
     check_number("--max-states", max_states, ge=1)
     check_number("--within", within, gt=0.0)
@@ -72,7 +69,7 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
     if until is not None:
         from gspnr_cli.model.predicates import parse_predicate
 
-        parse_predicate(until, net.places, "--until")  # refused before any policy is loaded
+        parse_predicate(until, net.places)  # refused before any policy is loaded
     results: dict[str, dict[str, Any]] = {}
     evals = []
     with progress() as bar:
@@ -84,6 +81,9 @@ def evaluate(source: str = typer.Argument(..., help="net.json, net, or mission f
                 ev = run(sub.states, sub.mdp, _controller(sub), objective, gamma=gamma, solver=solver,
                          discount_rate=rate if objective == "discounted" else None, until=until, within=within,
                          progress=lambda phase, it, res: bar.update(task, info=progress_info(phase, it, res)))
+            except ParameterError as e:  # still named as options when printed
+                raise ParameterError(literal(f"--policy {sub.spec}: ") + e.template, *e.parameters, file=e.file,
+                                     line=e.line, col=e.col) from None
             except GspnrError as e:
                 raise GspnrError(f"--policy {sub.spec}: {e.message}", e.file, e.line, e.col) from None
             evals.append((sub, ev))

@@ -127,7 +127,7 @@ def export(source: str = typer.Argument(..., help="Mission, hand-written net, ne
     if until is not None:
         from gspnr_cli.model.predicates import parse_predicate
 
-        parse_predicate(until, net.places, "--until")
+        parse_predicate(until, net.places)
     files = render_export(net, kind, output, source=source if source != "-" else "", rewards=rewards,
                           until=until, within=within)
     for path, text in files:

@@ -15,6 +15,10 @@ from gspnr_cli.cli.common import JsonOpt, MapOpt, command, emit_json, err, load,
 from gspnr_cli.errors import GspnrError, GspnrErrors
 
 
+NetJsonOutOpt = typer.Option("-", "--output", "-o", metavar="FILE", help="Output net.json ('-': stdout).")
+SummaryJsonOpt = typer.Option(False, "--json", help="Print a summary as JSON on stdout (needs -o FILE).")
+
+
 @command
 def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or net.json files ('-': stdin)."),
              map_path: Optional[str] = MapOpt, json_out: bool = JsonOpt) -> None:
@@ -140,9 +144,8 @@ def _validate_rules(doc, nets: dict[str, Any]) -> dict[str, Any]:
 @command
 def compose(source: str = typer.Argument(..., help="Mission, hand-written net or net.json ('-': stdin)."),
             map_path: Optional[str] = MapOpt,
-            output: str = typer.Option("-", "--output", "-o", metavar="FILE", help="Output net.json ('-': stdout)."),
-            json_out: bool = typer.Option(False, "--json", help="Print a summary as JSON on stdout "
-                                                                "(needs -o FILE).")) -> None:
+            output: str = NetJsonOutOpt,
+            json_out: bool = SummaryJsonOpt) -> None:
     """Compose (or normalize) a net and write the canonical net.json."""
     from gspnr_cli.io import netjson
     from gspnr_cli.io.files import write_text
@@ -175,7 +178,7 @@ def _parse_consts(items: list[str]) -> dict[str, str]:
 @command
 def import_(source: str = typer.Argument(..., help="GreatSPN project (.PNPRO), PNML file (PIPE, Storm) or GreatSPN "
                                                    ".net/.def ('-': stdin)."),
-            output: str = typer.Option("-", "--output", "-o", metavar="FILE", help="Output net.json ('-': stdout)."),
+            output: str = NetJsonOutOpt,
             page: Optional[str] = typer.Option(None, "--page", help="The GSPN page of a project (PNPRO) or "
                                                                     "the net id (PNML) when the file has several."),
             const: list[str] = typer.Option([], "--const", help="Set a constant: --const N=4 (repeatable; "
@@ -186,8 +189,7 @@ def import_(source: str = typer.Argument(..., help="GreatSPN project (.PNPRO), P
             templates: bool = typer.Option(False, "--templates",
                                            help="Write the project's pages as mission templates (YAML) instead of "
                                                 "one net (the GSPNR toolbox's template projects)."),
-            json_out: bool = typer.Option(False, "--json", help="Print a summary as JSON on stdout "
-                                                                "(needs -o FILE).")) -> None:
+            json_out: bool = SummaryJsonOpt) -> None:
     """Import a GreatSPN, PNML or .net net and write the canonical net.json (IMM weight 0 -> action)."""
     from gspnr_cli.io import netjson
     from gspnr_cli.io.files import write_text

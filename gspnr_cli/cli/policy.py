@@ -12,42 +12,7 @@ from gspnr_cli.cli.common import JsonOpt, MapOpt, command, emit_json, err, load
 from gspnr_cli.errors import GspnrError
 
 policy_app = typer.Typer(help="Show or query a policy.npz.", no_args_is_help=True)
-
-
-
-# --- the discount options of solve and evaluate (shared by both commands) ---------------------------
-
-def check_time_discount(gamma: Optional[float], discount_rate: Optional[float], half_life: Optional[float],
-                        objective: str) -> float:
-    """Refuse ``--gamma`` with ``--discount-rate``/``--half-life``, the two time options together,
-    a time discount for another objective, or a rate/half-life that is not finite and > 0; the
-    per-step gamma to pass on (its default when none is given)."""
-    from gspnr_cli.cli.common import check_number
-    from gspnr_cli.planning.options import DEFAULT_GAMMA
-
-    given = [o for o, v in (("--discount-rate", discount_rate), ("--half-life", half_life)) if v is not None]
-    if not given:
-        return DEFAULT_GAMMA if gamma is None else gamma
-    if gamma is not None:
-        raise GspnrError(f"--gamma and {given[0]} are two discounts (per MDP step, per unit of time): give one")
-    if len(given) == 2:
-        raise GspnrError("--discount-rate and --half-life are two ways to give one discount: give one "
-                         "(--half-life H is --discount-rate ln(2)/H)")
-    if objective != "discounted":
-        raise GspnrError(f"{given[0]} is a discount: it needs --objective discounted, not {objective}")
-    check_number("--discount-rate", discount_rate, gt=0.0)
-    check_number("--half-life", half_life, gt=0.0)
-    return DEFAULT_GAMMA
-
-
-def discount_text(d: dict) -> str:
-    """``gamma 0.99``, or ``discount rate 0.01 per unit of time (half-life 69.3), gamma 0.9917
-    per timed step`` for a summary holding ``discount_rate``."""
-    if "discount_rate" not in d:
-        return f"gamma {d['gamma']:g}"
-    half = f" (half-life {d['half_life']:g})" if "half_life" in d else ""
-    return (f"discount rate {d['discount_rate']:.6g} per unit of time{half}, gamma {d['gamma']:.6g} per "
-            "timed step, none on immediate steps")
+NetOpt = typer.Option(None, "--net", help="Check the policy against this net.")
 
 
 def _load_policy(path: str, net_path: Optional[str], map_path: Optional[str]):
@@ -62,7 +27,7 @@ def _load_policy(path: str, net_path: Optional[str], map_path: Optional[str]):
 @policy_app.command("show")
 @command
 def policy_show(policy: str = typer.Argument(..., help="A policy.npz."),
-                net: Optional[str] = typer.Option(None, "--net", help="Check the policy against this net."),
+                net: Optional[str] = NetOpt,
                 map_path: Optional[str] = MapOpt,
                 limit: int = typer.Option(50, "--limit", help="Show at most this many states (0: all)."),
                 every: bool = typer.Option(False, "--all", help="Every state, not only those with a choice."),
@@ -141,14 +106,14 @@ def _kind_name(pol, s: int) -> str:
 @command
 def policy_query(policy: str = typer.Argument(..., help="A policy.npz."),
                  marking: str = typer.Option(..., "--marking", help="e.g. 'L1=1,NavigatingL1-L2=1' (others 0)."),
-                 net: Optional[str] = typer.Option(None, "--net", help="Check the policy against this net."),
+                 net: Optional[str] = NetOpt,
                  map_path: Optional[str] = MapOpt,
                  json_out: bool = JsonOpt) -> None:
     """The action the policy takes in one marking."""
     from gspnr_cli.planning.policy import parse_marking
 
     pol = _load_policy(policy, net, map_path)
-    m = parse_marking(marking, pol.places)
+    m = parse_marking(marking, pol.places, "--marking")
     s = pol.find(m)
     if s < 0:
         raise GspnrError(f"marking [{marking}] is not reachable in this policy's net")

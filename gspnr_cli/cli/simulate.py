@@ -11,7 +11,7 @@ import typer
 from gspnr_cli.cli.common import (check_memory, check_number, command, emit_json, err, load, out, progress,
                                   resolve_policies)
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.planning.options import DEFAULT_MAX_STATES
+from gspnr_cli.cli.options import MaxStatesOpt
 
 def _globs(patterns: list[str], names: tuple[str, ...], what: str) -> list[int]:
     out: list[int] = []
@@ -65,7 +65,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
              plots: bool = typer.Option(True, "--plots/--no-plots", help="Write firings.png and reward.png."),
              max_events: Optional[int] = typer.Option(None, "--max-events", help="Stop a run after this many "
                                                       "events (default: none; 10,000,000 without --horizon)."),
-             max_states: int = typer.Option(DEFAULT_MAX_STATES, "--max-states", help="Stop past this many markings."),
+             max_states: int = MaxStatesOpt,
              engine: Literal["auto", "table", "net"] = typer.Option(
                  "auto", "--engine", help="table: on the enumerated state space; net: on the net itself (no "
                                           "state space; random, first, rules and planner files); auto: table "
@@ -102,7 +102,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
     net = load(source, map_path)
     if until is not None:
         from gspnr_cli.model.predicates import parse_predicate
-        parse_predicate(until, net.places, "--until")  # refused before any policy is loaded
+        parse_predicate(until, net.places)  # refused before any policy is loaded
     tracked = _globs(track, net.transitions, "--track") if track else default_tracked(net)
     if group_by:  # refused before any work; a glob's transitions are tracked too
         from gspnr_cli.simulation.plots import group_transitions

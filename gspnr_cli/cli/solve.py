@@ -8,9 +8,9 @@ import typer
 from rich.table import Table
 
 from gspnr_cli.cli.common import MapOpt, check_number, command, emit_json, err, load, out, progress
-from gspnr_cli.cli.policy import check_time_discount, discount_text
+from gspnr_cli.cli.options import GammaOpt, Objective, check_discount, discount_text
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.planning.options import DEFAULT_EPSILON, DEFAULT_GAMMA, DEFAULT_MAX_STATES, DEFAULT_TOKEN_BOUND
+from gspnr_cli.planning.options import DEFAULT_EPSILON, DEFAULT_MAX_STATES, DEFAULT_TOKEN_BOUND
 
 
 @command
@@ -18,7 +18,7 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
           map_path: Optional[str] = MapOpt,
           output: Optional[str] = typer.Option(None, "--output", "-o", metavar="FILE",
                                                help="Write the policy.npz here ('-': stdout)."),
-          objective: Literal["discounted", "total", "average", "probability", "time"] = typer.Option(
+          objective: Objective = typer.Option(
               "discounted", "--objective", help="What to optimize (probability and time need --until; total "
                                                 "with --until: the reward until it holds)."),
           until: Optional[str] = typer.Option(None, "--until", metavar="PRED",
@@ -27,9 +27,7 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
           within: Optional[float] = typer.Option(None, "--within", metavar="T",
                                                  help="With --objective probability: reach --until within T "
                                                       "time units (the policy depends on the time left)."),
-          gamma: Optional[float] = typer.Option(None, "--gamma", show_default=False,
-                                                help=f"Discount per MDP step (discounted), in (0, 1); default "
-                                                     f"{DEFAULT_GAMMA}."),
+          gamma: Optional[float] = GammaOpt,
           discount_rate: Optional[float] = typer.Option(None, "--discount-rate", metavar="R",
                                                         help="Discount per unit of model time instead of --gamma: "
                                                              "a reward t time units ahead counts exp(-R t)."),
@@ -60,8 +58,7 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
     if json_out and output == "-":
         raise GspnrError("--json prints the summary on stdout: write the policy to a file with -o FILE")
     # before any work: every number finite and in range (--eta > the max exit rate: once it is known)
-    check_number("--gamma", gamma, **({"gt": 0.0, "lt": 1.0} if objective == "discounted" else {}))
-    gamma = check_time_discount(gamma, discount_rate, half_life, objective)
+    gamma = check_discount(gamma, discount_rate, half_life, objective)
     check_number("--epsilon", epsilon, gt=0.0)
     check_number("--eta", eta, gt=0.0, note=" (it must also exceed the largest exit rate of the net)")
     check_number("--max-states", max_states, ge=1)
@@ -75,7 +72,7 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
     if until is not None:
         from gspnr_cli.model.predicates import parse_predicate
 
-        parse_predicate(until, net.places, "--until")  # refused before any exploration
+        parse_predicate(until, net.places)  # refused before any exploration
     with progress() as bar:
         explore_task = bar.add_task("exploring markings", total=None, info="")
         solve_task = bar.add_task("solving", total=None, info="", visible=False)

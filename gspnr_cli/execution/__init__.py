@@ -12,3 +12,5 @@
 
 Builds on ``planning`` (state space, MDP), ``control`` (controllers) and ``simulation`` (durations).
 """
+
+__all__: list[str] = []  # the package re-exports nothing: import its modules

@@ -21,6 +21,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+__all__ = ["ACCEPTED", "REJECTED", "FEEDBACK", "SUCCEEDED", "ABORTED", "CANCELLED", "LOST", "WARNING", "TERMINAL",
+           "GoalRequest", "GoalEvent", "MISSING", "MISMATCH", "DUPLICATE", "ServerCheck", "Backend"]
+
 # GoalEvent.kind values
 ACCEPTED = "accepted"
 REJECTED = "rejected"     # terminal: the server refused the goal

@@ -41,6 +41,8 @@ from typing import Any
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.execution import rosenv
 
+__all__ = ["MockServer", "MockOptions", "validate", "hangs", "serve", "load_spec", "main"]
+
 _INT_TYPES = {"int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64"}
 _FIB_LIMIT = 20                 # feedback/result sequences stop growing at that many numbers
 _SEQUENCE_TYPES = {f"sequence<{t}>" for t in _INT_TYPES}

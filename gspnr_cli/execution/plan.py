@@ -24,6 +24,9 @@ from typing import Any
 
 from gspnr_cli.execution.backend import GoalRequest
 
+__all__ = ["PLACEHOLDER", "ON_FAILURE_STOP", "Robot", "Outcome", "Activity", "ExecutionPlan", "lookup", "fill",
+           "placeholders"]
+
 PLACEHOLDER = re.compile(r"<([A-Za-z0-9_]+)(?:\.([A-Za-z0-9_]+))?>")
 ON_FAILURE_STOP = -1  # Activity.on_failure: stop the run (else a transition index to fire)
 

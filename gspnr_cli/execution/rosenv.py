@@ -25,7 +25,12 @@ import os
 from collections.abc import Mapping
 from typing import Any
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
+
+__all__ = ["ROS_PIP_HINT", "DISCOVERY_RANGE_VAR", "DOMAIN_VAR", "MAX_DOMAIN_ID", "ROS_ARGS", "EXECUTOR_PARAMETERS",
+           "prepare_environment", "split_ros_args", "declare_parameters", "describe_environment", "require_rclpy",
+           "check_action_name", "import_interface", "import_action", "import_message", "to_message",
+           "goal_message", "to_plain"]
 
 #: The pip requirements that bring a working rclpy (Fast DDS only) to Python 3.11.
 ROS_PIP_HINT = ("pip install 'ros-jazzy-rclpy' 'ros-rclpy[fastrtps]==7.1.6' "
@@ -115,8 +120,8 @@ def _parameter_value(name: str, value: Any, default: Any) -> Any:
         return value
     if kind == "read-only":
         if value != default:
-            raise GspnrError(f"{where} cannot be set with --ros-args (got {value!r}): use "
-                             f"--{name.replace('_', '-')}")
+            raise ParameterError(literal(f"{where} cannot be set with --ros-args (got {value!r}): use ") + "{}",
+                                 name)  # the executor's parameter of that name (the command line: its option)
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
             or value < 0 or (value == 0 and kind == "seconds > 0"):

@@ -14,7 +14,9 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError
+
+__all__ = ["FORMAT", "MAX_LINE", "MAX_LOG", "TERMINAL", "RunLog", "read_log", "LogWriter", "iter_events"]
 
 FORMAT = "gspnr-run/1"
 MAX_LINE = 16 * 1024 * 1024  # bytes: a longer line is a corrupted log, not an event
@@ -97,7 +99,8 @@ class LogWriter:
                 self._f.truncate(append_at)
                 self._f.seek(append_at)
         except FileExistsError:
-            raise GspnrError("the run log exists already: give a new --log file, or --resume it", path) from None
+            raise ParameterError("the run log exists already: give a new {} file, or {} it", "log", "resume",
+                                 file=path) from None
         except OSError as e:
             raise GspnrError(f"cannot write the run log: {e.strerror or e}", path) from None
 

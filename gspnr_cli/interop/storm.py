@@ -56,6 +56,10 @@ import numpy as np
 
 from gspnr_cli.planning.mdp import MDP
 
+__all__ = ["REWARD_MODEL", "DEFAULT_PRECISION", "LRA_PRECISION", "StormResult", "to_storm", "markovian_states",
+           "zeno_end_component", "to_storm_ma", "environment", "check", "discounted_formula", "total_formula",
+           "average_formula", "storm_discounted", "storm_total", "storm_average", "main"]
+
 REWARD_MODEL = "r"
 DEFAULT_PRECISION = 1e-10
 LRA_PRECISION = 1e-10

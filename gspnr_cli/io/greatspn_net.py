@@ -185,6 +185,27 @@ def _float(lines: _Lines, tok: str, what: str, line: int) -> float:
     return v
 
 
+_TEMPLATE_VALUE = -7134  # GreatSPN's value of a template parameter (no value of its own)
+
+
+def _parameter(lines: _Lines, given: Mapping[str, str | float], used: set[str], kind: str,
+               placeholder: str) -> tuple[str, float, str, int]:
+    """The next ``kind`` (marking, rate) parameter line: its name, its value (``given`` overrides
+    the file's; the name is then added to ``used``), that value's text and the line number. A
+    template without a value is refused, naming the ``const`` that would give it one."""
+    ln, parts = lines.next(f"a {kind} parameter")
+    pname = parts[0]
+    value = parts[1] if len(parts) > 1 else ""
+    if pname in given:
+        value = str(given[pname])
+        used.add(pname)
+    v = _float(lines, value, f"{kind} parameter '{pname}'", ln)
+    if v == _TEMPLATE_VALUE:
+        raise ParameterError(literal(f"{kind} parameter '{pname}' is a template without a value: give one with ")
+                             + "{} " + literal(f"{pname}={placeholder}"), "const", file=lines.name, line=ln)
+    return pname, v, value, ln
+
+
 def _skip_layers(lines: _Lines, parts: list[str], k: int, line: int, what: str) -> list[str]:
     """Skip the layer list (numbers ending with 0) from ``parts[k]``; the rest of the line."""
     while True:
@@ -272,16 +293,7 @@ def _parse_net(name: str, text: str, constants: Mapping[str, str | float], mdep:
 
     mpars: list[tuple[str, int]] = []
     for _ in range(nmp):
-        ln, parts = L.next("a marking parameter")
-        pname = parts[0]
-        value = parts[1] if len(parts) > 1 else ""
-        if pname in given:
-            value = str(given[pname])
-            used.add(pname)
-        v = _float(L, value, f"marking parameter '{pname}'", ln)
-        if v == -7134:
-            raise ParameterError(literal(f"marking parameter '{pname}' is a template without a value: give one with ")
-                                 + "{} " + literal(f"{pname}=N"), "const", file=L.name, line=ln)
+        pname, v, value, ln = _parameter(L, given, used, "marking", "N")
         if v != int(v) or v < 0:
             raise L.error(f"marking parameter '{pname}': must be an integer >= 0 (got {value})", ln)
         mpars.append((pname, int(v)))
@@ -315,19 +327,7 @@ def _parse_net(name: str, text: str, constants: Mapping[str, str | float], mdep:
         names[pname] = ("place", ln)
         places.append(place_def(pname, m))
 
-    rpars: list[tuple[str, float]] = []
-    for _ in range(nrp):
-        ln, parts = L.next("a rate parameter")
-        pname = parts[0]
-        value = parts[1] if len(parts) > 1 else ""
-        if pname in given:
-            value = str(given[pname])
-            used.add(pname)
-        v = _float(L, value, f"rate parameter '{pname}'", ln)
-        if v == -7134.0:
-            raise ParameterError(literal(f"rate parameter '{pname}' is a template without a value: give one with ")
-                                 + "{} " + literal(f"{pname}=X"), "const", file=L.name, line=ln)
-        rpars.append((pname, v))
+    rpars: list[tuple[str, float]] = [_parameter(L, given, used, "rate", "X")[:2] for _ in range(nrp)]
 
     prio_of_group: list[int] = []
     for _ in range(ng):

@@ -172,17 +172,17 @@ class Constants:
                                      file=self.xml.name)
             self.overrides[k] = repr(float(v)) if isinstance(v, (int, float)) else str(v)
         for k in self.overrides:  # a bad value is an error even if nothing uses the constant
-            self.value(k, None, f"--const {k}")
+            self.value(k, None, _Given(k))
 
     def value(self, name: str, element: ET.Element | None, context: str) -> float:
         if name in self.values:
             return self.values[name]
         if name in self._resolving:
             cycle = " -> ".join(self._resolving[self._resolving.index(name):] + [name])
-            raise self.xml.error(element, f"{context}: constants refer to each other in a cycle ({cycle})")
+            raise _context_error(self.xml, element, context, f"constants refer to each other in a cycle ({cycle})")
         if name in self.overrides:
             text, ctype, where, source = self.overrides[name], self.defs.get(name, (None, "", None))[1], None, \
-                f"--const {name}"
+                _Given(name)
         elif name in self.defs:
             text, ctype, where = self.defs[name]
             source = f"constant '{name}'"
@@ -192,15 +192,15 @@ class Constants:
                                                "const")
         else:
             known = ", ".join(sorted(set(self.defs) | set(self.overrides)))
-            raise self.xml.error(element, f"{context}: unknown constant '{name}'"
-                                          + (f" (known: {known})" if known else " (none declared)"))
+            raise _context_error(self.xml, element, context, f"unknown constant '{name}'"
+                                + (f" (known: {known})" if known else " (none declared)"))
         self._resolving.append(name)
         try:
             v = evaluate(text, self, where, source)
         finally:
             self._resolving.pop()
         if ctype.upper() == "INTEGER" and v != math.floor(v):
-            raise self.xml.error(where, f"{source}: INTEGER constant '{name}' has the value {v:g}")
+            raise _context_error(self.xml, where, source, f"INTEGER constant '{name}' has the value {v:g}")
         self.values[name] = v
         return v
 
@@ -210,14 +210,38 @@ class Constants:
                 if k in self.used or k in self.overrides}
 
 
+class _Given(str):
+    """The context of a value given by the caller for constant ``name`` (``const``, the
+    ``constants`` of the readers): it reads ``const NAME``, and its errors name the parameter,
+    which the command line shows as its option (``--const NAME: ...``)."""
+
+    name: str
+
+    def __new__(cls, name: str) -> "_Given":
+        self = super().__new__(cls, f"const {name}")
+        self.name = name
+        return self
+
+
+def _context_error(xml: XmlFile | None, element: ET.Element | None, context: str, message: str) -> GspnrError:
+    """``context: message``, located at ``element`` of ``xml`` when known; a
+    :class:`~gspnr_cli.errors.ParameterError` when ``context`` is a :class:`_Given` value."""
+    if isinstance(context, _Given):
+        template = "{} " + literal(f"{context.name}: {message}")
+        if xml is not None:
+            return xml.parameter_error(element, template, "const")
+        return ParameterError(template, "const")
+    if xml is not None:
+        return xml.error(element, f"{context}: {message}")
+    return GspnrError(f"{context}: {message}")
+
+
 def evaluate(text: str | None, constants: Constants | None, element: ET.Element | None, context: str) -> float:
     """A number or an expression (``+ - * /``, parentheses, constant names)."""
     xml = constants.xml if constants is not None else None
 
     def fail(msg: str) -> GspnrError:
-        if xml is not None:
-            return xml.error(element, f"{context}: {msg}")
-        return GspnrError(f"{context}: {msg}")
+        return _context_error(xml, element, context, msg)
 
     if text is None or not text.strip():
         raise fail("empty value")

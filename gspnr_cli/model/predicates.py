@@ -26,7 +26,7 @@ from typing import Callable
 
 import numpy as np
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.model.names import did_you_mean
 
 __all__ = ["Predicate", "PredicateError", "parse_predicate", "OPERATORS"]
@@ -47,9 +47,11 @@ _TOKEN = re.compile(r"""
 """, re.VERBOSE)
 
 
-class PredicateError(GspnrError):
+class PredicateError(ParameterError):
     """A predicate that does not parse or names unknown places.
 
+    ``what`` is the parameter (or file key) that holds the text: the message reads
+    ``until 'x >': ...``, and :meth:`as_options` (the command line) ``--until 'x >': ...``.
     ``column`` is the 1-based column of the problem inside the predicate text (``None`` when
     the problem is the whole text, e.g. an empty predicate); ``problem`` is the message
     without the ``what '<text>':`` prefix, for callers that locate the text in a file.
@@ -57,10 +59,14 @@ class PredicateError(GspnrError):
 
     def __init__(self, what: str, text: str, problem: str, column: int | None):
         where = f" at column {column}" if column is not None else ""
-        super().__init__(f"{what} '{text}': {problem}{where}")
+        super().__init__("{} " + literal(f"'{text}': {problem}{where}"), what)
         self.problem = problem
         self.column = column
         self.text = text
+
+    def as_options(self) -> str:
+        """The message with ``what`` as its option, on one line as ``str`` gives it."""
+        return str(GspnrError(super().as_options()))
 
 
 @dataclass(frozen=True)
@@ -164,8 +170,9 @@ class Predicate:
         return tuple(sorted(out))
 
 
-def parse_predicate(text: str, places: tuple[str, ...], what: str = "--until") -> Predicate:
-    """Parse ``text`` against the place names ``places`` (raises :class:`PredicateError`)."""
+def parse_predicate(text: str, places: tuple[str, ...], what: str = "until") -> Predicate:
+    """Parse ``text`` against the place names ``places``; ``what`` names the parameter (or the
+    file key) that holds it in the messages of :class:`PredicateError`, which it raises."""
     parser = _Parser(text, tuple(places), what)
     return Predicate(text, tuple(places), parser.parse())
 

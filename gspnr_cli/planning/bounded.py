@@ -61,7 +61,7 @@ import scipy.sparse as sp
 from scipy import stats
 from scipy.sparse.csgraph import connected_components
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import ParameterError, literal
 from gspnr_cli.planning.mdp import MDP
 from gspnr_cli.planning.solution import Solution
 
@@ -76,14 +76,15 @@ BUDGET_POWER = 0.5  # the gap allowed at time left t: epsilon (t / T) ** BUDGET_
 EVAL_TAIL = 1e-12  # the Poisson mass evaluate_bounded may leave out (in total)
 
 
-def check_within(T: float, what: str = "--within") -> float:
-    """``T`` as a time bound: a finite number > 0 (else a one-line :class:`GspnrError`)."""
+def check_within(T: float, what: str = "within") -> float:
+    """``T`` as a time bound: a finite number > 0, else a one-line
+    :class:`~gspnr_cli.errors.ParameterError` naming the parameter ``what``."""
     try:
         t = float(T)
     except (TypeError, ValueError):
-        raise GspnrError(f"{what} {T!r}: not a number (a time bound > 0)") from None
+        raise ParameterError("{} " + literal(f"{T!r}: not a number (a time bound > 0)"), what) from None
     if not (math.isfinite(t) and t > 0):
-        raise GspnrError(f"{what} {T}: the time bound must be a finite number > 0")
+        raise ParameterError("{} " + literal(f"{T}: the time bound must be a finite number > 0"), what)
     return t
 
 
@@ -260,8 +261,8 @@ def _levels(mdp: MDP, imm: np.ndarray, describe: Callable[[int], str] | None):
     if cyclic.any():
         s = int(np.flatnonzero(cyclic)[0])
         where = f"marking {describe(s)}" if describe else f"MDP state {s}"
-        raise GspnrError(f"--within: immediate choices can return to {where} in zero time; time-bounded "
-                         f"reachability needs immediate choices without cycles")
+        raise ParameterError("{}: immediate choices can return to " + literal(where) + " in zero time; "
+                             "time-bounded reachability needs immediate choices without cycles", "within")
     level = np.zeros(n, dtype=np.int64)
     while True:  # longest path of immediate choices to a Markovian or target state (acyclic: ends)
         new = level.copy()

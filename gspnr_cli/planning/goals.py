@@ -39,6 +39,7 @@ from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.planning import graphs
 from gspnr_cli.planning.bellman import unsigned
 from gspnr_cli.planning.mdp import MDP, STAY, maximal_end_components
+from gspnr_cli.planning.options import GOAL_OBJECTIVES
 from gspnr_cli.planning.linear import LinearSystem
 from gspnr_cli.planning.quotient import expand, quotient
 from gspnr_cli.planning.solution import Solution
@@ -46,9 +47,6 @@ from gspnr_cli.planning.solution import Solution
 __all__ = ["GOAL_OBJECTIVES", "target_states", "absorbing_mdp", "reach_sets", "ReachSets",
            "solve_probability", "solve_until", "solve_goal", "solve_absorbing", "chain_values"]
 
-GOAL_OBJECTIVES = ("probability", "time", "total")
-"""Objectives with a target (``--until``): probability of reaching it, expected time until it,
-expected reward until it."""
 
 
 def target_states(markings: np.ndarray, mdp: MDP, holds: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
@@ -313,7 +311,7 @@ def solve_until(mdp: MDP, target: np.ndarray, reward: np.ndarray | None = None, 
     sets = reach_sets(g0, target)
     finite = sets.min_one if maximize else sets.max_one
     if not finite[0]:
-        raise GspnrError(_infinite_message(g0, sets, maximize, objective, describe))
+        raise ParameterError(*_infinite_message(g0, sets, maximize, objective, describe))
     absorbing = target | ~finite
     keep = ~_leaving(mdp, finite)
     goal, origin = absorbing_mdp(mdp, absorbing, keep, reward)
@@ -325,8 +323,9 @@ def solve_until(mdp: MDP, target: np.ndarray, reward: np.ndarray | None = None, 
 
 
 def _infinite_message(g0: MDP, sets: ReachSets, maximize: bool, objective: str,
-                      describe: Callable[[int], str] | None) -> str:
-    """Why the value at the initial marking is infinite, naming a marking it shows at."""
+                      describe: Callable[[int], str] | None) -> tuple[str, ...]:
+    """Why the value at the initial marking is infinite, naming a marking it shows at: a
+    :class:`~gspnr_cli.errors.ParameterError` template and the parameters it names."""
     from scipy.sparse.csgraph import breadth_first_order
 
     reach = breadth_first_order(_state_graph(g0), 0, return_predecessors=False)
@@ -336,12 +335,13 @@ def _infinite_message(g0: MDP, sets: ReachSets, maximize: bool, objective: str,
     where = _where(s, describe)
     what = "time" if objective == "time" else "reward"
     if maximize:
-        return (f"the maximal expected {what} until the target is infinite: some policy misses the target "
-                f"forever (from {where} it can avoid it with probability 1); use --minimize or "
-                f"--objective probability --minimize")
+        return (literal(f"the maximal expected {what} until the target is infinite: some policy misses the "
+                        f"target forever (from {where} it can avoid it with probability 1)")
+                + "; use {} or {} probability {}", "minimize", "objective", "minimize")
     how = "can never reach it" if len(hits) else "reach it with probability < 1 under every policy"
-    return (f"the expected {what} until the target is infinite: the target is not reached with probability 1 "
-            f"under any policy (from {where} the robots {how}); use --objective probability")
+    return (literal(f"the expected {what} until the target is infinite: the target is not reached with "
+                    f"probability 1 under any policy (from {where} the robots {how})")
+            + "; use {} probability", "objective")
 
 
 def _where(s: int, describe: Callable[[int], str] | None) -> str:

@@ -31,7 +31,9 @@ marking (or until the ``until`` target), or long-run reward per unit of time (do
 section 5); with a target (``until``, docs/objectives.md): the probability of reaching it, or
 the expected time until it."""
 GOAL_OBJECTIVES = ("probability", "time", "total")
-"""The objectives that take a target (``until``); ``probability`` and ``time`` need one."""
+"""The objectives that take a target (``until``; :mod:`gspnr_cli.planning.goals`): the
+probability of reaching it, the expected time until it, the expected reward until it;
+``probability`` and ``time`` need one."""
 
 METHODS = ("value-iteration", "policy-iteration")
 DEFAULT_GAMMA = 0.99

@@ -26,7 +26,8 @@ FORMAT_TIMED = "gspnr-policy/2"  # with a time-dependent decision rule (``--with
 KIND_NAMES = STATE_KIND_NAMES + ("wait copy",)
 MAX_TOKENS = int(np.iinfo(np.int64).max)  # a --marking count (marking vectors are int64)
 
-__all__ = ["Policy", "from_solution", "parse_marking", "FORMAT", "FORMAT_TIMED", "RANDOM_SWITCH", "WAIT", "STAY"]
+__all__ = ["Policy", "from_solution", "parse_marking", "FORMAT", "FORMAT_TIMED", "KIND_NAMES", "RANDOM_SWITCH", "WAIT",
+           "STAY"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,8 +166,9 @@ def _switches(mdp: MDP, schedule) -> dict[str, Any]:
             "switch_action": mdp.code[schedule.choice[keep]].astype(np.int32)}
 
 
-def parse_marking(text: str, places: tuple[str, ...], what: str = "--marking") -> np.ndarray:
-    """``'L1=1, NavigatingL1-L2=1'`` -> a marking vector (unnamed places hold 0; ``P`` alone = 1)."""
+def parse_marking(text: str, places: tuple[str, ...], what: str = "marking") -> np.ndarray:
+    """``'L1=1, NavigatingL1-L2=1'`` -> a marking vector (unnamed places hold 0; ``P`` alone = 1).
+    ``what`` begins each error message (the parameter or option that holds ``text``)."""
     index = {p: i for i, p in enumerate(places)}
     m = np.zeros(len(places), dtype=np.int64)
     for part in [x.strip() for x in text.split(",") if x.strip()]:

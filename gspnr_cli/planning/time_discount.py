@@ -37,7 +37,7 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from gspnr_cli.errors import GspnrError, ParameterError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.planning import graphs
 from gspnr_cli.planning.bellman import gauss_seidel_sweeps, largest_row_sum, self_loops, unsigned
 from gspnr_cli.planning.linear import LinearSystem
@@ -78,9 +78,9 @@ def zero_time_depth(P: sp.csr_matrix, row_start: np.ndarray, immediate: np.ndarr
     if level is None:
         bad = _on_loop(P, cs, rows, owns)
         where = describe(bad) if describe is not None else f"state {bad}"
-        raise GspnrError(f"a discount in time units needs every loop to take time, but from marking {where} "
-                         "immediate choices can loop forever in zero time (never discounted); use --gamma, "
-                         "a discount per step")
+        raise ParameterError("a discount in time units needs every loop to take time, but from marking "
+                             + literal(where) + " immediate choices can loop forever in zero time (never "
+                             "discounted); use {}, a discount per step", "gamma")
     return int(level[owns].max()) + 1
 
 

@@ -33,6 +33,9 @@ from gspnr_cli.sweep.study import (
     matching_robots,
 )
 
+__all__ = ["MISSION_ONLY", "DATA_KINDS", "MAP_KINDS", "NET_KINDS", "Cell", "labels", "columns", "one_line",
+           "prepare", "run_cell", "planner_settings"]
+
 MISSION_ONLY = ("robots", "robots_at", "edges_scale", "edge")
 DATA_KINDS = ("robots", "robots_at", "reward")
 MAP_KINDS = ("edges_scale", "edge")

@@ -17,6 +17,9 @@ from gspnr_cli.io.files import make_dirs, write_bytes
 from gspnr_cli.sweep.cells import Cell, columns, one_line, run_cell
 from gspnr_cli.sweep.study import FORMAT, Study
 
+__all__ = ["Progress", "METRIC_DIGITS", "cell_dir", "done_summary", "write_cell", "connect", "run", "results_rows",
+           "write_results"]
+
 Progress = Callable[[int, int, int], None]  # done, running, failed
 
 

@@ -13,7 +13,11 @@ from typing import Any
 from gspnr_cli.io.source import load
 from gspnr_cli.model.located import Source
 from gspnr_cli.model.names import did_you_mean
-from gspnr_cli.planning.options import DEFAULT_EPSILON, DEFAULT_GAMMA, OBJECTIVES
+from gspnr_cli.errors import GspnrError
+from gspnr_cli.planning.options import DEFAULT_GAMMA, METHODS, OBJECTIVES, SolveOptions, check_gamma
+
+__all__ = ["METRICS", "SOLVED", "KEY_FORMS", "TOP", "STAGES", "SOLVE_KEYS", "EVALUATE_KEYS", "SIMULATE_KEYS",
+           "ENGINES", "parse_key", "check_value", "read_study"]
 
 METRICS = ("value", "reward_rate", "throughput")
 SOLVED = "solved"  # the policy spec naming the cell's own solved policy
@@ -50,8 +54,9 @@ def parse_key(key: str) -> tuple[str, Any] | None:
 
 TOP = ("kind", "name", "description", "base", "map", "seed", "vary", "do")
 STAGES = ("solve", "evaluate", "simulate", "metrics", "track")
-SOLVE_KEYS = {"objective": "discounted", "gamma": DEFAULT_GAMMA, "epsilon": DEFAULT_EPSILON, "method": "value-iteration",
-              "minimize": False, "allow_wait": False}
+_SOLVE = SolveOptions()  # the library's defaults, defined once
+SOLVE_KEYS = {"objective": _SOLVE.objective, "gamma": _SOLVE.gamma, "epsilon": _SOLVE.epsilon, "method": _SOLVE.method,
+              "minimize": not _SOLVE.maximize, "allow_wait": _SOLVE.allow_wait}
 EVALUATE_KEYS = ("policies", "objective", "gamma", "allow_wait", "solver")
 SIMULATE_KEYS = ("policies", "runs", "horizon", "allow_wait", "engine")
 ENGINES = ("auto", "table", "net")
@@ -59,6 +64,15 @@ ENGINES = ("auto", "table", "net")
 
 def _num(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _refused(check, v: Any) -> bool:
+    """Whether the library's ``check`` (of :mod:`gspnr_cli.planning.options`) refuses ``v``."""
+    try:
+        check(v)
+    except GspnrError:
+        return True
+    return False
 
 
 def _check_mapping(src: Source, loc: tuple, value: Any, allowed: tuple, what: str) -> dict:
@@ -88,7 +102,7 @@ def check_value(src: Source, loc: tuple, kind: str, key: str, v: Any) -> None:
         if v not in OBJECTIVES:
             bad = f"must be {', '.join(OBJECTIVES)}"
     elif key == "gamma":
-        if not _num(v) or not 0 < v < 1:
+        if not _num(v) or _refused(check_gamma, v):
             bad = "must be a number in (0, 1)"
     elif key == "allow_wait" and not isinstance(v, bool):
         bad = "must be true or false"
@@ -223,8 +237,8 @@ def read_study(path: str) -> dict[str, Any]:
             check_value(src, ("do", "solve", k), "solver", k, do["solve"][k])
         if not _num(do["solve"]["epsilon"]) or not do["solve"]["epsilon"] > 0:
             raise src.error(("do", "solve", "epsilon"), "epsilon: must be a number > 0")
-        if do["solve"]["method"] not in ("value-iteration", "policy-iteration"):
-            raise src.error(("do", "solve", "method"), "method: must be value-iteration or policy-iteration")
+        if do["solve"]["method"] not in METHODS:
+            raise src.error(("do", "solve", "method"), f"method: must be {' or '.join(METHODS)}")
         if not isinstance(do["solve"]["minimize"], bool):
             raise src.error(("do", "solve", "minimize"), "minimize: must be true or false")
     solve = do["solve"] or {}

@@ -132,11 +132,7 @@ def test_io_imports_nothing_above_the_model():
 # Modules that define no ``__all__`` yet (issue 21), each to leave the list when it gets one.
 # Every other module under gspnr_cli/ (but cli/ and private ``_*.py`` ones) lists in ``__all__``
 # its public names and those other modules import from it.
-NO_ALL_YET = {
-    "control/__init__.py", "execution/__init__.py", "execution/backend.py", "execution/mock_robots.py",
-    "execution/plan.py", "execution/rosenv.py", "execution/runlog.py", "interop/__init__.py", "interop/storm.py",
-    "jit.py", "sweep/__init__.py", "sweep/cells.py", "sweep/runner.py", "sweep/study_file.py",
-}
+NO_ALL_YET: set[str] = set()
 
 
 def _all_modules() -> dict[str, Path]:

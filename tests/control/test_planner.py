@@ -21,7 +21,7 @@ from gspnr_cli.planning import net_step as ns
 from gspnr_cli.planning.mdp import build_mdp
 from gspnr_cli.planning.reachability import explore
 from conftest import invoke
-from strategies import net_of, random_nets
+from strategies import explore_or_refused, net_of, random_nets
 
 
 def _planner_file(tmp_path, name="pl", **kw):
@@ -56,10 +56,9 @@ def _choice_net():
 @settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(random_nets())
 def test_never_a_disabled_choice(tmp_path_factory, net):
-    try:
-        ss = explore(net, max_states=500)
-    except GspnrError:
-        return
+    ss = explore_or_refused(net, max_states=500)
+    if ss is None:
+        return  # an expected refusal, recorded
     mdp = build_mdp(ss)
     pl = Planner(_spec(tmp_path_factory.mktemp("p"), net, rollouts=8, batch=4, horizon=3, margin_se=0), net)
     for m in _decision_markings(ss, mdp):

@@ -360,6 +360,15 @@ def test_existing_log_is_not_replaced(nets, tmp_path):
               "--backend", "sim", "--log", log)
     assert r.exit_code == 2 and "exists already" in r.stderr
     assert log.read_text() == "keep\n"
+    from gspnr_cli.errors import GspnrError
+    from gspnr_cli.execution.runlog import LogWriter
+
+    with pytest.raises(GspnrError) as e:  # the library names its parameters, the command line its options
+        LogWriter(str(log))
+    assert str(e.value) == f"{log}: the run log exists already: give a new log file, or resume it"
+    assert e.value.as_options() == f"{log}: the run log exists already: give a new --log file, or --resume it"
+    assert r.stderr.strip() == f"error: {e.value.as_options()}"
+    assert log.read_text() == "keep\n"
 
 
 def test_ctrl_c_cancels_goals_and_exits_130(nets, tmp_path):

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from conftest import ROOT, run_gspnr
+from conftest import invoke as gspnr  # the one in-process CLI runner
 
-from gspnr_cli.cli import app
 from gspnr_cli.control.specs import load_controllers
 from gspnr_cli.execution.backend import ACCEPTED, GoalEvent
 from gspnr_cli.execution.config import load_execution
@@ -35,14 +35,8 @@ from gspnr_cli.execution.sim import SimBackend
 from gspnr_cli.io import load_net
 from gspnr_cli.model.net import ROBOT
 
-ROOT = Path(__file__).resolve().parents[2]
 CFG = ROOT / "execution/solar_farm.yaml"
-runner = CliRunner()
 TERMINAL = ("succeeded", "rejected", "aborted", "cancelled", "timeout", "lost")
-
-
-def gspnr(*args):
-    return runner.invoke(app, [str(a) for a in args])
 
 
 class Mission:
@@ -405,10 +399,10 @@ def test_issue_repro_killed_paced_run_resumes_at_full_speed(sf, tmp_path):
     --time-scale 0 --max-time 2000: it finishes (bounded by a subprocess timeout), at the speed
     of a fresh run, and its end event and `gspnr report` count the same goals."""
     log = tmp_path / "k.jsonl"
-    base = [sys.executable, "-m", "gspnr_cli", "execute", str(sf.net_path), "-p", str(sf.policy), "--config", str(CFG),
-            "--backend", "sim"]
-    proc = subprocess.Popen(base + ["--time-scale", "50", "--seed", "3", "--log", str(log)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    args = ["execute", sf.net_path, "-p", sf.policy, "--config", CFG, "--backend", "sim"]
+    # a child of its own to SIGKILL mid-run (run_gspnr waits for the one it starts)
+    proc = subprocess.Popen([sys.executable, "-m", "gspnr_cli", *map(str, args), "--time-scale", "50", "--seed", "3",
+                             "--log", str(log)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and (not log.exists() or log.read_bytes().count(b"\n") < 100):
@@ -417,8 +411,7 @@ def test_issue_repro_killed_paced_run_resumes_at_full_speed(sf, tmp_path):
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
     assert log.read_bytes().count(b"\n") >= 100
-    r = subprocess.run(base + ["--time-scale", "0", "--max-time", "2000", "--resume", str(log), "--json"],
-                       capture_output=True, timeout=120)
+    r = run_gspnr(*args, "--time-scale", "0", "--max-time", "2000", "--resume", log, "--json", timeout=120)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["reason"] == "max_time" and out["time"] == 2000.0

@@ -352,6 +352,9 @@ def test_parameters_defaults_overrides_and_errors(ros):
             Ros2Backend(time_scale=SCALE, domain_id=ros.domain, ros_args=["--ros-args", *extra])
         assert str(e.value).startswith(message), str(e.value)
         assert "\n" not in str(e.value)
+        if "time_scale cannot be set" in message:  # the backend's parameter; the command line's option
+            assert str(e.value).endswith("use time_scale")
+            assert e.value.as_options().endswith("use --time-scale")
 
 
 @pytest.mark.parametrize("bad, named", [

@@ -31,7 +31,7 @@ from gspnr_cli.model.net import ACTION, INFINITE, RANDOM, RESOURCE, TIMED, ArcDe
 from gspnr_cli.planning.reachability import DEAD, explore
 
 from conftest import ROOT, SHARED_DATA
-from strategies import random_nets
+from strategies import explore_or_refused, random_nets
 
 runner = CliRunner()
 FORMATS = ("pnpro", "pnml", "pnml-storm", "net")
@@ -460,10 +460,9 @@ def test_jani_every_feature(tmp_path):
 @given(net=random_nets())
 def test_jani_random_nets_match_ours(net, tmp_path_factory):
     pytest.importorskip("stormpy")
-    try:
-        ss = explore(net, token_bound=6, max_states=2000)
-    except GspnrError:
-        return  # unbounded, too big, or a timeless trap
+    ss = explore_or_refused(net, token_bound=6, max_states=2000)
+    if ss is None:
+        return  # unbounded, too big, or a timeless trap: recorded
     _compare_jani(net, tmp_path_factory.mktemp("jani"), ss)
 
 

@@ -197,6 +197,20 @@ def test_pnpro_template_without_value(tmp_path):
     assert import_net(path, constants={"N": 5}).initial[0] == 5
 
 
+def test_given_constant_errors_name_the_parameter(tmp_path):
+    """A bad value given for a constant names the reader's parameter (``const N``); the command
+    line shows it as its option (``--const N``), located in the file either way."""
+    path = pnpro(tmp_path, '<template name="N" type="INTEGER"/><place name="P" marking="N"/>'
+                           '<transition name="T" type="EXP"/>', '<arc head="T" tail="P" kind="INPUT"/>')
+    for given, problem in (("2.5", "INTEGER constant 'N' has the value 2.5"), ("abc", "unknown constant 'abc'"),
+                           ("N", "constants refer to each other in a cycle (N -> N)"),
+                           ("1/0", "division by zero in '1/0'")):
+        with pytest.raises(GspnrError) as e:
+            import_net(path, constants={"N": given})
+        assert str(e.value).startswith(f"{path}: const N: {problem}"), str(e.value)
+        assert e.value.as_options().startswith(f"{path}: --const N: {problem}")
+
+
 def test_pnpro_v100_arcs_and_inhibitors(tmp_path):
     # editor v.100: type=/multiplicity=; an arc outside <edges>; an inhibitor arc with a weight
     body = """<gspn name="old"><nodes>

@@ -160,20 +160,32 @@ def test_hand_checked(text, rows, want):
 ])
 def test_errors(text, problem, column):
     with pytest.raises(PredicateError) as info:
-        parse_predicate(text, PLACES, what="--until")
+        parse_predicate(text, PLACES)
     e = info.value
     assert isinstance(e, GspnrError)
     assert (e.problem, e.column) == (problem, column)
-    assert str(e) == f"--until '{text}': {problem} at column {column}"
+    assert str(e) == f"until '{text}': {problem} at column {column}"  # the library names the parameter
+    assert e.as_options() == f"--until '{text}': {problem} at column {column}"  # the command line, its option
     assert "\n" not in str(e)
 
 
 def test_empty_and_minus_inside_names():
-    with pytest.raises(PredicateError, match=r"^--until '': empty predicate$"):
+    with pytest.raises(PredicateError, match=r"^until '': empty predicate$"):
         parse_predicate("", PLACES)
+    with pytest.raises(PredicateError, match=r"^when '': empty predicate$"):  # a rules file's key
+        parse_predicate("", PLACES, "when")
     # a '-' is part of the name, never an operator
     p = parse_predicate("NavigatingL1-L2", PLACES)
     assert p.used_places == (PLACES.index("NavigatingL1-L2"),)
+
+
+def test_option_message_stays_one_line():
+    """A newline inside the text is a space in both forms, as every one-line error has it."""
+    with pytest.raises(PredicateError) as info:
+        parse_predicate("x >= 1\n+", PLACES)
+    e = info.value
+    assert str(e) == "until 'x >= 1 +': expected a place, a number or '(', found the end at column 9"
+    assert e.as_options() == "--" + str(e)
 
 
 def test_shape_check():

@@ -375,3 +375,16 @@ def test_export_jani_within_writes_the_time_bounded_properties(tmp_path):
         r = invoke("export", nav, "-o", tmp_path / "bad.jani", *args)
         assert r.exit_code == 2 and r.stderr.strip() == f"error: {message}", r.stderr
         assert not (tmp_path / "bad.jani").exists()
+
+
+def test_within_errors_name_the_parameter():
+    """The library names ``within``; the command line shows ``--within``."""
+    from gspnr_cli.planning.bounded import check_within
+
+    assert check_within("2.5") == 2.5
+    for bad, problem in (("x", "'x': not a number (a time bound > 0)"),
+                         (0, "0: the time bound must be a finite number > 0"),
+                         (float("inf"), "inf: the time bound must be a finite number > 0")):
+        with pytest.raises(GspnrError) as e:
+            check_within(bad)
+        assert (str(e.value), e.value.as_options()) == (f"within {problem}", f"--within {problem}")

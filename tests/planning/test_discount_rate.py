@@ -147,10 +147,12 @@ def test_zero_time_loop_refused(tmp_path):
                  {"from": "Y", "to": "A"}, {"from": "B", "to": "Z"}, {"from": "Z", "to": "C"},
                  {"from": "C", "to": "T"}, {"from": "T", "to": "A"}],
         "rewards": [{"place": "C", "value": 1}]})
-    with pytest.raises(GspnrError, match="loop forever in zero time"):
+    with pytest.raises(GspnrError, match="loop forever in zero time") as e:
         solve(load_net(path), discount_rate=0.1)
+    assert str(e.value).endswith("; use gamma, a discount per step")  # the library's parameter
     r = runner.invoke(app, ["solve", path, "--half-life", "5"])
-    assert r.exit_code == 2 and "use --gamma" in r.stderr
+    assert r.exit_code == 2 and r.stderr.strip() == f"error: {e.value.as_options()}"
+    assert r.stderr.strip().endswith("; use --gamma, a discount per step")  # the command line's option
     assert runner.invoke(app, ["solve", path]).exit_code == 0
 
 

@@ -188,11 +188,15 @@ def test_hand_derived_probability_and_time():
     mdp, sol = _solve(net, "total", maximize=False)
     assert sol.values[0] == pytest.approx(2.0, abs=1e-12)
     # maximal time: 'risky' misses Goal with probability 1/4: infinite, refused
-    with pytest.raises(GspnrError, match=r"maximal expected time until the target is infinite.*marking"):
+    with pytest.raises(GspnrError, match=r"maximal expected time until the target is infinite.*marking") as e:
         _solve(net, "time", maximize=True)
+    # what to do instead: in the library's parameters, on the command line as its options
+    assert str(e.value).endswith("; use minimize or objective probability minimize")
+    assert e.value.as_options().endswith("; use --minimize or --objective probability --minimize")
     # the target never reached: refused, naming a marking
-    with pytest.raises(GspnrError, match=r"expected time until the target is infinite.*marking \[A=1\]"):
+    with pytest.raises(GspnrError, match=r"expected time until the target is infinite.*marking \[A=1\]") as e:
         _solve(net, "time", maximize=False, text="Fail >= 2")
+    assert e.value.as_options().endswith("; use --objective probability")
 
 
 def test_zero_time_cycle_must_be_left():

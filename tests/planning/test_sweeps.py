@@ -15,7 +15,6 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gspnr_cli.errors import GspnrError
 from gspnr_cli.io import load_net
 from gspnr_cli.planning.mdp import build_mdp
 from gspnr_cli.planning.reachability import explore
@@ -25,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 from explore_families import fms_net  # noqa: E402
 from grid_family import grid_net  # noqa: E402
 from stress_family import stress_net  # noqa: E402
-from strategies import random_nets  # noqa: E402
+from strategies import explore_or_refused, random_nets  # noqa: E402
 
 
 def _models(root: Path) -> dict:
@@ -57,10 +56,10 @@ def test_gauss_seidel_bound_is_sound(root, model, maximize, gamma):
 @settings(max_examples=80, deadline=None, suppress_health_check=list(HealthCheck))
 @given(random_nets(), st.booleans(), st.sampled_from([0.5, 0.9, 0.99]))
 def test_random_nets_bound_is_sound(net, maximize, gamma):
-    try:
-        mdp = build_mdp(explore(net, token_bound=6, max_states=2000))
-    except GspnrError:
-        return
+    ss = explore_or_refused(net, token_bound=6, max_states=2000)
+    if ss is None:
+        return  # an expected refusal, recorded
+    mdp = build_mdp(ss)
     exact = solve_discounted(mdp, gamma=gamma, maximize=maximize, method="policy-iteration").values
     sol = solve_discounted(mdp, gamma=gamma, maximize=maximize)
     _check_sound(mdp, sol.values, sol.choice, sol.bound, gamma, maximize, exact)

@@ -20,7 +20,7 @@ from gspnr_cli.planning.reachability import explore
 from gspnr_cli.planning.solvers import solve_discounted
 from gspnr_cli.planning.untimed import untimed
 
-from strategies import net_of, random_nets
+from strategies import explore_or_refused, net_of, random_nets
 
 G = 0.99
 
@@ -109,10 +109,9 @@ def test_total_objective_hand_derived():
 @given(random_nets())
 def test_projection_covers_every_decision_state(net):
     """Same reachable markings; every timed decision state gets the untimed policy's action."""
-    try:
-        ss = explore(net, token_bound=6, max_states=3000, check_traps=False)
-    except GspnrError:
-        return
+    ss = explore_or_refused(net, token_bound=6, max_states=3000, check_traps=False)
+    if ss is None:
+        return  # an expected refusal, recorded
     uss = explore(untimed(net), token_bound=6, max_states=3000, check_traps=False)
     as_set = lambda m: {tuple(int(x) for x in row) for row in m}  # noqa: E731
     assert as_set(ss.markings) == as_set(uss.markings)

@@ -22,7 +22,7 @@ from gspnr_cli.simulation.net_engine import simulate_net
 from gspnr_cli.simulation.simulate import simulate
 from gspnr_cli.simulation.tables import SimConfig
 from conftest import invoke
-from strategies import net_of, random_nets
+from strategies import explore_or_refused, net_of, random_nets
 
 Z = 4.5  # standard errors apart at most (deterministic seeds: no flakiness, still a real check)
 
@@ -82,10 +82,8 @@ def test_wait_action_and_until(root):
 @settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(random_nets())
 def test_same_results_as_the_table_engine_on_random_nets(net):
-    try:
-        explore(net, max_states=2000)
-    except GspnrError:
-        return  # timeless traps, unbounded nets: nothing to compare
+    if explore_or_refused(net, max_states=2000) is None:
+        return  # timeless traps, unbounded nets: nothing to compare (recorded)
     cfg = SimConfig(runs=200, horizon=8.0, seed=11, grid=0, max_events=5000)
     for spec in ("random", "first"):
         try:
