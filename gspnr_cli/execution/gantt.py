@@ -11,7 +11,9 @@ What the chart shows, one row per robot, within a time window:
   fits, with the concrete values of its place (``P1 High`` for ``Inspecting_P1_High``,
   ``Center→P1`` for a move ``<from>``/``<to>``): which panel, which edge;
 - a retry (a goal of ``attempt`` 2 or more) is labelled ``↻2`` and marked by a black triangle at
-  its start; a failed goal ends in a red x; an open goal (no end in the log) is hatched;
+  its start (``↻2`` beside the triangle when the bar is too short for its label, unless the
+  previous number there leaves no room); a failed goal ends in a red x; an open goal (no end
+  in the log) is hatched;
 - between goals, a thin bar: *waiting for a partner* (hatched) from the moment the robot
   entered the place it leaves by a cooperative firing (one ``fired`` event moving it together
   with other robots) to that firing; otherwise *idle* (grey; a timer place, such as a resting
@@ -254,6 +256,7 @@ def gantt_figure(events: list[dict[str, Any]], summary: Optional[dict[str, Any]]
     ax = fig.add_subplot(1, 1, 1)
     px_per_unit = 0.78 * WIDTH_IN * DPI / span   # about: the axes take ~78 % of the width
     failed_x, failed_y, retry_x, retry_y = [], [], [], []
+    retry_text_end: dict[int, float] = {}  # per row, where the last retry number beside a mark ends
     kinds = set()
     segments: dict[tuple, list[tuple[float, float]]] = {}  # one broken_barh per robot and look
     for b in lay["bars"]:
@@ -266,12 +269,19 @@ def gantt_figure(events: list[dict[str, Any]], summary: Optional[dict[str, Any]]
         kinds.add("open" if open_ else "goal")
         segments.setdefault((y, "goal", b["activity"], open_), []).append((b["start"], b["end"] - b["start"]))
         a, z = max(b["start"], lo), min(b["end"], hi)
-        if b["text"] and (z - a) * px_per_unit >= CHAR_PX * len(b["text"]) + 4:
+        labelled = bool(b["text"]) and (z - a) * px_per_unit >= CHAR_PX * len(b["text"]) + 4
+        if labelled:
             ax.text((a + z) / 2, y, _tex_safe(b["text"]), ha="center", va="center", fontsize=7, clip_on=True)
         if b["failed"]:
             failed_x.append(b["end"]); failed_y.append(y)
         if b["attempt"] > 1:
             retry_x.append(b["start"]); retry_y.append(y - 0.3)
+            mark = f" ↻{b['attempt']}"
+            free = b["start"] - retry_text_end.get(y, -math.inf)
+            if not labelled and lo <= b["start"] <= hi and free >= 0:
+                # the bar is too short for "↻k ...": k beside the mark, where the last one leaves room
+                ax.text(b["start"], y - 0.34, mark, ha="left", va="bottom", fontsize=6, zorder=7, clip_on=True)
+                retry_text_end[y] = b["start"] + (CHAR_PX * len(mark) + 2) / px_per_unit
     for (y, kind, activity, open_), segs in segments.items():
         if kind == "idle":
             ax.broken_barh(segs, (y - 0.09, 0.18), facecolors=IDLE_COLOUR, linewidth=0)

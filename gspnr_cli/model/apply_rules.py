@@ -66,8 +66,9 @@ def targets(rule: ApplySpec, template: TemplateSpec, rloc: Loc, nodes: dict[str,
                 shown = "[" + ", ".join(map(str, e)) + "]" if isinstance(e, list) else f"'{e}'"
                 builder.fail(source.error(rloc + ("edges", k), f"edge {shown}: write 'A->B' or [A, B]"))
             elif pair not in edges:
+                known = [f"{a}->{b}" for a, b in edges]
                 builder.fail(source.error(rloc + ("edges", k), f"unknown edge {pair[0]}->{pair[1]} "
-                                          f"(not in the map)"))
+                                          f"(not in the map){did_you_mean(f'{pair[0]}->{pair[1]}', known)}"))
             else:
                 chosen_edges.append(edges[pair])
     for e in chosen_edges:

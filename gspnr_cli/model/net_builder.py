@@ -186,7 +186,8 @@ class NetBuilder:
                 has_input.add(transition)
                 continue
             if place not in self.places:
-                self.fail(origin.error(f"transition '{transition}': unknown place '{place}'"))
+                self.fail(origin.error(f"transition '{transition}': unknown place '{place}'"
+                                       f"{did_you_mean(place, list(self.places))}"))
                 continue
             if transition not in self.transitions:
                 self.fail(origin.error(f"arc from/to '{place}': unknown transition '{transition}'"))
@@ -206,7 +207,7 @@ class NetBuilder:
                 self.fail(origin.error(f"transition '{tname}' has no input place (it could fire forever)"))
         for place in self.extra_tokens:
             assert place in self.places
-        place_r, place_rt, trans_r = self._rewards(rewards)
+        place_r, place_rt, trans_r, entries = self._rewards(rewards)
         if self.errors:
             raise GspnrErrors(self.errors)
         places = [PlaceDef(p.name, p.tokens + self.extra_tokens.get(p.name, 0), p.role, p.robot_class)
@@ -219,10 +220,16 @@ class NetBuilder:
                                                 for n, (tpl, pat, b) in sorted(self.place_origins.items())}}
         if self.map_nodes:
             provenance["map"] = {"nodes": self.map_nodes}
+        if entries:
+            provenance["rewards"] = entries
         return build_net(places, [t for t, _ in self.transitions.values()], arcs,
                          place_r, place_rt, trans_r, name=name, provenance=provenance)
 
     def _rewards(self, rewards: Iterable[tuple[RewardSpec, Origin]]):
+        """The reward arrays by name (entries matching the same element add up) and one record
+        per entry, ``{target, pattern, value, per_token, members}`` (the names it matched), which
+        the structural warnings judge one by one (:mod:`gspnr_cli.model.warnings`)."""
+        entries: list[dict] = []
         place_r: dict[str, float] = {}
         place_rt: dict[str, float] = {}
         trans_r: dict[str, float] = {}
@@ -244,7 +251,9 @@ class NetBuilder:
                 continue
             for h in hits:
                 target[h] = target.get(h, 0.0) + spec.value
-        return place_r, place_rt, trans_r
+            entries.append({"target": what, "pattern": spec.place if spec.place is not None else spec.transition,
+                            "value": spec.value, "per_token": bool(spec.per_token), "members": hits})
+        return place_r, place_rt, trans_r, entries
 
 
 def _match(pattern: str, names: list[str], table: dict) -> list[str]:

@@ -6,7 +6,8 @@ origin most of their places share (:func:`transition_origin`). From these:
 
 - :func:`name_pattern`: a name with its placeholder values put back (``FinishedInspect_P1_High``
   -> ``FinishedInspect_<node>_<battery>``), word-aligned (``P1`` is not a word of ``P10``);
-- :func:`location_of`: the one map node a name mentions;
+- :func:`location_of`: the one map node a name mentions; :func:`place_node` /
+  :func:`transition_node`: the map node where a place's tokens are, where a transition happens;
 - :func:`transition_key` / :func:`place_key`: an element's group under a grouping
   (:data:`GROUPINGS`: ``pattern``, ``template``, ``node``, ``transition``), for the plots of
   ``gspnr simulate`` and the grouped drawing of ``gspnr render``.
@@ -18,7 +19,7 @@ import re
 from typing import Any, Collection
 
 __all__ = ["GROUPINGS", "BETWEEN", "location_of", "name_pattern", "node_pattern", "transition_origin",
-           "transition_key", "place_key", "map_nodes"]
+           "transition_key", "place_key", "place_node", "transition_node", "map_nodes"]
 
 GROUPINGS = ("pattern", "template", "node", "transition")
 BETWEEN = "between nodes"
@@ -125,15 +126,54 @@ def transition_key(net, t: int, how: str, nodes: frozenset[str]) -> str:
     if how == "template":
         return str(o["template"]) if o else name
     if how == "node":
-        loc = location_of(name, nodes) if nodes else None
-        if loc is None and o:
-            b = o.get("bindings") or {}
-            loc = b.get("node") or (None if "to" in b else b.get("from"))
-        return loc or BETWEEN
+        return (transition_node(net, t, nodes) if nodes else None) or BETWEEN
     # pattern
     if o:
         return name_pattern(name, _at_node(name, dict(o.get("bindings") or {}), nodes))
     return node_pattern(name, nodes) if nodes else name
+
+
+def place_node(net, p: int, nodes: frozenset[str]) -> str | None:
+    """The map node place ``p`` belongs to: the one its name mentions, else the one its origin's
+    placeholders name (``node``, or ``from`` and ``to`` when equal); None between nodes."""
+    name = net.places[p]
+    loc = location_of(name, nodes)
+    if loc is not None:
+        return loc
+    o = (((net.provenance or {}).get("origins") or {}).get("places") or {}).get(name) or {}
+    b = o.get("bindings") or {}
+    ends = [b[k] for k in ("node", "from", "to") if b.get(k) in nodes]
+    return ends[0] if len(set(ends)) == 1 else None
+
+
+def transition_node(net, t: int, nodes: frozenset[str], *, moves_at_start: bool = False) -> str | None:
+    """Where transition ``t`` happens: the one map node of its robot input places (a cooperative
+    ``Upload`` taking the rover at Base happens at Base, whatever resources of other nodes it
+    refills), else the node its name mentions, else its template origin's ``node`` (or ``from``
+    of an origin without ``to``). A move between nodes (a name mentioning two nodes, an origin
+    whose ``from`` and ``to`` differ) gives None, or with ``moves_at_start`` the node its robots
+    set off from (the map view shows a move's reward there)."""
+    from gspnr_cli.model.net import RESOURCE
+
+    name, o = net.transitions[t], transition_origin(net, t)
+    b = (o or {}).get("bindings") or {}
+    move = _mentions_two(name, nodes) or (b.get("from") in nodes and b.get("to") in nodes and b["from"] != b["to"])
+    if move and not moves_at_start:
+        return None
+    robot_in = [int(p) for p in net.pre[t].indices.tolist() if net.role[int(p)] != RESOURCE]
+    at = {place_node(net, p, nodes) for p in robot_in}
+    if len(at) == 1 and None not in at:
+        return at.pop()
+    loc = location_of(name, nodes)
+    if loc is None and o:
+        loc = b.get("node") or (None if "to" in b else b.get("from"))
+    return loc
+
+
+def _mentions_two(name: str, nodes: frozenset[str]) -> bool:
+    """Whether ``name`` mentions two different map nodes as words (``GoL1-L3``)."""
+    cuts = _words(name)
+    return len({name[i:j] for a, i in enumerate(cuts) for j in cuts[a + 1:] if name[i:j] in nodes}) >= 2
 
 
 def node_pattern(name: str, nodes: frozenset[str]) -> str:

@@ -6,7 +6,8 @@ Every place and transition of a mission's net is an instance of a template's pat
 arc per pair of patterns some arc joins, and boxes the patterns of each template; the styles are
 those of the full drawing (:mod:`gspnr_cli.model.render`): robot classes by outline colour,
 transition kinds by fill, rates (``λ=1/90``, or a range ``λ 1/29..1/11`` when instances
-differ), rewards, tokens of the initial marking (summed over the group).
+differ), rewards (``(on 5 of 8)`` when only some instances carry one), tokens of the initial
+marking (summed over the group).
 
 Nets without template origins (hand-written, imported) are grouped by their names with the
 map's nodes as ``<node>`` when a map is known, else not at all.
@@ -56,6 +57,11 @@ def _count(k: int) -> str:
     return f" ×{k}" if k > 1 else ""
 
 
+def _share(rewarded: list, members: list) -> str:
+    """`` (on 5 of 8)`` when only some of a group's elements carry the reward, else ``''``."""
+    return f" (on {len(rewarded)} of {len(members)})" if len(rewarded) < len(members) else ""
+
+
 def to_dot_grouped(net: Net, locations: Iterable[str] | None = None, legend: bool = True) -> str:
     """The DOT text of ``net`` drawn by pattern (deterministic: same net, same text)."""
     colours = class_colours(net)
@@ -83,10 +89,10 @@ def to_dot_grouped(net: Net, locations: Iterable[str] | None = None, legend: boo
             text.append(_tokens(tokens))
         rewards = [pr[i] for i in members if pr[i]]
         if rewards:
-            text.append(f"r={_spread(rewards, _num)}/t")
+            text.append(f"r={_spread(rewards, _num)}/t{_share(rewards, members)}")
         rewards = [prt[i] for i in members if prt[i]]
         if rewards:
-            text.append(f"r={_spread(rewards, _num)}/t/token")
+            text.append(f"r={_spread(rewards, _num)}/t/token{_share(rewards, members)}")
         attrs = {"shape": "ellipse", "label": "\n".join(text)}
         i0 = members[0]
         if role[i0] == RESOURCE:
@@ -110,7 +116,7 @@ def to_dot_grouped(net: Net, locations: Iterable[str] | None = None, legend: boo
                          f"λ {_rate(min(rates))}..{_rate(max(rates))}")
         rewards = [tr[j] for j in members if tr[j]]
         if rewards:
-            notes.append(f"r={_spread(rewards, _num)}")
+            notes.append(f"r={_spread(rewards, _num)}{_share(rewards, members)}")
         attrs = dict(TRANSITION_STYLE[k])
         attrs["label"] = "\n".join([key + _count(len(members))] + ([" ".join(notes)] if notes else []))
         boxed.setdefault(_template(net, members, False), []).append(f"{_q('t:' + key)} [{_attrs(attrs)}];")

@@ -23,10 +23,12 @@ Two ways to decide it:
 - :func:`state_space_warnings` decides exactly from the reachable markings ``solve`` computed
   (``marked_while_time_passes[P]``, ``fired[T]``).
 
-Rewards are judged by group, as ``info`` lists them (same target kind, value and
-``per_token``: in a composed mission, the places or transitions one reward pattern matched):
-a group warns when none of its members can ever pay, so a broad pattern such as ``*Low*``
-whose members include a few zero-time places stays silent.
+Rewards are judged by group: a group warns when none of its members can ever pay, so a broad
+pattern such as ``*Low*`` whose members include a few zero-time places stays silent. The groups
+are the net's reward entries when its provenance lists them (``provenance["rewards"]``: one
+``{target, pattern, value, per_token, members}`` per entry of the mission's ``rewards:``, the
+names it matched), else as ``info`` lists them (same target kind, value and ``per_token``), so
+that two entries of the same value are then judged together.
 """
 
 from __future__ import annotations
@@ -83,8 +85,26 @@ def zero_time_exits(net: Net) -> np.ndarray:
     return out
 
 
+def _entry_groups(net: Net, entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One group per reward entry of ``provenance["rewards"]`` (members by name; names the net
+    lacks and entries of value 0 left out)."""
+    index = {"place": net.place_index, "transition": {n: j for j, n in enumerate(net.transitions)}}
+    out = []
+    for e in entries:
+        target = "place" if e.get("target") == "place" else "transition"
+        members = [index[target][n] for n in e.get("members") or () if n in index[target]]
+        if members and float(e.get("value") or 0.0):
+            out.append({"target": target, "value": float(e["value"]),
+                        "per_token": bool(e.get("per_token")) if target == "place" else None, "members": members})
+    return out
+
+
 def _groups(net: Net) -> list[dict[str, Any]]:
-    """Reward groups (target, value, per_token) with member indices, in ``info``'s order."""
+    """Reward groups (target, value, per_token) with member indices: the net's reward entries
+    (see the module docstring), else by value in ``info``'s order."""
+    entries = (net.provenance or {}).get("rewards")
+    if entries:
+        return _entry_groups(net, entries)
     groups: dict[tuple, dict[str, Any]] = {}
     for target, arr, per_token in (("place", net.place_reward, False), ("place", net.place_reward_per_token, True),
                                    ("transition", net.transition_reward, None)):

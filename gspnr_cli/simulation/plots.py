@@ -6,8 +6,8 @@ timestamps: the same inputs give the same bytes).
   panels each: the cumulative firings (the mean over runs, and the band holding 90 % of the
   runs: their 5 % and 95 % quantiles, so a count's band never goes below zero) and the rate
   (firings per unit of time over each of :data:`RATE_BINS` intervals of the grid: the slope of
-  the mean). The first row is
-  all tracked transitions together, when there are several.
+  the mean); both y axes start at zero (less a thin margin, so a line at 0 shows). The first
+  row is all tracked transitions together, when there are several.
 - ``reward.png``: the cumulative reward (mean, 5-95 % band) and the reward rate (per unit of
   time, per grid interval).
 
@@ -130,6 +130,17 @@ def _draw_pair(ax_cum, ax_rate, times: np.ndarray, by_policy: dict[str, np.ndarr
         ax.set_xlim(times[0], times[-1])
 
 
+ZERO_MARGIN = 0.03   # of the y range, below zero: a policy's line at 0 stays visible above the axis
+
+
+def _from_zero(ax) -> None:
+    """Start the y axis at 0 (a quantity that is never negative, less a thin margin so that a
+    line at 0 is not hidden by the axis), keeping its top."""
+    top = ax.get_ylim()[1]
+    top = top if top > 0 else 1.0
+    ax.set_ylim(-ZERO_MARGIN * top, top)
+
+
 def _figure(rows: int):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -144,10 +155,12 @@ def _legend_and_title(fig, axes, title: str, rows: int) -> None:
     height = HEAD_IN + ROW_IN * rows
     lines = title.count("\n") + 1
     handles, labels = axes[0][0].get_legend_handles_labels()
+    # the panels first, in the space below the head (tight_layout would reserve the title's
+    # height a second time if it were already there), then the title and the one legend
+    fig.tight_layout(rect=(0, 0, 1, 1.0 - (0.5 + 0.18 * (lines - 1)) / height), h_pad=1.2)
     fig.suptitle(title, fontsize=10, y=1.0 - 0.06 / height, va="top")
     fig.legend(handles, labels, loc="upper center", ncol=min(5, max(1, len(labels))), fontsize=8,
                frameon=False, bbox_to_anchor=(0.5, 1.0 - (0.1 + 0.18 * lines) / height))
-    fig.tight_layout(rect=(0, 0, 1, 1.0 - (0.5 + 0.18 * (lines - 1)) / height), h_pad=1.2)
 
 
 def firings_figure(times: np.ndarray, rows: list[tuple[str, dict[str, np.ndarray]]], total: int | None = None):
@@ -157,6 +170,8 @@ def firings_figure(times: np.ndarray, rows: list[tuple[str, dict[str, np.ndarray
     fig, axes = _figure(len(shown))
     for (title, by_policy), (ax_c, ax_r) in zip(shown, axes):
         _draw_pair(ax_c, ax_r, times, by_policy, "firings", "firings / time")
+        for ax in (ax_c, ax_r):  # counts and their rates are never negative: axes from zero
+            _from_zero(ax)
         ax_c.set_title(_tex_safe(f"{title}: cumulative"), fontsize=9)
         ax_r.set_title(_tex_safe(f"{title}: rate"), fontsize=9)
     for ax in axes[-1]:

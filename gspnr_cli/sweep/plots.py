@@ -8,6 +8,8 @@
   ...): one series per policy label (a colour), and per combination of the other parameters'
   values (a line style, named in the legend), over the parameter's values (a numeric axis when
   they are all numbers, else the values in study order).
+- ``simulate.value`` is titled "total reward per run" (the mean total reward of a run over the
+  horizon, not the objective's value that ``solve`` and ``evaluate`` give).
 - ``simulate`` metrics carry their 95 % confidence interval across runs (the cell's
   ``summary.json``: Student t), drawn as error bars; ``solve`` and ``evaluate`` values are
   exact (no bar).
@@ -28,6 +30,7 @@ MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 MAX_STYLES = 8   # series of other parameters' values drawn per policy (the rest: noted in the title)
 SOLVED = "solved"  # the label of solve.value: the solved policy's optimal value
 MEASURES = {"value": "value", "reward_rate": "reward per unit of time", "throughput": "tracked firings per unit of time"}
+SIMULATE_MEASURES = {**MEASURES, "value": "total reward per run"}  # a run's reward, not the objective's value
 
 
 def plot_name(key: str) -> str:
@@ -136,7 +139,8 @@ def _figure(key: str, entry: dict[str, Any], study: str):
                             linewidth=1.0)
         stage, _, measure = panel.partition(".")
         exact = "95 % CI across runs" if stage == "simulate" else "exact"
-        ax.set_title(f"{stage}: {MEASURES.get(measure, measure)} ({exact})", fontsize=9)
+        words = (SIMULATE_MEASURES if stage == "simulate" else MEASURES).get(measure, measure)
+        ax.set_title(f"{stage}: {words} ({exact})", fontsize=9)
         ax.set_xlabel(key.replace("$", r"\$"), fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.25)

@@ -239,3 +239,108 @@ def test_shorthand_fields_it_takes_still_work(tmp_path):
                                      "  - {name: Wave, mean: 4}\n  - Rest\nrobots: [{at: A}]\n", encoding="utf-8")
     net = load_net(str(tmp_path / "m.yaml"))
     assert {"Scan_B", "FinishedScan_B", "Wave_A", "Wave_B", "Rest_A"} <= set(net.transitions)
+
+
+# --- the "Modelling pitfalls" section: each pitfall and the warning that catches it -------------------
+
+PITFALL_NET = """\
+kind: net
+places: [{name: L1, tokens: 1}, L2, NavigatingL1-L2, NavigatingL2-L1, X_in]
+transitions:
+  - {name: GoL1-L2, kind: action, in: [L1], out: [NavigatingL1-L2]}
+  - {name: ArrivedL1-L2, kind: timed, rate: 0.1, in: [NavigatingL1-L2], out: [L2]}
+  - {name: GoL2-L1, kind: action, in: [L2], out: [NavigatingL2-L1]}
+  - {name: ArrivedL2-L1, kind: timed, rate: 0.1, in: [NavigatingL2-L1], out: [L1]}
+  - {name: X, kind: action, in: [X_in, L2], out: [L2]}
+rewards:
+  - {place: NavigatingL1-L2, value: 1}
+  - {transition: X, value: 5}
+"""
+
+PITFALL_MAP = """\
+kind: map
+nodes: [A, B, C, D, E]
+edges:
+  - {from: A, to: B, duration: 10, two_way: true}
+  - {from: B, to: C, duration: 10}
+  - {from: D, to: E, duration: 10, two_way: true}
+"""
+
+PITFALL_MISSION = """\
+kind: mission
+map: map.yaml
+templates:
+  nav:
+    per: edge
+    places: ["<from>", "Navigating<from>-<to>", "<to>"]
+    transitions:
+      - {name: "Go<from>-<to>", kind: action, in: ["<from>"], out: ["Navigating<from>-<to>"]}
+      - {name: "Arrived<from>-<to>", kind: timed, in: ["Navigating<from>-<to>"], out: ["<to>"]}
+apply: [{template: nav, edges: all}]
+robots: [{at: A}]
+rewards: [{place: "NavigatingA-B", value: 1}]
+"""
+
+
+def _pitfalls() -> str:
+    """The section's text, its lines joined (a quoted warning may be wrapped)."""
+    text = DOC.read_text(encoding="utf-8")
+    return " ".join(text.split("## Modelling pitfalls", 1)[1].split("\n## ", 1)[0].split())
+
+
+def _quoted(section: str, start: str) -> str:
+    """The backticked text of the section that starts with ``start`` (up to ``...`` if it ends so)."""
+    import re
+
+    prose = re.sub(r"```.*?```", " ", section)  # fenced blocks out: their backticks pair with nothing
+    hits = [q for q in re.findall(r"`([^`]+)`", prose) if q.startswith(start)]
+    assert hits, f"docs/missions.md's pitfalls quote no warning starting {start!r}"
+    return hits[0].split("(...)")[0].split("...")[0].rstrip()
+
+
+def test_pitfalls_section_names_each_pitfall():
+    section = _pitfalls()
+    for heading in ("Waiting needs `--allow-wait`", "Rewards on places robots never wait in", "Rewardless nets",
+                    "Cooperative actions"):
+        assert f"**{heading}.**" in section, heading
+
+
+def test_pitfall_warnings_are_the_programs_words(tmp_path):
+    """Every warning the pitfalls section quotes is printed, word for word, for the mistake it
+    describes (nets and maps written here; the shipped examples where the page names them)."""
+    section = _pitfalls()
+    net = tmp_path / "net.yaml"
+    net.write_text(PITFALL_NET, encoding="utf-8")
+    (tmp_path / "map.yaml").write_text(PITFALL_MAP, encoding="utf-8")
+    (tmp_path / "mission.yaml").write_text(PITFALL_MISSION, encoding="utf-8")
+
+    def stderr(*args: str) -> str:
+        r = _gspnr(*args, cwd=tmp_path)
+        assert r.returncode in (0, 2), r.stderr
+        return r.stderr
+
+    # a transition that can never fire (its input X_in is never marked), from validate and from solve
+    never = _quoted(section, "transition reward 5 per firing on 'X' is never paid: no firing sequence")
+    assert never in stderr("validate", str(net))
+    assert "transition reward 5 per firing on 'X' is never paid: no reachable marking enables it" in \
+        stderr("solve", str(net), "-o", str(tmp_path / "p.npz"))
+    assert "no reachable marking enables it" in section
+    # a rewardless import
+    rewardless = _quoted(section, "the net has no rewards: every policy is worth 0")
+    assert rewardless in stderr("info", str(ROOT / "examples/picking.PNPRO"))
+    # maps robots cannot cross
+    mission = stderr("validate", str(tmp_path / "mission.yaml"))
+    for start in ("the map falls into 2 disconnected parts", "no edge leaves map node 'C'",
+                  "no robot can reach map nodes 'D', 'E'"):
+        assert _quoted(section, start) in mission, start
+    # unknown names with a "did you mean" (the navigation mission with a typo)
+    nav = (ROOT / "models/navigation.yaml").read_text(encoding="utf-8").replace("../maps/", str(ROOT / "maps") + "/")
+    (tmp_path / "typo_node.yaml").write_text(nav.replace("at: L1", "at: L11"), encoding="utf-8")
+    (tmp_path / "typo_reward.yaml").write_text(nav.replace("place: NavigatingL1-L3", 'place: "navigating*"'),
+                                               encoding="utf-8")
+    assert _quoted(section, "unknown node 'L11'") in stderr("validate", str(tmp_path / "typo_node.yaml"))
+    assert _quoted(section, "reward place 'navigating*' matches no place") in \
+        stderr("validate", str(tmp_path / "typo_reward.yaml"))
+    # the example's cost on empty drones: warned without --allow-wait, not with it (the drone may wait)
+    assert "never accrues" in stderr("solve", str(MISSION), "-o", str(tmp_path / "a.npz"))
+    assert "warning" not in stderr("solve", str(MISSION), "--allow-wait", "-o", str(tmp_path / "w.npz"))

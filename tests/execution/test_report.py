@@ -538,3 +538,21 @@ def test_cli_gantt_window(tmp_path):
     r = runner.invoke(app, [log, "-o", str(tmp_path / "c"), "--from", "9", "--to", "4"])
     assert r.exit_code == 2 and "--to 4 must be after --from 9" in _one_error_line(r)
     assert not (tmp_path / "c").exists()
+
+
+def test_gantt_numbers_short_retries_beside_their_marks():
+    """r2's goals over a run of 100: attempt 1 [0, 1] aborted, attempt 2 [1, 1.5] aborted, attempt 3
+    [1.5, 2] (bars far too short for "↻2 B→A" at this scale), then, much later, attempt 2 [50, 51]
+    of another goal. Each retry has its triangle; the numbers go beside them where the previous one
+    leaves room: ↻2 at 1 and ↻2 at 50, not ↻3 at 1.5 (half a time unit is under a pixel or two)."""
+    ev = [_start(), _goal(0.0, 1, "sent", "r2", "Arrive_B_A"), _goal(1.0, 1, "aborted", "r2", "Arrive_B_A"),
+          _goal(1.0, 2, "sent", "r2", "Arrive_B_A", attempt=2), _goal(1.5, 2, "aborted", "r2", "Arrive_B_A"),
+          _goal(1.5, 3, "sent", "r2", "Arrive_B_A", attempt=3), _goal(2.0, 3, "succeeded", "r2", "Arrive_B_A"),
+          _goal(49.0, 4, "sent", "r2", "Arrive_B_A"), _goal(50.0, 4, "aborted", "r2", "Arrive_B_A"),
+          _goal(50.0, 5, "sent", "r2", "Arrive_B_A", attempt=2), _goal(51.0, 5, "succeeded", "r2", "Arrive_B_A"),
+          {"event": "end", "time": 100.0, "reason": "max_time"}]
+    ax = gantt_figure(_numbered(ev)).axes[0]
+    marks = [ln for ln in ax.lines if ln.get_marker() == "v"]
+    assert len(marks) == 1 and sorted(marks[0].get_xdata().tolist()) == [1.0, 1.5, 50.0]
+    numbers = sorted((t.get_position()[0], t.get_text().strip()) for t in ax.texts if "↻" in t.get_text())
+    assert numbers == [(1.0, "↻2"), (50.0, "↻2")]

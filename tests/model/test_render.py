@@ -9,6 +9,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+import yaml
 from typer.testing import CliRunner
 
 from gspnr_cli.model import render as render_mod
@@ -401,3 +402,88 @@ def test_cli_views(tmp_path):
     r = runner.invoke(app, ["render", str(ROOT / "models/navigation_manual.yaml"), "--view", "map",
                             "-o", str(tmp_path / "x.png")])
     assert r.exit_code == 2 and "needs the net's map" in r.output and not (tmp_path / "x.png").exists()
+
+
+def test_grouped_rewards_say_when_only_some_instances_carry_them(solar):
+    """models/solar_farm.yaml charges -1 per time unit per token on ``*Low*`` places: of the 8
+    ``Inspecting_<node>_<battery>`` places (4 panels x 2 levels) only the 4 Low ones; +200 on
+    every ``FinishedInspect_*`` (all 8 instances: no share said)."""
+    import fnmatch
+
+    inspecting = [p for p in solar.places if fnmatch.fnmatch(p, "Inspecting_*")]
+    low = [p for p in inspecting if fnmatch.fnmatch(p, "*Low*")]
+    assert (len(inspecting), len(low)) == (8, 4)
+    text = to_dot_grouped(solar, list(solar.provenance["map"]["nodes"]))
+    line = next(ln for ln in text.splitlines() if '"p:Inspecting_<node>_<battery>" [' in ln)
+    assert f"r=-1/t/token (on {len(low)} of {len(inspecting)})" in line
+    line = next(ln for ln in text.splitlines() if '"t:FinishedInspect_<node>_<battery>" [' in ln)
+    assert "r=200" in line and "(on " not in line
+
+
+def test_map_layout_without_coordinates_keeps_the_graph_shape():
+    """models/large/cleaning_grid.yaml: a 4 x 4 grid map without coordinates, every edge mean 10.
+    Kamada-Kawai puts every pair of neighbours (from the map file) closer than any two rooms
+    that are not neighbours; every room has the same two tasks, said once."""
+    import itertools
+    import math
+
+    grid = load_net(str(ROOT / "models/large/cleaning_grid.yaml"))
+    lay = map_layout(grid)
+    assert lay["layout"] == "Kamada-Kawai" and len(lay["placed"]) == 16
+    spec = yaml.safe_load((ROOT / "maps/cleaning_grid.yaml").read_text(encoding="utf-8"))
+    adj = {(e["from"], e["to"]) for e in spec["edges"]}
+    adj |= {(b, a) for a, b in adj}
+    pos = lay["nodes"]
+    near = [math.dist(pos[a], pos[b]) for a, b in adj]
+    far = [math.dist(pos[a], pos[b]) for a, b in itertools.combinations(pos, 2) if (a, b) not in adj]
+    assert max(near) < min(far)
+    rewarded = {n: v for n, v in zip(grid.transitions, grid.transition_reward.tolist()) if v}
+    assert {n for n in rewarded if n.startswith("FinishedMop_")} == {f"FinishedMop_{r}" for r in spec["nodes"]}
+    assert lay["shared_tasks"] == [("FinishedMop_<node>", rewarded["FinishedMop_R0_0"]),
+                                   ("FinishedVacuum_<node>", rewarded["FinishedVacuum_R0_0"])]
+    assert lay["shared_at"] == spec["nodes"]
+    from gspnr_cli.model.render_map import one_travel_time
+
+    durations = {float(e["duration"]) for e in spec["edges"]}
+    assert len(durations) == 1 and one_travel_time(lay) == durations.pop()   # said once, not on 48 arrows
+    assert one_travel_time(map_layout(load_net(str(ROOT / "models/solar_farm.yaml")))) is None   # 11..29
+
+
+def test_map_layout_distances_follow_travel_times(rooms):
+    """models/cleaning_rooms.yaml over maps/three_rooms.yaml: L1-L2 takes 10 and L1-L3 20 (read
+    from the map file), so L3 is drawn twice as far from L1 as L2 is."""
+    import math
+
+    spec = yaml.safe_load((ROOT / "maps/three_rooms.yaml").read_text(encoding="utf-8"))
+    mean = {frozenset((e["from"], e["to"])): float(e["duration"]) for e in spec["edges"]}
+    pos = map_layout(rooms)["nodes"]
+    ratio = math.dist(pos["L1"], pos["L3"]) / math.dist(pos["L1"], pos["L2"])
+    assert ratio == pytest.approx(mean[frozenset(("L1", "L3"))] / mean[frozenset(("L1", "L2"))], rel=1e-3)
+
+
+def test_map_tasks_sit_where_the_robots_are():
+    """models/inspection_team.yaml: the cooperative Upload takes the rover at Base (its one robot
+    input place) and refills both masts' tokens: it is a task at Base, not at a mast."""
+    it = load_net(str(ROOT / "models/inspection_team.yaml"))
+    t = it.transitions.index("Upload")
+    robot_in = [it.places[p] for p in it.pre[t].indices.tolist() if not it.places[p].startswith("r.")]
+    assert robot_in == ["Base_Rover"]
+    tasks = map_layout(it)["tasks"]
+    assert ("Upload", 100.0) in tasks["Base"]
+    assert all(("Upload", 100.0) not in tasks.get(m, []) for m in ("MastA", "MastB"))
+
+
+def test_map_node_circles_fit_their_names(solar):
+    from gspnr_cli.model.render_map import node_radius
+
+    assert node_radius("P1") == 18.0 and node_radius("Center") > 18.0
+    assert node_radius("Center") * 2 >= 6.0 * len("Center")    # about 6 points a character at 9 pt bold
+
+
+def test_map_tasks_name_the_move_they_reward():
+    """models/navigation.yaml rewards GoL1-L3 only (5 per firing, read from the mission file): the
+    map shows that move at L1, where the robot sets off, not every Go<from>-<to> from L1."""
+    spec = yaml.safe_load((ROOT / "models/navigation.yaml").read_text(encoding="utf-8"))
+    [paid] = [r for r in spec["rewards"] if "transition" in r]
+    tasks = map_layout(load_net(str(ROOT / "models/navigation.yaml")))["tasks"]
+    assert tasks == {"L1": [(paid["transition"], float(paid["value"]))]}

@@ -154,3 +154,37 @@ def test_map_checks(tmp_path):
     net = load_net(f)
     t_from_c = [t for t in net.transitions if t.startswith("GoC")]
     assert t_from_c == []
+
+
+# A is left in zero time (Go is always enabled there), B is where the robot waits: two reward
+# entries of the same value, one on each
+SAME_VALUE = NET.split("rewards:")[0] + """rewards:
+  - {place: A, value: 1}
+  - {place: B, value: 1}
+"""
+
+
+def test_reward_entries_of_the_same_value_are_judged_apart_when_the_net_lists_them(tmp_path):
+    """By value alone, A's entry hides behind B's (the same group: B accrues, so no warning);
+    with the entries in the net's provenance (``provenance["rewards"]``), A's entry warns. The
+    verdict is checked by brute force over the reachable markings."""
+    import dataclasses
+
+    composed = load_net(_write(tmp_path, SAME_VALUE))
+    accrues, _, _ = _exact(composed)
+    a, b = composed.place_index["A"], composed.place_index["B"]
+    assert not accrues[a] and accrues[b]
+    bare = {k: v for k, v in (composed.provenance or {}).items() if k != "rewards"}
+    net = dataclasses.replace(composed, provenance=bare)
+    assert reward_warnings(net) == []                       # grouped by value: B accrues
+    entries = [{"target": "place", "pattern": p, "value": 1.0, "per_token": False, "members": [p]} for p in "AB"]
+    listed = dataclasses.replace(net, provenance={**bare, "rewards": entries})
+    ws = reward_warnings(listed)
+    assert len(ws) == 1 and ws[0].startswith("place reward 1 per time unit while marked on 'A' never accrues")
+    # compose records the entries itself (one per entry of ``rewards:``, the names it matched)
+    assert composed.provenance["rewards"] == entries
+    assert reward_warnings(composed) == ws
+    # an entry naming a place the net lacks, or of value 0, is left out
+    odd = [*entries, {"target": "place", "value": 2.0, "members": ["Nowhere"]},
+           {"target": "transition", "value": 0, "members": ["Go"]}]
+    assert reward_warnings(dataclasses.replace(net, provenance={"rewards": odd})) == ws

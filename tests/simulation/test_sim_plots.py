@@ -117,3 +117,41 @@ def test_cli_group_by_draws_the_tasks(tmp_path):
     assert r.exit_code == 2 and "--group-by Nope*: matches no transition" in r.output
     assert not (tmp_path / "bad").exists()
     assert ALL_TRACKED == "all tracked"
+
+
+def test_firing_axes_start_at_zero_and_the_head_leaves_no_gap():
+    """Firings far from zero (100..110 over the run): both of a row's y axes still start at 0
+    (less a thin margin) and keep the data in view; the reward panels keep negative values. The
+    panels' top sits just under the head (title and legend: HEAD_IN inches), not a second head's
+    height lower."""
+    from gspnr_cli.simulation.plots import HEAD_IN, ROW_IN
+
+    times = np.linspace(0.0, 10.0, 11)
+    counts = np.tile(100.0 + np.arange(11.0), (3, 1))
+    fig = firings_figure(times, [("task", {"p": counts})])
+    for ax in fig.axes:
+        lo, hi = ax.get_ylim()
+        assert hi > 0.0 and -0.05 * hi <= lo < 0.0         # zero, less a thin margin (a line at 0 shows)
+    assert fig.axes[0].get_ylim()[1] >= counts.max()
+    assert fig.axes[1].get_ylim()[1] >= 1.0              # the rate: one firing per unit of time
+    fig = reward_figure(times, {"p": -counts})
+    assert fig.axes[0].get_ylim()[0] <= -counts.max()
+    height = HEAD_IN + ROW_IN
+    top_in = (1.0 - fig.axes[0].get_position().y1) * height   # inches above the panels (title included)
+    assert top_in < HEAD_IN + 0.35                        # the head and a panel title's line, no more
+
+
+def test_a_cooperative_transition_is_grouped_where_its_robots_are():
+    """models/inspection_team.yaml: ``Upload`` takes the rover at Base (its one robot input place,
+    read from the net's arcs here) and refills resources at every mast; ``--group-by node`` puts
+    it under Base, and a move (``Drive_<from>_<to>``, ``Fly_<from>_<to>_<battery>``) stays
+    between nodes."""
+    net = load_net("models/inspection_team.yaml")
+    up = net.transitions.index("Upload")
+    robot_in = [net.places[p] for p in net.pre[up].indices.tolist() if not net.places[p].startswith("r.")]
+    assert robot_in == ["Base_Rover"]
+    groups = dict(group_transitions(net, list(range(net.n_transitions)), ["node"]))
+    [home] = [title for title, ts in groups.items() if up in ts]
+    assert home == "Base"
+    moves = [t for t, n in enumerate(net.transitions) if n.startswith(("Drive_", "Fly_"))]
+    assert moves and all(t in groups["between nodes"] for t in moves)

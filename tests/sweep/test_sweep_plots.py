@@ -112,3 +112,14 @@ def test_sweep_writes_a_plot_per_parameter_beside_results_csv(tmp_path):
     assert all(lo <= y <= hi for lo, y, hi in zip(rate["lo"], rate["y"], rate["hi"]))
     png = sweep_plots(res["study"], res["parameters"], res["metrics"], cells)
     assert png["vs_edges_scale.png"] == (out / "vs_edges_scale.png").read_bytes()
+
+
+def test_panel_titles_say_what_each_value_is():
+    """simulate's value is a run's total reward (the mean over runs, with its CI), not the
+    objective's value that solve gives: the two panels are titled apart."""
+    from gspnr_cli.sweep.plots import _figure
+
+    series = sweep_series(["a", "b"], ["solve.value", "simulate.p.value"], _cells())
+    fig = _figure("a", series["a"], "s")
+    titles = sorted(ax.get_title() for ax in fig.axes if ax.get_title())
+    assert titles == ["simulate: total reward per run (95 % CI across runs)", "solve: value (exact)"]
