@@ -60,7 +60,7 @@ def policy_show(policy: str = typer.Argument(..., help="A policy.npz."),
         t.add_row(str(r["state"]), marking, r["action"], f"{r['value']:.6g}")
     out.print(t, markup=False)
     if len(shown) < len(states):
-        err.print(f"({len(states) - len(shown)} more; --limit 0 shows all)", markup=False)
+        err.print(f"({len(states) - len(shown):,} more; --limit 0 shows all)", markup=False)
 
 
 def _show_by_robot(pol, the_net, json_out: bool) -> bool:

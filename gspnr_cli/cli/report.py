@@ -82,15 +82,21 @@ def _print(s: dict[str, Any], log: str, output: Optional[str]) -> None:
         t.add_row(key, value)
     out.print(t, markup=False)
     if s["robots"]:
-        t = Table(title="robots", title_justify="left")
-        for col in ("robot", "namespace", "class"):
-            t.add_column(col, overflow="fold")
-        for col in ("goals", "failures", "busy time", "utilisation"):
+        # robot ids and classes never break; a namespace column only when namespaces are not PREFIX/<robot>
+        prefix = _namespace_prefix(s["robots"])
+        own = prefix is not None
+        t = Table(title="robots" + (f" (namespace {prefix}/<robot>)" if own else ""), title_justify="left")
+        t.add_column("robot", no_wrap=True)
+        if not own:  # the one column that gives way to the width, past its first 24 characters
+            longest = max(len(r["namespace"] or "-") for r in s["robots"].values())
+            t.add_column("namespace", overflow="fold", min_width=min(longest, 24))
+        t.add_column("class", no_wrap=True)
+        for col in ("goals", "failures", "busy time", "busy %"):
             t.add_column(col, justify="right", no_wrap=True)
         for rid, r in s["robots"].items():
             u = "-" if r["utilisation"] is None else f"{100 * r['utilisation']:.1f} %"
-            t.add_row(rid, r["namespace"] or "-", str(r["class"] or "-"), _num(r["goals"]), _num(r["failures"]),
-                      _num(r["busy_time"]), u)
+            t.add_row(rid, *(() if own else (r["namespace"] or "-",)), str(r["class"] or "-"), _num(r["goals"]),
+                      _num(r["failures"]), _num(r["busy_time"]), u)
         out.print(t, markup=False)
     if s["activities"]:
         t = Table(title="activities: measured durations (sent to succeeded) vs the model's mean",
@@ -113,3 +119,14 @@ def _print(s: dict[str, Any], log: str, output: Optional[str]) -> None:
         out.print(t, markup=False)
     if output is not None:
         err.print(f"wrote {output.rstrip('/')}/", markup=False)
+
+
+def _namespace_prefix(robots: dict) -> str | None:
+    """``P`` when every robot's namespace is ``P/<robot id>`` (``""`` for ``/<robot id>``), else None."""
+    prefixes = set()
+    for rid, r in robots.items():
+        ns = r.get("namespace") or ""
+        if not ns.endswith(f"/{rid}"):
+            return None
+        prefixes.add(ns[:-len(rid) - 1])
+    return prefixes.pop() if len(prefixes) == 1 else None

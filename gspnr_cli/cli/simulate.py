@@ -196,7 +196,7 @@ def _widest_line(text: str) -> int:
 
 
 def print_fitted(console, title: str, columns: list[tuple[str, str]], groups: list[tuple[str, list[list[str]]]],
-                 compact: Optional[Any] = None) -> None:
+                 compact: Optional[Any] = None, only_if_fits: bool = False) -> bool:
     """Print a table of policies within ``console.width`` columns, dropping no cell's content.
 
     ``columns`` are ``(header, justify)``, the first one the policy label's; ``groups`` are
@@ -205,6 +205,8 @@ def print_fitted(console, title: str, columns: list[tuple[str, str]], groups: li
     and labels wrap at spaces, never inside a word or a number); the same with each cell made
     compact by ``compact`` (e.g. a CI's mean and half-width on two lines); one table per policy,
     titled with its label: its quantities down the rows (a group of one row), or its rows.
+    With ``only_if_fits``, the last way is not taken: nothing is printed. Returns whether a
+    single table was printed.
     """
     from rich.cells import cell_len
     from rich.table import Table
@@ -236,7 +238,9 @@ def print_fitted(console, title: str, columns: list[tuple[str, str]], groups: li
             for k, row in enumerate(rows):
                 t.add_row(label if k == 0 else "", *row)
         console.print(t, markup=False)
-        return
+        return True
+    if only_if_fits:
+        return False
     console.print(title, markup=False, soft_wrap=False)
     for label, rows in groups:
         if len(rows) == 1:
@@ -252,3 +256,4 @@ def print_fitted(console, title: str, columns: list[tuple[str, str]], groups: li
             for row in rows:
                 t.add_row(*row)
         console.print(t, markup=False)
+    return False

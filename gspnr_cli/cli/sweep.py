@@ -85,15 +85,41 @@ def _write_plots(spec, cells, summaries, out: Path) -> None:
 
 def _print_results(spec, header: list[str], rows: list[list[str]]) -> None:
     """The results table on stdout: one row per cell, labelled by its parameter values, with its
-    status and metrics as results.csv writes them."""
+    status and metrics (exact ones, of solve and evaluate, to 10 significant digits as those
+    commands print them; simulated ones to 6, as simulate does; results.csv keeps 12). When the
+    metrics do not fit the terminal side by side, one such table per stage and policy
+    (``evaluate.solved``: its value, reward_rate, throughput), the cells down the rows."""
     from gspnr_cli.cli.simulate import print_fitted
 
     params = [p.key for p in spec.params]
     col = {h: i for i, h in enumerate(header)}
     metrics = header[col["status"] + 1:col["error"]]
-    groups = []
-    for row in rows:
-        label = " ".join(f"{k}={row[col[k]]}" for k in params) or f"cell {row[col['cell']]}"
-        groups.append((label, [[row[col["status"]], *[row[col[m]] for m in metrics]]]))
-    print_fitted(stdout, f"sweep {spec.name}: {len(rows)} cells", [("cell", "left"), ("status", "left"),
-                                                                    *[(m, "right") for m in metrics]], groups)
+    labels = [" ".join(f"{k}={row[col[k]]}" for k in params) or f"cell {row[col['cell']]}" for row in rows]
+    title = f"sweep {spec.name}: {len(rows)} cells"
+
+    def cells(names: list[str], status: bool) -> list[tuple[str, list[list[str]]]]:
+        return [(label, [[*([row[col["status"]]] if status else []), *[_shown(m, row[col[m]]) for m in names]]])
+                for label, row in zip(labels, rows)]
+
+    head = [("cell", "left"), ("status", "left")]
+    if print_fitted(stdout, title, [*head, *[(m.replace(".", ".\n"), "right") for m in metrics]],
+                    cells(metrics, True), only_if_fits=True):
+        return
+    stages: dict[str, list[str]] = {}
+    for m in metrics:
+        stages.setdefault(m.rpartition(".")[0], []).append(m)
+    first = True
+    for stage, names in stages.items():
+        print_fitted(stdout, f"{title}: {stage}" if stage else title,
+                     [*head[:2 if first else 1], *[(m.rpartition(".")[2], "right") for m in names]],
+                     cells(names, first))
+        first = False
+
+
+def _shown(metric: str, text: str) -> str:
+    """A metric of results.csv as the table shows it (see :func:`_print_results`)."""
+    try:
+        v = float(text)
+    except ValueError:
+        return text or "-"
+    return f"{v:.{6 if metric.startswith('simulate.') else 10}g}"

@@ -19,7 +19,7 @@ RULES = str(ROOT / "examples" / "navigation_rules.yaml")
 runner = CliRunner()
 
 # what stderr may hold on a successful run: notes, never results
-NOTE = re.compile(r"^(warning: |note: |wrote |ok: the schemas|sweep \S+: \d+ cells.*results in |\(\d+ more; )")
+NOTE = re.compile(r"^(warning: |note: |wrote |ok: the schemas|sweep \S+: \d+ cells.*results in |\([\d,]+ more; )")
 TABLE = ("┏", "┌", "│")
 
 

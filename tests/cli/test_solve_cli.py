@@ -91,6 +91,20 @@ def test_policy_show_and_query(nav, tmp_path):
     assert r.exit_code == 2 and "unknown place 'Nowhere'" in r.stderr
 
 
+def test_policy_show_counts_the_rest_with_thousands_separators(root, tmp_path):
+    """models/solar_farm.yaml: the note after the shown rows counts the decision states left
+    out (the --json view's count, less the rows shown) as the header does, 1,234 not 1234."""
+    out = tmp_path / "p.npz"
+    net = root / "models/solar_farm.yaml"
+    assert run("solve", net, "-o", out).exit_code == 0
+    d = json.loads(run("policy", "show", out, "--net", net, "--json", "--limit", "0").stdout)
+    left = d["decision_states"] - 3
+    assert left >= 1000
+    r = run("policy", "show", out, "--net", net, "--limit", "3")
+    assert r.exit_code == 0, r.output
+    assert f"({left:,} more; --limit 0 shows all)" in r.stderr
+
+
 def test_policy_net_mismatch_is_refused(root, nav, tmp_path):
     out = tmp_path / "p.npz"
     assert run("solve", nav, "-o", out).exit_code == 0

@@ -355,6 +355,46 @@ def test_cli_writes_the_files(tmp_path):
         assert (out / name).read_bytes() == (again / name).read_bytes(), name
 
 
+def test_cli_robots_table_keeps_names_whole_at_80_columns(tmp_path):
+    """Robot ids and classes are never broken inside a word; the namespace column is left out
+    (said in the title) when every namespace is PREFIX/<robot id>, shown when not."""
+    long = {"r1": "inspector_1", "r2": "inspector_2"}
+
+    def renamed(events, ns):
+        out = []
+        for ev in events:
+            ev = json.loads(json.dumps(ev))
+            if ev["event"] == "start":
+                for r in ev["robots"]:
+                    r["id"], r["class"] = long[r["id"]], "inspector"
+                    r["namespace"] = ns(r["id"])
+            if "robot" in ev and ev["robot"] in long:
+                ev["robot"] = long[ev["robot"]]
+                ev["namespace"] = ns(ev["robot"])
+            for r in ev.get("robots") or []:
+                if isinstance(r, dict) and r.get("robot") in long:
+                    r["robot"] = long[r["robot"]]
+            out.append(ev)
+        return out
+
+    cases = ((lambda rid: f"/{rid}", "robots (namespace /<robot>)"),
+             (lambda rid: f"/site_a/{rid}", "robots (namespace /site_a/<robot>)"),
+             (lambda rid: {"inspector_1": "/alpha", "inspector_2": "/beta"}[rid], "robots"))
+    for k, (ns, title) in enumerate(cases):
+        shown = title == "robots"
+        log = _write(tmp_path / f"run{k}.jsonl", renamed(_events(), ns))
+        r = runner.invoke(app, [log], env={"COLUMNS": "80"}, terminal_width=80)
+        assert r.exit_code == 0, r.output
+        table = r.stdout[r.stdout.index("\nrobots") + 1:]
+        table = table[:table.index("└")]
+        rows = [line for line in table.splitlines() if line.startswith("│")]
+        assert [row.split("│")[1].strip() for row in rows] == ["inspector_1", "inspector_2"], table
+        assert all(row.split("│")[3 if shown else 2].strip() == "inspector" for row in rows), table
+        assert table.splitlines()[0] == title, table
+        assert ("┃ namespace" in table) == shown and ("/alpha" in table) == shown, table
+        assert max(len(line) for line in table.splitlines()) <= 80
+
+
 def test_cli_json(tmp_path):
     log = _write(tmp_path / "run.jsonl", _events())
     out = tmp_path / "out"

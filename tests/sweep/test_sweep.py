@@ -204,3 +204,34 @@ def test_grid_order_and_edge_split():
     assert sorted((e["from"], e["to"], e["duration"], e["two_way"]) for e in out["edges"]) == [
         ("A", "B", 20.0, False), ("B", "A", 3, False)]
     assert the_map["edges"][0]["duration"] == 10  # the parsed data is not changed
+
+
+def _table_rows(text: str) -> list[list[str]]:
+    """The body rows of rich's boxed tables in ``text`` (cells stripped; continuation lines kept)."""
+    return [[c.strip() for c in line.strip("│").split("│")] for line in text.splitlines() if line.startswith("│")]
+
+
+@pytest.mark.parametrize("columns", [250, 80])
+def test_results_table_shows_every_cell_and_metric(study, run1, columns):
+    """The table on stdout (``--resume``: every cell reused) holds, for each cell, each metric of
+    results.json, exact ones to 10 significant digits and simulated ones to 6: one table of a
+    row per cell when it fits (250 columns), else one table per stage and policy (80)."""
+    env = {**os.environ, "COLUMNS": str(columns)}
+    r = subprocess.run([PY, "-c", RUN_SWEEP, "sweep", str(study), "-o", str(run1), "--resume"], check=False,
+                       cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stderr
+    assert max(len(line) for line in r.stdout.splitlines()) <= columns
+    res = json.loads((run1 / "results.json").read_text())
+    titles = [line for line in r.stdout.splitlines() if line.startswith("sweep nav: 4 cells")]
+    metrics = sorted({m for c in res["cells"] for m in c["metrics"]})
+    assert len(metrics) == 10
+    if columns == 250:
+        assert titles == ["sweep nav: 4 cells"]
+    else:
+        assert titles == [f"sweep nav: 4 cells: {s}" for s in
+                          ("solve", "evaluate.solved", "evaluate.random", "simulate.solved")]
+    shown = {c for row in _table_rows(r.stdout) for c in row}
+    for cell in res["cells"]:
+        for m, v in cell["metrics"].items():
+            text = f"{v:.{6 if m.startswith('simulate.') else 10}g}"
+            assert text in shown, (m, v, text)
