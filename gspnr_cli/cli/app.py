@@ -8,6 +8,7 @@ each command's help ends with an example from :data:`EXAMPLES`.
 
 from __future__ import annotations
 
+import os
 import sys
 
 import typer
@@ -44,54 +45,71 @@ def _example(name: str) -> str:
     return f"\b\nExample: {EXAMPLES[name]}"  # \b: not rewrapped
 
 
-app = typer.Typer(
-    name="gspnr",
-    help="Plan and coordinate robot teams with Generalized Stochastic Petri Nets with Rewards.",
-    no_args_is_help=True,
-    pretty_exceptions_enable=False,
-    add_completion=True,  # --install-completion, --show-completion
-    rich_markup_mode=None,
-    cls=GspnrGroup,
-    context_settings=CONTEXT_SETTINGS,
-)
-
-
 def _version(value: bool) -> None:
     if value:
         typer.echo(f"gspnr {__version__}")
         raise typer.Exit()
 
 
-@app.callback()
 def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
                                        help="Print the version and exit.")) -> None:
     """Plan and coordinate robot teams with Generalized Stochastic Petri Nets with Rewards."""
 
 
-def _add(fn, name: str) -> None:
-    app.command(name, cls=getattr(fn, "command_class", GspnrCommand), epilog=_example(name))(fn)
+# the commands (but the policy group), in the order of the help
+COMMANDS = {"validate": model.validate, "compose": model.compose, "import": model.import_, "export": export.export,
+            "info": model.info, "render": model.render, "schema": model.schema, "solve": solve.solve,
+            "simulate": simulate.simulate, "evaluate": evaluate.evaluate, "execute": execute.execute,
+            "mock-robots": execute.mock_robots, "report": report.report, "sweep": sweep.sweep}
 
 
-for _cmd, _name in ((model.validate, "validate"), (model.compose, "compose"), (model.import_, "import"),
-                    (export.export, "export"),
-                    (model.info, "info"), (model.render, "render"), (model.schema, "schema"),
-                    (solve.solve, "solve")):
-    _add(_cmd, _name)
-# the policy group registers its own commands: give them the gspnr command class and examples
-for _info in policy.policy_app.registered_commands:
-    if _info.cls is None or _info.cls is TyperCommand:
-        _info.cls = GspnrCommand
-    if _info.epilog is None and f"policy {_info.name}" in EXAMPLES:
-        _info.epilog = _example(f"policy {_info.name}")
-app.add_typer(policy.policy_app, name="policy", cls=GspnrGroup, epilog=_example("policy"))
-for _cmd, _name in ((simulate.simulate, "simulate"), (evaluate.evaluate, "evaluate"), (execute.execute, "execute"),
-                    (execute.mock_robots, "mock-robots"), (report.report, "report"), (sweep.sweep, "sweep")):
-    _add(_cmd, _name)
+def _make_app(names: list[str], with_policy: bool = True) -> typer.Typer:
+    """The application with the commands ``names`` (and the policy group)."""
+    built = typer.Typer(
+        name="gspnr",
+        help="Plan and coordinate robot teams with Generalized Stochastic Petri Nets with Rewards.",
+        no_args_is_help=True,
+        pretty_exceptions_enable=False,
+        add_completion=True,  # --install-completion, --show-completion
+        rich_markup_mode=None,
+        cls=GspnrGroup,
+        context_settings=CONTEXT_SETTINGS,
+    )
+    built.callback()(_main)
+    for name in names:
+        fn = COMMANDS[name]
+        built.command(name, cls=getattr(fn, "command_class", GspnrCommand), epilog=_example(name))(fn)
+        if name == "schema" and with_policy:
+            _add_policy(built)
+    return built
+
+
+def _add_policy(built: typer.Typer) -> None:
+    # the policy group registers its own commands: give them the gspnr command class and examples
+    for info in policy.policy_app.registered_commands:
+        if info.cls is None or info.cls is TyperCommand:
+            info.cls = GspnrCommand
+        if info.epilog is None and f"policy {info.name}" in EXAMPLES:
+            info.epilog = _example(f"policy {info.name}")
+    built.add_typer(policy.policy_app, name="policy", cls=GspnrGroup, epilog=_example("policy"))
+
+
+app = _make_app(list(COMMANDS))
+
+
+def _app_for(args: list[str]) -> typer.Typer:
+    """The application to run ``gspnr ARGS`` with: with only the command ``args[0]`` when it
+    names one (click then builds one command, not all of them: ~20 ms of every command's
+    start), else (help, the version, the policy group, a mistyped name, shell completion) the
+    whole of it."""
+    if not args or args[0] not in COMMANDS or any(k.startswith("_GSPNR_COMPLETE") for k in os.environ):
+        return app
+    return _make_app([args[0]], with_policy=False)
 
 
 def main() -> None:
     try:
-        app(prog_name="gspnr")  # also as 'python -m gspnr_cli': messages name the command
+        _app_for(sys.argv[1:])(prog_name="gspnr")  # also as 'python -m gspnr_cli': messages name the command
     except BrokenPipeError:
         sys.stderr.close()
         sys.exit(0)

@@ -8,6 +8,10 @@ running minimum and maximum of the change of value, from which the caller's stop
 follows. States keep the state space's breadth-first numbering (no renumbering, so the
 matrix keeps its locality); each sum starts from ``r_c`` and adds the entries in CSR order,
 as scipy's CSR product does. Callers pass index arrays through :func:`unsigned`.
+
+For models too small to pay numba's start, :class:`Wavefront` runs the Gauss-Seidel sweeps by
+numpy (one pass per dependency level of the states, the same bits), and
+:func:`self_loops_numpy` / :func:`largest_row_sum_numpy` the one-pass helpers.
 """
 
 from __future__ import annotations
@@ -16,7 +20,8 @@ import numpy as np
 
 from gspnr_cli import jit
 
-__all__ = ["average_sweeps", "gauss_seidel_sweeps", "largest_row_sum", "row_self_loops", "self_loops",
+__all__ = ["CALL", "ENTRY", "Wavefront", "average_sweeps", "dependency_levels", "gauss_seidel_sweeps",
+           "largest_row_sum", "largest_row_sum_numpy", "row_self_loops", "self_loops", "self_loops_numpy",
            "unit_successors", "unsigned", "zero_time_greedy"]
 
 
@@ -241,3 +246,180 @@ def zero_time_greedy(z_ptr, z_idx, z_data, z_unit, z_r, z_rows, z_state, z_first
                 inner[s] = z_rows[i]
                 break
         v[s] = best
+
+
+# --- the same sweeps by numpy, for models too small to pay numba's start (gspnr_cli.jit) -----------
+
+def self_loops_numpy(indptr, indices, data, row_start, out):
+    """:func:`self_loops` by numpy (the same values)."""
+    row, state = _entry_rows(indptr, row_start)
+    out[:] = 0.0
+    hit = indices == state
+    out[row[hit]] = data[hit]
+
+
+def largest_row_sum_numpy(indptr, indices, data, row_start, scale, skip_self) -> float:
+    """:func:`largest_row_sum` by numpy, bit for bit: each row's sum is added in CSR order from
+    0.0, one position of the rows at a time."""
+    row, state = _entry_rows(indptr, row_start)
+    keep = ~(indices == state) if skip_self else np.ones(len(indices), dtype=bool)
+    acc = np.zeros(len(indptr) - 1)
+    terms = np.abs(data * scale[row])
+    ent, pos = np.flatnonzero(keep), _positions(row, keep)
+    for p in range(int(pos.max(initial=-1)) + 1):
+        at = ent[pos[ent] == p]
+        acc[row[at]] += terms[at]  # (each row once per position)
+    return float(np.fmax.reduce(acc, initial=0.0))
+
+
+def _entry_rows(indptr, row_start) -> tuple[np.ndarray, np.ndarray]:
+    """Per non-zero its row (choice) and the state of that row."""
+    row = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr.astype(np.int64)))
+    state = np.repeat(np.arange(len(row_start) - 1), np.diff(row_start.astype(np.int64)))
+    return row, state[row]
+
+
+def _positions(row: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """Per non-zero kept, its position among the kept non-zeros of its row (0, 1, ...; CSR order)."""
+    k = np.cumsum(keep) - keep  # kept before this entry, overall
+    first = np.searchsorted(row, row)  # the row's first entry (rows are sorted)
+    return k - k[first]
+
+
+def dependency_levels(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Per state its level for the edges ``src -> dst`` with ``dst > src``: 0 without such an
+    edge, else one more than the highest level of those ``dst`` (longest path in that DAG)."""
+    level = np.zeros(n, dtype=np.int64)
+    if len(src) == 0:
+        return level
+    order = np.argsort(src, kind="stable")
+    src, dst = src[order], dst[order]
+    starts = np.flatnonzero(np.r_[True, src[1:] != src[:-1]])
+    heads = src[starts]
+    while True:
+        up = np.maximum.reduceat(level[dst] + 1, starts)
+        if np.array_equal(up, level[heads]):
+            return level
+        level[heads] = up
+
+
+class Wavefront:
+    """:func:`gauss_seidel_sweeps` by numpy, bit for bit: the same values, choices and ``out``.
+
+    A sweep updates the states last to first; state ``s`` reads this sweep's values of the
+    states after it and the last sweep's of the others. So the states of one *level* (see
+    :func:`dependency_levels`: a state's level is above those of the states after it that it
+    reads) do not read each other, and a sweep is one numpy pass per level, lowest first,
+    reading a copy of the last sweep's values for ``j <= s``. Each choice's sum starts from
+    ``r_c`` and adds ``(P_k scale_c) v[j_k]`` in CSR order (one position of the rows at a
+    time), each state keeps the first of its best choices, as the loop does. Built once per
+    matrix (a few sorts); a sweep costs about :meth:`cost` interpreted loop steps."""
+
+    def __init__(self, indptr, indices, data, row_start, scale, skip_self: bool):
+        n = len(row_start) - 1
+        self.n = n
+        row, state = _entry_rows(indptr, row_start)
+        j = indices.astype(np.int64)
+        keep = ~((j == state) & skip_self)
+        level = dependency_levels(n, state[keep & (j > state)], j[keep & (j > state)])
+        self.levels = int(level.max(initial=-1)) + 1
+        n_ch = np.diff(row_start.astype(np.int64))
+        c_state = np.repeat(np.arange(n), n_ch)
+        length = np.bincount(row[keep], minlength=len(indptr) - 1)
+        # choices by level, longest first; states by level, most choices first (prefixes per position)
+        c_order = np.lexsort((-length, level[c_state]))
+        rank = np.empty(len(c_order), dtype=np.int64)
+        c_lv = level[c_state[c_order]]
+        c_bounds = np.searchsorted(c_lv, np.arange(self.levels + 1))
+        rank[c_order] = np.arange(len(c_order)) - c_bounds[c_lv]
+        s_order = np.lexsort((-n_ch, level))
+        s_bounds = np.searchsorted(level[s_order], np.arange(self.levels + 1))
+        ent = np.flatnonzero(keep)
+        pos = _positions(row, keep)[ent]
+        e_lv = level[state[ent]]
+        e_order = np.lexsort((rank[row[ent]], pos, e_lv))
+        ent, pos, e_lv = ent[e_order], pos[e_order], e_lv[e_order]
+        e_bounds = np.searchsorted(e_lv, np.arange(self.levels + 1))
+        read = np.where(j[ent] > state[ent], j[ent], j[ent] + n)  # this sweep's values, or the last one's
+        coef = data[ent] * scale[row[ent]]
+        self.plan = [self._level(row_start, n_ch, rank, read[e_bounds[L]:e_bounds[L + 1]],
+                                 coef[e_bounds[L]:e_bounds[L + 1]], pos[e_bounds[L]:e_bounds[L + 1]],
+                                 c_order[c_bounds[L]:c_bounds[L + 1]], s_order[s_bounds[L]:s_bounds[L + 1]])
+                     for L in range(self.levels)]
+        self.calls = sum(5 + len(p[3]) + 3 * len(p[6]) for p in self.plan) + 4
+        self.nnz = len(ent)
+
+    @staticmethod
+    def _level(row_start, n_ch, rank, read, coef, pos, cs, states) -> tuple:
+        """One level's plan: its entries' reads and coefficients (by position, then choice),
+        its choices ``cs`` (longest first), the entries per position, its states (most choices
+        first), their first choices, and per choice position ``q`` the states having one: how
+        many, where their ``q``-th choice is among ``cs``, and its index."""
+        ch = n_ch[states]
+        picks = [(int((ch > q).sum()), rank[row_start[states[ch > q]] + q],
+                  (row_start[states[ch > q]] + q).astype(np.int64)) for q in range(int(ch.max(initial=0)))]
+        return (read, coef, cs, [int(x) for x in np.bincount(pos)], states, row_start[states].astype(np.int64),
+                picks)
+
+    def cost(self) -> float:
+        """Interpreted loop steps a sweep costs, about (measured: a numpy call ~ :data:`CALL`
+        steps, a non-zero ~ :data:`ENTRY`)."""
+        return self.calls * CALL + (self.nnz + 2 * self.n) * ENTRY
+
+    def sweeps(self, r, maximize: bool, v, choice, record: bool, sweeps: int, f_hi: float, epsilon: float,
+               out) -> None:
+        """As :func:`gauss_seidel_sweeps` with this matrix's ``r``, in place on ``v``, ``choice``, ``out``."""
+        n = self.n
+        w = np.empty(2 * n)  # this sweep's values, then the last sweep's
+        w[:n] = v
+        better = np.greater if maximize else np.less
+        done, lo, hi = 0, 0.0, 0.0
+        for _ in range(sweeps):
+            w[n:] = w[:n]
+            for read, coef, cs, counts, states, first, picks in self.plan:
+                acc = r[cs]
+                if len(read):
+                    terms = coef * w[read]
+                    k = 0
+                    for c in counts:
+                        acc[:c] += terms[k:k + c]
+                        k += c
+                best, arg = self._best(acc, states, first, picks, better, record)
+                w[states] = best
+                if record:
+                    choice[states] = arg
+            done += 1
+            d = w[:n] - w[n:]  # each state's change (every state is updated once a sweep)
+            m, big = float(np.fmin.reduce(d, initial=np.inf)), float(np.fmax.reduce(d, initial=-np.inf))
+            lo = m * f_hi if m < 0 else 0.0
+            hi = big * f_hi if big > 0 else 0.0
+            if hi - lo <= epsilon:
+                break
+        v[:] = w[:n]
+        out[0], out[1], out[2] = done, lo, hi
+
+    @staticmethod
+    def _best(acc, states, first, picks, better, record: bool):
+        """Per state of a level, its first best choice's value (0.0 without choices) and, with
+        ``record``, that choice: the choices in order, each replacing the best so far only when
+        strictly better, as the loop does."""
+        if not picks:
+            return np.zeros(len(states)), first
+        m0, where0, orig0 = picks[0]
+        if m0 == len(states):
+            best, arg = acc[where0], orig0
+        else:
+            best, arg = np.zeros(len(states)), first.copy()
+            best[:m0], arg[:m0] = acc[where0], orig0
+        for m, where, orig in picks[1:]:
+            cand = acc[where]
+            up = better(cand, best[:m])
+            np.copyto(best[:m], cand, where=up)
+            if record:
+                arg = arg.copy() if arg is orig0 else arg
+                np.copyto(arg[:m], orig, where=up)
+        return best, arg
+
+
+CALL = 2.0  # interpreted loop steps a small numpy call costs (Wavefront.cost; measured ~0.9 us a call, ~0.47 us a step)
+ENTRY = 0.03  # ... and one element of a numpy pass

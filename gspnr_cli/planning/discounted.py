@@ -8,8 +8,11 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
+from gspnr_cli import jit
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.planning.bellman import gauss_seidel_sweeps, largest_row_sum, self_loops, unsigned
+from gspnr_cli.planning import bellman
+from gspnr_cli.planning.bellman import (Wavefront, gauss_seidel_sweeps, largest_row_sum, largest_row_sum_numpy,
+                                        self_loops, self_loops_numpy, unsigned)
 from gspnr_cli.planning.folding import fold_deterministic
 from gspnr_cli.planning.linear import LinearSystem
 from gspnr_cli.planning.mdp import MDP
@@ -69,7 +72,9 @@ def solve_discounted(mdp: MDP, gamma: float = 0.99, epsilon: float = 1e-6, maxim
     method), this needs 2-5x fewer sweeps on every model family of ``bench/families.py`` and
     within 4% as many on the one where McQueen's bounds shine (the stress family), so no race
     between operators is run. Each sweep is one fused loop over the MDP's CSR arrays
-    (:func:`~gspnr_cli.planning.bellman.gauss_seidel_sweeps`; compiled for large models).
+    (:func:`~gspnr_cli.planning.bellman.gauss_seidel_sweeps`; compiled for large models; for
+    models too small to pay numba's start, the same sweep by numpy, one pass per dependency
+    level: :class:`~gspnr_cli.planning.bellman.Wavefront`, the same bits).
     Deterministic immediate states (one choice, one successor) are first folded into their
     predecessors with their discount (:func:`~gspnr_cli.planning.folding.fold_deterministic`),
     which makes each sweep cheaper where they are many (FMS-like nets, parallel rings) and
@@ -114,27 +119,31 @@ def _gauss_seidel(P: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, g
                   maximize: bool, max_iterations: int, progress) -> tuple[np.ndarray, np.ndarray, float, int]:
     """Gauss-Seidel value iteration on ``T'`` with sound bounds (see :func:`solve_discounted`)
     for ``v = opt(reward + gamma P v)`` (rows of ``P`` sum to at most 1): ``(values, choice per
-    state, width, sweeps)``."""
+    state, width, sweeps)``. The sweeps run compiled, by numpy level by level
+    (:class:`~gspnr_cli.planning.bellman.Wavefront`) or as the plain loop, whichever
+    :func:`_sweeper` expects to cost least: the same bits either way."""
     n = len(row_start) - 1
     idx = (unsigned(P.indptr), unsigned(P.indices), P.data, unsigned(row_start))
-    work = 100.0 * P.nnz
+    compiled = min(_loop_steps(idx), _wave_floor(idx)) * SWEEPS >= jit.compiles_from()  # (known before the scale)
     d = np.empty(P.shape[0])
-    self_loops.for_work(work)(*idx, d)
+    (self_loops.compiled if compiled else self_loops_numpy)(*idx, d)
     loops = bool((d > 0).any())
     d *= gamma
     np.subtract(1.0, d, out=d)  # 1 - gamma d_c
     r = np.asarray(reward, dtype=np.float64) / d
     scale = np.divide(gamma, d, out=d)
-    args = (*idx, r, scale, loops)
-    b = largest_row_sum.for_work(work)(*idx, scale, loops) if len(r) else 0.0
+    sweep = gauss_seidel_sweeps.compiled if compiled else _sweeper(idx, scale, loops)
+    compiled = not (sweep is gauss_seidel_sweeps.py or isinstance(sweep, Wavefront))
+    b = (largest_row_sum.compiled if compiled else largest_row_sum_numpy)(*idx, scale, loops) if len(r) else 0.0
     if not b < 1.0:
         raise GspnrError(f"internal: discounted rows sum to {b:g} >= 1")
     f = b / (1.0 - b) * (1.0 + 1e-12)
     v, choice, out = np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros(3)
-    sweep = gauss_seidel_sweeps.for_work(work)
+    args = (r, maximize) if isinstance(sweep, Wavefront) else (*idx, r, scale, loops, maximize)
+    run = sweep.sweeps if isinstance(sweep, Wavefront) else sweep
     it, width, lo, hi = 0, np.inf, 0.0, 0.0
     while it < max_iterations:
-        sweep(*args, maximize, v, choice, False, min(50, max_iterations - it), f, epsilon, out)
+        run(*args, v, choice, False, min(50, max_iterations - it), f, epsilon, out)
         it, lo, hi = it + int(out[0]), float(out[1]), float(out[2])
         width = hi - lo
         if width <= epsilon:
@@ -142,9 +151,36 @@ def _gauss_seidel(P: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, g
         if progress is not None:
             progress(it, width)
     # one more sweep records its greedy choices; its width is at most b times the last one's
-    sweep(*args, maximize, v, choice, True, 1, f, epsilon, out)
+    run(*args, v, choice, True, 1, f, epsilon, out)
     it, lo, hi = it + 1, float(out[1]), float(out[2])
     return v + 0.5 * (lo + hi), choice, hi - lo, it
+
+
+SWEEPS = 100  # the sweeps a solve is expected to take, for the choice of how to run them
+
+
+def _loop_steps(idx: tuple) -> float:
+    """Interpreted loop steps of one sweep of :func:`gauss_seidel_sweeps` (per non-zero, choice and state)."""
+    return float(len(idx[1]) + len(idx[0]) + len(idx[3]))
+
+
+def _wave_floor(idx: tuple) -> float:
+    """A lower bound of :meth:`Wavefront.cost` (its per-element part), known before building it."""
+    return (len(idx[1]) + 2.0 * (len(idx[3]) - 1)) * bellman.ENTRY
+
+
+def _sweeper(idx: tuple, scale: np.ndarray, loops: bool):
+    """How to run the sweeps: the compiled kernel once ``SWEEPS`` sweeps of the cheaper of the
+    other two reach :func:`gspnr_cli.jit.compiles_from` (numba's start is then worth paying),
+    else the :class:`Wavefront` or the interpreted loop, whichever costs fewer steps."""
+    edge = jit.compiles_from()
+    loop = _loop_steps(idx)
+    if min(loop, _wave_floor(idx)) * SWEEPS >= edge:
+        return gauss_seidel_sweeps.compiled
+    wave = Wavefront(*idx, scale, loops)
+    if min(loop, wave.cost()) * SWEEPS >= edge:
+        return gauss_seidel_sweeps.compiled
+    return wave if wave.cost() < loop else gauss_seidel_sweeps.py
 
 
 def _pi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,

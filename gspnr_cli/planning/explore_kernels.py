@@ -25,7 +25,7 @@ from gspnr_cli import jit
 __all__ = ["ALLOW_WAIT", "BOUND", "CHECK", "CHECKPOINT", "CHUNK", "CTL_SIZE", "DONE", "E", "EACH_LEVEL", "FULL",
            "IN_TABLE", "LEVEL", "LEVELS", "LEVEL_END", "LIMIT", "MAX_STATES", "MAX_SWEEPS", "MERGED", "N",
            "N_CHUNK", "OVER_PLACE", "OVER_STATE", "ROOM", "ROW", "ROW_LIMIT", "TOP", "TOP_LIMIT", "TRAPS", "UNSAFE",
-           "explore_rows", "table_size"]
+           "chunk_firings", "explore_rows", "successors", "table_size"]
 
 # explore_rows' control array ``ctl`` (int64), read on entry and written back on return:
 # the next row, the states and edges so far, the states already in the hash table, the end of
@@ -360,3 +360,49 @@ def table_size(n: int, batch: int, size: int = 0) -> int:
     while n + batch > size - size // 4:
         size *= 2
     return size
+
+
+def chunk_firings(M, H1, H2, n_in, in_place, in_weight, n_inh, inh_place, inh_weight, immediate, action, priority,
+                  cap, delta_h1, delta_h2, allow_wait):
+    """What :func:`explore_rows` computes for the rows ``M`` (int64, hashes ``H1``, ``H2``)
+    before it looks their successors up, by numpy over all the rows at once (for explorations
+    too small to pay numba's start): per row its kind, and per firing, in the kernel's order
+    (by row, then flag, then transition), its row, transition, multiplicity, flag and its
+    successor's hashes. The same rules: the enabling degree is the least ``M[p] // w`` over a
+    transition's input slots (1 without inputs), 0 when an inhibitor place holds at least its
+    weight; immediate transitions of the top ``priority`` pre-empt timed ones; with
+    ``allow_wait`` a vanishing row with an action and a timed transition enabled also fires its
+    timed ones with flag 1. Holds a few arrays of rows x transitions."""
+    f = M.shape[0]
+    deg = np.where(n_in > 0, np.iinfo(np.int64).max, 1)[None, :].repeat(f, axis=0)
+    for k in range(in_place.shape[0]):
+        np.minimum(deg, M[:, in_place[k]] // in_weight[k], out=deg, where=(k < n_in)[None, :])
+    for k in range(inh_place.shape[0]):
+        deg[(M[:, inh_place[k]] >= inh_weight[k]) & (k < n_inh)[None, :]] = 0
+    enabled = deg > 0
+    imm = enabled & immediate[None, :]
+    timed = enabled & ~immediate[None, :]
+    vanishing, has_timed = imm.any(axis=1), timed.any(axis=1)
+    best = np.where(imm, priority[None, :], 0).max(axis=1, initial=0)
+    kinds = np.where(vanishing, 1, np.where(has_timed, 0, 2)).astype(np.uint8)
+    fire = np.where(vanishing[:, None], imm & (priority[None, :] == best[:, None]), timed)
+    rows, trans = np.nonzero(fire)
+    flag = np.zeros(len(rows), dtype=np.uint8)
+    if allow_wait:
+        wait = vanishing & has_timed & (fire & action[None, :]).any(axis=1)
+        wr, wt = np.nonzero(timed & wait[:, None])
+        order = np.argsort(np.r_[rows, wr] * 2 + np.r_[flag, np.ones(len(wr), dtype=np.uint8)], kind="stable")
+        rows, trans = np.r_[rows, wr][order], np.r_[trans, wt][order]
+        flag = np.r_[flag, np.ones(len(wr), dtype=np.uint8)][order]
+    mult = np.minimum(deg[rows, trans], cap[trans])
+    return kinds, rows, trans, mult, flag, H1[rows] + delta_h1[trans], H2[rows] + delta_h2[trans]
+
+
+def successors(M, trans, inc_ptr, inc_count, inc_place, inc_value):
+    """The markings ``M[i] + incidence[trans[i]]`` (int64; the incidence by transition as in
+    :func:`explore_rows`: places ``inc_place[inc_ptr[t]:][:inc_count[t]]``, values ``inc_value``)."""
+    out = M.astype(np.int64)
+    count = inc_count[trans]
+    at = np.repeat(inc_ptr[trans] - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+    out[np.repeat(np.arange(len(trans)), count), inc_place[at]] += inc_value[at]
+    return out

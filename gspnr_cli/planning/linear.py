@@ -15,7 +15,6 @@ from collections.abc import Callable
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from gspnr_cli.errors import GspnrError
 
@@ -33,6 +32,14 @@ SOLVERS = ("auto", "direct", "iterative")
 #: ...); ``iteration`` and ``residual`` (the normwise backward error of the current iterate) are
 #: given by the iterative solvers every :data:`KRYLOV_CHECK` iterations, ``None`` otherwise.
 Progress = Callable[[str, int | None, float | None], None]
+
+
+def _spla():
+    """``scipy.sparse.linalg``, imported on first use (0.1 s, with ``scipy.linalg``: a first solve
+    of a small model needs no linear system)."""
+    import scipy.sparse.linalg
+
+    return scipy.sparse.linalg
 
 
 def quiet(phase: str, iteration: int | None = None, residual: float | None = None) -> None:
@@ -67,7 +74,7 @@ class LinearSystem:
         if self.direct:
             if self._lu is None:
                 self.progress(f"{self.what}: sparse LU factorization ({len(b):,} unknowns)", None, None)
-                self._lu = spla.splu(self.A.tocsc())
+                self._lu = _spla().splu(self.A.tocsc())
             self.progress(f"{self.what}: sparse LU solve ({len(b):,} unknowns)", None, None)
             x = self._lu.solve(b, trans="T" if trans else "N")
         else:
@@ -118,7 +125,7 @@ def krylov(A: sp.csr_matrix, b: np.ndarray, norm: float, progress: Progress | No
     for _ in range(KRYLOV_ROUNDS):
         try:
             with np.errstate(invalid="ignore", divide="ignore"):  # a breakdown is handled below
-                x, info = spla.bicgstab(As, bs, x0=x, rtol=0.0, atol=0.0, maxiter=KRYLOV_ROUND, callback=check)
+                x, info = _spla().bicgstab(As, bs, x0=x, rtol=0.0, atol=0.0, maxiter=KRYLOV_ROUND, callback=check)
         except _Converged:
             break
         if np.all(np.isfinite(x)):
@@ -134,7 +141,7 @@ def krylov(A: sp.csr_matrix, b: np.ndarray, norm: float, progress: Progress | No
     if best["err"] > TARGET_ERROR:
         method[0] = "GMRES"
         try:
-            x, _info = spla.gmres(As, bs, x0=best["x"], rtol=0.0, atol=0.0, restart=min(len(b), 100),
+            x, _info = _spla().gmres(As, bs, x0=best["x"], rtol=0.0, atol=0.0, restart=min(len(b), 100),
                                   maxiter=KRYLOV_ROUNDS, callback=check, callback_type="x")
             if np.all(np.isfinite(x)):
                 err = backward_error(A, x, b, norm)
@@ -158,4 +165,4 @@ def lu_solve(A: sp.spmatrix, b: np.ndarray) -> np.ndarray:
     """Solve a sparse system by LU (SuperLU, COLAMD ordering): exact up to rounding."""
     if A.shape[0] == 0:
         return np.zeros(0)
-    return spla.splu(sp.csc_matrix(A)).solve(np.asarray(b, dtype=np.float64))
+    return _spla().splu(sp.csc_matrix(A)).solve(np.asarray(b, dtype=np.float64))

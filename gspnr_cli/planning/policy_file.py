@@ -43,6 +43,10 @@ MAX_ENTRIES = 64  # zip entries (a policy has 15)
 MAX_DIRECTORY = 64 << 10  # bytes of zip central directory
 MAX_NPY_HEADER = 4096  # bytes of one .npy header (numpy writes ~128)
 _CHUNK = 1 << 20
+# deflate level of the entries written: on solar_farm's 15.8 MB of markings (bench/first_solve.py),
+# level 1 takes 62 ms for 1.50 MB, 2 as long for 1.31 MB, 3 84 ms for 1.12 MB, 6 (zlib's default,
+# the level before) 294 ms for 0.85 MB
+COMPRESS_LEVEL = 2
 
 _TEXT = ("format", "net_id", "objective", "params", "solver")  # 0-d str
 _FLOAT = ("eta", "bound")  # 0-d float
@@ -66,6 +70,9 @@ def _smallest(markings: np.ndarray) -> np.ndarray:
 
 
 def to_bytes(p: Policy) -> bytes:
+    """The policy as ``policy.npz`` bytes, the same for the same policy: integer and text
+    entries deflated at :data:`COMPRESS_LEVEL`, floating-point ones stored (their bits barely
+    compress: 11% on solar_farm's values, for 40 ms)."""
     arrays = {
         "format": np.array(FORMAT_TIMED if p.timed else FORMAT),
         "net_id": np.array(p.net_id),
@@ -90,11 +97,11 @@ def to_bytes(p: Policy) -> bytes:
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         for name, arr in arrays.items():
             info = zipfile.ZipInfo(name + ".npy", date_time=_FIXED_TIME)
-            info.compress_type = zipfile.ZIP_DEFLATED
+            info.compress_type = zipfile.ZIP_STORED if arr.dtype.kind == "f" else zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16
             data = io.BytesIO()
             np.lib.format.write_array(data, np.require(arr, requirements="C"), allow_pickle=False)
-            zf.writestr(info, data.getvalue(), compresslevel=6)
+            zf.writestr(info, data.getbuffer(), compresslevel=COMPRESS_LEVEL)
     return buf.getvalue()
 
 

@@ -10,7 +10,9 @@ places), checked by a second independent 64-bit hash; only new successors are ma
 written straight into the one buffer that holds all markings (in the smallest unsigned dtype
 in which no firing can overflow; a frontier is a range of its rows), and the edges straight
 into theirs. State numbering is breadth-first and does not depend on the hash: same net,
-same numbering.
+same numbering. Explorations too small to pay numba's start run the same steps by numpy, a
+chunk of rows at a time (:meth:`_Exploration._numpy_rows`: the same arrays, bit for bit); the
+compiled kernel takes over once the work done and pending says it pays.
 
 See ``docs/semantics.md`` section 4.
 """
@@ -35,7 +37,7 @@ from gspnr_cli.planning.traps import refuse_traps
 
 # explore, and the state space's names (most stages import them from here)
 __all__ = ["DEAD", "FIRE", "STATE_KIND_NAMES", "TANGIBLE", "VANISHING", "WAIT_FIRE", "StateLimitError", "StateSpace",
-           "explore", "find_marking", "kernel_units"]
+           "explore", "find_marking", "kernel_units", "DEFAULT_MAX_STATES"]
 
 
 class _Arcs:
@@ -135,9 +137,12 @@ class StateLimitError(ParameterError):
 
 def kernel_units(steps: float) -> float:
     """The work units (:meth:`jit.Kernel.for_work`) of a job of about ``steps`` inner-loop
-    steps, counting the work to come as a few times that (the kernels then run compiled once
-    that pays for numba's import, or, once numba is loaded, for a kernel's cache load)."""
-    return 4.0 * steps
+    steps: the steps themselves (a job runs compiled once they would cost the interpreter
+    about what numba's start costs, or, once numba is loaded, a kernel's cache load). The
+    exploration counts the work done and the work its pending rows will take
+    (:meth:`_Exploration.expected_work`), not a guess of the work to come: a model whose whole
+    exploration costs the interpreter less than numba's start never loads numba."""
+    return float(steps)
 
 
 def explore(net: Net, *, allow_wait: bool = False, max_states: int = DEFAULT_MAX_STATES,
@@ -240,6 +245,7 @@ class _Exploration:
     CAPACITY = 1 << 17  # states the buffers start with (4 times as many edges): zeros not touched until used
     INTERPRETED_ROWS = 256  # rows per call of the interpreted kernel (the choice is made again after)
     CHUNK_STEPS = 32_000_000  # inner-loop steps of a chunk of rows (between the kernel's checkpoints)
+    NUMPY_CELLS = 1 << 20  # rows x transitions of one call of the numpy exploration (its arrays' size)
 
     def __init__(self, net: Net, arcs: _Arcs, hasher: MarkingHasher, allow_wait: bool, dtype, idx_dtype,
                  mult_dtype) -> None:
@@ -264,9 +270,12 @@ class _Exploration:
         self.tables = arcs.kernel_tables()
         self.inc = (arcs.inc_ptr, arcs.inc_count, arcs.inc_place)
         # inner-loop steps so far (per row its places and transitions, per firing one, per new
-        # marking its places); the work to come is a few times that (compiled or not)
+        # marking its places); with the pending rows, the expected work (expected_work)
         self.work = 0
         self.rows = 0  # rows explored so far
+        self._keys = np.zeros(0, dtype=np.uint64)  # the numpy chunks' lookup: H1 of states 0.._known - 1, sorted
+        self._ids = np.zeros(0, dtype=np.int64)
+        self._known = 0
 
     @property
     def states(self) -> tuple:
@@ -310,24 +319,126 @@ class _Exploration:
         self._grow_table()
 
     def step(self, check_traps: bool) -> int:
-        """One call of the kernel (compiled once the work pays for it; interpreted, a few rows at
-        a time, no more than the work left until the compiled kernel pays, so that it takes over
-        then); the compiled kernel checks for traps at the end with ``check_traps``. Returns its
-        status (``explore_kernels.DONE``, ...)."""
+        """One call of the kernel (compiled once the expected work pays for it; else its work by
+        numpy, :meth:`_numpy_rows`, a few rows at a time, no more than the work left until the
+        compiled kernel pays, so that it takes over then); the compiled kernel checks for traps
+        at the end with ``check_traps``. Returns its status (``explore_kernels.DONE``, ...)."""
         K = explore_kernels
         c = self.ctl
-        run = K.explore_rows.for_work(kernel_units(self.work))
+        run = K.explore_rows.for_work(kernel_units(self.expected_work()))
         r0, n0, e0 = int(c[K.ROW]), self.n, self.e
         interpreted = run is K.explore_rows.py
         c[K.ROW_LIMIT] = r0 + self._interpreted_rows() if interpreted else np.iinfo(np.int64).max
         c[K.TRAPS] = check_traps and not interpreted
         with np.errstate(over="ignore"):  # the hashes and token removals wrap around (uint64), as meant
-            status = int(run(*(g.a for g in self.states), *(g.a for g in self.edges), self.words, c, *self.tables,
-                             self.delta_h1, self.delta_h2, *self.inc, self.arcs.inc_add(self.M.a.dtype), *self.scratch))
+            if interpreted:  # the kernel's work by numpy, a chunk of rows at once (the same arrays)
+                status = self._numpy_rows()
+            else:
+                status = int(run(*(g.a for g in self.states), *(g.a for g in self.edges), self.words, c, *self.tables,
+                                 self.delta_h1, self.delta_h2, *self.inc, self.arcs.inc_add(self.M.a.dtype),
+                                 *self.scratch))
         P, rows = self.M.a.shape[1], int(c[K.ROW]) - r0
         self.rows += rows
         self.work += (P + self.T) * rows + self.e - e0 + P * (self.n - n0)  # a new marking: a copy of P places
         return status
+
+    def _numpy_rows(self) -> int:
+        """What one call of the interpreted kernel does (:func:`explore_kernels.explore_rows`:
+        the rows from ``ctl[ROW]`` up to its next checkpoint or ``ctl[ROW_LIMIT]``, then the
+        checkpoint), by numpy: the firings of all those rows at once
+        (:func:`explore_kernels.chunk_firings`), their successors looked up among the states'
+        sorted ``H1``, new ones numbered in the order the kernel meets them. Returns the
+        kernel's status; the buffers grow here, and the hash table for the states added."""
+        K, c, a = explore_kernels, self.ctl, self.arcs
+        r, n, e = int(c[K.ROW]), self.n, self.e
+        stop = min(int(c[K.CHECK]), int(c[K.ROW_LIMIT]), r + max(1, self.NUMPY_CELLS // max(self.T, 1)))
+        kinds, rows, trans, mult, flag, h1, h2 = K.chunk_firings(
+            self.M.a[r:stop].astype(np.int64), self.H1.a[r:stop], self.H2.a[r:stop], a.n_in, a.in_place, a.in_weight,
+            a.n_inh, a.inh_place, a.inh_weight, a.immediate, a.action, a.kernel_priority, a.cap, self.delta_h1,
+            self.delta_h2, self.allow_wait)
+        self.kinds.a[r:stop] = kinds
+        self._learn(n)
+        dst, first = self._look_up(h1, h2, n)
+        m = len(first)  # new states n .. n + m - 1, first reached by the firings ``first``
+        new = K.successors(self.M.a[rows[first] + r], trans[first], a.inc_ptr, a.inc_count, a.inc_place, a.inc_value)
+        for g in self.states:
+            g.ensure(n + m)
+        for g in self.edges:
+            g.ensure(e + len(rows))
+        self.M.a[n:n + m] = new
+        self.H1.a[n:n + m], self.H2.a[n:n + m] = h1[first], h2[first]
+        self.parent.a[n:n + m] = e + first
+        for g, values in zip(self.edges, (rows + r, trans, dst, mult, flag)):
+            g.a[e:e + len(rows)] = values
+        self._note_tokens(new, n)
+        c[K.ROW], c[K.N], c[K.E] = stop, n + m, e + len(rows)
+        self._grow_table()
+        if n + m > c[K.MAX_STATES]:
+            return K.FULL
+        return self._checkpoint() if stop == c[K.CHECK] else K.LIMIT
+
+    def _note_tokens(self, new: np.ndarray, n: int) -> None:
+        """As the kernel does for the new markings ``new`` (states ``n, n + 1, ...``): the most
+        tokens in a place (``ctl[TOP]``) and the first marking over the token bound and its first
+        such place (``ctl[OVER_STATE]``, ``ctl[OVER_PLACE]``), unless one was found before (every
+        other marking is within both, so a place over them is one the firing changed)."""
+        K, c = explore_kernels, self.ctl
+        if not len(new):
+            return
+        c[K.TOP] = max(int(c[K.TOP]), int(new.max()))
+        over = new > min(int(c.view(np.uint64)[K.BOUND]), 2**63 - 1)
+        if c[K.OVER_STATE] < 0 and over.any():
+            s = int(np.argmax(over.any(axis=1)))
+            c[K.OVER_STATE], c[K.OVER_PLACE] = n + s, int(np.argmax(over[s]))
+
+    def _learn(self, n: int) -> None:
+        """Add the states from ``_known`` to ``n`` (found by the compiled kernel or by the last
+        chunk) to the sorted lookup keys."""
+        if n > self._known:
+            keys = np.r_[self._keys, self.H1.a[self._known:n]]
+            ids = np.r_[self._ids, np.arange(self._known, n)]
+            order = np.argsort(keys, kind="stable")
+            self._keys, self._ids, self._known = keys[order], ids[order], n
+
+    def _look_up(self, h1: np.ndarray, h2: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The states of the successors with hashes ``h1``, ``h2`` (in firing order): known ones by
+        their ``H1``, new ones numbered from ``n`` in the order first met; sets ``ctl[MERGED]`` when
+        a successor's ``h2`` differs from its state's (two markings merged, as the kernel's check).
+        Returns ``(dst, first)``: per firing its state, and the firings that first reach the new
+        states."""
+        pos = np.minimum(np.searchsorted(self._keys, h1), max(len(self._keys) - 1, 0))
+        known = (self._keys[pos] == h1) if len(self._keys) else np.zeros(len(h1), dtype=bool)
+        dst = np.where(known, self._ids[pos] if len(self._ids) else 0, -1)
+        merged = bool((self.H2.a[dst[known]] != h2[known]).any())
+        fresh = np.flatnonzero(~known)
+        keys, where, inverse = np.unique(h1[fresh], return_index=True, return_inverse=True)
+        order = np.argsort(where, kind="stable")  # new states in the order first met
+        number = np.empty(len(keys), dtype=np.int64)
+        number[order] = np.arange(len(keys))
+        dst[fresh] = n + number[inverse.ravel()]
+        first = fresh[where[order]]
+        merged |= bool((h2[fresh] != h2[first][number[inverse.ravel()]]).any())
+        if merged:
+            self.ctl[explore_kernels.MERGED] = 1
+        return dst, first
+
+    def _checkpoint(self) -> int:
+        """The kernel's checkpoint at the end of a chunk of rows (``ctl[ROW] == ctl[CHECK]``): a
+        level that ends starts the next (or the exploration is done); returns ``LEVEL`` /
+        ``CHECKPOINT`` when the kernel would stop there, else ``LIMIT`` (go on)."""
+        K, c = explore_kernels, self.ctl
+        r, n = int(c[K.ROW]), int(c[K.N])
+        ended = r == c[K.LEVEL_END]
+        if ended:
+            if c[K.LEVEL_END] == n:
+                return K.DONE
+            c[K.LEVELS] += 1
+            c[K.LEVEL_END] = n
+        c[K.CHECK] = min(r + int(c[K.CHUNK]), int(c[K.LEVEL_END]))
+        c[K.N_CHUNK] = n
+        if (ended and c[K.EACH_LEVEL]) or c[K.TOP] > c[K.TOP_LIMIT] or c[K.OVER_STATE] >= 0 or c[K.MERGED]:
+            return K.LEVEL if ended else K.CHECKPOINT
+        return K.LIMIT
 
     def raise_on_limits(self, status: int, max_states: int, token_bound: int) -> None:
         """Raise past the indexable states or ``max_states``; at the end of a chunk of rows (the
@@ -363,15 +474,23 @@ class _Exploration:
             limit = min(limit, mult_max)
         self.ctl[K.TOP_LIMIT] = min(limit, 2**63 - 1)
 
+    def _steps_per_row(self) -> float:
+        """The inner-loop steps per row so far (before any row: its places and transitions, one
+        new marking's copy and one firing)."""
+        return self.work / self.rows if self.rows else 2 * self.M.a.shape[1] + self.T + 1
+
+    def expected_work(self) -> float:
+        """The work done plus the work of the rows found but not yet explored, at the steps per
+        row so far: what the exploration will cost at least, about (it grows as the frontier
+        does; a large state space shows within its first levels)."""
+        return self.work + (self.n - int(self.ctl[explore_kernels.ROW])) * self._steps_per_row()
+
     def _interpreted_rows(self) -> int:
         """Rows for the next call of the interpreted kernel: up to :data:`INTERPRETED_ROWS`, fewer
-        when the work so far is close to that from which the kernel runs compiled (at the steps
-        per row so far; before any row, its places and transitions, one new marking's copy and
-        one firing)."""
-        steps = jit.compiles_from() / kernel_units(1.0) - self.work  # steps left until then
-        P = self.M.a.shape[1]
-        per_row = self.work / self.rows if self.rows else 2 * P + self.T + 1
-        return int(min(self.INTERPRETED_ROWS, max(1.0, np.ceil(steps / max(per_row, 1)))))
+        when the expected work is close to that from which the kernel runs compiled (at the
+        steps per row so far)."""
+        steps = jit.compiles_from() / kernel_units(1.0) - self.expected_work()  # steps left until then
+        return int(min(self.INTERPRETED_ROWS, max(1.0, np.ceil(steps / max(self._steps_per_row(), 1)))))
 
     def _grow_table(self) -> bool:
         """A larger hash table, when the next batch might fill it past 3/4 (the kernel fills it)."""

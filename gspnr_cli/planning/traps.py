@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.planning.explain import short_name
@@ -59,6 +58,8 @@ def unsafe_left(ss: StateSpace, max_rounds: int) -> int:
 
 def raise_trap(ss: StateSpace) -> None:
     """Find the closed vanishing SCCs and raise on the first (no-op when there is none)."""
+    from scipy.sparse.csgraph import connected_components  # (only here: scipy.sparse.linalg comes with it, 0.1 s)
+
     van = ss.kind == VANISHING
     fire = ss.flag == FIRE
     s, d = ss.src[fire], ss.dst[fire]
