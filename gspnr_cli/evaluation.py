@@ -60,7 +60,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from gspnr_cli.control.controllers import Controller, TimedController
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.model.net import RANDOM, TIMED
 from gspnr_cli.planning.linear import SOLVERS, LinearSystem, Progress, quiet
 from gspnr_cli.planning.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
@@ -69,7 +69,7 @@ from gspnr_cli.planning.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE
 from gspnr_cli.planning.solvers import heavy_states
 
 
-__all__ = ["Evaluation", "evaluate", "OBJECTIVES", "markov_chain", "firing_matrix"]
+__all__ = ["Evaluation", "evaluate", "check_options", "OBJECTIVES", "markov_chain", "firing_matrix"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -420,8 +420,8 @@ def _check_within(controller: Controller, objective: str, until: str | None, wit
         if objective != "probability" or until is None:
             raise GspnrError("within (a time bound) goes with objective probability and a target (until)")
     elif isinstance(controller, TimedController):
-        raise GspnrError(f"{controller.name}: a time-dependent policy (solve --within) is evaluated with "
-                         f"--objective probability --until PRED --within T")
+        raise ParameterError(literal(f"{controller.name}: ") + "a time-dependent policy (solve {}) is evaluated "
+                             "with {} probability {} PRED {} T", "within", "objective", "until", "within")
 
 
 def _within(mdp: MDP, controller: Controller, target: np.ndarray, within: float, stats: dict) -> np.ndarray:
@@ -457,10 +457,10 @@ def _total(ss: StateSpace, mdp: MDP, P: sp.csr_matrix, r: np.ndarray, cls: _Clas
     if undefined[0]:
         reach = _reachable_from_initial(P)
         s = int(np.flatnonzero(bad & reach & (r != 0))[0])
-        raise GspnrError(
+        raise ParameterError(literal(
             f"total reward is infinite or undefined for this policy: it reaches a recurrent class "
             f"that earns reward forever, e.g. at marking {_marking_text(ss, mdp, s)} (reward "
-            f"{r[s]:g} per step); use --objective discounted or --objective average")
+            f"{r[s]:g} per step); ") + "use {} discounted or {} average", "objective", "objective")
     v = np.zeros(mdp.n_states)
     T = np.flatnonzero(~rec & ~undefined)  # their successors are never undefined
     if len(T):

@@ -94,11 +94,12 @@ def validate(files: list[str] = typer.Argument(..., help="Net, map, mission or n
 
 
 def _net_warnings(net, doc, map_doc) -> list[str]:
-    """The structural warnings of a net (:func:`gspnr_cli.model.analysis.structural_warnings`),
-    then, for a mission over a map, the map's (:mod:`gspnr_cli.model.map_checks`)."""
+    """The structural warnings of a net (:func:`gspnr_cli.model.analysis.structural_warnings`,
+    naming options), then, for a mission over a map, the map's (:mod:`gspnr_cli.model.map_checks`)."""
+    from gspnr_cli.errors import options_text
     from gspnr_cli.model.analysis import structural_warnings
 
-    out = structural_warnings(net)
+    out = [options_text(w) for w in structural_warnings(net)]
     if doc.kind == "mission":
         from gspnr_cli.io import load_document
         from gspnr_cli.model.map_checks import mission_map_warnings

@@ -9,7 +9,7 @@ from rich.table import Table
 
 from gspnr_cli.cli.common import MapOpt, check_number, command, emit_json, err, load, out, progress
 from gspnr_cli.cli.options import GammaOpt, Objective, check_discount, discount_text
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, options_text
 from gspnr_cli.planning.options import DEFAULT_EPSILON, DEFAULT_MAX_STATES, DEFAULT_TOKEN_BOUND
 
 
@@ -101,7 +101,8 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
     s = dict(result.summary)
     if output is not None:
         s["output"] = output
-    s["warnings"] = _warnings(net, result, untimed, rewards=objective not in ("probability", "time"))
+    s["warnings"] = [options_text(w) for w in _warnings(net, result, untimed,
+                                                        rewards=objective not in ("probability", "time"))]
     for w in s["warnings"]:
         err.print(f"warning: {w}", markup=False)
     if json_out:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.planning.mdp import MDP
 from gspnr_cli.planning.policy import Policy
 from gspnr_cli.planning.reachability import StateSpace
@@ -230,7 +230,7 @@ def from_policy(policy: Policy, ss: StateSpace, mdp: MDP, name: str = "policy") 
     ------
     GspnrError
         A policy from another net (``net_id``), or one solved with other exploration options
-        (``--allow-wait``), which shows as different states; a policy naming an action that is
+        (``allow_wait``), which shows as different states; a policy naming an action that is
         not enabled in its state.
 
     Example
@@ -248,8 +248,8 @@ def from_policy(policy: Policy, ss: StateSpace, mdp: MDP, name: str = "policy") 
             np.array_equal(policy.kind, mdp.state_kind))
     if not same:
         wait = bool(policy.params.get("allow_wait", False))
-        raise GspnrError(f"{name}: the policy's states do not match this net's MDP "
-                         f"(the policy was solved {'with' if wait else 'without'} --allow-wait)")
+        raise ParameterError(literal(f"{name}: the policy's states do not match this net's MDP (the policy was "
+                                     f"solved {'with' if wait else 'without'} ") + "{})", "allow_wait")
     cs = mdp.choice_state
     match = mdp.code == policy.action[cs]
     if np.bincount(cs[match], minlength=mdp.n_states).min(initial=1) != 1:

@@ -41,7 +41,7 @@ from gspnr_cli.io.source import Source, load
 from gspnr_cli.model.net import RANDOM, RESOURCE, ROBOT, TIMED, Net
 from gspnr_cli.planning.reachability import StateSpace
 
-__all__ = ["ExecutionFile", "load_execution", "execution_from_source", "check_interfaces", "KIND"]
+__all__ = ["ExecutionFile", "load_execution", "execution_from_source", "check_interfaces", "servers_of_config", "KIND"]
 
 KIND = "execution"
 RUNTIME = ("robot", "namespace", "place", "transition", "mean")

@@ -10,14 +10,15 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, Spelled
 from gspnr_cli.io import netjson
 from gspnr_cli.io.source import Source, load, parse, read_text
 from gspnr_cli.io.validation import show, validation_errors
 from gspnr_cli.model.net import Net
 from gspnr_cli.model.spec import KINDS, MapFile, MissionFile, NetFile, infer_kind
 
-__all__ = ["Document", "document_from_source", "load_document", "load_net", "net_from_documents"]
+__all__ = ["Document", "document_from_source", "load_document", "load_net", "net_from_documents",
+           "CHECKED_LATER", "EXECUTION_KIND", "RULES_KIND"]
 
 
 @dataclass
@@ -119,6 +120,13 @@ def _xml_document(xml: Any, expect: str | None) -> Document:
     return Document(kind, Source(xml.name, xml.text, None, {(): xml.where(xml.root)}, "xml"), net)
 
 
+def _not_a_net(source: Source, template: str, use: Spelled) -> ParameterError:
+    """The refusal of a document that is not a net, at its top, with how to use it instead (a
+    library call, or the command line's command)."""
+    line, col = source.where(())
+    return ParameterError(template, use, file=source.name, line=line, col=col)
+
+
 def net_from_documents(doc: Document, map_doc: Document | None = None) -> Net:
     """The net a document describes (a mission is composed over ``map_doc`` or its own map)."""
     from gspnr_cli.model.compose import compose_mission, compose_net_file
@@ -128,10 +136,12 @@ def net_from_documents(doc: Document, map_doc: Document | None = None) -> Net:
     if doc.kind == "net":
         return compose_net_file(doc.model, doc.source)
     if doc.kind == "map":
-        raise doc.source.error((), "this is a map: compose a mission over it (gspnr compose MISSION --map MAP)")
+        raise _not_a_net(doc.source, "this is a map: compose a mission over it ({})",
+                         Spelled("load_net(MISSION, map_path=MAP)", "gspnr compose MISSION --map MAP"))
     if doc.kind == RULES_KIND:
-        raise doc.source.error((), "this is a policy-rules file, not a net: use it with "
-                                   "gspnr simulate/evaluate NET --policy FILE")
+        raise _not_a_net(doc.source, "this is a policy-rules file, not a net: use it with {}",
+                         Spelled("gspnr_cli.control.rules_file.load_rules(FILE, net)",
+                                 "gspnr simulate/evaluate NET --policy FILE"))
     mission: MissionFile = doc.model
     if map_doc is None and mission.map:
         map_path = os.path.normpath(str(doc.source.directory / mission.map))

@@ -32,7 +32,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Mapping
 
-from gspnr_cli.errors import ParameterError, literal
+from gspnr_cli.errors import ParameterError, Spelled, literal
 from gspnr_cli.io.xml import ArcSet, Constants, XmlFile, as_count, evaluate, place_def, unique_names
 from gspnr_cli.model.net import INFINITE, Net, PlaceDef, TransitionDef, build_net
 
@@ -56,8 +56,11 @@ def from_pnpro(xml: XmlFile, page: str | None = None,
         raise xml.error(root, "the project has no <gspn> page" + (f" (it has: {', '.join(others)})" if others else ""))
     if page is None:
         if len(pages) > 1:
-            raise xml.error(root, f"the project has {len(pages)} GSPN pages ({listing}): choose one with "
-                                  f"--page NAME (gspnr import FILE --page NAME -o net.json)")
+            line, col = xml.where(root)
+            raise ParameterError(literal(f"the project has {len(pages)} GSPN pages ({listing}): choose one with ")
+                                 + "{} NAME ({})", "page", Spelled("import_net(FILE, page=NAME)",
+                                                                    "gspnr import FILE --page NAME -o net.json"),
+                                 file=xml.name, line=line, col=col)
         g = pages[0]
     else:
         matching = [g for g in pages if g.get("name", "") == page]

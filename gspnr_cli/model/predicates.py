@@ -26,7 +26,7 @@ from typing import Callable
 
 import numpy as np
 
-from gspnr_cli.errors import GspnrError, ParameterError, literal
+from gspnr_cli.errors import ParameterError, literal
 from gspnr_cli.model.names import did_you_mean
 
 __all__ = ["Predicate", "PredicateError", "parse_predicate", "OPERATORS"]
@@ -63,10 +63,6 @@ class PredicateError(ParameterError):
         self.problem = problem
         self.column = column
         self.text = text
-
-    def as_options(self) -> str:
-        """The message with ``what`` as its option, on one line as ``str`` gives it."""
-        return str(GspnrError(super().as_options()))
 
 
 @dataclass(frozen=True)

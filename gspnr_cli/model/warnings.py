@@ -1,7 +1,7 @@
 """Reward warnings: rewards a net can never pay, and nets without any reward.
 
 A place reward accrues only while time passes with the place marked: in a tangible marking
-(or, with ``--allow-wait``, in a vanishing one where the team chose to wait). A transition
+(or, with ``allow_wait``, in a vanishing one where the team chose to wait). A transition
 reward is paid only when the transition fires. A reward that can never be paid is not an
 error (the net is valid), but it usually means a modelling mistake: a sweep over its value
 gives the same result in every cell.
@@ -17,7 +17,7 @@ Two ways to decide it:
     exact);
   * a place is *left in zero time* when an immediate transition takes it as its only input
     (weight 1, no inhibitor arc): whenever the place is marked that transition is enabled,
-    the marking is vanishing, and time never passes there (except, with ``--allow-wait``,
+    the marking is vanishing, and time never passes there (except, with ``allow_wait``,
     when an action and a timed transition are both enabled).
 
 - :func:`state_space_warnings` decides exactly from the reachable markings ``solve`` computed
@@ -29,6 +29,10 @@ are the net's reward entries when its provenance lists them (``provenance["rewar
 ``{target, pattern, value, per_token, members}`` per entry of the mission's ``rewards:``, the
 names it matched), else as ``info`` lists them (same target kind, value and ``per_token``), so
 that two entries of the same value are then judged together.
+
+A warning is a ``str``; one that names a parameter (``allow_wait``) is a
+:class:`~gspnr_cli.errors.ParameterText`, which the command line prints with its options
+(``--allow-wait``).
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from gspnr_cli.errors import ParameterText, literal
 from gspnr_cli.model.net import ACTION, TIMED, Net
 
 SHOW = 3  # names listed per warning
@@ -133,32 +138,33 @@ def _lead(net: Net, g: dict[str, Any]) -> str:
 
 
 def _place_reason(net: Net, g: dict[str, Any], unmarked: np.ndarray, exits: np.ndarray | None,
-                  never: str, allow_wait: bool) -> str:
-    """Why no member of a place group accrues: never marked, and/or left in zero time."""
+                  never: str, allow_wait: bool) -> ParameterText:
+    """Why no member of a place group accrues: never marked, and/or left in zero time (naming
+    the parameter ``allow_wait`` when waiting would let time pass)."""
     m = np.asarray(g["members"])
     one = len(m) == 1
-    parts = []
+    parts, parameters = [], []
     if unmarked[m].any():
-        parts.append(never + (" it" if one else " " + ("them" if unmarked[m].all() else
-                                                     _some(_names(net, g, m[unmarked[m]].tolist()), 2))))
+        parts.append(literal(never + (" it" if one else " " + ("them" if unmarked[m].all() else
+                                                             _some(_names(net, g, m[unmarked[m]].tolist()), 2)))))
     left = m[~unmarked[m]]
     if len(left):
         it = "it" if len(left) == 1 else "them"
-        text = f"robots leave {it} in zero time"
+        text = literal(f"robots leave {it} in zero time")
         notes = []
         if exits is not None:
             t = int(exits[left[0]])
             kind = "an action" if net.kind[t] == ACTION else "an immediate transition"
             eg = f"'{net.transitions[t]}'" if len(set(exits[left].tolist())) == 1 else f"e.g. '{net.transitions[t]}'"
-            notes.append(f"{kind}, {eg}, is enabled whenever {'it is' if len(left) == 1 else 'one is'} marked")
+            notes.append(literal(f"{kind}, {eg}, is enabled whenever {'it is' if len(left) == 1 else 'one is'} marked"))
         else:
-            notes.append(f"every reachable marking that marks {it} is vanishing")
+            notes.append(literal(f"every reachable marking that marks {it} is vanishing"))
         if not allow_wait and (exits is None or (net.kind[exits[left]] == ACTION).all()):
-            notes.append("time passes there only with --allow-wait, where an action and a timed transition "
-                         "are both enabled")
+            notes.append("time passes there only with {}, where an action and a timed transition are both enabled")
+            parameters.append("allow_wait")
         text += f" ({'; '.join(notes)})" if notes else ""
         parts.append(text)
-    return "; ".join(parts)
+    return ParameterText("; ".join(parts), *parameters)
 
 
 def no_reward_warning(net: Net) -> list[str]:
@@ -175,7 +181,8 @@ def _warn(net: Net, place_ok: np.ndarray, unmarked: np.ndarray, fired: np.ndarra
     for g in _groups(net):
         if g["target"] == "place":
             if not place_ok[g["members"]].any():
-                out.append(f"{_lead(net, g)}: {_place_reason(net, g, unmarked, exits, never, allow_wait)}")
+                reason = _place_reason(net, g, unmarked, exits, never, allow_wait)
+                out.append(ParameterText(literal(f"{_lead(net, g)}: ") + reason.template, *reason.parameters))
         elif not fired[g["members"]].any():
             out.append(f"{_lead(net, g)}: {never_t}")
     return out + no_reward_warning(net)

@@ -11,7 +11,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from gspnr_cli import jit
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.planning import graphs
 from gspnr_cli.planning.bellman import average_sweeps, row_self_loops, unit_successors, unsigned, zero_time_greedy
 from gspnr_cli.planning.graphs import index_dtype
@@ -191,11 +191,11 @@ def _time_divergence(mdp: MDP, maximize: bool, describe: Callable[[int], str] | 
         bad = mean > tol if maximize else mean < -tol
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise GspnrError(
+            raise ParameterError(literal(
                 f"long-run average is unbounded: from {_state_text(int(states[i]), describe)} the robots can "
                 f"loop through immediate choices that earn {'positive' if maximize else 'negative'} reward "
                 f"({mean[i]:.6g} per choice on average) without time passing, as often as they like between timed "
-                f"steps; use --objective discounted")
+                f"steps; ") + "use {} discounted", "objective")
     return mec, internal, leave
 
 

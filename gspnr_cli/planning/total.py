@@ -6,7 +6,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import ParameterError, literal
 from gspnr_cli.planning.mdp import MDP, RANDOM_SWITCH, WAIT, maximal_end_components
 from gspnr_cli.planning.quotient import expand, pi_transient, quotient, stay_or_first
 from gspnr_cli.planning.solution import Solution
@@ -28,7 +28,8 @@ def solve_total(mdp: MDP, maximize: bool = True, epsilon: float = 1e-6,
     bad = internal & (mdp.reward != 0)
     if bad.any():
         c = int(np.flatnonzero(bad)[0])
-        raise GspnrError(_unbounded_message(mdp, c, describe, transitions))
+        raise ParameterError(literal(_unbounded_message(mdp, c, describe, transitions)) + "; use {} discounted or {} "
+                             "average", "objective", "objective")
     k = int(mec.max()) + 1 if (mec >= 0).any() else 0
     Q, row_start, reward, origin, node = quotient(mdp, mec, internal, mdp.reward, np.zeros(k))
     start = stay_or_first(origin, row_start)
@@ -54,5 +55,4 @@ def _unbounded_message(mdp: MDP, c: int, describe: Callable[[int], str] | None =
     else:
         what = "stay"
     return (f"total reward is unbounded or undefined: in {where} the robots can {what} and come back to it "
-            f"forever, so the reward adds up without end (no dead marking stops it); use --objective "
-            f"discounted or --objective average")
+            f"forever, so the reward adds up without end (no dead marking stops it)")

@@ -21,7 +21,7 @@ import numpy as np
 from gspnr_cli.errors import GspnrError
 from gspnr_cli.io.files import make_dirs
 
-__all__ = ["summary_bytes", "timeseries_bytes", "traces_bytes", "write_outputs", "check_output_dir"]
+__all__ = ["summary_bytes", "timeseries_bytes", "traces_bytes", "write_outputs", "check_output_dir", "jsonable"]
 
 CSV_COLUMNS = ("policy", "quantity", "time", "mean", "std", "q05", "q50", "q95")
 

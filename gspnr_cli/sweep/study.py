@@ -20,7 +20,9 @@ from gspnr_cli.sweep.study_file import KEY_FORMS, METRICS, SOLVED, parse_key, re
 
 FORMAT = "gspnr-sweep/1"
 SOLVER_KEYS = ("objective", "gamma", "allow_wait")
-__all__ = ["FORMAT", "KEY_FORMS", "METRICS", "SOLVED", "Param", "Study", "load_study", "parse_key"]
+__all__ = ["FORMAT", "KEY_FORMS", "METRICS", "SOLVED", "Param", "Study", "load_study", "parse_key",
+           "apply_to_base", "apply_to_map", "canonical", "cell_do", "cell_id", "cell_seed", "glob_indices",
+           "matching_edge", "matching_rewards", "matching_robots"]
 
 @dataclass(frozen=True)
 class Param:

@@ -914,6 +914,55 @@ def test_an_error_naming_a_very_long_path_shortens_it_in_the_middle(tmp_path):
     assert f"({len(path):,} characters)" in line
 
 
+def test_a_parameter_error_without_a_file_is_one_line_as_its_library_message():
+    from gspnr_cli.errors import ParameterError, literal, shorten_path
+
+    path = "d/" * 2000 + "x.yaml"
+    e = ParameterError("{} " + literal(f"'{path}' cannot be read\n(it is a directory)"), "log")
+    assert str(e) == f"log '{shorten_path(path)}' cannot be read (it is a directory)"
+    assert e.as_options() == "--" + str(e)  # the same line, the parameter named as its option
+    assert len(e.as_options()) < 200 and "\n" not in e.as_options()
+
+
+def test_a_text_or_a_hint_spelled_for_the_library_and_for_the_command_line():
+    import json
+    import pickle
+
+    from gspnr_cli.errors import ParameterError, ParameterText, Spelled, literal, options_text
+
+    w = ParameterText(literal("{odd} place: ") + "time passes only with {}", "allow_wait")
+    assert (w, w.as_options()) == ("{odd} place: time passes only with allow_wait",
+                                   "{odd} place: time passes only with --allow-wait")
+    assert options_text(w) == w.as_options() and options_text("plain text") == "plain text"
+    back = pickle.loads(pickle.dumps(w))  # a warning crosses process boundaries intact
+    assert (back, back.as_options()) == (w, w.as_options())
+    assert json.loads(json.dumps([w])) == [str(w)]
+    e = ParameterError("compose a mission over it ({})", Spelled("compose_mission", "gspnr compose MISSION --map MAP"),
+                       file="m.yaml", line=3, col=1)
+    assert str(e) == "m.yaml:3:1: compose a mission over it (compose_mission)"
+    assert e.as_options() == "m.yaml:3:1: compose a mission over it (gspnr compose MISSION --map MAP)"
+
+
+def test_a_map_or_a_rules_file_given_as_a_net_says_how_to_use_it():
+    from conftest import invoke
+    from gspnr_cli import load_net
+    from gspnr_cli.errors import ParameterError
+
+    for rel, library, command_line in [
+            ("maps/three_rooms.yaml", "compose a mission over it (load_net(MISSION, map_path=MAP))",
+             "compose a mission over it (gspnr compose MISSION --map MAP)"),
+            ("models/solar_farm_handcrafted.yaml",
+             "not a net: use it with gspnr_cli.control.rules_file.load_rules(FILE, net)",
+             "not a net: use it with gspnr simulate/evaluate NET --policy FILE")]:
+        path = str(ROOT / rel)
+        with pytest.raises(ParameterError) as info:
+            load_net(path)
+        assert str(info.value).startswith(f"{path}:") and str(info.value).endswith(library)
+        assert info.value.as_options() == str(info.value).replace(library, command_line)
+        r = invoke("info", path)
+        assert r.exit_code == 2 and _errors(r) == [f"error: {info.value.as_options()}"]
+
+
 def test_reward_patterns_and_node_names_that_match_nothing_say_what_was_meant(tmp_path):
     from conftest import invoke
 

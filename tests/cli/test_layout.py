@@ -189,3 +189,36 @@ def test_every_module_lists_its_public_names_in_all():
     assert stale == [], f"define __all__ now or are gone (drop them from NO_ALL_YET): {stale}"
     unbound = sorted((m, n) for m, (_, names, bound) in found.items() for n in names or () if n not in bound)
     assert unbound == [], f"names in __all__ that the module neither defines nor imports: {unbound}"
+
+
+def _names_imported_from(mods: dict[str, Path]) -> dict[str, set[tuple[str, str]]]:
+    """Package module -> ``(name, importer)`` for every name another package module imports from
+    it (``from gspnr_cli.x import a, b``, relative and lazy imports included; submodules and
+    private ``_names`` left out)."""
+    out: dict[str, set[tuple[str, str]]] = {}
+    for importer, path in mods.items():
+        pkg = importer if path.name == "__init__.py" else importer.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            base = node.module or ""
+            if node.level:
+                up = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                base = ".".join(up + ([node.module] if node.module else []))
+            if base not in mods or base == importer:
+                continue
+            for a in node.names:
+                if not a.name.startswith("_") and f"{base}.{a.name}" not in mods:
+                    out.setdefault(base, set()).add((a.name, importer))
+    return out
+
+
+def test_names_other_modules_import_are_in_all():
+    mods = _modules()
+    listed = {name: _all_names(path)[1] for name, path in mods.items()
+              if path in set(_all_modules().values())}  # cli/ modules (no __all__ rule) left out
+    imported = _names_imported_from(mods)
+    unlisted = sorted(f"{module}.{name} (imported by {importer})" for module, names in listed.items()
+                      if names is not None  # built by code (the package root): not checked by name
+                      for name, importer in imported.get(module, ()) if name not in names)
+    assert unlisted == [], f"names other modules import but __all__ does not list: {unlisted}"

@@ -570,3 +570,31 @@ def test_evaluate_defaults_to_the_objective_solve_defaults_to(tmp_path):
     out = json.loads(r.stdout)
     ev = out["policies"]["p"]
     assert out["objective"] == "discounted" and abs(ev["value"] - json.loads(s.stdout)["value"]) < 1e-5
+
+
+def test_refusals_name_parameters_and_the_command_line_its_options(root):
+    """The library's refusals name its parameters (``objective``, ``within``, ``allow_wait``);
+    ``as_options()``, which the command line prints, names the options instead."""
+    nav = load_net(str(root / "models/navigation.yaml"))
+    ss = explore(nav)
+    mdp = build_mdp(ss)
+    with pytest.raises(ParameterError, match=r"; use objective discounted or objective average$") as info:
+        evaluate(ss, mdp, controllers.uniform(mdp), "total")
+    assert info.value.as_options() == str(info.value).replace("use objective discounted or objective average",
+                                                              "use --objective discounted or --objective average")
+    timed = solve(nav, "probability", until="L3 >= 1", within=2.0)
+    ctl = controllers.from_policy(timed.policy, timed.states, timed.mdp, "timed")
+    with pytest.raises(ParameterError) as info:
+        evaluate(timed.states, timed.mdp, ctl, "average")
+    assert str(info.value) == ("timed: a time-dependent policy (solve within) is evaluated with objective probability "
+                               "until PRED within T")
+    assert info.value.as_options() == ("timed: a time-dependent policy (solve --within) is evaluated with --objective "
+                                       "probability --until PRED --within T")
+    team = load_net(str(root / "models/inspection_team.yaml"))
+    waiting = solve(team, "discounted", allow_wait=True)
+    ss = explore(team)  # without the wait action: other states than the policy's
+    assert ss.n_states != waiting.states.n_states
+    with pytest.raises(ParameterError, match=r"^p\.npz: the policy's states do not match this net's MDP \(the policy "
+                                             r"was solved with allow_wait\)$") as info:
+        controllers.from_policy(waiting.policy, ss, build_mdp(ss), "p.npz")
+    assert info.value.as_options().endswith("(the policy was solved with --allow-wait)")

@@ -101,8 +101,10 @@ def test_toolbox_conventions(shared_data):
 
 def test_template_pages(shared_data):
     path = str(shared_data / "pnpro/cpr_solar_farm_withglobalcounter.PNPRO")
-    with pytest.raises(GspnrError, match=r"2 GSPN pages \('navigation', 'inspection'\).*--page"):
-        import_net(path)
+    with pytest.raises(GspnrError, match=r"2 GSPN pages \('navigation', 'inspection'\): choose one with page NAME "
+                                         r"\(import_net\(FILE, page=NAME\)\)$") as info:
+        import_net(path)  # the library names its parameter, the command line its option and command
+    assert info.value.as_options().endswith(": choose one with --page NAME (gspnr import FILE --page NAME -o net.json)")
     nav = import_net(path, page="navigation")
     assert nav.name == "navigation"
     assert nav.places == ("<1>", "<2>", "Navigating_<1>_<2>")

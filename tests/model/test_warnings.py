@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 
 from gspnr_cli import load_net
 from gspnr_cli.cli import app
+from gspnr_cli.errors import options_text
 from gspnr_cli.model.warnings import possible, reward_warnings, zero_time_exits
 from gspnr_cli.planning.reachability import TANGIBLE, explore
 
@@ -101,6 +102,12 @@ def test_the_shipped_inspection_team_reward_on_empty_drones_never_accrues(root):
     net = load_net(str(root / "models/inspection_team.yaml"))
     ws = reward_warnings(net)
     assert len(ws) == 1 and "DroneEmpty" in ws[0]
+    # the library names the parameter that lets time pass there; the command line its option
+    note = "time passes there only with {}, where an action and a timed transition are both enabled)"
+    assert ws[0].endswith(note.format("allow_wait")) and "--allow-wait" not in ws[0]
+    assert options_text(ws[0]) == ws[0].replace(note.format("allow_wait"), note.format("--allow-wait"))
+    r = runner.invoke(app, ["validate", str(root / "models/inspection_team.yaml"), "--json"])
+    assert json.loads(r.stdout)["files"][0]["warnings"] == [options_text(ws[0])]
     accrues, _, _ = _exact(net)
     empty = [i for i, p in enumerate(net.places) if p.endswith("_DroneEmpty")]
     assert empty and not accrues[empty].any()

@@ -178,8 +178,10 @@ def test_total_hand_derived():
 
 def test_total_unbounded_is_refused(root):
     mdp = build_mdp(explore(load_net(str(root / "models/navigation.yaml"))))
-    with pytest.raises(GspnrError, match="total reward is unbounded.*--objective discounted"):
+    with pytest.raises(GspnrError, match="total reward is unbounded.*; use objective discounted or objective "
+                                         "average$") as info:  # the library names its parameter
         solve_total(mdp)
+    assert info.value.as_options().endswith("; use --objective discounted or --objective average")  # the CLI's
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
