@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 
 from gspnr_cli.cli.common import check_number, command, err, out
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, options_text
 
 
 @command
@@ -35,7 +35,7 @@ def report(log: str = typer.Argument(..., help="A run log (JSON Lines) written b
         raise GspnrError(f"--to {t_to:g} must be after --from {t_from:g}")
     if output is not None:
         check_output_dir(output)
-    rep = read_report(log, files=output is not None, window=(t_from, t_to))
+    rep = read_report(log, files=output is not None, window=(t_from, t_to), wording=options_text)  # --from/--to
     for w in rep.warnings:
         err.print(f"warning: {w}", markup=False)
     summary = rep.summary

@@ -20,10 +20,12 @@ What the chart shows, one row per robot, within a time window:
   robot's, is idle too);
 - each ``resume`` event (a new executor continued the log) is a dashed vertical line.
 
-The window (``--from`` / ``--to``): by default the whole run when its busiest robot has at most
-:data:`MAX_GOALS_SHOWN` goals, else the run's first span holding about that many of them
-(rounded down to 1, 2 or 5 times a power of ten); the title says which part is shown. The
-x-axis has a margin on both sides, so marks at the window's edges are drawn whole.
+The window (``window``; the command line's ``--from`` / ``--to``): by default the whole run
+when its busiest robot has at most :data:`MAX_GOALS_SHOWN` goals, else the run's first span
+holding about that many of them (rounded down to 1, 2 or 5 times a power of ten); the title says
+which part is shown (and, for a first part, that ``window`` chooses another: ``wording`` writes
+it as the command line's ``--from/--to`` with :func:`gspnr_cli.errors.options_text`). The x-axis
+has a margin on both sides, so marks at the window's edges are drawn whole.
 """
 
 from __future__ import annotations
@@ -32,9 +34,9 @@ import bisect
 import io
 import math
 import re
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
-from gspnr_cli.errors import ParameterError
+from gspnr_cli.errors import ParameterError, ParameterText, Spelled
 from gspnr_cli.execution.report import FAILED, gantt_rows, policy_text, summarize
 
 __all__ = ["gantt_layout", "gantt_png", "gantt_figure", "default_window", "place_text", "MAX_GOALS_SHOWN"]
@@ -214,28 +216,39 @@ def _tex_safe(text: Any) -> str:
     return str(text).replace("$", r"\$")
 
 
-def _title(s: dict[str, Any], lay: dict[str, Any]) -> str:
+#: The parameter that chooses the part of a run drawn (the command line: its two options).
+_WINDOW = Spelled("window", "--from/--to")
+
+
+def _title(s: dict[str, Any], lay: dict[str, Any], wording: Callable[[str], str] = str) -> str:
+    """The chart's title: the run, how it ended, the span drawn (``wording`` writes the
+    :class:`~gspnr_cli.errors.ParameterText` that says how to choose another)."""
     end = f"end: {s['end_reason']}" if s["complete"] else "incomplete log"
     (t0, t1), (lo, hi) = lay["run"], lay["window"]
     part = f"model time {lo:g} to {hi:g} of {t0:g} to {t1:g}" if (lo, hi) != (t0, t1) else \
         f"model time {t0:g} to {t1:g}"
     if lay["shortened"]:
-        part += " (first part: see --from/--to)"
+        part += wording(ParameterText(" (first part: see {})", _WINDOW))
     return f"{s.get('net_name') or 'run'}: {policy_text(s.get('policy'))} on {s.get('backend') or '?'}, {end}\n{part}"
 
 
 def gantt_png(events: list[dict[str, Any]], summary: Optional[dict[str, Any]] = None,
-              window: tuple[Optional[float], Optional[float]] = (None, None)) -> bytes:
-    """The chart :func:`gantt_layout` describes, as PNG bytes."""
-    fig = gantt_figure(events, summary, window)
+              window: tuple[Optional[float], Optional[float]] = (None, None),
+              wording: Callable[[str], str] = str) -> bytes:
+    """The chart :func:`gantt_layout` describes, as PNG bytes (``wording``: see
+    :func:`gantt_figure`)."""
+    fig = gantt_figure(events, summary, window, wording)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI, bbox_inches="tight", metadata={"Software": None})
     return buf.getvalue()
 
 
 def gantt_figure(events: list[dict[str, Any]], summary: Optional[dict[str, Any]] = None,
-                 window: tuple[Optional[float], Optional[float]] = (None, None)):
-    """The chart as a matplotlib ``Figure`` (Agg canvas, one axes)."""
+                 window: tuple[Optional[float], Optional[float]] = (None, None),
+                 wording: Callable[[str], str] = str):
+    """The chart as a matplotlib ``Figure`` (Agg canvas, one axes). ``wording`` writes the
+    title's note on a first part: ``str`` names the parameter ``window``,
+    :func:`gspnr_cli.errors.options_text` the command line's ``--from/--to``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
@@ -305,7 +318,7 @@ def gantt_figure(events: list[dict[str, Any]], summary: Optional[dict[str, Any]]
     ax.set_xlim(lo - MARGIN * span, hi + MARGIN * span)
     ax.set_xlabel("model time")
     ax.grid(axis="x", alpha=0.3)
-    ax.set_title(_tex_safe(_title(s, lay)), fontsize=10)
+    ax.set_title(_tex_safe(_title(s, lay, wording)), fontsize=10)
     handles = [Patch(facecolor=color[a], edgecolor="black", linewidth=0.4, label=_tex_safe(a))
                for a in labels[:MAX_LEGEND]]
     if len(labels) > MAX_LEGEND:

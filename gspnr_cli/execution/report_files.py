@@ -23,7 +23,7 @@ import json
 import math
 import re
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 from gspnr_cli.io.sidecar import yaml_float, yaml_str
 from gspnr_cli.execution.report import TERMINAL, measured_durations, model_means, summarize
@@ -48,16 +48,18 @@ def report_summary(events: list[dict[str, Any]], warnings: list[str]) -> dict[st
 
 def report_files(events: list[dict[str, Any]], warnings: list[str],
                  summary: Optional[dict[str, Any]] = None,
-                 window: tuple[Optional[float], Optional[float]] = (None, None)) -> dict[str, bytes]:
+                 window: tuple[Optional[float], Optional[float]] = (None, None),
+                 wording: Callable[[str], str] = str) -> dict[str, bytes]:
     """``summary.json``, ``table.md``, ``gantt.png`` and ``durations.yaml`` of a run log
     (``summary``: a :func:`report_summary` of the same events, to not compute it twice;
-    ``window``: the Gantt chart's ``(from, to)`` model times, None for the default)."""
+    ``window``: the Gantt chart's ``(from, to)`` model times, None for the default;
+    ``wording``: how the chart names ``window``, see :func:`report`)."""
     if summary is None:
         summary = report_summary(events, warnings)
     return {
         "summary.json": summary_bytes(summary),
         "table.md": table_markdown(summary).encode("utf-8"),
-        "gantt.png": gantt_png(events, summary, window),
+        "gantt.png": gantt_png(events, summary, window, wording),
         "durations.yaml": durations_yaml(events, summary),
     }
 
@@ -73,7 +75,8 @@ class Report:
 
 
 def report(path: str, files: bool = False,
-           window: tuple[Optional[float], Optional[float]] = (None, None)) -> Report:
+           window: tuple[Optional[float], Optional[float]] = (None, None),
+           wording: Callable[[str], str] = str) -> Report:
     """Read the run log at ``path`` (``gspnr execute --log``) and summarize it.
 
     Parameters
@@ -85,6 +88,10 @@ def report(path: str, files: bool = False,
     window : (float or None, float or None)
         The Gantt chart's time window (``--from``, ``--to``; None: the default,
         :func:`gspnr_cli.execution.gantt.default_window`).
+    wording : callable
+        How the chart's title writes the parameter that chooses the window when it shows a
+        long run's first part: ``str`` (the default) names it ``window``;
+        :func:`gspnr_cli.errors.options_text` as the command line's ``--from/--to``.
 
     Returns
     -------
@@ -112,12 +119,22 @@ def report(path: str, files: bool = False,
     rl = read_log(path)
     try:
         summary = report_summary(rl.events, rl.warnings)
-        out = report_files(rl.events, rl.warnings, summary, window) if files else None
-    except GspnrError as e:  # an unusable event: located by line, in this file
+        out = report_files(rl.events, rl.warnings, summary, window, wording) if files else None
+    except GspnrError as e:  # an unusable event (located by line) or window: in this file
         if e.file is None:
-            raise GspnrError(e.message, path, e.line, e.col) from None
+            raise _in_file(e, path) from None
         raise
     return Report(summary, list(rl.warnings), out)
+
+
+def _in_file(e: Exception, path: str) -> Exception:
+    """``e`` located in the file ``path`` (a :class:`~gspnr_cli.errors.ParameterError` still
+    names its parameters as the command line's options when printed there)."""
+    from gspnr_cli.errors import GspnrError, ParameterError
+
+    if isinstance(e, ParameterError):
+        return ParameterError(e.template, *e.parameters, file=path, line=e.line, col=e.col)
+    return GspnrError(e.message, path, e.line, e.col)
 
 
 # --- summary.json -----------------------------------------------------------------------------
@@ -251,11 +268,12 @@ def table_markdown(s: dict[str, Any]) -> str:
 # --- gantt.png: gspnr_cli.execution.gantt ----------------------------------------------------
 
 def gantt_png(events: list[dict[str, Any]], summary: Optional[dict[str, Any]] = None,
-              window: tuple[Optional[float], Optional[float]] = (None, None)) -> bytes:
+              window: tuple[Optional[float], Optional[float]] = (None, None),
+              wording: Callable[[str], str] = str) -> bytes:
     """The Gantt chart (:func:`gspnr_cli.execution.gantt.gantt_png`) within ``window``."""
     from gspnr_cli.execution.gantt import gantt_png as draw
 
-    return draw(events, summary, window)
+    return draw(events, summary, window, wording)
 
 
 # --- durations.yaml ---------------------------------------------------------------------------

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import ParameterError, literal
 from gspnr_cli.execution import rosenv
 
 __all__ = ["ModelClock"]
@@ -46,12 +46,13 @@ class ModelClock:
 
     def wait_for_clock(self, timeout: float) -> None:
         """With ``use_sim_time``: wait (at most ``timeout`` wall seconds) for a ``/clock``
-        message (model time 0 is its reading); :class:`GspnrError` if none came."""
+        message (model time 0 is its reading); a :class:`~gspnr_cli.errors.ParameterError`
+        naming ``use_sim_time`` (the command line: ``--use-sim-time``) if none came."""
         deadline = time.monotonic() + max(0.0, timeout)
         while self._node.get_clock().now().nanoseconds <= 0:
             if time.monotonic() >= deadline:
-                raise GspnrError(f"--use-sim-time: no /clock message (rosgraph_msgs/msg/Clock) "
-                                 f"within {timeout:g} s ({rosenv.describe_environment()}); "
-                                 f"nothing was sent")
+                raise ParameterError("{}: " + literal(f"no /clock message (rosgraph_msgs/msg/Clock) within "
+                                                      f"{timeout:g} s ({rosenv.describe_environment()}); "
+                                                      f"nothing was sent"), "use_sim_time")
             time.sleep(0.02)
         self.now()

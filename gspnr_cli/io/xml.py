@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Mapping
 
-from gspnr_cli.errors import GspnrError, ParameterError, literal
+from gspnr_cli.errors import GspnrError, ParameterError, Spelled, literal
 from gspnr_cli.model.net import ArcDef, PlaceDef
 
 __all__ = ["ArcSet", "Constants", "XML_SUFFIXES", "XmlFile", "as_count", "evaluate", "is_xml_path",
@@ -93,14 +93,18 @@ def read_xml(path: str) -> XmlFile:
     return parse_xml(*read_bytes(path))
 
 
+#: How a net becomes JANI: the library's writer, the command line's command.
+_JANI_EXPORT = Spelled("gspnr_cli.interop.jani.to_jani(net)", "gspnr export --format jani")
+
+
 def parse_xml(name: str, data: bytes | str) -> XmlFile:
     """Parse XML with expat, recording element positions; DOCTYPE and ENTITY declarations are
     refused (no entity expansion, no external resources)."""
     raw = data.encode("utf-8") if isinstance(data, str) else data
     if not looks_like_xml(raw):
         if name.lower().endswith(".jani") or b'"jani-version"' in raw[:4096]:
-            raise GspnrError("JANI is export-only (gspnr export --format jani): import reads GreatSPN "
-                             "(.PNPRO, .net/.def) and PNML files", name)
+            raise ParameterError("JANI is export-only ({}): import reads GreatSPN (.PNPRO, .net/.def) and PNML "
+                                 "files", _JANI_EXPORT, file=name)
         raise GspnrError("not an XML file: expected a GreatSPN project (.PNPRO) or a PNML file", name, 1, 1)
     parser = expat.ParserCreate()
     parser.buffer_text = True

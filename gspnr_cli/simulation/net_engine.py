@@ -29,7 +29,7 @@ import numpy as np
 
 from gspnr_cli.errors import GspnrError, ParameterError
 from gspnr_cli.planning import net_step as ns
-from gspnr_cli.simulation.tables import BATCH, RunData, SimConfig
+from gspnr_cli.simulation.tables import BATCH, MissingStateError, RunData, SimConfig
 
 __all__ = ["EVENT_UNITS", "NET_BLOCK", "PILOT_RUNS", "choose_kernel", "simulate_net", "simulate_subject"]
 
@@ -102,8 +102,7 @@ class _Runs:
             raise GspnrError(f"policy '{label}' loops through immediate choices forever (time stops) from the "
                              f"marking [{text}] reached in a run ({ns.ZENO_STEPS:,} immediate steps in a row)")
         if kind == ns.MISSING:
-            raise GspnrError(f"policy '{label}' has no decision for the marking [{text}] reached in a run "
-                             f"(use --on-missing random to fall back to a uniform choice)")
+            raise MissingStateError.reached(label, text)
         raise GspnrError(f"policy '{label}' chose an action that is not enabled in the marking [{text}]")
 
     def result(self) -> RunData:

@@ -12,7 +12,7 @@ from typing import Any, Callable
 import numpy as np
 
 from gspnr_cli.control.controllers import Controller, TimedController
-from gspnr_cli.errors import ParameterError
+from gspnr_cli.errors import ParameterError, Spelled
 from gspnr_cli.planning.mdp import MDP
 from gspnr_cli.planning.reachability import StateSpace
 from gspnr_cli.simulation import durations as dmod
@@ -67,10 +67,14 @@ def simulate(ss: StateSpace, mdp: MDP, controller: Controller, cfg: SimConfig, *
     Raises
     ------
     ParameterError
-        ``runs < 1``, a horizon not > 0, or an infinite horizon without ``target``.
+        ``runs < 1``, a horizon not > 0, an infinite horizon without ``target``, or
+        ``durations`` with a time-dependent controller (a policy solved with ``within``).
+    MissingStateError
+        (``cfg.on_missing == "error"``) a run reached a state the controller has no decision
+        for; a :class:`ParameterError` whose message names ``on_missing='random'``.
     GspnrError
         A run that enters a loop of immediate choices the controller never leaves (time would
-        stop), or (``cfg.on_missing == "error"``) a state the controller has no decision for.
+        stop).
 
     Example
     -------
@@ -96,8 +100,8 @@ def simulate(ss: StateSpace, mdp: MDP, controller: Controller, cfg: SimConfig, *
     stop_hopeless = math.isinf(cfg.horizon)
     if isinstance(controller, TimedController):  # choices by the time left: the vectorized simulator
         if durations is not None and durations.active:
-            raise ParameterError("{}: a time-dependent policy (solve --within) runs with exponential delays only",
-                                 "durations")
+            raise ParameterError("{}: a time-dependent policy ({}) runs with exponential delays only", "durations",
+                                 Spelled("solved with within=T", "solve --within"))
         from gspnr_cli.simulation.timed import build_timed_tables, run_group_timed
 
         return run_batches(run_group_timed, build_timed_tables(ss, mdp, controller, target, stop_hopeless), cfg, jobs,

@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from gspnr_cli.control.controllers import Controller
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError, Spelled, literal
 from gspnr_cli.planning.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
 from gspnr_cli.model.net import RANDOM, marking_text
 from gspnr_cli.planning.reachability import DEAD, TANGIBLE, WAIT_FIRE, StateSpace
@@ -306,8 +306,25 @@ class RunData:
         return RunData(**out, traces=tr)
 
 
-class MissingStateError(GspnrError):
-    """A run reached a state its controller has no decision for (``on_missing='error'``)."""
+#: How to decide the states a policy has no decision for instead (the command line: its option).
+_FALL_BACK = Spelled("on_missing='random'", "--on-missing random")
+
+
+class MissingStateError(ParameterError):
+    """A run reached a state its controller has no decision for (``on_missing='error'``).
+
+    Its message ends with how to decide those states uniformly instead:
+    ``on_missing='random'``, which the command line shows as ``--on-missing random``.
+    """
+
+    @classmethod
+    def reached(cls, label: str, marking: str) -> "MissingStateError":
+        """The error of policy ``label`` reaching the marking ``marking`` (its text) in a run."""
+        return cls(literal(f"policy '{label}' has no decision for the marking [{marking}] reached in a run ")
+                   + "(use {} to fall back to a uniform choice)", _FALL_BACK)
+
+    def __reduce__(self):  # pickled (from a simulation worker) by its template, not its text
+        return type(self), (self.template, *self.parameters), self.__dict__
 
 
 def _marking_text(tab: Tables, state: int, places: tuple[str, ...] | None) -> str:
@@ -322,6 +339,4 @@ def _zeno_error(cfg: SimConfig, tab: Tables, state: int, places: tuple[str, ...]
 
 
 def _missing_error(cfg: SimConfig, tab: Tables, state: int, net_places: tuple[str, ...] | None) -> GspnrError:
-    text = _marking_text(tab, state, net_places)
-    return MissingStateError(f"policy '{cfg.label}' has no decision for the marking [{text}] "
-                             f"reached in a run (use --on-missing random to fall back to a uniform choice)")
+    return MissingStateError.reached(cfg.label, _marking_text(tab, state, net_places))

@@ -629,6 +629,17 @@ def test_a_policy_file_given_as_the_net_is_named(gspnr, tmp_path):
 def test_import_of_jani_says_it_is_export_only(gspnr, tmp_path):
     assert gspnr("export", str(ROOT / "models/navigation.yaml"), "--format", "jani", "-o", "nav.jani").exit_code == 0
     check(gspnr("import", "nav.jani"), [("nav.jani", None, None, "JANI is export-only")])
+    # the library says which of its writers makes JANI; the command line its command
+    from gspnr_cli.errors import ParameterError
+    from gspnr_cli.io.imports import import_net
+
+    with pytest.raises(ParameterError) as info:
+        import_net(str(tmp_path / "nav.jani"))
+    lead = f"{tmp_path / 'nav.jani'}: JANI is export-only"
+    rest = ": import reads GreatSPN (.PNPRO, .net/.def) and PNML files"
+    assert str(info.value) == f"{lead} (gspnr_cli.interop.jani.to_jani(net)){rest}"
+    assert info.value.as_options() == f"{lead} (gspnr export --format jani){rest}"
+    assert gspnr("import", str(tmp_path / "nav.jani")).stderr == f"error: {info.value.as_options()}\n"
     # a net.json is not taken for JANI
     assert gspnr("compose", str(ROOT / "models/navigation.yaml"), "-o", "net.json").exit_code == 0
     check(gspnr("import", "net.json"), [("net.json", 1, 1, "not an XML file")])

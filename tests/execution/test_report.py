@@ -580,6 +580,43 @@ def test_cli_gantt_window(tmp_path):
     assert not (tmp_path / "c").exists()
 
 
+def test_a_long_runs_chart_names_the_window_parameter_or_the_options(tmp_path):
+    """The first part of a long run: the library's chart names ``window``, the command line's
+    ``--from/--to`` (its gantt.png is the one drawn with options_text)."""
+    from gspnr_cli.errors import options_text
+    from gspnr_cli.execution.report_files import report as read_report
+
+    ev = _numbered(_long_events(100))
+    title = gantt_figure(ev).axes[0].get_title()
+    assert title.endswith("\nmodel time 0 to 200 of 0 to 1000 (first part: see window)"), title
+    assert gantt_figure(ev, wording=options_text).axes[0].get_title() == \
+        title.replace("see window", "see --from/--to")
+    assert "first part" not in gantt_figure(ev, window=(0.0, 200.0)).axes[0].get_title()
+    log = _write(tmp_path / "run.jsonl", _long_events(100))
+    r = runner.invoke(app, [log, "-o", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    png = (tmp_path / "o" / "gantt.png").read_bytes()
+    assert png == read_report(log, files=True, wording=options_text).files["gantt.png"]
+    assert png != read_report(log, files=True).files["gantt.png"]  # the title's words differ, nothing else
+
+
+def test_a_window_outside_the_run_is_located_in_the_log_and_named_as_options(tmp_path):
+    from gspnr_cli.errors import ParameterError
+    from gspnr_cli.execution.report_files import report as read_report
+
+    log = _write(tmp_path / "run.jsonl", _long_events(100))
+    for window, args, library, command_line in (
+            ((5000.0, None), ["--from", "5000"], "from 5000 is not before", "--from 5000 is not before"),
+            ((None, -5.0), ["--to", "-5"], "to -5 is not after", "--to -5 is not after")):
+        with pytest.raises(ParameterError) as info:
+            read_report(log, files=True, window=window)
+        assert str(info.value).startswith(f"{log}: {library} the run's"), str(info.value)
+        assert info.value.as_options() == str(info.value).replace(library, command_line)
+        r = runner.invoke(app, [log, "-o", str(tmp_path / "c"), *args])
+        assert r.exit_code == 2 and _one_error_line(r) == f"error: {info.value.as_options()}"
+        assert not (tmp_path / "c").exists()
+
+
 def test_gantt_numbers_short_retries_beside_their_marks():
     """r2's goals over a run of 100: attempt 1 [0, 1] aborted, attempt 2 [1, 1.5] aborted, attempt 3
     [1.5, 2] (bars far too short for "↻2 B→A" at this scale), then, much later, attempt 2 [50, 51]

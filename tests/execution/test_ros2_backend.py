@@ -250,6 +250,23 @@ def test_preflight_missing_server_and_unsent_goal(ros):
         assert kinds(events, 1) == [B.LOST] and "/nobody/work" in events[0].detail
 
 
+def test_no_clock_with_use_sim_time_names_the_parameter(ros):
+    """Preflight with ``use_sim_time`` and nobody publishing /clock: the library's message names
+    the parameter ``use_sim_time`` (also the node's ROS parameter), the command line's its
+    option ``--use-sim-time``."""
+    from gspnr_cli.errors import ParameterError
+
+    with Ros2Backend(time_scale=SCALE, domain_id=ros["domain"], use_sim_time=True) as b:
+        t0 = time.monotonic()
+        with pytest.raises(ParameterError) as e:
+            b.preflight([goal(1, "r", 1)], timeout=0.3)
+        assert 0.3 <= time.monotonic() - t0 < 10
+    rest = (f"no /clock message (rosgraph_msgs/msg/Clock) within 0.3 s ({rosenv.describe_environment()}); "
+            "nothing was sent")
+    assert str(e.value) == f"use_sim_time: {rest}"
+    assert e.value.as_options() == f"--use-sim-time: {rest}"
+
+
 def test_preflight_user_errors(ros):
     with Ros2Backend(time_scale=SCALE, domain_id=ros["domain"]) as b:
         nav = goal(1, "r", 1, action_type="nav2_msgs/action/NavigateToPose", goal={})

@@ -176,3 +176,35 @@ def test_net_engine_refusals(root):
     assert r.exit_code == 2 and "--engine table" in r.output
     r = invoke("simulate", model, "-p", "x.npz", "--engine", "net", "--runs", 5, "--horizon", 5)
     assert r.exit_code == 2
+
+
+def test_a_state_without_decision_names_the_fallback_setting(root, tmp_path):
+    """On the net as on the state space: the library names ``on_missing='random'``, the command
+    line ``--on-missing random``; the same words from both engines."""
+    from gspnr_cli.errors import ParameterError
+    from gspnr_cli.simulation.net_engine import simulate_subject
+    from gspnr_cli.simulation.tables import MissingStateError
+
+    net = _net(root, "navigation.yaml")
+    rules = tmp_path / "partial.yaml"
+    rules.write_text("kind: policy-rules\nfallback: error\nrules:\n  - when: 'L1 >= 2'\n    prefer: 'GoL1-L2'\n")
+    cfg = SimConfig(runs=5, horizon=100.0, seed=1, on_missing="error", label="partial")
+    errors = []
+    nsub = load_net_subjects([str(rules)], net)[0]
+    nsub.label = "partial"
+    with pytest.raises(MissingStateError) as info:
+        simulate_subject(net, nsub, cfg)
+    errors.append(info.value)
+    sub = load_controllers([str(rules)], net)[0]
+    with pytest.raises(MissingStateError) as info:
+        simulate(sub.states, sub.mdp, sub.controller, cfg)
+    errors.append(info.value)
+    lead = "policy 'partial' has no decision for the marking [L1=1, NavigatingL1-L2=1] reached in a run"
+    for e in errors:
+        assert isinstance(e, ParameterError)
+        assert str(e) == f"{lead} (use on_missing='random' to fall back to a uniform choice)"
+        assert e.as_options() == f"{lead} (use --on-missing random to fall back to a uniform choice)"
+    for engine in ("net", "table"):
+        r = invoke("simulate", root / "models" / "navigation.yaml", "-p", rules, "--engine", engine, "--runs", 5,
+                   "--horizon", 100)
+        assert r.exit_code == 2 and r.stderr == f"error: {errors[0].as_options()}\n", r.stderr

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gspnr_cli.control.controllers import Controller, deterministic, uniform
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, ParameterError
 from gspnr_cli.io import load_net
 from gspnr_cli.simulation.durations_file import load_durations
 from gspnr_cli.control.specs import load_controllers
@@ -18,7 +18,7 @@ from gspnr_cli.planning.reachability import explore
 from gspnr_cli.simulation import (SimConfig, confidence, simulate, summarize, time_averaged_tokens,
                                 timeseries)
 from gspnr_cli.simulation.engine import run_batches
-from gspnr_cli.simulation.tables import build_tables
+from gspnr_cli.simulation.tables import MissingStateError, build_tables
 
 import reference_durations
 
@@ -335,8 +335,48 @@ def test_missing_states_counted_or_refused(tmp_path):
     # every visit to Idle is a decision: visits = firings of GoFast + GoSlow
     ix = {n: i for i, n in enumerate(net.transitions)}
     assert np.array_equal(d.missing_visits, d.firings[:, ix["GoFast"]] + d.firings[:, ix["GoSlow"]])
-    with pytest.raises(GspnrError, match=r"policy 'greedy' has no decision for the marking \[Idle=1\]"):
+    with pytest.raises(MissingStateError) as info:
         simulate(ss, mdp, ctl, SimConfig(runs=10, horizon=20.0, seed=1, on_missing="error", label="greedy"))
+    # the library names the setting that decides those states; the command line its option
+    lead = "policy 'greedy' has no decision for the marking [Idle=1] reached in a run"
+    assert str(info.value) == f"{lead} (use on_missing='random' to fall back to a uniform choice)"
+    assert info.value.as_options() == f"{lead} (use --on-missing random to fall back to a uniform choice)"
+    assert isinstance(info.value, ParameterError)
+
+
+def test_a_missing_state_in_a_worker_process_keeps_its_text_and_its_options():
+    """--jobs: a forked worker's MissingStateError reaches this process whole (its label and
+    marking may hold braces: the error is pickled by its template, not its text)."""
+    cfg = SimConfig(runs=4 * 64, horizon=1.0)  # 4 batches: chunks [0, 1] here, [2, 3] forked
+    here = MissingStateError.reached("p{0}", "A{x}=1")
+
+    def engine(tables, cfg, batches, places, progress):
+        if 3 in batches:
+            raise MissingStateError.reached("p{0}", "A{x}=1")
+        return None
+
+    with pytest.raises(MissingStateError) as info:
+        run_batches(engine, None, cfg, jobs=2)
+    assert str(info.value) == str(here) and info.value.as_options() == here.as_options()
+    assert str(here).startswith("policy 'p{0}' has no decision for the marking [A{x}=1] reached in a run (use "
+                                "on_missing='random'") and "--on-missing random" in here.as_options()
+
+
+def test_a_time_dependent_policy_refuses_durations(root, tmp_path):
+    from gspnr_cli.control.controllers import TimedController, from_policy
+    from gspnr_cli.planning.planner import solve
+
+    net = load_net(str(root / "models" / "navigation.yaml"))
+    result = solve(net, "probability", until="L3 >= 1", within=20.0)
+    ctl = from_policy(result.policy, result.states, result.mdp)
+    assert isinstance(ctl, TimedController)
+    dur = _durations(tmp_path, net, "kind: durations\ndurations:\n  'Arrived*': {dist: deterministic}\n")
+    with pytest.raises(ParameterError) as info:
+        simulate(result.states, result.mdp, ctl, SimConfig(runs=5, horizon=20.0, seed=1), durations=dur)
+    assert str(info.value) == ("durations: a time-dependent policy (solved with within=T) runs with exponential "
+                               "delays only")
+    assert info.value.as_options() == ("--durations: a time-dependent policy (solve --within) runs with "
+                                       "exponential delays only")
 
 
 def test_timeseries_quantiles(tmp_path):
