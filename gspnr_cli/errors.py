@@ -197,6 +197,11 @@ class ParameterError(GspnrError):
         self.template = template
         self.parameters = parameters
 
+    def __reduce__(self):
+        """Pickled (from a worker process) by its template and parameters, not its text (a text
+        with braces would not survive a second ``format``); the location travels in ``__dict__``."""
+        return type(self), (self.template, *self.parameters), self.__dict__
+
     def as_options(self) -> str:
         """The message with each parameter written as its option, ``--max-states`` for
         ``max_states``: one line, long paths shortened, as ``str`` gives the library's."""

@@ -10,7 +10,7 @@ import typer
 
 from gspnr_cli.cli.common import (check_memory, check_number, command, emit_json, err, load, out, progress,
                                   resolve_policies)
-from gspnr_cli.errors import GspnrError
+from gspnr_cli.errors import GspnrError, options_text
 from gspnr_cli.cli.options import MaxStatesOpt
 
 def _globs(patterns: list[str], names: tuple[str, ...], what: str) -> list[int]:
@@ -128,7 +128,7 @@ def simulate(source: str = typer.Argument(..., help="net.json, net, or mission f
 
         result = run_experiment(net, subjects, options, on_start=on_start)
     if output is not None:
-        write_outputs(output, result.files(net, plots=plots, group_by=group_by))
+        write_outputs(output, result.files(net, plots=plots, group_by=group_by, wording=options_text))
     if json_out:  # the summary alone on stdout (the table is the same results)
         emit_json(result.summary)
         if output:

@@ -120,10 +120,12 @@ class ExperimentResult:
     series: dict[str, list[dict[str, Any]]]
     runs: list[tuple[Any, Any, Any]] = field(default_factory=list)
 
-    def files(self, net: Net, plots: bool = True, group_by: Sequence[str] = ()) -> dict[str, bytes]:
+    def files(self, net: Net, plots: bool = True, group_by: Sequence[str] = (),
+              wording: Callable[[str], str] = str) -> dict[str, bytes]:
         """The output directory's files, rendered in memory (``summary.json``, ``timeseries.csv``,
         the plots, ``traces.jsonl`` when the runs kept traces); ``group_by``: the rows of
-        ``firings.png`` (:func:`gspnr_cli.simulation.plots.group_transitions`)."""
+        ``firings.png`` (:func:`gspnr_cli.simulation.plots.group_transitions`); ``wording``: how
+        its title names ``group_by`` (:func:`gspnr_cli.simulation.plots.firings_figure`)."""
         from gspnr_cli.planning.mdp import CODE_NAMES
         from gspnr_cli.simulation.output import summary_bytes, timeseries_bytes, traces_bytes
 
@@ -131,7 +133,7 @@ class ExperimentResult:
         if any(self.series.values()):
             files["timeseries.csv"] = timeseries_bytes(self.series)
             if plots:
-                files.update(self.plots(net, group_by))
+                files.update(self.plots(net, group_by, wording))
         if any(cfg.traces for _, cfg, _ in self.runs):
             files["traces.jsonl"] = b"".join(
                 traces_bytes(sub.label, data.traces, net.transitions, net.places, sub.states.markings, CODE_NAMES)
@@ -139,7 +141,7 @@ class ExperimentResult:
         return files
 
 
-    def plots(self, net: Net, group_by: Sequence[str] = ()) -> dict[str, bytes]:
+    def plots(self, net: Net, group_by: Sequence[str] = (), wording: Callable[[str], str] = str) -> dict[str, bytes]:
         """``firings.png`` (a row per group of tracked transitions, with all of them first when
         there are several) and ``reward.png``, from the runs' grids (needs a horizon)."""
         import numpy as np
@@ -159,7 +161,7 @@ class ExperimentResult:
         if len(track) > 1 and not any(len(set(m) & set(track)) == len(track) for _, m in groups):
             rows.insert(0, (ALL_TRACKED, {sub.label: data.grid_tracked.sum(axis=1) for sub, _, data in self.runs}))
         reward = {sub.label: np.asarray(data.grid_reward) for sub, _, data in self.runs}
-        return plot_bytes(times, rows, reward)
+        return plot_bytes(times, rows, reward, wording)
 
 
 def run_experiment(net: Net, subjects: Sequence[Any], options: ExperimentOptions, *,

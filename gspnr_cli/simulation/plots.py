@@ -28,11 +28,11 @@ from __future__ import annotations
 import fnmatch
 import io
 import re
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from gspnr_cli.errors import ParameterError, literal
+from gspnr_cli.errors import ParameterError, ParameterText, literal
 from gspnr_cli.model.patterns import GROUPINGS, map_nodes, transition_key
 
 __all__ = ["GROUPINGS", "ALL_TRACKED", "group_transitions", "panel_data", "firings_figure", "reward_figure",
@@ -163,9 +163,12 @@ def _legend_and_title(fig, axes, title: str, rows: int) -> None:
                frameon=False, bbox_to_anchor=(0.5, 1.0 - (0.1 + 0.18 * lines) / height))
 
 
-def firings_figure(times: np.ndarray, rows: list[tuple[str, dict[str, np.ndarray]]], total: int | None = None):
+def firings_figure(times: np.ndarray, rows: list[tuple[str, dict[str, np.ndarray]]], total: int | None = None,
+                   wording: Callable[[str], str] = str):
     """``rows``: ``(title, {policy label: cumulative firings, runs x grid})``; ``total``: how many
-    rows there were before the first :data:`MAX_ROWS` were kept (said in the title)."""
+    rows there were before the first :data:`MAX_ROWS` were kept (said in the title, with the
+    parameter that chooses them, ``group_by``: ``wording`` writes it, as the command line's
+    ``--group-by`` with :func:`gspnr_cli.errors.options_text`)."""
     shown = rows[:MAX_ROWS]
     fig, axes = _figure(len(shown))
     for (title, by_policy), (ax_c, ax_r) in zip(shown, axes):
@@ -179,7 +182,7 @@ def firings_figure(times: np.ndarray, rows: list[tuple[str, dict[str, np.ndarray
     head = "firings per task: mean over runs, band: 90 % of runs (5-95 %); rate: per unit of time"
     n = total if total is not None else len(rows)
     if n > len(shown):
-        head += f"\nfirst {len(shown)} of {n} rows (--group-by to choose)"
+        head += wording(ParameterText(literal(f"\nfirst {len(shown)} of {n} rows (") + "{} to choose)", "group_by"))
     _legend_and_title(fig, axes, head, len(shown))
     return fig
 
@@ -204,10 +207,10 @@ def _png(fig) -> bytes:
 
 
 def plot_bytes(times: np.ndarray, rows: list[tuple[str, dict[str, np.ndarray]]],
-               reward: dict[str, np.ndarray]) -> dict[str, bytes]:
-    """``firings.png`` (when there are rows) and ``reward.png``."""
+               reward: dict[str, np.ndarray], wording: Callable[[str], str] = str) -> dict[str, bytes]:
+    """``firings.png`` (when there are rows; ``wording``: see :func:`firings_figure`) and ``reward.png``."""
     out: dict[str, bytes] = {}
     if rows:
-        out["firings.png"] = _png(firings_figure(times, rows))
+        out["firings.png"] = _png(firings_figure(times, rows, wording=wording))
     out["reward.png"] = _png(reward_figure(times, reward))
     return out

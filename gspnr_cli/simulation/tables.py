@@ -323,9 +323,6 @@ class MissingStateError(ParameterError):
         return cls(literal(f"policy '{label}' has no decision for the marking [{marking}] reached in a run ")
                    + "(use {} to fall back to a uniform choice)", _FALL_BACK)
 
-    def __reduce__(self):  # pickled (from a simulation worker) by its template, not its text
-        return type(self), (self.template, *self.parameters), self.__dict__
-
 
 def _marking_text(tab: Tables, state: int, places: tuple[str, ...] | None) -> str:
     m = tab.markings[tab.marking[state]]

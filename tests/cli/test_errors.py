@@ -1016,3 +1016,18 @@ def test_total_refusal_names_a_marking_and_the_reason():
     t = net.transition_index[m.group(2)]
     assert float(m.group(3)) == net.transition_reward[t] != 0  # a rewarded firing
     assert (marking >= net.pre.toarray()[t]).all()  # enabled there
+
+
+def test_parameter_error_crosses_processes_with_braces_and_location():
+    """A ParameterError pickled (as from a --jobs worker) keeps its text, its options text and its
+    location, also when the text holds braces (a file named ``p{0}.yaml``)."""
+    import pickle
+
+    from gspnr_cli.errors import ParameterError, Spelled, literal
+
+    e = ParameterError(literal("p{0}.yaml: ") + "{} and {} disagree", "on_missing",
+                       Spelled("map_path", "--map"), file="study.yaml", line=3, col=4)
+    back = pickle.loads(pickle.dumps(e))
+    assert type(back) is ParameterError
+    assert (str(back), back.as_options()) == (str(e), e.as_options())
+    assert back.as_options() == "study.yaml:3:4: p{0}.yaml: --on-missing and --map disagree"

@@ -90,7 +90,11 @@ def test_firings_figure_draws_each_row_twice_with_one_legend_and_distinct_styles
     assert len(fig.axes) == 2 * MAX_ROWS                  # the first MAX_ROWS rows: cumulative, rate
     titles = [ax.get_title() for ax in fig.axes]
     assert titles[:4] == ["task0: cumulative", "task0: rate", "task1: cumulative", "task1: rate"]
-    assert f"first {MAX_ROWS} of {MAX_ROWS + 2} rows" in fig._suptitle.get_text()
+    assert fig._suptitle.get_text().endswith(f"\nfirst {MAX_ROWS} of {MAX_ROWS + 2} rows (group_by to choose)")
+    # the command line's wording names the option (simulate -o DIR draws firings.png with it)
+    from gspnr_cli.errors import options_text
+    assert firings_figure(times, rows, wording=options_text)._suptitle.get_text() == \
+        fig._suptitle.get_text().replace("(group_by to choose)", "(--group-by to choose)")
     assert [t.get_text() for t in fig.legends[0].get_texts()] == ["policy A", "policy B"]
     assert all(ax.get_legend() is None for ax in fig.axes)
     means = {ln.get_label(): ln for ln in fig.axes[0].lines if not ln.get_label().startswith("_")}
