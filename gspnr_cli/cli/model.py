@@ -295,8 +295,8 @@ def info(source: str = typer.Argument(..., help="net.json, net, or mission file 
         if not groups:
             t.add_row("rewards", "(none)")
         out.print(t, markup=False)
-    for w in s["warnings"]:
-        err.print(f"warning: {w}", markup=False)
+    for w in s["warnings"]:  # as validate prints them: the file first
+        err.print(f"warning: {doc.source.name}: {w}", markup=False)
 
 
 def _map_locations(source: str, map_path: Optional[str], with_nodes: bool = False):

@@ -103,8 +103,8 @@ def solve(source: str = typer.Argument(..., help="net.json, net, or mission file
         s["output"] = output
     s["warnings"] = [options_text(w) for w in _warnings(net, result, untimed,
                                                         rewards=objective not in ("probability", "time"))]
-    for w in s["warnings"]:
-        err.print(f"warning: {w}", markup=False)
+    for w in s["warnings"]:  # as validate prints them: the file first
+        err.print(f"warning: {'<stdin>' if source == '-' else source}: {w}", markup=False)
     if json_out:
         emit_json(s)
         return

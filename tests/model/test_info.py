@@ -174,16 +174,19 @@ rewards: [{transition: Jam, value: 1}]
 def test_warnings_go_to_stderr(tmp_path):
     f = tmp_path / "leaky.yaml"
     f.write_text(NOT_CONSERVED, encoding="utf-8")
-    expected = ["warning: transition 'Morph' turns 1 robot token of class 'a' into 1 robot token of "
+    expected = [f"warning: {f}: transition 'Morph' turns 1 robot token of class 'a' into 1 robot token of "
                 "class 'b': a robot cannot change class (classes are not conserved)",
-                "warning: robot place 'Stuck' has no output transition: a robot there is stuck"]
+                f"warning: {f}: robot place 'Stuck' has no output transition: a robot there is stuck"]
     r = runner.invoke(app, ["info", str(f)])
     assert r.exit_code == 0  # warnings are not errors
     assert r.stderr.splitlines() == expected
     assert "warning" not in r.stdout
     r = runner.invoke(app, ["info", str(f), "--json"])
     assert r.exit_code == 0 and r.stderr.splitlines() == expected
-    assert json.loads(r.stdout)["warnings"] == [w.removeprefix("warning: ") for w in expected]
+    assert json.loads(r.stdout)["warnings"] == [w.removeprefix(f"warning: {f}: ") for w in expected]
+    # the same lines as validate prints for the file
+    v = runner.invoke(app, ["validate", str(f)])
+    assert [ln for ln in v.stderr.splitlines() if ln.startswith("warning: ")] == expected
 
 
 def test_clean_net_prints_nothing_on_stderr(root):

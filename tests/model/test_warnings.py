@@ -65,7 +65,8 @@ def test_a_rewardless_net_is_reported(root):
     for cmd in (["validate", f], ["info", f], ["solve", f, "--objective", "average"]):
         r = runner.invoke(app, cmd)
         assert r.exit_code == 0
-        assert "warning: " in r.stderr and "the net has no rewards" in r.stderr, cmd
+        # every command names the file first, as validate does
+        assert f"warning: {f}: the net has no rewards" in r.stderr, cmd
     # and the value it solves to is indeed 0
     j = json.loads(runner.invoke(app, ["solve", f, "--objective", "average", "--json"]).stdout)
     assert j["value"] == 0
