@@ -13,7 +13,8 @@ import scipy.sparse as sp
 from gspnr_cli import jit
 from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.planning import graphs
-from gspnr_cli.planning.bellman import average_sweeps, row_self_loops, unit_successors, unsigned, zero_time_greedy
+from gspnr_cli.planning.bellman import (CALL, ENTRY, Levels, average_sweeps, pick, row_self_loops, row_self_loops_numpy,
+                                        unit_successors, unsigned, zero_time_greedy)
 from gspnr_cli.planning.graphs import index_dtype
 from gspnr_cli.planning.linear import lu_solve
 from gspnr_cli.planning.mdp import MDP, maximal_end_components
@@ -21,7 +22,8 @@ from gspnr_cli.planning.options import METHODS
 from gspnr_cli.planning.quotient import attractor, expand, leave_states, pi_transient, quotient, stay_or_first
 from gspnr_cli.planning.solution import Solution
 
-__all__ = ["AVERAGE_APERIODICITY", "evaluate_average", "evaluate_average_bias", "heavy_states", "solve_average"]
+__all__ = ["AVERAGE_APERIODICITY", "AverageWave", "evaluate_average", "evaluate_average_bias", "heavy_states",
+           "solve_average"]
 
 
 def solve_average(mdp: MDP, maximize: bool = True, epsilon: float = 1e-6, method: str = "value-iteration",
@@ -296,14 +298,6 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     timed = np.flatnonzero((mec >= 0) & ~zero).astype(index_dtype(n))
     t_rows = mdp.row_start[timed].astype(index_dtype(mdp.n_choices))  # one choice, internal when in a MEC
     P = mdp.P
-    stay = np.empty(len(t_rows))
-    row_self_loops.for_work(10.0 * len(t_rows))(unsigned(P.indptr), unsigned(P.indices), P.data,
-                                                unsigned(t_rows), unsigned(timed), stay)
-    top = float(np.max(mdp.eta * (1.0 - stay), initial=0.0))
-    del stay
-    eta2 = min(mdp.eta, (1.0 + AVERAGE_APERIODICITY) * top) if top > 0 else mdp.eta
-    scale = mdp.eta / eta2
-    rt = scale * mdp.reward[t_rows]
     order = np.argsort(mec[timed], kind="stable")
     k = int(mec.max()) + 1 if (mec >= 0).any() else 0
     m_starts = _group_starts(mec[timed][order])
@@ -313,37 +307,35 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     z_first = np.r_[_group_starts(cs[z_rows]), len(z_rows)].astype(index_dtype(len(z_rows) + 1))  # whole row groups
     z_state = cs[z_rows[z_first[:-1]]]
     del cs, order, m_starts, in_leave, zero  # the iteration holds only what it reads
+    run, greedy, compiled = _sweepers(P, z_state, z_first, _compact_rows(P, z_rows), z_rows, timed, t_rows,
+                                      slot[mec[timed]], n)
+    stay = np.empty(len(t_rows))
+    (row_self_loops.compiled if compiled else row_self_loops_numpy)(unsigned(P.indptr), unsigned(P.indices), P.data,
+                                                                   unsigned(t_rows), unsigned(timed), stay)
+    top = float(np.max(mdp.eta * (1.0 - stay), initial=0.0))
+    del stay
+    eta2 = min(mdp.eta, (1.0 + AVERAGE_APERIODICITY) * top) if top > 0 else mdp.eta
+    scale = mdp.eta / eta2
+    rt = scale * mdp.reward[t_rows]
     v = np.zeros(n)
     lo, hi = np.empty(len(ref)), np.empty(len(ref))
-    u = unsigned
-    z_ptr, z_idx, z_data, z_unit = _compact_rows(P, z_rows)  # read sequentially by each sweep
     z_r = np.asarray(mdp.reward[z_rows], dtype=np.float64)
     if not z_r.any():  # no reward on zero-time choices: none to add (the same bits)
         z_r = np.zeros(0)
-    z_state, z_first = u(z_state), u(z_first)
-    zero_args = (u(z_ptr), u(z_idx), z_data, z_unit)
-    args = (u(P.indptr), u(P.indices), P.data, z_state, z_first, *zero_args, z_r, maximize,
-            u(timed), u(t_rows), u(slot[mec[timed]]), np.ascontiguousarray(rt, dtype=np.float64), float(scale),
-            u(ref), v, np.empty(len(timed)), lo, hi)
-    work = 200.0 * (len(z_rows) + len(timed) + P.nnz)
-    kernel = average_sweeps.for_work(work)
     out = np.zeros(2)
     it, span = 0, np.inf
     while True:
-        kernel(*args, min(50, max_iterations - it), eta2, epsilon, out)
+        run(z_r, maximize, rt, float(scale), ref, v, lo, hi, min(50, max_iterations - it), eta2, epsilon, out)
         it, span = it + int(out[0]), float(out[1])
         if progress is not None and span > epsilon:
             progress(it, span)
         if span <= epsilon or it >= max_iterations:
             break
-    del args
     # greedy zero-time choices for the final values (first best row), in backup order
     inner = np.full(n, -1, dtype=np.int64)
     inner[timed] = t_rows
-    widest = int(np.diff(z_first).max(initial=0))
-    zero_time_greedy.for_work(work / 100.0)(*zero_args, z_r, u(z_rows), z_state, z_first, maximize, v, inner,
-                                            np.empty(widest))
-    del zero_args, z_ptr, z_idx, z_data, z_r, z_rows, z_state, z_first, v, rt, slot, timed, t_rows
+    greedy(z_r, maximize, v, inner)
+    del run, greedy, z_r, z_rows, z_state, z_first, v, rt, slot, timed, t_rows
     gain = np.zeros(k)
     if len(ref):
         gain[mec[ref]] = eta2 * (lo + hi) / 2.0
@@ -353,6 +345,129 @@ def _lra_value_iteration(mdp: MDP, maximize: bool, epsilon: float, max_iteration
     choice = expand(mdp, mec, internal, node, origin, qchoice, inner)
     return Solution(val[node], choice, it, span, "average", "value-iteration", maximize,
                     {"epsilon": epsilon, "eta_vi": eta2}, converged=bool(span <= epsilon))
+
+
+def _sweepers(P: sp.csr_matrix, z_state, z_first, zero_rows: tuple, z_rows, timed, t_rows, t_mec, n: int):
+    """How :func:`_lra_value_iteration`'s sweeps run (:func:`~gspnr_cli.planning.bellman.pick`:
+    the compiled kernels, their numpy twin :class:`AverageWave`, or the interpreted loops; the
+    same bits every way): ``(run, greedy, compiled)``, ``run(z_r, maximize, rt, scale, ref, v,
+    lo, hi, sweeps, eta2, epsilon, out)`` as :func:`~gspnr_cli.planning.bellman.average_sweeps`
+    and ``greedy(z_r, maximize, v, inner)`` as :func:`~gspnr_cli.planning.bellman.zero_time_greedy`
+    with the other arguments bound (``zero_rows``: :func:`_compact_rows` of the zero-time rows)."""
+    u = unsigned
+    t_nnz = int((P.indptr[t_rows + 1].astype(np.int64) - P.indptr[t_rows]).sum())
+    z_nnz = len(zero_rows[1])
+    loop = len(z_state) + len(z_rows) + z_nnz + 3.0 * len(timed) + t_nnz + 3.0 * (int(t_mec.max(initial=-1)) + 1)
+    floor = (z_nnz + 2.0 * len(z_rows) + t_nnz + 12.0 * len(timed)) * ENTRY
+    sweep = pick(average_sweeps, loop, floor, lambda: AverageWave(P.indptr, P.indices, P.data, z_state, z_first,
+                                                                  *zero_rows, z_rows, timed, t_rows, t_mec, n))
+    if isinstance(sweep, AverageWave):
+        return sweep.sweeps, sweep.greedy, False
+    z_args, z_state, z_first = (u(zero_rows[0]), u(zero_rows[1]), *zero_rows[2:]), u(z_state), u(z_first)
+    head = (u(P.indptr), u(P.indices), P.data, z_state, z_first, *z_args)
+    tail, scratch = (u(timed), u(t_rows), u(t_mec)), np.empty(len(timed))
+    compiled = sweep is not average_sweeps.py
+    greedy_kernel = zero_time_greedy.compiled if compiled else zero_time_greedy.py
+    widest = int(np.diff(z_first.astype(np.int64)).max(initial=0))
+
+    def run(z_r, maximize, rt, scale, ref, v, lo, hi, sweeps, eta2, epsilon, out):
+        sweep(*head, z_r, maximize, *tail, np.ascontiguousarray(rt, dtype=np.float64), scale, u(ref), v, scratch, lo,
+              hi, sweeps, eta2, epsilon, out)
+
+    def greedy(z_r, maximize, v, inner):
+        greedy_kernel(*z_args, z_r, u(z_rows), z_state, z_first, maximize, v, inner, np.empty(widest))
+
+    return run, greedy, compiled
+
+
+class AverageWave:
+    """:func:`~gspnr_cli.planning.bellman.average_sweeps` by numpy, bit for bit (the same ``v``,
+    ``lo``, ``hi`` and ``out``), and :func:`~gspnr_cli.planning.bellman.zero_time_greedy`
+    (:meth:`greedy`: the same ``v`` and ``inner``), for models too small to pay numba's start.
+    The zero-time states are one :class:`~gspnr_cli.planning.bellman.Levels` pass in backup
+    order; the timed states' sums go by position of their rows (longest first), as ``0.0 +
+    P_1 v_1 + ...`` in CSR order; each MEC's least and largest change is one reduction.
+    Arguments as the kernels' (``z_rows``: the zero-time rows' choices); a sweep costs about
+    :meth:`cost` interpreted loop steps."""
+
+    def __init__(self, indptr, indices, data, z_state, z_start, z_indptr, z_indices, z_data, z_unit: bool, z_rows,
+                 t_state, t_row, t_mec, n: int):
+        if z_unit:  # one entry of probability 1 a row: 0.0 + 1.0 v == 0.0 + v
+            z_indptr, z_data = np.arange(len(z_indices) + 1), np.ones(len(z_indices))
+        self.n = n
+        self.zero = Levels(z_indptr, z_indices, z_data, None, z_start, z_state, n, False, False, z_rows)
+        start = indptr[t_row].astype(np.int64)
+        length = indptr[t_row + 1].astype(np.int64) - start
+        rank = np.empty(len(t_row), dtype=np.int64)
+        rank[np.argsort(-length, kind="stable")] = np.arange(len(t_row))  # rows longest first
+        e_row = np.repeat(np.arange(len(t_row)), length)
+        e_pos = np.arange(len(e_row)) - np.repeat(np.cumsum(length) - length, length)
+        order = np.lexsort((rank[e_row], e_pos))
+        at = start[e_row[order]] + e_pos[order]
+        self.t_read, self.t_coef = indices[at].astype(np.int64), data[at]
+        self.t_counts = [int(x) for x in np.bincount(e_pos)]
+        self.t_rank, self.t_state, self.t_mec = rank, np.asarray(t_state).astype(np.int64), t_mec.astype(np.int64)
+        self.m_order = np.argsort(self.t_mec, kind="stable")
+        self.m_starts = np.flatnonzero(np.r_[True, np.diff(self.t_mec[self.m_order]) != 0]) if len(t_row) else \
+            np.zeros(0, dtype=np.int64)
+        self.calls = self.zero.calls + 20 + len(self.t_counts)
+        self.elements = self.zero.nnz + 2 * len(z_rows) + len(self.t_read) + 12 * len(t_row)
+
+    def cost(self) -> float:
+        """Interpreted loop steps a sweep costs, about (as
+        :meth:`~gspnr_cli.planning.bellman.Wavefront.cost`)."""
+        return self.calls * CALL + self.elements * ENTRY
+
+    def _values(self, v) -> np.ndarray:
+        w = np.empty(2 * self.n if self.zero.old else self.n)
+        w[:self.n] = v
+        return w
+
+    def sweeps(self, z_r, maximize: bool, rt, scale: float, ref, v, lo, hi, sweeps: int, eta2: float,
+               epsilon: float, out) -> None:
+        """As :func:`~gspnr_cli.planning.bellman.average_sweeps` with this plan's arrays, in place
+        on ``v``, ``lo``, ``hi`` and ``out``."""
+        n, w = self.n, self._values(v)
+        better = np.greater if maximize else np.less
+        ts, rest = self.t_state, 1.0 - scale
+        done, span = 0, np.inf
+        for _ in range(sweeps):
+            if self.zero.old:
+                w[n:] = w[:n]
+            self.zero.run(w, z_r, False, better)
+            x = w[ts]
+            acc = np.zeros(len(ts))
+            if len(self.t_read):
+                terms = self.t_coef * w[self.t_read]
+                k = 0
+                for c in self.t_counts:
+                    acc[:c] += terms[k:k + c]
+                    k += c
+            y = rt + scale * acc[self.t_rank] + rest * x
+            # never -0.0 (y is not: acc starts from 0.0, scale > 0), so the least and largest
+            # change of a MEC are the same bits in any order
+            d = (y - x)[self.m_order]
+            if len(d):
+                lo[:] = np.fmin.reduceat(d, self.m_starts)
+                hi[:] = np.fmax.reduceat(d, self.m_starts)
+            w[ts] = y
+            top = float(np.fmax.reduce(hi - lo, initial=0.0))
+            w[ts] = y - w[ref][self.t_mec]
+            span = (top if top > 0 else 0.0) * eta2
+            done += 1
+            if span <= epsilon:
+                break
+        v[:] = w[:n]
+        out[0], out[1] = done, span
+
+    def greedy(self, z_r, maximize: bool, v, inner) -> None:
+        """As :func:`~gspnr_cli.planning.bellman.zero_time_greedy` with this plan's arrays, in
+        place on ``v`` and ``inner``."""
+        w = self._values(v)
+        if self.zero.old:
+            w[self.n:] = w[:self.n]
+        self.zero.run(w, z_r, False, np.greater if maximize else np.less, inner, near=True)
+        v[:] = w[:self.n]
 
 
 def _compact_rows(P: sp.csr_matrix, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:

@@ -10,18 +10,22 @@ matrix keeps its locality); each sum starts from ``r_c`` and adds the entries in
 as scipy's CSR product does. Callers pass index arrays through :func:`unsigned`.
 
 For models too small to pay numba's start, :class:`Wavefront` runs the Gauss-Seidel sweeps by
-numpy (one pass per dependency level of the states, the same bits), and
-:func:`self_loops_numpy` / :func:`largest_row_sum_numpy` the one-pass helpers.
+numpy (one pass per dependency level of the states, :class:`Levels`; the same bits), and
+:func:`self_loops_numpy`, :func:`row_self_loops_numpy` and :func:`largest_row_sum_numpy` the
+one-pass helpers; :func:`pick` chooses how a solve's sweeps run (compiled, by numpy, or the loop).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from typing import Callable
+
 from gspnr_cli import jit
 
-__all__ = ["CALL", "ENTRY", "Wavefront", "average_sweeps", "dependency_levels", "gauss_seidel_sweeps",
-           "largest_row_sum", "largest_row_sum_numpy", "row_self_loops", "self_loops", "self_loops_numpy",
+__all__ = ["CALL", "ENTRY", "SWEEPS", "Levels", "Wavefront", "average_sweeps", "dependency_levels", "gauss_seidel",
+           "gauss_seidel_sweeps", "gs_compiles", "gs_loop_steps", "gs_wave_floor", "largest_row_sum",
+           "largest_row_sum_numpy", "pick", "row_self_loops", "row_self_loops_numpy", "self_loops", "self_loops_numpy",
            "unit_successors", "unsigned", "zero_time_greedy"]
 
 
@@ -258,6 +262,17 @@ def self_loops_numpy(indptr, indices, data, row_start, out):
     out[row[hit]] = data[hit]
 
 
+def row_self_loops_numpy(indptr, indices, data, rows, states, out):
+    """:func:`row_self_loops` by numpy (the same values)."""
+    start = indptr[rows].astype(np.int64)
+    length = indptr[rows + 1].astype(np.int64) - start
+    which = np.repeat(np.arange(len(rows)), length)
+    at = np.repeat(start - np.cumsum(length) + length, length) + np.arange(int(length.sum()))
+    hit = indices[at] == states[which]
+    out[:] = 0.0
+    out[which[hit]] = data[at[hit]]
+
+
 def largest_row_sum_numpy(indptr, indices, data, row_start, scale, skip_self) -> float:
     """:func:`largest_row_sum` by numpy, bit for bit: each row's sum is added in CSR order from
     0.0, one position of the rows at a time."""
@@ -273,7 +288,7 @@ def largest_row_sum_numpy(indptr, indices, data, row_start, scale, skip_self) ->
 
 
 def _entry_rows(indptr, row_start) -> tuple[np.ndarray, np.ndarray]:
-    """Per non-zero its row (choice) and the state of that row."""
+    """Per non-zero its row (choice) and the state (row group) of that row."""
     row = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr.astype(np.int64)))
     state = np.repeat(np.arange(len(row_start) - 1), np.diff(row_start.astype(np.int64)))
     return row, state[row]
@@ -287,8 +302,9 @@ def _positions(row: np.ndarray, keep: np.ndarray) -> np.ndarray:
 
 
 def dependency_levels(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """Per state its level for the edges ``src -> dst`` with ``dst > src``: 0 without such an
-    edge, else one more than the highest level of those ``dst`` (longest path in that DAG)."""
+    """Per node its level for the edges ``src -> dst`` (acyclic: in :class:`Wavefront`
+    ``dst > src``): 0 without an edge, else one more than the highest level of its ``dst``
+    (the longest path from it)."""
     level = np.zeros(n, dtype=np.int64)
     if len(src) == 0:
         return level
@@ -303,63 +319,147 @@ def dependency_levels(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
         level[heads] = up
 
 
+class Levels:
+    """One in-place pass over row groups by numpy, a dependency level at a time: the engine of
+    :class:`Wavefront` and :class:`~gspnr_cli.planning.average.AverageWave`.
+
+    Group ``g`` owns the rows ``row_start[g] : row_start[g + 1]`` of the CSR ``indptr``,
+    ``indices`` (entry ``k`` of row ``c`` weighted ``data[k] scale[c]``, or ``data[k]`` without
+    ``scale``; with ``skip_self``, entries on the group's own state left out) and writes state
+    ``target[g]``. A pass takes the groups in order (``backward``: last to first), as the loops
+    do: a group reads the states written by the groups before it as they are now, and the
+    others as they were before the pass. Values live in ``w``: ``w[:n]`` now, ``w[n:]`` a copy
+    from before the pass (read only when :attr:`old`). The groups of one level
+    (:func:`dependency_levels` over the reads of earlier groups' states) read none of each
+    other's states, so each level is one numpy pass, lowest first. A row's sum adds the terms
+    in CSR order (one position of the rows at a time) to ``r_c`` (``r_first``), or to 0.0 and
+    then ``r_c``; a group's value is that of its first best row, 0.0 without rows. ``ids[c]``:
+    what a pass records for row ``c`` (default ``c``)."""
+
+    def __init__(self, indptr, indices, data, scale, row_start, target, n: int, backward: bool, skip_self: bool,
+                 ids=None):
+        G = len(row_start) - 1
+        row, grp = _entry_rows(indptr, row_start)
+        target = np.asarray(target).astype(np.int64)
+        j = indices.astype(np.int64)
+        keep = ~(j == target[grp]) if skip_self else np.ones(len(j), dtype=bool)
+        writer = np.full(n, -1, dtype=np.int64)
+        writer[target] = np.arange(G)
+        by = writer[j]
+        now = (by > grp) if backward else ((by >= 0) & (by < grp))  # written earlier in the pass
+        level = dependency_levels(G, grp[keep & now], by[keep & now])
+        self.levels = int(level.max(initial=-1)) + 1
+        n_ch = np.diff(row_start.astype(np.int64))
+        c_grp = np.repeat(np.arange(G), n_ch)
+        length = np.bincount(row[keep], minlength=len(indptr) - 1)
+        # rows by level, longest first; groups by level, most rows first (prefixes per position)
+        c_order = np.lexsort((-length, level[c_grp]))
+        rank = np.empty(len(c_order), dtype=np.int64)
+        c_lv = level[c_grp[c_order]]
+        c_bounds = np.searchsorted(c_lv, np.arange(self.levels + 1))
+        rank[c_order] = np.arange(len(c_order)) - c_bounds[c_lv]
+        g_order = np.lexsort((-n_ch, level))
+        g_bounds = np.searchsorted(level[g_order], np.arange(self.levels + 1))
+        ent = np.flatnonzero(keep)
+        pos = _positions(row, keep)[ent]
+        e_lv = level[grp[ent]]
+        e_order = np.lexsort((rank[row[ent]], pos, e_lv))
+        ent, pos, e_lv = ent[e_order], pos[e_order], e_lv[e_order]
+        e_bounds = np.searchsorted(e_lv, np.arange(self.levels + 1))
+        read = np.where(now[ent] | (by[ent] < 0), j[ent], j[ent] + n)  # now, or before the pass
+        self.old = bool((read >= n).any())
+        coef = data[ent] * scale[row[ent]] if scale is not None else data[ent]
+        ids = np.arange(len(indptr) - 1) if ids is None else np.asarray(ids).astype(np.int64)
+        rs = row_start.astype(np.int64)
+        self.plan = [self._level(rs, n_ch, rank, ids, target, read[e_bounds[L]:e_bounds[L + 1]],
+                                 coef[e_bounds[L]:e_bounds[L + 1]], pos[e_bounds[L]:e_bounds[L + 1]],
+                                 c_order[c_bounds[L]:c_bounds[L + 1]], g_order[g_bounds[L]:g_bounds[L + 1]])
+                     for L in range(self.levels)]
+        self.calls = sum(5 + len(p[3]) + 3 * len(p[6]) for p in self.plan)  # numpy calls of a pass
+        self.nnz = len(ent)
+
+    @staticmethod
+    def _level(row_start, n_ch, rank, ids, target, read, coef, pos, cs, groups) -> tuple:
+        """One level's plan: its entries' reads and coefficients (by position, then row), its
+        rows ``cs`` (longest first), the entries per position, its groups' states (most rows
+        first), their first rows' ids, and per row position ``q`` the groups having one: how
+        many, where their ``q``-th row is among ``cs``, and its id."""
+        ch = n_ch[groups]
+        picks = [(int((ch > q).sum()), rank[row_start[groups[ch > q]] + q], ids[row_start[groups[ch > q]] + q])
+                 for q in range(int(ch.max(initial=0)))]
+        return (read, coef, cs, [int(x) for x in np.bincount(pos)], target[groups], ids[row_start[groups]], picks)
+
+    def run(self, w, r, r_first: bool, better, choice=None, near: bool = False) -> None:
+        """One pass on ``w`` (see the class) with the rows' rewards ``r`` (not added when empty
+        and not ``r_first``); with ``choice``, each group's row id is written to
+        ``choice[state]``: its first best row, or with ``near`` its first row within
+        ``1e-12 (1 + |best|)`` of the best (:func:`zero_time_greedy`'s rule)."""
+        for read, coef, cs, counts, states, first, picks in self.plan:
+            acc = r[cs] if r_first else np.zeros(len(cs))
+            if len(read):
+                terms = coef * w[read]
+                k = 0
+                for c in counts:
+                    acc[:c] += terms[k:k + c]
+                    k += c
+            if not r_first and len(r):
+                acc += r[cs]
+            best, arg = _first_best(acc, first, picks, better, choice is not None and not near)
+            w[states] = best
+            if choice is not None:
+                choice[states] = _first_near(acc, best, first, picks) if near else arg
+
+
+def _first_best(acc, first, picks, better, record: bool):
+    """Per group of a level, its first best row's value (0.0 without rows) and, with
+    ``record``, that row: the rows in order, each replacing the best so far only when strictly
+    better, as the loops do."""
+    if not picks:
+        return np.zeros(len(first)), first
+    m0, where0, orig0 = picks[0]
+    if m0 == len(first):
+        best, arg = acc[where0], orig0
+    else:
+        best, arg = np.zeros(len(first)), first.copy()
+        best[:m0], arg[:m0] = acc[where0], orig0
+    for m, where, orig in picks[1:]:
+        cand = acc[where]
+        up = better(cand, best[:m])
+        np.copyto(best[:m], cand, where=up)
+        if record:
+            arg = arg.copy() if arg is orig0 else arg
+            np.copyto(arg[:m], orig, where=up)
+    return best, arg
+
+
+def _first_near(acc, best, first, picks):
+    """Per group of a level, its first row within ``1e-12 (1 + |best|)`` of ``best``."""
+    tol = 1e-12 * (1.0 + np.abs(best))
+    arg, found = first.copy(), np.zeros(len(first), dtype=bool)
+    for m, where, orig in picks:
+        hit = ~found[:m] & (np.abs(acc[where] - best[:m]) <= tol[:m])
+        arg[:m][hit] = orig[hit]
+        found[:m] |= hit
+    return arg
+
+
 class Wavefront:
     """:func:`gauss_seidel_sweeps` by numpy, bit for bit: the same values, choices and ``out``.
 
     A sweep updates the states last to first; state ``s`` reads this sweep's values of the
     states after it and the last sweep's of the others. So the states of one *level* (see
     :func:`dependency_levels`: a state's level is above those of the states after it that it
-    reads) do not read each other, and a sweep is one numpy pass per level, lowest first,
-    reading a copy of the last sweep's values for ``j <= s``. Each choice's sum starts from
-    ``r_c`` and adds ``(P_k scale_c) v[j_k]`` in CSR order (one position of the rows at a
-    time), each state keeps the first of its best choices, as the loop does. Built once per
-    matrix (a few sorts); a sweep costs about :meth:`cost` interpreted loop steps."""
+    reads) do not read each other, and a sweep is one numpy pass per level, lowest first
+    (:class:`Levels`), reading a copy of the last sweep's values for ``j <= s``. Each choice's
+    sum starts from ``r_c`` and adds ``(P_k scale_c) v[j_k]`` in CSR order (one position of the
+    rows at a time), each state keeps the first of its best choices, as the loop does. Built
+    once per matrix (a few sorts); a sweep costs about :meth:`cost` interpreted loop steps."""
 
     def __init__(self, indptr, indices, data, row_start, scale, skip_self: bool):
-        n = len(row_start) - 1
-        self.n = n
-        row, state = _entry_rows(indptr, row_start)
-        j = indices.astype(np.int64)
-        keep = ~((j == state) & skip_self)
-        level = dependency_levels(n, state[keep & (j > state)], j[keep & (j > state)])
-        self.levels = int(level.max(initial=-1)) + 1
-        n_ch = np.diff(row_start.astype(np.int64))
-        c_state = np.repeat(np.arange(n), n_ch)
-        length = np.bincount(row[keep], minlength=len(indptr) - 1)
-        # choices by level, longest first; states by level, most choices first (prefixes per position)
-        c_order = np.lexsort((-length, level[c_state]))
-        rank = np.empty(len(c_order), dtype=np.int64)
-        c_lv = level[c_state[c_order]]
-        c_bounds = np.searchsorted(c_lv, np.arange(self.levels + 1))
-        rank[c_order] = np.arange(len(c_order)) - c_bounds[c_lv]
-        s_order = np.lexsort((-n_ch, level))
-        s_bounds = np.searchsorted(level[s_order], np.arange(self.levels + 1))
-        ent = np.flatnonzero(keep)
-        pos = _positions(row, keep)[ent]
-        e_lv = level[state[ent]]
-        e_order = np.lexsort((rank[row[ent]], pos, e_lv))
-        ent, pos, e_lv = ent[e_order], pos[e_order], e_lv[e_order]
-        e_bounds = np.searchsorted(e_lv, np.arange(self.levels + 1))
-        read = np.where(j[ent] > state[ent], j[ent], j[ent] + n)  # this sweep's values, or the last one's
-        coef = data[ent] * scale[row[ent]]
-        self.plan = [self._level(row_start, n_ch, rank, read[e_bounds[L]:e_bounds[L + 1]],
-                                 coef[e_bounds[L]:e_bounds[L + 1]], pos[e_bounds[L]:e_bounds[L + 1]],
-                                 c_order[c_bounds[L]:c_bounds[L + 1]], s_order[s_bounds[L]:s_bounds[L + 1]])
-                     for L in range(self.levels)]
-        self.calls = sum(5 + len(p[3]) + 3 * len(p[6]) for p in self.plan) + 4
-        self.nnz = len(ent)
-
-    @staticmethod
-    def _level(row_start, n_ch, rank, read, coef, pos, cs, states) -> tuple:
-        """One level's plan: its entries' reads and coefficients (by position, then choice),
-        its choices ``cs`` (longest first), the entries per position, its states (most choices
-        first), their first choices, and per choice position ``q`` the states having one: how
-        many, where their ``q``-th choice is among ``cs``, and its index."""
-        ch = n_ch[states]
-        picks = [(int((ch > q).sum()), rank[row_start[states[ch > q]] + q],
-                  (row_start[states[ch > q]] + q).astype(np.int64)) for q in range(int(ch.max(initial=0)))]
-        return (read, coef, cs, [int(x) for x in np.bincount(pos)], states, row_start[states].astype(np.int64),
-                picks)
+        self.n = len(row_start) - 1
+        self.pass_ = Levels(indptr, indices, data, scale, row_start, np.arange(self.n), self.n, True, skip_self)
+        self.levels, self.nnz = self.pass_.levels, self.pass_.nnz
+        self.calls = self.pass_.calls + 4
 
     def cost(self) -> float:
         """Interpreted loop steps a sweep costs, about (measured: a numpy call ~ :data:`CALL`
@@ -376,18 +476,7 @@ class Wavefront:
         done, lo, hi = 0, 0.0, 0.0
         for _ in range(sweeps):
             w[n:] = w[:n]
-            for read, coef, cs, counts, states, first, picks in self.plan:
-                acc = r[cs]
-                if len(read):
-                    terms = coef * w[read]
-                    k = 0
-                    for c in counts:
-                        acc[:c] += terms[k:k + c]
-                        k += c
-                best, arg = self._best(acc, states, first, picks, better, record)
-                w[states] = best
-                if record:
-                    choice[states] = arg
+            self.pass_.run(w, r, True, better, choice if record else None)
             done += 1
             d = w[:n] - w[n:]  # each state's change (every state is updated once a sweep)
             m, big = float(np.fmin.reduce(d, initial=np.inf)), float(np.fmax.reduce(d, initial=-np.inf))
@@ -398,28 +487,55 @@ class Wavefront:
         v[:] = w[:n]
         out[0], out[1], out[2] = done, lo, hi
 
-    @staticmethod
-    def _best(acc, states, first, picks, better, record: bool):
-        """Per state of a level, its first best choice's value (0.0 without choices) and, with
-        ``record``, that choice: the choices in order, each replacing the best so far only when
-        strictly better, as the loop does."""
-        if not picks:
-            return np.zeros(len(states)), first
-        m0, where0, orig0 = picks[0]
-        if m0 == len(states):
-            best, arg = acc[where0], orig0
-        else:
-            best, arg = np.zeros(len(states)), first.copy()
-            best[:m0], arg[:m0] = acc[where0], orig0
-        for m, where, orig in picks[1:]:
-            cand = acc[where]
-            up = better(cand, best[:m])
-            np.copyto(best[:m], cand, where=up)
-            if record:
-                arg = arg.copy() if arg is orig0 else arg
-                np.copyto(arg[:m], orig, where=up)
-        return best, arg
 
+# --- how to run a solve's sweeps: compiled, by numpy or the loop, whichever costs least -----------
 
+SWEEPS = 100  # the sweeps a solve is expected to take, for the choice of how to run them
 CALL = 2.0  # interpreted loop steps a small numpy call costs (Wavefront.cost; measured ~0.9 us a call, ~0.47 us a step)
 ENTRY = 0.03  # ... and one element of a numpy pass
+
+
+def pick(kernel: jit.Kernel, loop: float, floor: float, build: Callable):
+    """How to run a solve's sweeps: ``kernel`` compiled once ``SWEEPS`` sweeps of the cheaper of
+    the interpreted loop (``loop`` steps a sweep) and its numpy twin (``build()``, costing
+    ``cost()`` steps a sweep, at least ``floor``) reach :func:`gspnr_cli.jit.compiles_from`
+    (numba's start is then worth paying), else the twin or ``kernel.py``, whichever costs less."""
+    edge = jit.compiles_from()
+    if min(loop, floor) * SWEEPS >= edge:
+        return kernel.compiled
+    twin = build()
+    if min(loop, twin.cost()) * SWEEPS >= edge:
+        return kernel.compiled
+    return twin if twin.cost() < loop else kernel.py
+
+
+def gs_loop_steps(idx: tuple) -> float:
+    """Interpreted loop steps of one sweep of :func:`gauss_seidel_sweeps` on ``idx = (indptr,
+    indices, data, row_start)`` (per non-zero, choice and state)."""
+    return float(len(idx[1]) + len(idx[0]) + len(idx[3]))
+
+
+def gs_wave_floor(idx: tuple) -> float:
+    """A lower bound of :meth:`Wavefront.cost` (its per-element part), known before building it."""
+    return (len(idx[1]) + 2.0 * (len(idx[3]) - 1)) * ENTRY
+
+
+def gs_compiles(idx: tuple) -> bool:
+    """Whether :func:`gauss_seidel` will run compiled whatever the scale (known before it: the
+    one-pass helpers then run compiled too)."""
+    return min(gs_loop_steps(idx), gs_wave_floor(idx)) * SWEEPS >= jit.compiles_from()
+
+
+def gauss_seidel(idx: tuple, scale: np.ndarray, skip_self: bool) -> tuple[Callable, bool]:
+    """:func:`gauss_seidel_sweeps` on the matrix ``idx`` with ``scale`` and ``skip_self``, run as
+    :func:`pick` says: ``(run, compiled)``, ``run(r, maximize, v, choice, record, sweeps, f_hi,
+    epsilon, out)`` the kernel's call with those arguments bound (the same bits every way)."""
+    sweep = pick(gauss_seidel_sweeps, gs_loop_steps(idx), gs_wave_floor(idx),
+                 lambda: Wavefront(*idx, scale, skip_self))
+    if isinstance(sweep, Wavefront):
+        return sweep.sweeps, False
+
+    def run(r, maximize, *rest):
+        sweep(*idx, r, scale, skip_self, maximize, *rest)
+
+    return run, sweep is not gauss_seidel_sweeps.py

@@ -8,11 +8,9 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from gspnr_cli import jit
 from gspnr_cli.errors import GspnrError
-from gspnr_cli.planning import bellman
-from gspnr_cli.planning.bellman import (Wavefront, gauss_seidel_sweeps, largest_row_sum, largest_row_sum_numpy,
-                                        self_loops, self_loops_numpy, unsigned)
+from gspnr_cli.planning.bellman import (gauss_seidel, gs_compiles, largest_row_sum, largest_row_sum_numpy, self_loops,
+                                        self_loops_numpy, unsigned)
 from gspnr_cli.planning.folding import fold_deterministic
 from gspnr_cli.planning.linear import LinearSystem
 from gspnr_cli.planning.mdp import MDP
@@ -121,10 +119,10 @@ def _gauss_seidel(P: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, g
     for ``v = opt(reward + gamma P v)`` (rows of ``P`` sum to at most 1): ``(values, choice per
     state, width, sweeps)``. The sweeps run compiled, by numpy level by level
     (:class:`~gspnr_cli.planning.bellman.Wavefront`) or as the plain loop, whichever
-    :func:`_sweeper` expects to cost least: the same bits either way."""
+    :func:`~gspnr_cli.planning.bellman.pick` expects to cost least: the same bits either way."""
     n = len(row_start) - 1
     idx = (unsigned(P.indptr), unsigned(P.indices), P.data, unsigned(row_start))
-    compiled = min(_loop_steps(idx), _wave_floor(idx)) * SWEEPS >= jit.compiles_from()  # (known before the scale)
+    compiled = gs_compiles(idx)  # (known before the scale)
     d = np.empty(P.shape[0])
     (self_loops.compiled if compiled else self_loops_numpy)(*idx, d)
     loops = bool((d > 0).any())
@@ -132,18 +130,15 @@ def _gauss_seidel(P: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, g
     np.subtract(1.0, d, out=d)  # 1 - gamma d_c
     r = np.asarray(reward, dtype=np.float64) / d
     scale = np.divide(gamma, d, out=d)
-    sweep = gauss_seidel_sweeps.compiled if compiled else _sweeper(idx, scale, loops)
-    compiled = not (sweep is gauss_seidel_sweeps.py or isinstance(sweep, Wavefront))
+    run, compiled = gauss_seidel(idx, scale, loops)
     b = (largest_row_sum.compiled if compiled else largest_row_sum_numpy)(*idx, scale, loops) if len(r) else 0.0
     if not b < 1.0:
         raise GspnrError(f"internal: discounted rows sum to {b:g} >= 1")
     f = b / (1.0 - b) * (1.0 + 1e-12)
     v, choice, out = np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros(3)
-    args = (r, maximize) if isinstance(sweep, Wavefront) else (*idx, r, scale, loops, maximize)
-    run = sweep.sweeps if isinstance(sweep, Wavefront) else sweep
     it, width, lo, hi = 0, np.inf, 0.0, 0.0
     while it < max_iterations:
-        run(*args, v, choice, False, min(50, max_iterations - it), f, epsilon, out)
+        run(r, maximize, v, choice, False, min(50, max_iterations - it), f, epsilon, out)
         it, lo, hi = it + int(out[0]), float(out[1]), float(out[2])
         width = hi - lo
         if width <= epsilon:
@@ -151,36 +146,9 @@ def _gauss_seidel(P: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, g
         if progress is not None:
             progress(it, width)
     # one more sweep records its greedy choices; its width is at most b times the last one's
-    run(*args, v, choice, True, 1, f, epsilon, out)
+    run(r, maximize, v, choice, True, 1, f, epsilon, out)
     it, lo, hi = it + 1, float(out[1]), float(out[2])
     return v + 0.5 * (lo + hi), choice, hi - lo, it
-
-
-SWEEPS = 100  # the sweeps a solve is expected to take, for the choice of how to run them
-
-
-def _loop_steps(idx: tuple) -> float:
-    """Interpreted loop steps of one sweep of :func:`gauss_seidel_sweeps` (per non-zero, choice and state)."""
-    return float(len(idx[1]) + len(idx[0]) + len(idx[3]))
-
-
-def _wave_floor(idx: tuple) -> float:
-    """A lower bound of :meth:`Wavefront.cost` (its per-element part), known before building it."""
-    return (len(idx[1]) + 2.0 * (len(idx[3]) - 1)) * bellman.ENTRY
-
-
-def _sweeper(idx: tuple, scale: np.ndarray, loops: bool):
-    """How to run the sweeps: the compiled kernel once ``SWEEPS`` sweeps of the cheaper of the
-    other two reach :func:`gspnr_cli.jit.compiles_from` (numba's start is then worth paying),
-    else the :class:`Wavefront` or the interpreted loop, whichever costs fewer steps."""
-    edge = jit.compiles_from()
-    loop = _loop_steps(idx)
-    if min(loop, _wave_floor(idx)) * SWEEPS >= edge:
-        return gauss_seidel_sweeps.compiled
-    wave = Wavefront(*idx, scale, loops)
-    if min(loop, wave.cost()) * SWEEPS >= edge:
-        return gauss_seidel_sweeps.compiled
-    return wave if wave.cost() < loop else gauss_seidel_sweeps.py
 
 
 def _pi_discounted(mdp: MDP, gamma: float, epsilon: float, maximize: bool, max_iterations: int,

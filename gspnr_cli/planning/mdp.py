@@ -136,7 +136,8 @@ def max_exit_rate(ss: StateSpace) -> float:
 def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: np.ndarray) -> np.ndarray:
     """Reward per unit of time earned by place rewards in each marking: ``tokens . per_token +
     marked . per_marked`` over the rewarded places, summed in place order
-    (:func:`_reward_rates`: one pass over the markings, no float copy of them)."""
+    (:func:`_reward_rates`: one pass over the markings, no float copy of them; for few markings
+    :func:`_reward_rates_numpy`, a pass per rewarded place: the same bits)."""
     n = markings.shape[0]
     rate = np.zeros(n)
     cols = np.flatnonzero((per_marked != 0) | (per_token != 0))
@@ -144,8 +145,8 @@ def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: 
         return rate
     marked = np.ascontiguousarray(per_marked[cols], dtype=np.float64)
     token = np.ascontiguousarray(per_token[cols], dtype=np.float64)
-    _reward_rates.for_work(kernel_units(n * len(cols)))(markings, cols, token, marked, bool(token.any()),
-                                                        bool(marked.any()), rate)
+    run = _reward_rates.compiled if kernel_units(n * len(cols)) >= jit.compiles_from() else _reward_rates_numpy
+    run(markings, cols, token, marked, bool(token.any()), bool(marked.any()), rate)
     return rate
 
 
@@ -171,6 +172,19 @@ def _reward_rates(markings, cols, token, marked, use_token, use_marked, rate):
             rate[i] = m
 
 
+def _reward_rates_numpy(markings, cols, token, marked, use_token, use_marked, rate):
+    """:func:`_reward_rates` by numpy, bit for bit: the sums from 0.0 in column order, one
+    column at a time (adding 0.0 for an unmarked place leaves a sum that starts at 0.0 as it is)."""
+    t, m = np.zeros(len(rate)), np.zeros(len(rate))
+    for j, c in enumerate(cols):
+        x = markings[:, c]
+        if use_token:
+            t += x * token[j]
+        if use_marked:
+            m += np.where(x > 0, marked[j], 0.0)
+    rate[:] = t + m if use_token and use_marked else (t if use_token else m)
+
+
 def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
     """The uniformized MDP of a state space (eta default: max exit rate + 1).
 
@@ -183,7 +197,8 @@ def build_mdp(ss: StateSpace, eta: float | None = None) -> MDP:
     as ``docs/semantics.md`` section 5 defines them.
 
     Built in two passes over the edges, which the state space keeps sorted by source, flag
-    and transition (:func:`_layout`, then :func:`_fill`, compiled or not by the work): each
+    and transition (:func:`_layout`, then :func:`_fill`; compiled, or by numpy for small state
+    spaces, :func:`_layout_numpy` and :func:`_fill_numpy`, the same arrays): each
     state's choices are laid out directly in their final order (actions by transition, the
     random switch, then wait or stay), then each choice's entries are written in column
     order, firings to one marking merged; no sort of choices, no COO arrays.
@@ -229,8 +244,8 @@ def _build_mdp(ss: StateSpace, eta: float | None, merge: bool) -> MDP:
     rate = np.asarray(net.rate, dtype=np.float64)
     rows = graphs.index_dtype(E + 2 * N + 2)  # choices: at most one per edge and two more per marking
     layout, wait_edge = np.zeros(N + 1, dtype=rows), np.empty(N, dtype=np.int64)
-    n_wait, nnz, top = _layout.for_work(work)(ss.kind, ss.src, ss.trans, ss.mult, ss.flag, kinds, rate,
-                                              layout, wait_edge)
+    lay = _layout.compiled if work >= jit.compiles_from() else _layout_numpy  # (the same arrays)
+    n_wait, nnz, top = lay(ss.kind, ss.src, ss.trans, ss.mult, ss.flag, kinds, rate, layout, wait_edge)
     if eta is None:
         eta = top + 1.0
     elif not eta > top:
@@ -271,7 +286,7 @@ def _fill_choices(ss: StateSpace, kinds: np.ndarray, rate: np.ndarray, place_rat
     idx_dtype = np.int32 if max(nnz, n_states) < 2**31 else np.int64
     indptr = np.empty(n_choices + 1, dtype=idx_dtype)
     indices, data = np.empty(nnz, dtype=idx_dtype), np.empty(nnz)
-    run = _fill.for_work(work)
+    run = _fill.compiled if work >= jit.compiles_from() else _fill_numpy  # (the same arrays)
     args = (ss.kind, ss.src, ss.trans, ss.dst, ss.mult, ss.flag, kinds, rate, np.asarray(net.weight, dtype=np.float64),
             np.asarray(net.transition_reward, dtype=np.float64), place_rate, eta, row_start, wait_edge,
             code, reward, timed, indptr, indices, data)
@@ -348,6 +363,29 @@ def _layout(kind, src, trans, mult, flag, kinds, rate, row_start, wait_edge):
                 top = exit_rate
     row_start[N] = c
     return w, nnz, top
+
+
+def _layout_numpy(kind, src, trans, mult, flag, kinds, rate, row_start, wait_edge):
+    """:func:`_layout` by numpy: the same arrays and returns (exit rates summed in edge order
+    by ``np.bincount``, from 0.0, as the loop does)."""
+    N = len(kind)
+    s = src.astype(np.int64)
+    vanishing = kind == VANISHING
+    wait = flag == WAIT_FIRE
+    other, offered = ~wait & vanishing[s], np.flatnonzero(wait & vanishing[s])  # (a wait action's firings)
+    k_t = kinds[trans]
+    n_act = np.bincount(s[other & (k_t == ACTION)], minlength=N)
+    has_rnd = np.bincount(s[other & (k_t == RANDOM)], minlength=N) > 0
+    waiting, first = np.unique(s[offered], return_index=True)
+    has_wait = np.zeros(N, dtype=bool)
+    has_wait[waiting] = True
+    row_start[0] = 0
+    row_start[1:] = np.cumsum(np.where(vanishing, n_act + has_rnd + has_wait, 1))
+    wait_edge[:len(waiting)] = offered[first]
+    nnz = len(s) + 2 * len(waiting) + int((~vanishing).sum())  # a wait copy's row: + self loop; + wait action
+    sel = wait | ~vanishing[s]
+    exit_rate = np.bincount(s[sel], weights=rate[trans[sel]] * mult[sel], minlength=N)
+    return len(waiting), nnz, float(np.max(exit_rate[has_wait | (kind == TANGIBLE)], initial=0.0))
 
 
 @jit.kernel
@@ -483,6 +521,68 @@ def _fill(kind, src, trans, dst, mult, flag, kinds, rate, weight, trew, place_ra
                 pos = out
     indptr[len(indptr) - 1] = pos
     return pos
+
+
+def _fill_numpy(kind, src, trans, dst, mult, flag, kinds, rate, weight, trew, place_rate, eta, row_start, wait_edge,
+                code, reward, timed, indptr, indices, data, merge):
+    """:func:`_fill` by numpy: the same arrays and return. Every choice's raw entries at once
+    (actions, random switches, wait actions, dead stays, timed steps: sums per state in edge
+    order by ``np.bincount``, from 0.0, as the loop's), then, with ``merge``, each row sorted
+    by column (stably) and equal columns summed in that order, a position at a time."""
+    N, E = len(kind), len(src)
+    s, t, rs = src.astype(np.int64), trans.astype(np.int64), row_start.astype(np.int64)
+    k_t, first_flag = kinds[t], (flag == FIRE) & (kind[s] == VANISHING)
+    act = np.flatnonzero(first_flag & (k_t == ACTION))
+    act_row = rs[s[act]] + np.arange(len(act)) - np.searchsorted(s[act], s[act])
+    code[act_row], reward[act_row] = t[act], trew[t[act]]
+    rnd = np.flatnonzero(first_flag & (k_t == RANDOM))
+    prob = weight[t[rnd]] / np.bincount(s[rnd], weights=weight[t[rnd]], minlength=N)[s[rnd]]
+    switch = rs[:N] + np.bincount(s[act], minlength=N)  # a vanishing marking's random switch, if any
+    has = np.unique(s[rnd])
+    code[switch[has]] = RANDOM_SWITCH
+    reward[switch[has]] = np.bincount(s[rnd], weights=prob * trew[t[rnd]], minlength=N)[has]
+    n_wait = len(rs) - 1 - N
+    w_src = s[wait_edge[:n_wait]]
+    dead = np.flatnonzero(kind == DEAD)
+    code[rs[dead]], timed[rs[dead]] = STAY, True
+    # the timed steps: tangible markings (all their edges), wait copies (their marking's wait firings)
+    tang = np.flatnonzero(kind == TANGIBLE)
+    first = np.r_[np.searchsorted(s, tang), wait_edge[:n_wait]].astype(np.int64)
+    end = np.searchsorted(s, np.r_[tang, w_src], side="right")
+    owner, marking = np.r_[tang, N + np.arange(n_wait)], np.r_[tang, w_src]
+    count = end - first
+    o = np.repeat(np.arange(len(owner)), count)
+    te = np.repeat(first - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+    r = rate[t[te]] * mult[te]
+    exit_rate = np.bincount(o, weights=r, minlength=len(owner))
+    trate = np.bincount(o, weights=r * trew[t[te]], minlength=len(owner))
+    rows_t = rs[owner]
+    reward[rows_t], timed[rows_t] = (place_rate[marking] + trate) / eta, True
+    row = np.concatenate([act_row, switch[s[rnd]], rs[w_src + 1] - 1, rs[dead], rows_t[o], rows_t])
+    col = np.concatenate([dst[act], dst[rnd], N + np.arange(n_wait), dead, dst[te], owner])
+    val = np.concatenate([np.ones(len(act)), prob, np.ones(n_wait + len(dead)), r / eta, 1.0 - exit_rate / eta])
+    seq = np.concatenate([act, rnd, np.zeros(n_wait + len(dead), dtype=np.int64), te, np.full(len(owner), E)])
+    order = np.lexsort((seq, row))  # each row's entries in the loop's order
+    row, col, val = row[order], col[order], val[order]
+    counts = np.bincount(row, minlength=len(indptr) - 1)
+    if merge:
+        order = np.lexsort((col, row))  # stable: equal columns keep their order
+        row, col, val = row[order], col[order], val[order]
+        head = np.flatnonzero(np.r_[True, (row[1:] != row[:-1]) | (col[1:] != col[:-1])])
+        size = np.diff(np.r_[head, len(row)])
+        if ((size >= 3) & (counts[row[head]] > 16)).any():
+            return -1
+        acc = val[head]
+        for p in range(1, int(size.max(initial=1))):
+            more = size > p
+            acc[more] += val[head[more] + p]
+        keep = acc != 0.0
+        row, col, val = row[head][keep], col[head][keep], acc[keep]
+        counts = np.bincount(row, minlength=len(indptr) - 1)
+    indptr[0] = 0
+    indptr[1:] = np.cumsum(counts)
+    indices[:len(col)], data[:len(val)] = col, val
+    return len(col)
 
 
 def maximal_end_components(mdp: MDP, allowed: np.ndarray | None = None,

@@ -25,7 +25,8 @@ P_cj v_j) / (1 - g_c P_cs)``) satisfies ``|T'^{K+1} u - T'^{K+1} w| <= b |u - w|
 the largest row sum of a timed row of ``T'`` (immediate rows have none above 1 and no self
 loop). ``T'`` is non-expansive, so for any ``v`` with residual ``res = |T' v - v|_inf``:
 ``|v - V*| <= (K + 1) res / (1 - b)``, and the same for the value of the greedy policy of
-``v``. Iteration (Gauss-Seidel sweeps, the compiled kernel of ``solve_discounted``) stops when
+``v``. Iteration (Gauss-Seidel sweeps, run as ``solve_discounted`` runs them: compiled, by
+numpy or the loop, :func:`~gspnr_cli.planning.bellman.gauss_seidel`) stops when
 twice that is <= epsilon; ``bound`` is ``2 (K + 1) res / (1 - b)`` (values within half of it).
 """
 
@@ -39,7 +40,8 @@ import scipy.sparse as sp
 
 from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.planning import graphs
-from gspnr_cli.planning.bellman import gauss_seidel_sweeps, largest_row_sum, self_loops, unsigned
+from gspnr_cli.planning.bellman import (gauss_seidel, gs_compiles, largest_row_sum, largest_row_sum_numpy, self_loops,
+                                        self_loops_numpy, unsigned)
 from gspnr_cli.planning.linear import LinearSystem
 from gspnr_cli.planning.mdp import MDP
 from gspnr_cli.planning.options import time_discount_rate
@@ -119,7 +121,7 @@ def solve_time_discounted(mdp: MDP, rate: float, epsilon: float = 1e-6, maximize
     g = _discounts(mdp, gamma)
     if method == "policy-iteration":
         values, choice, res, it, stable = _policy_iteration(mdp, g, maximize, max_iterations, progress)
-        b = _timed_row_bound(mdp, g)[2]
+        b = _timed_row_bound(mdp, g)[3]
         bound = 2.0 * (depth + 1) * res / (1.0 - b) * (1.0 + 1e-12)
         return Solution(values, choice, it, bound, "discounted", "policy-iteration", maximize, params, stable)
     values, choice, bound, it = _value_iteration(mdp, g, depth, epsilon, maximize, max_iterations, progress)
@@ -127,23 +129,26 @@ def solve_time_discounted(mdp: MDP, rate: float, epsilon: float = 1e-6, maximize
                     converged=bool(bound <= epsilon))
 
 
-def _timed_row_bound(mdp: MDP, g: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """``(r', scale, b)`` of ``T'``: per choice ``r'_c = g_c r_c / (1 - g_c d_c)`` and
-    ``scale_c = g_c / (1 - g_c d_c)`` (``d_c`` its self loop), and ``b`` the largest row sum
-    of a timed row (self loops left out), < 1."""
+def _timed_row_bound(mdp: MDP, g: np.ndarray) -> tuple[tuple, np.ndarray, np.ndarray, float, np.ndarray]:
+    """``(idx, r', scale, b, d)`` of ``T'``: the MDP's CSR arrays ``idx`` (as the sweeps take
+    them), per choice ``r'_c = g_c r_c / (1 - g_c d_c)`` and ``scale_c = g_c / (1 - g_c d_c)``
+    (``d_c`` its self loop, ``d``), and ``b`` the largest row sum of a timed row (self loops
+    left out), < 1. The one-pass helpers run compiled when the sweeps will
+    (:func:`~gspnr_cli.planning.bellman.gs_compiles`), else by numpy: the same values."""
     P = mdp.P
     idx = (unsigned(P.indptr), unsigned(P.indices), P.data, unsigned(mdp.row_start))
-    work = 100.0 * P.nnz
+    compiled = gs_compiles(idx)
     d = np.empty(P.shape[0])
-    self_loops.for_work(work)(*idx, d)
+    (self_loops.compiled if compiled else self_loops_numpy)(*idx, d)
     denom = 1.0 - g * d
     scale = g / denom
     r = g * np.asarray(mdp.reward, dtype=np.float64) / denom
     timed_scale = np.where(mdp.timed, scale, 0.0)
-    b = float(largest_row_sum.for_work(work)(*idx, timed_scale, True)) if len(r) else 0.0
+    b = float((largest_row_sum.compiled if compiled else largest_row_sum_numpy)(*idx, timed_scale, True)) \
+        if len(r) else 0.0
     if not b < 1.0:
         raise GspnrError(f"internal: discounted timed rows sum to {b:g} >= 1")
-    return r, scale, b
+    return idx, r, scale, b, d
 
 
 def _backup(mdp: MDP, r: np.ndarray, scale: np.ndarray, d_v: np.ndarray, v: np.ndarray,
@@ -161,13 +166,9 @@ def _backup(mdp: MDP, r: np.ndarray, scale: np.ndarray, d_v: np.ndarray, v: np.n
 
 def _value_iteration(mdp: MDP, g: np.ndarray, depth: int, epsilon: float, maximize: bool, max_iterations: int,
                      progress) -> tuple[np.ndarray, np.ndarray, float, int]:
-    P = mdp.P
-    r, scale, b = _timed_row_bound(mdp, g)
-    d = np.empty(P.shape[0])
-    self_loops.for_work(100.0 * P.nnz)(unsigned(P.indptr), unsigned(P.indices), P.data, unsigned(mdp.row_start), d)
+    idx, r, scale, b, d = _timed_row_bound(mdp, g)
     factor = 2.0 * (depth + 1) / (1.0 - b) * (1.0 + 1e-12)
-    idx = (unsigned(P.indptr), unsigned(P.indices), P.data, unsigned(mdp.row_start))
-    sweep = gauss_seidel_sweeps.for_work(100.0 * P.nnz)
+    sweep, _ = gauss_seidel(idx, scale, True)
     v, choice, out = np.zeros(mdp.n_states), np.zeros(mdp.n_states, dtype=np.int64), np.zeros(3)
     it, batch, bound = 0, 10, math.inf
     while True:
@@ -179,7 +180,7 @@ def _value_iteration(mdp: MDP, g: np.ndarray, depth: int, epsilon: float, maximi
             progress(it, bound)
         n = min(batch, max_iterations - it)
         # epsilon -1: the kernel never stops early; the sound test is the residual above
-        sweep(*idx, r, scale, True, maximize, v, choice, False, n, 1.0, -1.0, out)
+        sweep(r, maximize, v, choice, False, n, 1.0, -1.0, out)
         it += int(out[0])
         batch = min(2 * batch, 100)
 
@@ -212,10 +213,7 @@ def _policy_iteration(mdp: MDP, g: np.ndarray, maximize: bool, max_iterations: i
         first = np.full(n, len(q), dtype=np.int64)
         np.minimum.at(first, cs[hit], hit)
         choice = np.where(improve, first, choice)
-    r, scale, _ = _timed_row_bound(mdp, g)
-    d = np.empty(mdp.P.shape[0])
-    P = mdp.P
-    self_loops.for_work(100.0 * P.nnz)(unsigned(P.indptr), unsigned(P.indices), P.data, unsigned(mdp.row_start), d)
+    _, r, scale, _, d = _timed_row_bound(mdp, g)
     new, _ = _backup(mdp, r, scale, d, v, maximize)
     return v, choice, float(np.max(np.abs(new - v), initial=0.0)), it, stable
 

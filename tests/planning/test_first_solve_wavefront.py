@@ -100,7 +100,7 @@ def test_dependency_levels_are_the_longest_paths_over_later_states():
 
 @pytest.mark.parametrize("model", ["navigation", "cleaning_rooms", "inspection_team"])
 def test_discounted_solve_is_the_same_whichever_way_the_sweeps_run(root, monkeypatch, model):
-    """``_sweeper``'s three ways (compiled kernel, Wavefront, loop) give the same solution."""
+    """``pick``'s three ways (compiled kernel, Wavefront, loop) give the same solution."""
     from gspnr_cli.io import load_net
     from gspnr_cli.planning import discounted as D
     from gspnr_cli.planning.mdp import build_mdp
@@ -114,8 +114,7 @@ def test_discounted_solve_is_the_same_whichever_way_the_sweeps_run(root, monkeyp
         else:
             monkeypatch.setenv("GSPNR_JIT", "never")
             wave = way == "wave"
-            monkeypatch.setattr(D, "_sweeper", lambda idx, scale, loops, wave=wave:
-                                B.Wavefront(*idx, scale, loops) if wave else B.gauss_seidel_sweeps.py)
+            monkeypatch.setattr(B, "pick", lambda kernel, loop, floor, build, wave=wave: build() if wave else kernel.py)
         sol = D.solve_discounted(mdp, gamma=0.99, epsilon=1e-6)
         results.append((sol.values.tobytes(), sol.choice.tobytes(), sol.iterations, sol.bound))
     assert results[0] == results[1] == results[2]
@@ -125,15 +124,17 @@ def test_the_sweeper_prefers_the_cheapest_way(monkeypatch):
     """Compiled once ``SWEEPS`` sweeps of the cheaper numpy way reach the compile threshold;
     below it, the Wavefront when it costs fewer steps than the loop, else the loop."""
     from gspnr_cli import jit
-    from gspnr_cli.planning import discounted as D
 
     idx, r = _random_mdp(0, n=400)
     scale = np.full(len(r), 0.9)
     wave = B.Wavefront(*idx, scale, True)
-    loop = D._loop_steps(idx)
-    cheaper = min(loop, wave.cost()) * D.SWEEPS
+    loop = B.gs_loop_steps(idx)
+    assert B.gs_wave_floor(idx) <= wave.cost()
+    cheaper = min(loop, wave.cost()) * B.SWEEPS
     monkeypatch.setattr(jit, "compiles_from", lambda: cheaper)
-    assert D._sweeper(idx, scale, True) is B.gauss_seidel_sweeps.compiled
+    assert B.pick(B.gauss_seidel_sweeps, loop, B.gs_wave_floor(idx), lambda: wave) is B.gauss_seidel_sweeps.compiled
     monkeypatch.setattr(jit, "compiles_from", lambda: cheaper * 1.01)
-    chosen = D._sweeper(idx, scale, True)
-    assert (isinstance(chosen, B.Wavefront) if wave.cost() < loop else chosen is B.gauss_seidel_sweeps.py)
+    chosen = B.pick(B.gauss_seidel_sweeps, loop, B.gs_wave_floor(idx), lambda: wave)
+    assert chosen is (wave if wave.cost() < loop else B.gauss_seidel_sweeps.py)
+    run, compiled = B.gauss_seidel(idx, scale, True)
+    assert not compiled and isinstance(getattr(run, "__self__", None), B.Wavefront) == (wave.cost() < loop)
