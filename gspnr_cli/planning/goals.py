@@ -41,7 +41,7 @@ from gspnr_cli.planning.bellman import unsigned
 from gspnr_cli.planning.mdp import MDP, STAY, maximal_end_components
 from gspnr_cli.planning.options import GOAL_OBJECTIVES
 from gspnr_cli.planning.linear import LinearSystem
-from gspnr_cli.planning.quotient import expand, quotient
+from gspnr_cli.planning.quotient import expand, pi_transient, quotient
 from gspnr_cli.planning.solution import Solution
 
 __all__ = ["GOAL_OBJECTIVES", "target_states", "absorbing_mdp", "reach_sets", "ReachSets",
@@ -229,31 +229,13 @@ def solve_absorbing(goal: MDP, absorbing: np.ndarray, maximize: bool,
 
 def _policy_iteration(Q: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, maximize: bool,
                       start: np.ndarray, solver: str = "auto", max_iterations: int = 10_000):
-    """Policy iteration for the expected total reward of a quotient whose policies met from
-    ``start`` all terminate: each policy's values by one :class:`LinearSystem` (sparse LU up to
-    its size limit, checked BiCGSTAB above), then the first choice strictly better by more
-    than 1e-12 relative, until none is. Returns ``(values, choice, iterations, residual)``."""
-    n = len(row_start) - 1
-    if n == 0:
-        return np.zeros(0), start, 0, 0.0
-    cs = np.repeat(np.arange(n), np.diff(row_start))
-    choice = start.copy()
-    f = np.maximum if maximize else np.minimum
-    it = 0
-    while True:
-        it += 1
-        A = sp.identity(n, format="csr") - Q[choice]
-        v = LinearSystem(A, solver, {}, what="policy values").solve(reward[choice])
-        q = reward + Q @ v
-        best = f.reduceat(q, row_start[:-1])
-        cur = q[choice]
-        scale = 1e-12 * (1 + np.abs(cur))
-        improve = best > cur + scale if maximize else best < cur - scale
-        if not improve.any() or it >= max_iterations:
-            return v, choice, it, float(np.max(np.abs(best - v)))
-        good = q >= best[cs] - scale[cs] if maximize else q <= best[cs] + scale[cs]
-        first = np.minimum.reduceat(np.where(good, np.arange(len(q)), len(q)), row_start[:-1])
-        choice = np.where(improve, first, choice)
+    """:func:`~gspnr_cli.planning.quotient.pi_transient` with each policy's values by one
+    :class:`LinearSystem` (sparse LU up to its size limit, checked BiCGSTAB above)."""
+    def values(Qpi: sp.csr_matrix, r: np.ndarray) -> np.ndarray:
+        A = sp.identity(Qpi.shape[0], format="csr") - Qpi
+        return LinearSystem(A, solver, {}, what="policy values").solve(r)
+
+    return pi_transient(Q, row_start, reward, maximize, start, max_iterations, values)
 
 
 def _to_original(mdp: MDP, origin: np.ndarray, gchoice: np.ndarray) -> np.ndarray:

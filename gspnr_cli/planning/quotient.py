@@ -9,6 +9,8 @@ quotient's policy into one choice per original state (attractor choices inside M
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -64,29 +66,40 @@ def quotient(mdp: MDP, mec: np.ndarray, internal: np.ndarray, leave_reward: np.n
 
 
 def pi_transient(Q: sp.csr_matrix, row_start: np.ndarray, reward: np.ndarray, maximize: bool,
-                 start: np.ndarray, max_iterations: int = 10_000):
-    """Policy iteration for total reward when every policy terminates (Q substochastic, proper)."""
+                 start: np.ndarray, max_iterations: int = 10_000,
+                 values: Callable[[sp.csr_matrix, np.ndarray], np.ndarray] | None = None):
+    """Policy iteration for the expected total reward when every policy met from ``start``
+    terminates (``Q`` substochastic, every policy proper): each policy's values ``v`` solve
+    ``(I - Q_pi) v = r_pi``, by ``values(Q_pi, r_pi)`` (default: sparse LU), then each state
+    switches to its first choice better by more than 1e-12 relative, until none is (or
+    ``max_iterations``). Returns ``(values, choice, iterations, residual)``, the residual the
+    largest one-step improvement left."""
     n = len(row_start) - 1
+    if n == 0:
+        return np.zeros(0), start, 0, 0.0
+    solve = values or _lu_values
     cs = np.repeat(np.arange(n), np.diff(row_start))
     choice = start.copy()
     f = np.maximum if maximize else np.minimum
     it = 0
     while True:
         it += 1
-        A = sp.identity(n, format="csc") - Q[choice].tocsc()
-        v = lu_solve(A, reward[choice]) if n else np.zeros(0)
-        v = np.atleast_1d(v)
+        v = np.atleast_1d(solve(Q[choice], reward[choice]))
         q = reward + Q @ v
-        best = f.reduceat(q, row_start[:-1]) if n else q
+        best = f.reduceat(q, row_start[:-1])
         cur = q[choice]
         scale = 1e-12 * (1 + np.abs(cur))
         improve = best > cur + scale if maximize else best < cur - scale
         if not improve.any() or it >= max_iterations:
-            residual = float(np.max(np.abs(best - v))) if n else 0.0
-            return v, choice, it, residual
+            return v, choice, it, float(np.max(np.abs(best - v)))
         good = q >= best[cs] - scale[cs] if maximize else q <= best[cs] + scale[cs]
         first = np.minimum.reduceat(np.where(good, np.arange(len(q)), len(q)), row_start[:-1])
         choice = np.where(improve, first, choice)
+
+
+def _lu_values(Qpi: sp.csr_matrix, r: np.ndarray) -> np.ndarray:
+    """``(I - Q_pi)^-1 r`` by sparse LU."""
+    return lu_solve(sp.identity(Qpi.shape[0], format="csc") - Qpi.tocsc(), r)
 
 
 def expand(mdp: MDP, mec: np.ndarray, internal: np.ndarray, node: np.ndarray, origin: np.ndarray,
