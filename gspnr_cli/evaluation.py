@@ -57,7 +57,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order, connected_components
+from scipy.sparse.csgraph import breadth_first_order
 
 from gspnr_cli.control.controllers import Controller, TimedController
 from gspnr_cli.errors import GspnrError, ParameterError, literal
@@ -66,7 +66,9 @@ from gspnr_cli.planning.linear import SOLVERS, LinearSystem, Progress, quiet
 from gspnr_cli.planning.mdp import MDP, RANDOM_SWITCH, WAIT, WAIT_COPY
 from gspnr_cli.planning.options import OBJECTIVES, check_gamma, check_objective
 from gspnr_cli.planning.reachability import DEAD, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace
-from gspnr_cli.planning.solvers import heavy_states
+from gspnr_cli.planning.chain import Classes as _Classes, heavy_states
+from gspnr_cli.planning.chain import recurrent_classes as _recurrent_classes, stationary as _stationary
+from gspnr_cli.planning.chain import transient_system as _transient_system
 
 
 __all__ = ["Evaluation", "evaluate", "check_options", "OBJECTIVES", "markov_chain", "firing_matrix"]
@@ -228,33 +230,6 @@ def firing_matrix(ss: StateSpace, mdp: MDP) -> sp.csr_matrix:
 
 
 # --- structure of the chain ----------------------------------------------------------------------
-
-@dataclass(frozen=True, eq=False)
-class _Classes:
-    label: np.ndarray  # per state: index of its recurrent class, -1 when transient
-    k: int
-    first: np.ndarray  # per class: its smallest state
-
-
-def _recurrent_classes(P: sp.csr_matrix) -> _Classes:
-    """Bottom strongly connected components of ``P`` (numbered by their smallest state)."""
-    n = P.shape[0]
-    if n == 0:
-        return _Classes(np.zeros(0, dtype=np.int64), 0, np.zeros(0, dtype=np.int64))
-    n_scc, scc = connected_components(P, directed=True, connection="strong")
-    coo = P.tocoo()
-    out = scc[coo.row] != scc[coo.col]
-    leaks = np.zeros(n_scc, dtype=bool)
-    leaks[scc[coo.row[out]]] = True
-    rec = ~leaks[scc]
-    ids = np.unique(scc[rec])
-    first = np.full(n_scc, n, dtype=np.int64)
-    np.minimum.at(first, scc, np.arange(n))
-    ids = ids[np.argsort(first[ids], kind="stable")]
-    remap = np.full(n_scc, -1, dtype=np.int64)
-    remap[ids] = np.arange(len(ids))
-    return _Classes(remap[scc], len(ids), first[ids])
-
 
 def _reaching(P: sp.csr_matrix, targets: np.ndarray) -> np.ndarray:
     """States from which some target state is reachable (targets included)."""
@@ -441,12 +416,6 @@ def _within(mdp: MDP, controller: Controller, target: np.ndarray, within: float,
     return v
 
 
-def _transient_system(P: sp.csr_matrix, T: np.ndarray, solver: str, stats: dict,
-                      progress: Progress | None = None, what: str = "transient states") -> LinearSystem:
-    """``I - P_TT`` (non-singular: the chain leaves the transient states for sure)."""
-    return LinearSystem(sp.identity(len(T), format="csr") - P[T][:, T], solver, stats, progress, what)
-
-
 def _total(ss: StateSpace, mdp: MDP, P: sp.csr_matrix, r: np.ndarray, cls: _Classes, solver: str,
            stats: dict, progress: Progress | None = None) -> np.ndarray:
     rec = cls.label >= 0
@@ -467,26 +436,6 @@ def _total(ss: StateSpace, mdp: MDP, P: sp.csr_matrix, r: np.ndarray, cls: _Clas
         v[T] = _transient_system(P, T, solver, stats, progress, "transient values").solve(r[T])
     v[undefined] = np.nan
     return v
-
-
-def _stationary(P: sp.csr_matrix, R: np.ndarray, label_R: np.ndarray, first_R: np.ndarray, solver: str,
-                stats: dict, progress: Progress | None = None) -> np.ndarray:
-    """Stationary vectors of all recurrent classes at once, scaled to 1 at one state ``f`` of
-    each class (``first_R``): the others ``U`` satisfy ``pi_U = pi_F P_FU + pi_U P_UU`` (classes are closed), i.e.
-    ``(I - P_UU)^T pi_U = P_FU^T 1``, non-singular since every class returns to ``f`` for sure
-    (``pi_U`` is the expected number of visits between two visits to ``f``)."""
-    nR = len(R)
-    pi = np.ones(nR)
-    is_first = np.zeros(nR, dtype=bool)
-    is_first[first_R] = True
-    U = np.flatnonzero(~is_first)
-    if len(U):
-        PR = P[R][:, R].tocsr()
-        rhs = np.asarray(PR[first_R][:, U].sum(axis=0)).ravel()
-        sys_ = LinearSystem(sp.identity(len(U), format="csr") - PR[U][:, U], solver, stats, progress,
-                       "stationary distribution")
-        pi[U] = np.maximum(sys_.solve(rhs, trans=True), 0.0)  # rounding can leave tiny negatives
-    return pi
 
 
 def _average(ss: StateSpace, mdp: MDP, controller: Controller, P: sp.csr_matrix, r: np.ndarray,

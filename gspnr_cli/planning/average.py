@@ -15,6 +15,7 @@ from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.planning import graphs
 from gspnr_cli.planning.bellman import (CALL, ENTRY, Levels, average_sweeps, pick, row_self_loops, row_self_loops_numpy,
                                         unit_successors, unsigned, zero_time_greedy)
+from gspnr_cli.planning.chain import gain, heavy_states
 from gspnr_cli.planning.graphs import index_dtype
 from gspnr_cli.planning.linear import lu_solve
 from gspnr_cli.planning.mdp import MDP, maximal_end_components
@@ -488,57 +489,11 @@ def _compact_rows(P: sp.csr_matrix, rows: np.ndarray) -> tuple[np.ndarray, np.nd
     return Z.indptr, Z.indices, Z.data, False
 
 
-def heavy_states(PRR: sp.csr_matrix, lab: np.ndarray, sweeps: int = 300) -> np.ndarray:
-    """Per recurrent class (labels ``lab``, any order), a state with a large stationary mass.
-
-    Pinning the stationary equations at such a state keeps the solve well conditioned: in
-    large classes the first state may carry 1e-20 of the mass (a rare marking), and pinning
-    it to 1 makes the other masses overflow. Estimated by a few lazy power-iteration sweeps.
-    """
-    x = np.full(len(lab), 1.0)
-    A = PRR.T.tocsr()
-    for _ in range(sweeps):
-        x = 0.5 * (x + A @ x)
-    order = np.lexsort((-x, lab))
-    starts = np.flatnonzero(np.r_[True, lab[order][1:] != lab[order][:-1]])
-    return order[starts]
-
-
 def _gain(mdp: MDP, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(gain per state, SCC label per state, recurrent mask) of a fixed policy."""
-    from scipy.sparse.csgraph import connected_components
-
-    Ppi = mdp.P[choice].tocsr()
-    r, tau = mdp.reward[choice], mdp.durations(choice)
-    n = mdp.n_states
-    _, label = connected_components(Ppi, directed=True, connection="strong")
-    coo = Ppi.tocoo()
-    leaves = np.zeros(label.max() + 1 if n else 0, dtype=bool)
-    leaves[label[coo.row[label[coo.row] != label[coo.col]]]] = True
-    recurrent = ~leaves[label]
-    R = np.flatnonzero(recurrent)
-    g = np.zeros(n)
-    if len(R):
-        PRR = Ppi[R][:, R]
-        M = (PRR - sp.identity(len(R), format="csr")).T.tolil()
-        lab = label[R]
-        first = heavy_states(PRR, lab)
-        for row in first:  # pin pi = 1 at one state per class (sparse); ratios need no normalization
-            M.rows[row] = [int(row)]
-            M.data[row] = [1.0]
-        rhs = np.zeros(len(R))
-        rhs[first] = 1.0
-        pi = np.atleast_1d(lu_solve(M.tocsc(), rhs))
-        classes, inv = np.unique(lab, return_inverse=True)
-        num = np.bincount(inv, weights=pi * r[R])
-        den = np.bincount(inv, weights=pi * tau[R])
-        if (den <= 0).any():
-            raise GspnrError("long-run average is undefined: the policy loops through immediate "
-                             "choices forever without time passing")
-        g[R] = (num / den)[inv]
-    T = np.flatnonzero(~recurrent)
-    if len(T):
-        A = sp.identity(len(T), format="csc") - Ppi[T][:, T].tocsc()
-        b = Ppi[T][:, R] @ g[R] if len(R) else np.zeros(len(T))
-        g[T] = np.atleast_1d(lu_solve(A, b))
-    return g, label, recurrent
+    """(gain per state, recurrent class per state (-1: transient), recurrent mask) of a fixed
+    policy (:func:`gspnr_cli.planning.chain.gain`)."""
+    g, cls, den = gain(mdp.P[choice].tocsr(), mdp.reward[choice], mdp.durations(choice))
+    if (den <= 0).any():
+        raise GspnrError("long-run average is undefined: the policy loops through immediate "
+                         "choices forever without time passing")
+    return g, cls.label, cls.label >= 0
