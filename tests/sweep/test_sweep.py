@@ -14,20 +14,10 @@ from pathlib import Path
 import pytest
 import yaml
 
+from conftest import run_gspnr
+
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
-
-# 'gspnr sweep' through the real application (registered here until app.py lists it)
-RUN_SWEEP = textwrap.dedent("""
-    import sys
-    from gspnr_cli.cli.app import app, main
-    if not any(c.name == "sweep" for c in app.registered_commands):
-        from gspnr_cli.cli.common import GspnrCommand
-        from gspnr_cli.cli.sweep import sweep
-        app.command("sweep", cls=GspnrCommand)(sweep)
-    sys.argv[0] = "gspnr"
-    main()
-""")
 
 STUDY = """\
 kind: sweep
@@ -45,9 +35,9 @@ do:
 """
 
 
-def gspnr_sweep(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    return subprocess.run([PY, "-c", RUN_SWEEP, "sweep", *args], check=False, cwd=cwd, capture_output=True, text=True,
-                          timeout=120)
+def gspnr_sweep(*args: str, cwd: Path = ROOT, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    """``gspnr sweep ARGS`` in a child process (conftest's runner: the cells run in processes of their own)."""
+    return run_gspnr("sweep", *args, cwd=cwd, env=env)
 
 
 @pytest.fixture(scope="module")
@@ -217,8 +207,7 @@ def test_results_table_shows_every_cell_and_metric(study, run1, columns):
     results.json, exact ones to 10 significant digits and simulated ones to 6: one table of a
     row per cell when it fits (250 columns), else one table per stage and policy (80)."""
     env = {**os.environ, "COLUMNS": str(columns)}
-    r = subprocess.run([PY, "-c", RUN_SWEEP, "sweep", str(study), "-o", str(run1), "--resume"], check=False,
-                       cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
+    r = gspnr_sweep(str(study), "-o", str(run1), "--resume", env=env)
     assert r.returncode == 0, r.stderr
     assert max(len(line) for line in r.stdout.splitlines()) <= columns
     res = json.loads((run1 / "results.json").read_text())
