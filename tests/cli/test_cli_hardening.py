@@ -9,10 +9,9 @@ import time
 from pathlib import Path
 
 import pytest
-import typer
-from typer.testing import CliRunner
 
-from gspnr_cli.cli import app
+from conftest import invoke as run
+
 from gspnr_cli.cli import common
 from gspnr_cli.errors import GspnrError
 
@@ -20,11 +19,8 @@ ROOT = Path(__file__).resolve().parents[2]
 COMMANDS = [["validate"], ["compose"], ["import"], ["info"], ["render"], ["schema"], ["solve"], ["policy"],
             ["policy", "show"], ["policy", "query"], ["simulate"], ["evaluate"], ["execute"], ["mock-robots"],
             ["report"]]
-runner = CliRunner()
 
 
-def run(*args) -> "typer.testing.Result":
-    return runner.invoke(app, [str(a) for a in args])
 
 
 def one_error_line(r) -> str:

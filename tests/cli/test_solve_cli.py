@@ -6,18 +6,15 @@ import json
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from gspnr_cli.cli import app
+from conftest import invoke as run
+
 from gspnr_cli.io import load_net
 from gspnr_cli.planning.policy_file import load as load_policy
 from gspnr_cli.planning.mdp import RANDOM_SWITCH, WAIT
 
-runner = CliRunner()
 
 
-def run(*args):
-    return runner.invoke(app, [str(a) for a in args])
 
 
 @pytest.fixture

@@ -7,12 +7,12 @@ import json
 
 import numpy as np
 import pytest
+
+from conftest import invoke as run
 from hypothesis import event, given, HealthCheck, reject, settings
 from hypothesis import strategies as st
-from typer.testing import CliRunner
 
 from gspnr_cli.control import controllers
-from gspnr_cli.cli import app
 from gspnr_cli.errors import GspnrError, ParameterError
 from gspnr_cli.evaluation import evaluate, firing_matrix
 from gspnr_cli.io import load_net, netjson
@@ -24,11 +24,8 @@ from gspnr_cli.planning.reachability import explore
 import reference
 from strategies import net_of, random_nets
 
-runner = CliRunner()
 
 
-def run(*args):
-    return runner.invoke(app, [str(a) for a in args])
 
 
 def chain_of(net, allow_wait=False):
