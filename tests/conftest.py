@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -37,6 +38,14 @@ def invoke(*args, input: str | bytes | None = None):
     from gspnr_cli.cli import app
 
     return CliRunner().invoke(app, [str(a) for a in args], input=input)
+
+
+def json_of(result) -> Any:
+    """The JSON a successful :func:`invoke` printed on stdout (asserts the exit code is 0 first)."""
+    import json
+
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout)
 
 
 def run_gspnr(*args, input: str | bytes | None = None, cwd: Path = ROOT, env: dict[str, str] | None = None,

@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 import pytest
+
+from conftest import json_of
 from hypothesis import HealthCheck, given, reject, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
@@ -246,9 +248,6 @@ def test_policy_file_round_trip_and_checks(tmp_path):
 
 # --- the command line ----------------------------------------------------------------------------
 
-def _json(r):
-    assert r.exit_code == 0, r.output
-    return json.loads(r.stdout)
 
 
 def test_cli_solve_evaluate_simulate_agree(tmp_path):
@@ -257,13 +256,13 @@ def test_cli_solve_evaluate_simulate_agree(tmp_path):
     f = tmp_path / "deadline.yaml"
     f.write_text(DEADLINE, encoding="utf-8")
     npz = tmp_path / "p.npz"
-    s = _json(invoke("solve", f, "--objective", "probability", "--until", "Goal", "--within", 2, "-o", npz,
+    s = json_of(invoke("solve", f, "--objective", "probability", "--until", "Goal", "--within", 2, "-o", npz,
                      "--json"))
     best = by_hand(2.0, optimum)
     assert s["within"] == 2.0 and s["switches"] == 1 and abs(s["value"] - best) <= s["bound"] + 1e-12
     assert s["policy_value"] <= best + 1e-12 <= s["optimum_bound"] + 2e-12
     for T in (2.0, 1.0):  # the policy's clock is its own deadline: time left 2 - t
-        d = _json(invoke("evaluate", f, "-p", npz, "-p", "first", "--objective", "probability", "--until", "Goal",
+        d = json_of(invoke("evaluate", f, "-p", npz, "-p", "first", "--objective", "probability", "--until", "Goal",
                          "--within", T, "--json"))
         assert d["within"] == T
         v = d["policies"]["p"]
@@ -272,7 +271,7 @@ def test_cli_solve_evaluate_simulate_agree(tmp_path):
                         epsabs=1e-14)[0] for lo, hi in ((0.0, min(T, 2.0 - TAU_STAR)), (min(T, 2.0 - TAU_STAR), T)))
         assert v["timed"] and abs(v["value"] - hand) <= 1e-9, (T, v["value"], hand)
         assert abs(d["policies"]["first"]["value"] - by_hand(T, lambda tau: fast)) <= 1e-9
-        sim = _json(invoke("simulate", f, "-p", npz, "--until", "Goal", "--within", T, "--runs", 6000, "--seed", 2,
+        sim = json_of(invoke("simulate", f, "-p", npz, "--until", "Goal", "--within", T, "--runs", 6000, "--seed", 2,
                            "--json"))
         lo, hi = sim["policies"]["p"]["until"]["probability"]["ci95"]
         assert sim["within"] == T and lo <= v["value"] <= hi, (T, lo, v["value"], hi)
@@ -287,8 +286,8 @@ def test_cli_simulate_takes_the_choice_for_the_time_left(tmp_path):
     f.write_text(DEADLINE, encoding="utf-8")
     for T, fired in ((0.3, "slow"), (6.0, "fast")):
         npz = tmp_path / f"p{T}.npz"
-        _json(invoke("solve", f, "--objective", "probability", "--until", "Goal", "--within", T, "-o", npz, "--json"))
-        sim = _json(invoke("simulate", f, "-p", npz, "--until", "Goal", "--within", T, "--runs", 400, "--json"))
+        json_of(invoke("solve", f, "--objective", "probability", "--until", "Goal", "--within", T, "-o", npz, "--json"))
+        sim = json_of(invoke("simulate", f, "-p", npz, "--until", "Goal", "--within", T, "--runs", 400, "--json"))
         tr = sim["policies"][f"p{T}"]["transitions"]
         other = "fast" if fired == "slow" else "slow"
         assert tr[fired]["firings"] > 0 and tr[other]["firings"] < tr[fired]["firings"] / 5, tr
@@ -320,7 +319,7 @@ def test_cli_timed_policy_needs_within(tmp_path):
     f = tmp_path / "deadline.yaml"
     f.write_text(DEADLINE, encoding="utf-8")
     npz = tmp_path / "p.npz"
-    _json(invoke("solve", f, "--objective", "probability", "--until", "Goal", "--within", 1, "-o", npz, "--json"))
+    json_of(invoke("solve", f, "--objective", "probability", "--until", "Goal", "--within", 1, "-o", npz, "--json"))
     r = invoke("evaluate", f, "-p", npz, "--objective", "probability", "--until", "Goal")
     assert r.exit_code == 2 and "--within T" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from conftest import json_of
 from hypothesis import event, given, HealthCheck, reject, settings
 from hypothesis import strategies as st
 
@@ -335,11 +337,6 @@ rewards: [{transition: safe, value: 2}, {transition: risky, value: 1}, {place: R
 # 1 + 1/4 (R's place reward) + 1/4 * 2 = 7/4. Pmax = 1 (safe).
 
 
-def _json(result):
-    import json
-
-    assert result.exit_code == 0, result.output
-    return json.loads(result.stdout)
 
 
 def test_cli_solve_evaluate_simulate_agree(tmp_path):
@@ -351,7 +348,7 @@ def test_cli_solve_evaluate_simulate_agree(tmp_path):
     for name, args, expected in [("pmin", ["probability", "--minimize"], 15 / 16), ("pmax", ["probability"], 1.0),
                                  ("tmin", ["time"], 0.5), ("rmin", ["total", "--minimize"], 1.75)]:
         pols[name] = tmp_path / f"{name}.npz"
-        s = _json(invoke("solve", net, "--objective", *args, "--until", "Goal", "-o", pols[name], "--json"))
+        s = json_of(invoke("solve", net, "--objective", *args, "--until", "Goal", "-o", pols[name], "--json"))
         assert s["value"] == pytest.approx(expected, abs=1e-12), name
         assert s["until"] == "Goal" and s["objective"] == args[0]
         assert s["maximize"] == (name == "pmax")
@@ -366,7 +363,7 @@ def test_cli_solve_evaluate_simulate_agree(tmp_path):
     # evaluate: the exact values of the stored policies
     ev = {}
     for what in ("probability", "time", "total"):
-        d = _json(invoke("evaluate", net, "-p", pols["pmin"], "-p", pols["tmin"], "--objective", what,
+        d = json_of(invoke("evaluate", net, "-p", pols["pmin"], "-p", pols["tmin"], "--objective", what,
                          "--until", "Goal", "--json"))
         assert d["until"] == "Goal"
         ev[what] = {k: v["value"] for k, v in d["policies"].items()}
@@ -376,7 +373,7 @@ def test_cli_solve_evaluate_simulate_agree(tmp_path):
     assert ev["time"]["tmin"] == pytest.approx(0.5, abs=1e-12)
     assert ev["total"]["tmin"] == pytest.approx(1.75, abs=1e-12)
     # simulate: the same quantities within their 95% confidence intervals
-    d = _json(invoke("simulate", net, "-p", pols["pmin"], "-p", pols["tmin"], "--runs", 4000, "--until", "Goal",
+    d = json_of(invoke("simulate", net, "-p", pols["pmin"], "-p", pols["tmin"], "--runs", 4000, "--until", "Goal",
                      "--seed", 3, "-o", tmp_path / "sim", "--json"))
     pm, tm = d["policies"]["pmin"], d["policies"]["tmin"]
     lo, hi = pm["until"]["probability"]["ci95"]
