@@ -29,10 +29,14 @@ import threading
 import time
 from typing import Any, Callable
 
-__all__ = ["EARLY", "THRESHOLD", "Kernel", "compiles_from", "kernel", "seconds", "stats", "warm_up"]
+__all__ = ["EARLY", "LOOP_STEP", "THRESHOLD", "Kernel", "compiles_from", "kernel", "seconds", "stats", "warm_up"]
 
-THRESHOLD = 200_000  # work units (inner-loop steps) from which compiling pays off
+# Work units: about 0.2 us of interpreted work each (a numpy pass over ~30 elements; the cost models of the
+# numpy twins count in them: bellman.Wavefront.cost, reachability.EXPLORE_STEP); a step of a kernel's
+# Python loop costs about LOOP_STEP of them (Kernel.for_work counts in loop steps).
+THRESHOLD = 2_500_000  # work units from which compiling pays off: ~0.5 s, about numba's start
 EARLY = 5_000  # ... once numba is loaded (by an earlier kernel): only the cache load is left to pay
+LOOP_STEP = 2.5  # work units of one step of a kernel's Python loop (~0.5 us)
 
 
 class Kernel:
@@ -55,10 +59,11 @@ class Kernel:
             _add("load", time.perf_counter() - t0)
         return self._compiled
 
-    def for_work(self, units: float) -> Callable:
-        """The function to call for a job of about ``units`` inner-loop steps: compiled from
-        :data:`THRESHOLD` units, or from :data:`EARLY` once this process has loaded numba."""
-        return self.compiled if units >= compiles_from() else self.py
+    def for_work(self, steps: float) -> Callable:
+        """The function to call for a job of about ``steps`` steps of its Python loop (each
+        :data:`LOOP_STEP` work units): compiled from :data:`THRESHOLD` units, or from
+        :data:`EARLY` once this process has loaded numba."""
+        return self.compiled if steps * LOOP_STEP >= compiles_from() else self.py
 
 
 def compiles_from() -> float:

@@ -462,8 +462,8 @@ class Wavefront:
         self.calls = self.pass_.calls + 4
 
     def cost(self) -> float:
-        """Interpreted loop steps a sweep costs, about (measured: a numpy call ~ :data:`CALL`
-        steps, a non-zero ~ :data:`ENTRY`)."""
+        """The work units (:mod:`gspnr_cli.jit`'s) a sweep costs, about (a numpy call ~
+        :data:`CALL` units, a non-zero ~ :data:`ENTRY`)."""
         return self.calls * CALL + (self.nnz + 2 * self.n) * ENTRY
 
     def sweeps(self, r, maximize: bool, v, choice, record: bool, sweeps: int, f_hi: float, epsilon: float,
@@ -490,17 +490,19 @@ class Wavefront:
 
 # --- how to run a solve's sweeps: compiled, by numpy or the loop, whichever costs least -----------
 
-SWEEPS = 100  # the sweeps a solve is expected to take, for the choice of how to run them
-CALL = 2.0  # interpreted loop steps a small numpy call costs (Wavefront.cost; measured ~0.9 us a call, ~0.47 us a step)
-ENTRY = 0.03  # ... and one element of a numpy pass
+SWEEPS = 300  # the sweeps a solve is expected to take, for the choice of how to run them (96-420 on the
+# shipped models and bench/families.py's at gamma 0.99: solve's --json "iterations")
+CALL = 4.5  # work units (jit's, ~0.2 us) a small numpy call costs (measured ~0.9 us a call)
+ENTRY = 0.03  # ... and one element of a numpy pass (measured 3.7-6 ns an element in Wavefront's passes)
 
 
 def pick(kernel: jit.Kernel, loop: float, floor: float, build: Callable):
     """How to run a solve's sweeps: ``kernel`` compiled once ``SWEEPS`` sweeps of the cheaper of
-    the interpreted loop (``loop`` steps a sweep) and its numpy twin (``build()``, costing
-    ``cost()`` steps a sweep, at least ``floor``) reach :func:`gspnr_cli.jit.compiles_from`
-    (numba's start is then worth paying), else the twin or ``kernel.py``, whichever costs less."""
-    edge = jit.compiles_from()
+    the interpreted loop (``loop`` steps a sweep, :data:`gspnr_cli.jit.LOOP_STEP` units each)
+    and its numpy twin (``build()``, costing ``cost()`` units a sweep, at least ``floor``) reach
+    :func:`gspnr_cli.jit.compiles_from` (numba's start is then worth paying), else the twin or
+    ``kernel.py``, whichever costs less."""
+    edge, loop = jit.compiles_from(), loop * jit.LOOP_STEP
     if min(loop, floor) * SWEEPS >= edge:
         return kernel.compiled
     twin = build()
@@ -523,19 +525,35 @@ def gs_wave_floor(idx: tuple) -> float:
 def gs_compiles(idx: tuple) -> bool:
     """Whether :func:`gauss_seidel` will run compiled whatever the scale (known before it: the
     one-pass helpers then run compiled too)."""
-    return min(gs_loop_steps(idx), gs_wave_floor(idx)) * SWEEPS >= jit.compiles_from()
+    return min(gs_loop_steps(idx) * jit.LOOP_STEP, gs_wave_floor(idx)) * SWEEPS >= jit.compiles_from()
 
 
 def gauss_seidel(idx: tuple, scale: np.ndarray, skip_self: bool) -> tuple[Callable, bool]:
     """:func:`gauss_seidel_sweeps` on the matrix ``idx`` with ``scale`` and ``skip_self``, run as
     :func:`pick` says: ``(run, compiled)``, ``run(r, maximize, v, choice, record, sweeps, f_hi,
-    epsilon, out)`` the kernel's call with those arguments bound (the same bits every way)."""
+    epsilon, out)`` the kernel's call with those arguments bound (the same bits every way). A
+    run that starts interpreted goes compiled once its sweeps so far and the next call's reach
+    :func:`gspnr_cli.jit.compiles_from` (a solve that needs many more sweeps than
+    :data:`SWEEPS` pays numba's start then, not for the whole solve)."""
     sweep = pick(gauss_seidel_sweeps, gs_loop_steps(idx), gs_wave_floor(idx),
                  lambda: Wavefront(*idx, scale, skip_self))
-    if isinstance(sweep, Wavefront):
-        return sweep.sweeps, False
 
-    def run(r, maximize, *rest):
-        sweep(*idx, r, scale, skip_self, maximize, *rest)
+    def run_compiled(r, maximize, *rest):
+        gauss_seidel_sweeps.compiled(*idx, r, scale, skip_self, maximize, *rest)
 
-    return run, sweep is not gauss_seidel_sweeps.py
+    wave = isinstance(sweep, Wavefront)
+    if not wave and sweep is not gauss_seidel_sweeps.py:
+        return run_compiled, True
+    cost = sweep.cost() if wave else gs_loop_steps(idx) * jit.LOOP_STEP
+    done = [0]  # sweeps run so far
+
+    def run(r, maximize, v, choice, record, sweeps, f_hi, epsilon, out):
+        if (done[0] + sweeps) * cost >= jit.compiles_from():
+            run_compiled(r, maximize, v, choice, record, sweeps, f_hi, epsilon, out)
+        elif wave:
+            sweep.sweeps(r, maximize, v, choice, record, sweeps, f_hi, epsilon, out)
+        else:
+            sweep(*idx, r, scale, skip_self, maximize, v, choice, record, sweeps, f_hi, epsilon, out)
+        done[0] += int(out[0])
+
+    return run, False

@@ -145,7 +145,8 @@ def _place_reward_rate(markings: np.ndarray, per_marked: np.ndarray, per_token: 
         return rate
     marked = np.ascontiguousarray(per_marked[cols], dtype=np.float64)
     token = np.ascontiguousarray(per_token[cols], dtype=np.float64)
-    run = _reward_rates.compiled if kernel_units(n * len(cols)) >= jit.compiles_from() else _reward_rates_numpy
+    numpy_units = kernel_units(n * len(cols)) * 0.03 + 15.0 * len(cols)  # (~10 ns an entry, ~5 us a column)
+    run = _reward_rates.compiled if numpy_units >= jit.compiles_from() else _reward_rates_numpy
     run(markings, cols, token, marked, bool(token.any()), bool(marked.any()), rate)
     return rate
 

@@ -135,6 +135,18 @@ class StateLimitError(ParameterError):
     online planner and the net-level engine need no state space, docs/planner.md)."""
 
 
+# Work units (jit.THRESHOLD's, ~0.2 us of numpy work each) one step of the exploration kernel costs the numpy
+# chunks (_numpy_rows: 8-33 ns a step from a few thousand markings up) ...
+EXPLORE_STEP = 0.1
+# ... and those the Gauss-Seidel sweeps of the MDP will cost per edge and marking found (bellman.SWEEPS
+# sweeps of bellman.ENTRY units per entry, about one entry per edge, two per marking) ...
+SOLVE_UNITS = 300 * 0.03
+# ... the exploration goes compiled once their sum reaches this share of jit.THRESHOLD (numba's start): the
+# numpy work it would still save is small by then, and a state space that keeps growing will be solved
+# compiled anyway (bench/first_solve.py --sizes measures the choice on nets of 10^3-10^5 markings).
+EXPLORE_SHARE = 0.5
+
+
 def kernel_units(steps: float) -> float:
     """The work units (:meth:`jit.Kernel.for_work`) of a job of about ``steps`` inner-loop
     steps: the steps themselves (a job runs compiled once they would cost the interpreter
@@ -243,7 +255,7 @@ class _Exploration:
 
     BATCH = 2048  # firings per batch of the kernel (plus one row's worth)
     CAPACITY = 1 << 17  # states the buffers start with (4 times as many edges): zeros not touched until used
-    INTERPRETED_ROWS = 256  # rows per call of the interpreted kernel (the choice is made again after)
+    INTERPRETED_ROWS = 2048  # rows per call of the interpreted kernel (the choice is made again after)
     CHUNK_STEPS = 32_000_000  # inner-loop steps of a chunk of rows (between the kernel's checkpoints)
     NUMPY_CELLS = 1 << 20  # rows x transitions of one call of the numpy exploration (its arrays' size)
 
@@ -325,7 +337,7 @@ class _Exploration:
         at the end with ``check_traps``. Returns its status (``explore_kernels.DONE``, ...)."""
         K = explore_kernels
         c = self.ctl
-        run = K.explore_rows.for_work(kernel_units(self.expected_work()))
+        run = K.explore_rows.compiled if self.expected_units() >= jit.compiles_from() else K.explore_rows.py
         r0, n0, e0 = int(c[K.ROW]), self.n, self.e
         interpreted = run is K.explore_rows.py
         c[K.ROW_LIMIT] = r0 + self._interpreted_rows() if interpreted else np.iinfo(np.int64).max
@@ -394,11 +406,13 @@ class _Exploration:
     def _learn(self, n: int) -> None:
         """Add the states from ``_known`` to ``n`` (found by the compiled kernel or by the last
         chunk) to the sorted lookup keys."""
-        if n > self._known:
-            keys = np.r_[self._keys, self.H1.a[self._known:n]]
-            ids = np.r_[self._ids, np.arange(self._known, n)]
-            order = np.argsort(keys, kind="stable")
-            self._keys, self._ids, self._known = keys[order], ids[order], n
+        if n > self._known:  # merged in (what a stable sort of old and new keys gives, in O(n))
+            new = self.H1.a[self._known:n]
+            order = np.argsort(new, kind="stable")
+            at = np.searchsorted(self._keys, new[order], side="right")
+            self._keys = np.insert(self._keys, at, new[order])
+            self._ids = np.insert(self._ids, at, order + self._known)
+            self._known = n
 
     def _look_up(self, h1: np.ndarray, h2: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
         """The states of the successors with hashes ``h1``, ``h2`` (in firing order): known ones by
@@ -485,12 +499,27 @@ class _Exploration:
         does; a large state space shows within its first levels)."""
         return self.work + (self.n - int(self.ctl[explore_kernels.ROW])) * self._steps_per_row()
 
+    def expected_units(self) -> float:
+        """The work units (:meth:`jit.Kernel.for_work`) of what is still to come: the numpy
+        chunks' cost of the expected work (:data:`EXPLORE_STEP`) and the solve's sweeps over the
+        markings and the edges expected so far (:data:`SOLVE_UNITS`), over :data:`EXPLORE_SHARE`
+        (the solve's own choice is made again on its MDP, :func:`~gspnr_cli.planning.bellman.pick`)."""
+        pending = self.n - int(self.ctl[explore_kernels.ROW])
+        edges = self.e + pending * (self.e / self.rows if self.rows else 1.0)
+        return kernel_units(self.expected_work() * EXPLORE_STEP + SOLVE_UNITS * (edges + 2 * self.n)) / EXPLORE_SHARE
+
+    def _units_per_row(self) -> float:
+        """What a row adds to :meth:`expected_units`, at the rows so far (before any: its steps,
+        one firing and one new marking)."""
+        per_marking = (self.e + 2 * self.n) / self.rows if self.rows else 3.0
+        return kernel_units(self._steps_per_row() * EXPLORE_STEP + SOLVE_UNITS * per_marking) / EXPLORE_SHARE
+
     def _interpreted_rows(self) -> int:
         """Rows for the next call of the interpreted kernel: up to :data:`INTERPRETED_ROWS`, fewer
-        when the expected work is close to that from which the kernel runs compiled (at the
-        steps per row so far)."""
-        steps = jit.compiles_from() / kernel_units(1.0) - self.expected_work()  # steps left until then
-        return int(min(self.INTERPRETED_ROWS, max(1.0, np.ceil(steps / max(self._steps_per_row(), 1)))))
+        when the expected units are close to those from which the kernel runs compiled (at the
+        units per row so far)."""
+        left = jit.compiles_from() - self.expected_units()  # units left until then
+        return int(min(self.INTERPRETED_ROWS, max(1.0, np.ceil(left / max(self._units_per_row(), 1e-9)))))
 
     def _grow_table(self) -> bool:
         """A larger hash table, when the next batch might fill it past 3/4 (the kernel fills it)."""

@@ -128,13 +128,49 @@ def test_the_sweeper_prefers_the_cheapest_way(monkeypatch):
     idx, r = _random_mdp(0, n=400)
     scale = np.full(len(r), 0.9)
     wave = B.Wavefront(*idx, scale, True)
-    loop = B.gs_loop_steps(idx)
+    loop = B.gs_loop_steps(idx) * jit.LOOP_STEP  # (work units)
     assert B.gs_wave_floor(idx) <= wave.cost()
     cheaper = min(loop, wave.cost()) * B.SWEEPS
     monkeypatch.setattr(jit, "compiles_from", lambda: cheaper)
-    assert B.pick(B.gauss_seidel_sweeps, loop, B.gs_wave_floor(idx), lambda: wave) is B.gauss_seidel_sweeps.compiled
+    steps = B.gs_loop_steps(idx)
+    assert B.pick(B.gauss_seidel_sweeps, steps, B.gs_wave_floor(idx), lambda: wave) is B.gauss_seidel_sweeps.compiled
     monkeypatch.setattr(jit, "compiles_from", lambda: cheaper * 1.01)
-    chosen = B.pick(B.gauss_seidel_sweeps, loop, B.gs_wave_floor(idx), lambda: wave)
+    chosen = B.pick(B.gauss_seidel_sweeps, steps, B.gs_wave_floor(idx), lambda: wave)
     assert chosen is (wave if wave.cost() < loop else B.gauss_seidel_sweeps.py)
+    waves = []
+    monkeypatch.setattr(B.Wavefront, "sweeps", lambda self, *a: waves.append(a) or a[-1].__setitem__(0, a[5]))
     run, compiled = B.gauss_seidel(idx, scale, True)
-    assert not compiled and isinstance(getattr(run, "__self__", None), B.Wavefront) == (wave.cost() < loop)
+    run(r, True, np.zeros(len(idx[3]) - 1), np.zeros(len(idx[3]) - 1, dtype=np.int64), False, 3, 1.0, 1e-9,
+        np.zeros(3))
+    assert not compiled and bool(waves) == (wave.cost() < loop)
+
+
+def test_a_solve_that_outgrows_the_interpreter_goes_compiled_with_the_same_bits(root, monkeypatch):
+    """A solve that starts interpreted (``SWEEPS`` expected) and needs more sweeps goes compiled
+    once its sweeps so far and the next call's would cost numba's start, and stays compiled:
+    the same values, choices, sweeps and bound as a solve compiled throughout."""
+    from gspnr_cli import jit
+    from gspnr_cli.io import load_net
+    from gspnr_cli.planning import discounted as D
+    from gspnr_cli.planning.mdp import build_mdp
+    from gspnr_cli.planning.reachability import explore
+
+    mdp = build_mdp(explore(load_net(str(root / "models/cleaning_rooms.yaml"))))
+    monkeypatch.setenv("GSPNR_JIT", "always")
+    whole = D.solve_discounted(mdp, gamma=0.99, epsilon=1e-6)
+    assert whole.iterations > 100  # (more than two calls of 50 sweeps)
+    monkeypatch.setenv("GSPNR_JIT", "auto")
+    monkeypatch.setattr(B, "gs_compiles", lambda idx: False)
+    monkeypatch.setattr(B, "gs_wave_floor", lambda idx: 0.0)
+    monkeypatch.setattr(B, "SWEEPS", 1)  # (expected: 1 sweep; it needs over 100)
+    monkeypatch.setattr(B.Wavefront, "cost", lambda self: 1.0)  # one unit a sweep: compiled from 60 sweeps
+    monkeypatch.setattr(jit, "compiles_from", lambda: 60.0)
+    ways = []
+    wave_sweeps = B.Wavefront.sweeps
+    monkeypatch.setattr(B.Wavefront, "sweeps", lambda self, *a: ways.append("wave") or wave_sweeps(self, *a))
+    real = B.gauss_seidel_sweeps.compiled
+    monkeypatch.setattr(B.gauss_seidel_sweeps, "_compiled", lambda *a: ways.append("compiled") or real(*a))
+    mixed = D.solve_discounted(mdp, gamma=0.99, epsilon=1e-6)
+    assert ways[0] == "wave" and ways[1:] == ["compiled"] * (len(ways) - 1) and len(ways) > 2
+    assert (mixed.values.tobytes(), mixed.choice.tobytes(), mixed.iterations, mixed.bound) == \
+        (whole.values.tobytes(), whole.choice.tobytes(), whole.iterations, whole.bound)

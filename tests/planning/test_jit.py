@@ -58,7 +58,8 @@ def test_compiles_from_is_where_for_work_switches(monkeypatch):
     monkeypatch.setenv("GSPNR_JIT", "auto")
     edge = jit.compiles_from()
     assert edge in (jit.EARLY, jit.THRESHOLD)
-    assert _dot_max.for_work(edge) is _dot_max.compiled and _dot_max.for_work(edge - 1) is _dot_max.py
+    steps = edge / jit.LOOP_STEP  # for_work counts loop steps, LOOP_STEP work units each
+    assert _dot_max.for_work(steps) is _dot_max.compiled and _dot_max.for_work(steps * (1 - 1e-9)) is _dot_max.py
 
 
 # --- time spent making compiled code: counted apart, and left out of the stages' times --------

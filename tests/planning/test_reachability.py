@@ -484,8 +484,9 @@ def test_checkpoints_within_levels_change_nothing(mode, monkeypatch):
 def test_work_counts_places_transitions_firings_and_new_markings(root, monkeypatch):
     """The work that decides when the compiled kernel takes over: per row its places and
     transitions, per firing one step, per new marking its places (the copy); the interpreted
-    kernel's first call gets the rows of that much work left (one new marking and one firing
-    per row assumed), later calls the steps per row seen so far."""
+    kernel's first call gets the rows of that many units left (a row's steps at EXPLORE_STEP
+    units each, the solve's SOLVE_UNITS per edge and two per marking; one new marking and one
+    firing per row assumed), later calls the units per row seen so far."""
     from gspnr_cli import jit
     from gspnr_cli.planning import reachability as R
 
@@ -498,9 +499,13 @@ def test_work_counts_places_transitions_firings_and_new_markings(root, monkeypat
     ex, P, T = done[0], net.n_places, net.n_transitions
     assert ex.rows == ss.n_states
     assert ex.work == (P + T) * ss.n_states + len(ss.src) + P * (ss.n_states - 1)
-    monkeypatch.setattr(jit, "compiles_from", lambda: R.kernel_units(10 * (2 * P + T + 1)))
     fresh = R._Exploration(net, R._Arcs(net), R.MarkingHasher(P, 1), False, np.uint8, np.int32, np.uint8)
+    assert fresh._units_per_row() == R.kernel_units(R.EXPLORE_STEP * (2 * P + T + 1) + R.SOLVE_UNITS * 3) / R.EXPLORE_SHARE
+    monkeypatch.setattr(jit, "compiles_from", lambda: 10 * fresh._units_per_row())
     assert fresh._interpreted_rows() == 10
-    # 29.5 rows of the steps per row seen so far left: 30 rows
-    monkeypatch.setattr(jit, "compiles_from", lambda: R.kernel_units(ex.work + 29.5 * ex.work / ex.rows))
+    # 29.5 rows of the units per row seen so far left: 30 rows
+    per_row = R.kernel_units(R.EXPLORE_STEP * ex.work / ex.rows + R.SOLVE_UNITS * (ex.e + 2 * ex.n) / ex.rows) \
+        / R.EXPLORE_SHARE
+    assert ex._units_per_row() == pytest.approx(per_row)
+    monkeypatch.setattr(jit, "compiles_from", lambda: ex.expected_units() + 29.5 * per_row)
     assert ex._interpreted_rows() == 30
