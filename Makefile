@@ -79,6 +79,8 @@ bench: $(TEST_STAMP)
 	$(BIN)/python bench/execute_resources.py --seconds 30 --robots 2,5,10,20
 	$(BIN)/python bench/planner.py
 	$(BIN)/python bench/objectives.py
+	$(BIN)/python bench/first_solve.py
+	$(BIN)/python bench/first_solve.py --sizes
 
 # The seed paper's solar-farm comparison (Section 3.6, Figure 15): GSPNR policies (discounted as
 # in the paper, and long-run average) against random, a handcrafted greedy policy and MOPN.

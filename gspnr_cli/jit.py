@@ -1,13 +1,18 @@
 """Compiled loops: one Python source per kernel, run compiled by numba when the work pays for it.
 
 A kernel is a plain Python function over numpy arrays and scalars (no Python objects, no
-calls to other kernels), decorated with :func:`kernel`. ``k.for_work(units)`` returns the
+calls to other kernels), decorated with :func:`kernel`. ``k.for_work(steps)`` returns the
 compiled function (``numba.njit(cache=True)``: compiled once per machine, then loaded from
-numba's cache) when ``units`` reaches :data:`THRESHOLD`, and the same source run by the
-interpreter otherwise, so small models never pay numba's import and cache load (~0.4 s) and
-large ones never run a Python loop per state; once a process has loaded numba, jobs from
-:data:`EARLY` units run compiled too (a cached kernel loads in a few milliseconds). Both run the same operations in the same order
-on IEEE doubles (no ``fastmath``), so they return the same bits; ``tests/planning/test_jit.py`` checks it.
+numba's cache) when the job's work units (``steps`` of its Python loop, :data:`LOOP_STEP` units
+each) reach :data:`THRESHOLD`, about what numba's start costs (its import, its code generator's
+start and the first kernel's load: ~0.5 s, ``bench/first_solve.py``'s "numba's start" line),
+and the same source run by the interpreter otherwise. Kernels with a numpy twin (the
+exploration, the MDP build, the sweeps) compare their twin's cost in the same units with
+:func:`compiles_from` themselves. So models whose work costs the interpreter less than
+numba's start never load numba, and large ones never run a Python loop per state; once a
+process has loaded numba, jobs from :data:`EARLY` units run compiled too (a cached kernel loads
+in a few milliseconds). Both run the same operations in the same order on IEEE doubles (no
+``fastmath``), so they return the same bits; ``tests/planning/test_jit.py`` checks it.
 
 ``GSPNR_JIT=always`` / ``never`` overrides the choice (tests and benchmarks); the default is
 ``auto``.

@@ -364,7 +364,7 @@ def table_size(n: int, batch: int, size: int = 0) -> int:
 
 def chunk_firings(M, H1, H2, n_in, in_place, in_weight, n_inh, inh_place, inh_weight, immediate, action, priority,
                   cap, delta_h1, delta_h2, allow_wait):
-    """What :func:`explore_rows` computes for the rows ``M`` (int64, hashes ``H1``, ``H2``)
+    """What :func:`explore_rows` computes for the rows ``M`` (unsigned, hashes ``H1``, ``H2``)
     before it looks their successors up, by numpy over all the rows at once (for explorations
     too small to pay numba's start): per row its kind, and per firing, in the kernel's order
     (by row, then flag, then transition), its row, transition, multiplicity, flag and its
@@ -373,10 +373,22 @@ def chunk_firings(M, H1, H2, n_in, in_place, in_weight, n_inh, inh_place, inh_we
     weight; immediate transitions of the top ``priority`` pre-empt timed ones; with
     ``allow_wait`` a vanishing row with an action and a timed transition enabled also fires its
     timed ones with flag 1. Holds a few arrays of rows x transitions."""
-    f = M.shape[0]
-    deg = np.where(n_in > 0, np.iinfo(np.int64).max, 1)[None, :].repeat(f, axis=0)
-    for k in range(in_place.shape[0]):
-        np.minimum(deg, M[:, in_place[k]] // in_weight[k], out=deg, where=(k < n_in)[None, :])
+    f, P = M.shape
+    # the rows with two more columns: no limit (an absent input slot) and 1 (no input at all), in
+    # int32 when the tokens fit (narrower passes; the degrees are the same integers)
+    dt = np.int32 if f == 0 or int(M.max()) < np.iinfo(np.int32).max // 2 else np.int64
+    Mx = np.empty((f, P + 2), dtype=dt)
+    Mx[:, :P], Mx[:, P], Mx[:, P + 1] = M, np.iinfo(dt).max, 1
+    k_in = in_place.shape[0]
+    slot = np.where(np.arange(k_in)[:, None] < n_in[None, :], in_place, P)
+    deg = Mx[:, np.where(n_in > 0, slot[0], P + 1)] if k_in else np.ones((f, len(n_in)), dtype=dt)
+    for k in range(k_in):
+        g = deg if k == 0 else Mx[:, slot[k]]
+        heavy = np.flatnonzero((in_weight[k] != 1) & (k < n_in))
+        if len(heavy):
+            g[:, heavy] //= in_weight[k, heavy].astype(dt)
+        if k:
+            np.minimum(deg, g, out=deg)
     for k in range(inh_place.shape[0]):
         deg[(M[:, inh_place[k]] >= inh_weight[k]) & (k < n_inh)[None, :]] = 0
     enabled = deg > 0
