@@ -17,6 +17,8 @@ one-pass helpers; :func:`pick` chooses how a solve's sweeps run (compiled, by nu
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from typing import Callable
@@ -532,9 +534,10 @@ def gauss_seidel(idx: tuple, scale: np.ndarray, skip_self: bool) -> tuple[Callab
     """:func:`gauss_seidel_sweeps` on the matrix ``idx`` with ``scale`` and ``skip_self``, run as
     :func:`pick` says: ``(run, compiled)``, ``run(r, maximize, v, choice, record, sweeps, f_hi,
     epsilon, out)`` the kernel's call with those arguments bound (the same bits every way). A
-    run that starts interpreted goes compiled once its sweeps so far and the next call's reach
-    :func:`gspnr_cli.jit.compiles_from` (a solve that needs many more sweeps than
-    :data:`SWEEPS` pays numba's start then, not for the whole solve)."""
+    run that starts interpreted goes compiled once the sweeps it still needs, expected from how
+    fast its bound's width shrank over the last call (:func:`_sweeps_left`), would cost the
+    interpreter :func:`gspnr_cli.jit.compiles_from` units (a solve that needs many more sweeps
+    than :data:`SWEEPS` pays numba's start then, and one that is nearly done does not)."""
     sweep = pick(gauss_seidel_sweeps, gs_loop_steps(idx), gs_wave_floor(idx),
                  lambda: Wavefront(*idx, scale, skip_self))
 
@@ -545,15 +548,31 @@ def gauss_seidel(idx: tuple, scale: np.ndarray, skip_self: bool) -> tuple[Callab
     if not wave and sweep is not gauss_seidel_sweeps.py:
         return run_compiled, True
     cost = sweep.cost() if wave else gs_loop_steps(idx) * jit.LOOP_STEP
-    done = [0]  # sweeps run so far
+    seen = {"width": None, "left": 0.0, "compiled": False}  # the last call's width, the sweeps still expected
 
     def run(r, maximize, v, choice, record, sweeps, f_hi, epsilon, out):
-        if (done[0] + sweeps) * cost >= jit.compiles_from():
+        seen["compiled"] = seen["compiled"] or seen["left"] * cost >= jit.compiles_from()
+        if seen["compiled"]:
             run_compiled(r, maximize, v, choice, record, sweeps, f_hi, epsilon, out)
         elif wave:
             sweep.sweeps(r, maximize, v, choice, record, sweeps, f_hi, epsilon, out)
         else:
             sweep(*idx, r, scale, skip_self, maximize, v, choice, record, sweeps, f_hi, epsilon, out)
-        done[0] += int(out[0])
+        width = float(out[2] - out[1])
+        seen["left"] = _sweeps_left(seen["width"], width, int(out[0]), epsilon)
+        seen["width"] = width
 
     return run, False
+
+
+def _sweeps_left(before: float | None, after: float, sweeps: int, epsilon: float) -> float:
+    """The sweeps a solve still needs, expected from its bound's width ``before`` and ``after``
+    its last ``sweeps`` (the width shrinks geometrically): 0 once within ``epsilon``, and when
+    nothing is known (before two calls, or no ``epsilon`` to reach: the caller stops the sweeps
+    itself), infinite when the width does not shrink."""
+    if not epsilon > 0 or after <= epsilon or before is None or sweeps <= 0 or not before > 0:
+        return 0.0
+    if not after < before:
+        return math.inf
+    rate = (after / before) ** (1.0 / sweeps)
+    return math.log(epsilon / after) / math.log(rate) if rate > 0 else 0.0

@@ -147,8 +147,9 @@ def test_the_sweeper_prefers_the_cheapest_way(monkeypatch):
 
 def test_a_solve_that_outgrows_the_interpreter_goes_compiled_with_the_same_bits(root, monkeypatch):
     """A solve that starts interpreted (``SWEEPS`` expected) and needs more sweeps goes compiled
-    once its sweeps so far and the next call's would cost numba's start, and stays compiled:
-    the same values, choices, sweeps and bound as a solve compiled throughout."""
+    once the sweeps it still needs (from how fast its bound shrinks) would cost numba's start,
+    and stays compiled: the same values, choices, sweeps and bound as a solve compiled
+    throughout."""
     from gspnr_cli import jit
     from gspnr_cli.io import load_net
     from gspnr_cli.planning import discounted as D
@@ -163,14 +164,26 @@ def test_a_solve_that_outgrows_the_interpreter_goes_compiled_with_the_same_bits(
     monkeypatch.setattr(B, "gs_compiles", lambda idx: False)
     monkeypatch.setattr(B, "gs_wave_floor", lambda idx: 0.0)
     monkeypatch.setattr(B, "SWEEPS", 1)  # (expected: 1 sweep; it needs over 100)
-    monkeypatch.setattr(B.Wavefront, "cost", lambda self: 1.0)  # one unit a sweep: compiled from 60 sweeps
-    monkeypatch.setattr(jit, "compiles_from", lambda: 60.0)
+    monkeypatch.setattr(B.Wavefront, "cost", lambda self: 1.0)  # one unit a sweep: compiled when 20 sweeps are left
+    monkeypatch.setattr(jit, "compiles_from", lambda: 20.0)
     ways = []
     wave_sweeps = B.Wavefront.sweeps
     monkeypatch.setattr(B.Wavefront, "sweeps", lambda self, *a: ways.append("wave") or wave_sweeps(self, *a))
     real = B.gauss_seidel_sweeps.compiled
     monkeypatch.setattr(B.gauss_seidel_sweeps, "_compiled", lambda *a: ways.append("compiled") or real(*a))
     mixed = D.solve_discounted(mdp, gamma=0.99, epsilon=1e-6)
-    assert ways[0] == "wave" and ways[1:] == ["compiled"] * (len(ways) - 1) and len(ways) > 2
+    assert ways[:2] == ["wave", "wave"] and ways[2:] == ["compiled"] * (len(ways) - 2) and len(ways) > 2
     assert (mixed.values.tobytes(), mixed.choice.tobytes(), mixed.iterations, mixed.bound) == \
         (whole.values.tobytes(), whole.choice.tobytes(), whole.iterations, whole.bound)
+    # nearly done: the rest is cheaper interpreted
+    monkeypatch.setattr(jit, "compiles_from", lambda: 10.0 * whole.iterations)
+    ways.clear()
+    again = D.solve_discounted(mdp, gamma=0.99, epsilon=1e-6)
+    assert set(ways) == {"wave"} and again.values.tobytes() == whole.values.tobytes()
+
+
+def test_the_sweeps_left_follow_the_shrinking_width():
+    assert B._sweeps_left(None, 1.0, 50, 1e-6) == 0.0  # one call: nothing known yet
+    assert B._sweeps_left(1.0, 1e-7, 50, 1e-6) == 0.0  # done
+    assert B._sweeps_left(1.0, 1.0, 50, 1e-6) == float("inf")  # not shrinking
+    assert B._sweeps_left(1.0, 0.5, 10, 1e-6) == pytest.approx(10 * np.log2(0.5 / 1e-6))  # halving every 10
