@@ -7,8 +7,9 @@ read as ratios.
         [--objective average] [--discount-rate R] [--json]
 
 The shipped models are ``models/*.yaml`` and ``models/*.toml`` that are nets or missions (policy
-rules files are skipped). ``--gspnr`` runs another command (e.g. ``"env PYTHONPATH=/tmp/orig
-.venv/bin/python -m gspnr_cli"`` for an older tree). Run it after set-up (``make``: numba's cache is
+rules files are skipped). ``--gspnr`` runs another command (e.g. ``"env PYTHONSAFEPATH=1 PYTHONPATH=/tmp/orig
+.venv/bin/python -m gspnr_cli"`` for an older tree: without PYTHONSAFEPATH, ``-m`` would find this
+checkout's package first). Run it after set-up (``make``: numba's cache is
 then warm); a run that compiled kernels says so (``compiled``), and its time is not a first solve's.
 Each solve's stage seconds are taken from its ``--json`` summary in one more run (not timed).
 Output is captured (not a terminal: no progress display, which a terminal run also draws).
@@ -116,19 +117,18 @@ def with_jit(cmd: list[str], mode: str) -> list[str]:
     return ["env", f"GSPNR_JIT={mode}", *cmd]
 
 
-def sizes(gspnr: list[str], runs: int, as_json: bool) -> None:
-    """--sizes: auto against never and always on the generated nets."""
+def sizes(gspnr: list[str], runs: int, as_json: bool, modes: tuple = ("always", "never", "auto")) -> None:
+    """--sizes: auto against never and always on the generated nets (``modes``: those run)."""
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         out = str(Path(tmp) / "policy.npz")
         for name, path in generated_nets(Path(tmp)):
             markings = json.loads(subprocess.run([*gspnr, "solve", str(path), "-o", out, "--json"], capture_output=True,
                                                  text=True, cwd=ROOT, check=True).stdout)["markings"]
-            walls = {mode: best(with_jit([*gspnr, "solve", str(path), "-o", out], mode), runs)
-                     for mode in ("always", "never", "auto")}
+            walls = {mode: best(with_jit([*gspnr, "solve", str(path), "-o", out], mode), runs) for mode in modes}
             rows.append({"net": name, "markings": markings, **{m: r["wall"] for m, r in walls.items()},
                          "compiled": any(r["compiled"] for r in walls.values())})
-    if as_json:
+    if as_json or len(modes) < 3:
         print(json.dumps({"runs": runs, "sizes": rows}, indent=2))
         return
     print(f"{'net':16s} {'markings':>9s} {'always':>7s} {'never':>7s} {'auto':>7s} {'auto/best':>9s}")
@@ -151,13 +151,14 @@ def main() -> None:
     ap.add_argument("--discount-rate", default="", help="solve's --discount-rate")
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
     ap.add_argument("--sizes", action="store_true", help="generated nets of 10^3-10^5 markings, auto vs never/always")
+    ap.add_argument("--modes", default="always,never,auto", help="--sizes: the GSPNR_JIT modes to run (fewer: JSON)")
     args = ap.parse_args()
     python = sys.executable
     script = Path(python).parent / "gspnr"
     default = [str(script)] if script.exists() else [python, "-m", "gspnr_cli"]
     gspnr = shlex.split(args.gspnr) if args.gspnr else default
     if args.sizes:
-        sizes(gspnr, args.runs, args.json)
+        sizes(gspnr, args.runs, args.json, tuple(args.modes.split(",")))
         return
     models = shipped_models()
     if args.models:

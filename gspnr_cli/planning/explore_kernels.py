@@ -362,51 +362,59 @@ def table_size(n: int, batch: int, size: int = 0) -> int:
     return size
 
 
-def chunk_firings(M, H1, H2, n_in, in_place, in_weight, n_inh, inh_place, inh_weight, immediate, action, priority,
-                  cap, delta_h1, delta_h2, allow_wait):
-    """What :func:`explore_rows` computes for the rows ``M`` (unsigned, hashes ``H1``, ``H2``)
-    before it looks their successors up, by numpy over all the rows at once (for explorations
-    too small to pay numba's start): per row its kind, and per firing, in the kernel's order
-    (by row, then flag, then transition), its row, transition, multiplicity, flag and its
-    successor's hashes. The same rules: the enabling degree is the least ``M[p] // w`` over a
-    transition's input slots (1 without inputs), 0 when an inhibitor place holds at least its
-    weight; immediate transitions of the top ``priority`` pre-empt timed ones; with
-    ``allow_wait`` a vanishing row with an action and a timed transition enabled also fires its
-    timed ones with flag 1. Holds a few arrays of rows x transitions."""
-    f, P = M.shape
-    # the rows with two more columns: no limit (an absent input slot) and 1 (no input at all), in
-    # int32 when the tokens fit (narrower passes; the degrees are the same integers)
-    dt = np.int32 if f == 0 or int(M.max()) < np.iinfo(np.int32).max // 2 else np.int64
-    Mx = np.empty((f, P + 2), dtype=dt)
-    Mx[:, :P], Mx[:, P], Mx[:, P + 1] = M, np.iinfo(dt).max, 1
-    k_in = in_place.shape[0]
-    slot = np.where(np.arange(k_in)[:, None] < n_in[None, :], in_place, P)
-    deg = Mx[:, np.where(n_in > 0, slot[0], P + 1)] if k_in else np.ones((f, len(n_in)), dtype=dt)
-    for k in range(k_in):
-        g = deg if k == 0 else Mx[:, slot[k]]
-        heavy = np.flatnonzero((in_weight[k] != 1) & (k < n_in))
-        if len(heavy):
-            g[:, heavy] //= in_weight[k, heavy].astype(dt)
-        if k:
-            np.minimum(deg, g, out=deg)
+def chunk_firings(M, H1, H2, anchor_ptr, anchor_t, no_input, n_in, in_place, in_weight, n_inh, inh_place, inh_weight,
+                  immediate, action, priority, cap, delta_h1, delta_h2, allow_wait):
+    """What :func:`explore_rows` computes for the rows ``M`` (hashes ``H1``, ``H2``) before it
+    looks their successors up, by numpy over all the rows at once (for explorations too small
+    to pay numba's start): per row its kind, and per firing, in the kernel's order (by row,
+    then flag, then transition), its row, transition, multiplicity, flag and its successor's
+    hashes. The same rules on the same candidates: the transitions anchored at a row's marked
+    places (``anchor_t`` through ``anchor_ptr``) and those without inputs (``no_input``); the
+    enabling degree is the least ``M[p] // w`` over a transition's input slots (1 without
+    inputs), 0 when an inhibitor place holds at least its weight; immediate transitions of the
+    top ``priority`` pre-empt timed ones; with ``allow_wait`` a vanishing row with an action and
+    a timed transition enabled also fires its timed ones with flag 1. Its arrays are one entry
+    per candidate (a marked place's anchored transitions), not rows x transitions."""
+    f, T = M.shape[0], len(n_in)
+    rr, pp = np.nonzero(M)
+    cnt = anchor_ptr[pp + 1] - anchor_ptr[pp]
+    row = np.repeat(rr, cnt)
+    t = anchor_t[np.repeat(anchor_ptr[pp] - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))]
+    if len(no_input):
+        row, t = np.r_[row, np.repeat(np.arange(f), len(no_input))], np.r_[t, np.tile(no_input, f)]
+    deg = np.ones(len(t), dtype=np.int64)  # (no inputs: 1)
+    for k in range(in_place.shape[0]):
+        idx = np.flatnonzero(k < n_in[t])
+        q = M[row[idx], in_place[k, t[idx]]].astype(np.int64)
+        w = in_weight[k, t[idx]]
+        heavy = np.flatnonzero(w != 1)
+        q[heavy] //= w[heavy]
+        deg[idx] = q if k == 0 else np.minimum(deg[idx], q)
     for k in range(inh_place.shape[0]):
-        deg[(M[:, inh_place[k]] >= inh_weight[k]) & (k < n_inh)[None, :]] = 0
-    enabled = deg > 0
-    imm = enabled & immediate[None, :]
-    timed = enabled & ~immediate[None, :]
-    vanishing, has_timed = imm.any(axis=1), timed.any(axis=1)
-    best = np.where(imm, priority[None, :], 0).max(axis=1, initial=0)
+        idx = np.flatnonzero(k < n_inh[t])
+        deg[idx[M[row[idx], inh_place[k, t[idx]]] >= inh_weight[k, t[idx]]]] = 0
+    on = np.flatnonzero(deg > 0)
+    on = on[np.argsort(row[on] * T + t[on], kind="stable")]  # by row, then transition
+    row, t, deg = row[on], t[on], deg[on]
+    imm = immediate[t]
+    vanishing, has_timed = np.zeros(f, dtype=bool), np.zeros(f, dtype=bool)
+    vanishing[row[imm]] = True
+    has_timed[row[~imm]] = True
+    best = np.zeros(f, dtype=np.int64)
+    np.maximum.at(best, row[imm], priority[t[imm]])
     kinds = np.where(vanishing, 1, np.where(has_timed, 0, 2)).astype(np.uint8)
-    fire = np.where(vanishing[:, None], imm & (priority[None, :] == best[:, None]), timed)
-    rows, trans = np.nonzero(fire)
+    fire = np.where(vanishing[row], imm & (priority[t] == best[row]), ~imm)
+    rows, trans, d = row[fire], t[fire], deg[fire]
     flag = np.zeros(len(rows), dtype=np.uint8)
     if allow_wait:
-        wait = vanishing & has_timed & (fire & action[None, :]).any(axis=1)
-        wr, wt = np.nonzero(timed & wait[:, None])
-        order = np.argsort(np.r_[rows, wr] * 2 + np.r_[flag, np.ones(len(wr), dtype=np.uint8)], kind="stable")
-        rows, trans = np.r_[rows, wr][order], np.r_[trans, wt][order]
-        flag = np.r_[flag, np.ones(len(wr), dtype=np.uint8)][order]
-    mult = np.minimum(deg[rows, trans], cap[trans])
+        has_act = np.zeros(f, dtype=bool)
+        has_act[rows[action[trans]]] = True
+        wait = ~imm & (vanishing & has_timed & has_act)[row]
+        ones = np.ones(int(wait.sum()), dtype=np.uint8)
+        order = np.argsort(np.r_[rows, row[wait]] * 2 + np.r_[flag, ones], kind="stable")
+        rows, trans, d = np.r_[rows, row[wait]][order], np.r_[trans, t[wait]][order], np.r_[d, deg[wait]][order]
+        flag = np.r_[flag, ones][order]
+    mult = np.minimum(d, cap[trans])
     return kinds, rows, trans, mult, flag, H1[rows] + delta_h1[trans], H2[rows] + delta_h2[trans]
 
 

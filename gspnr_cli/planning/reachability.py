@@ -365,9 +365,9 @@ class _Exploration:
         r, n, e = int(c[K.ROW]), self.n, self.e
         stop = min(int(c[K.CHECK]), int(c[K.ROW_LIMIT]), r + max(1, self.NUMPY_CELLS // max(self.T, 1)))
         kinds, rows, trans, mult, flag, h1, h2 = K.chunk_firings(
-            self.M.a[r:stop], self.H1.a[r:stop], self.H2.a[r:stop], a.n_in, a.in_place, a.in_weight,
-            a.n_inh, a.inh_place, a.inh_weight, a.immediate, a.action, a.kernel_priority, a.cap, self.delta_h1,
-            self.delta_h2, self.allow_wait)
+            self.M.a[r:stop], self.H1.a[r:stop], self.H2.a[r:stop], a.anchor_ptr, a.anchor_t, a.no_input, a.n_in,
+            a.in_place, a.in_weight, a.n_inh, a.inh_place, a.inh_weight, a.immediate, a.action, a.kernel_priority,
+            a.cap, self.delta_h1, self.delta_h2, self.allow_wait)
         self.kinds.a[r:stop] = kinds
         self._learn(n)
         dst, first = self._look_up(h1, h2, n)
