@@ -29,6 +29,7 @@ from gspnr_cli.errors import GspnrError, ParameterError, literal
 from gspnr_cli.model.net import ACTION, INFINITE, TIMED, Net
 from gspnr_cli.planning import explore_kernels
 from gspnr_cli.planning.explain import path_steps, short_name, steps_text
+from gspnr_cli.planning.buffers import Growable, smallest_int, smallest_uint
 from gspnr_cli.planning.marking_hash import HashCollision, MarkingHasher
 from gspnr_cli.planning.options import DEFAULT_MAX_STATES, DEFAULT_TOKEN_BOUND
 from gspnr_cli.planning.state_space import (DEAD, FIRE, STATE_KIND_NAMES, TANGIBLE, VANISHING, WAIT_FIRE, StateSpace,
@@ -231,8 +232,8 @@ def _explore(net: Net, allow_wait: bool, max_states: int, token_bound: int,
     top = int(init.max(initial=0))
     if top > token_bound:
         raise ParameterError("initial marking exceeds {} " + str(token_bound), "token_bound")
-    ex = _Exploration(net, arcs, MarkingHasher(net.n_places, seed), allow_wait, _smallest_uint(top + arcs.max_gain),
-                      np.int32 if max_states < 2**31 - 1 else np.int64, _smallest_uint(arcs.max_mult(top)))
+    ex = _Exploration(net, arcs, MarkingHasher(net.n_places, seed), allow_wait, smallest_uint(top + arcs.max_gain),
+                      np.int32 if max_states < 2**31 - 1 else np.int64, smallest_uint(arcs.max_mult(top)))
     ex.start(init, top, min(max_states, _MAX_INDEX - 1), token_bound, each_level=progress is not None)
     while True:
         status = ex.step(check_traps)
@@ -265,13 +266,13 @@ class _Exploration:
         self.T = T = net.n_transitions
         self.hasher = hasher
         ns, ne = self.CAPACITY, 4 * self.CAPACITY
-        self.M = _Growable(dtype, net.n_places, capacity=ns)
-        self.H1, self.H2 = _Growable(np.uint64, capacity=ns), _Growable(np.uint64, capacity=ns)
-        self.kinds, self.parent = _Growable(np.uint8, capacity=ns), _Growable(np.int32, capacity=ns)
-        self.e_src, self.e_dst = _Growable(idx_dtype, capacity=ne), _Growable(idx_dtype, capacity=ne)
-        self.e_trans = _Growable(_smallest_int(T - 1), capacity=ne)
-        self.e_mult = _Growable(mult_dtype, capacity=ne)
-        self.e_flag = _Growable(np.uint8, capacity=ne)
+        self.M = Growable(dtype, net.n_places, capacity=ns)
+        self.H1, self.H2 = Growable(np.uint64, capacity=ns), Growable(np.uint64, capacity=ns)
+        self.kinds, self.parent = Growable(np.uint8, capacity=ns), Growable(np.int32, capacity=ns)
+        self.e_src, self.e_dst = Growable(idx_dtype, capacity=ne), Growable(idx_dtype, capacity=ne)
+        self.e_trans = Growable(smallest_int(T - 1), capacity=ne)
+        self.e_mult = Growable(mult_dtype, capacity=ne)
+        self.e_flag = Growable(np.uint8, capacity=ne)
         self.words = np.zeros(0, dtype=np.uint64)  # the hash table (see explore_rows)
         self.ctl = np.zeros(explore_kernels.CTL_SIZE, dtype=np.int64)
         self.delta_h1, self.delta_h2 = hasher.linear_rows(arcs.incidence)
@@ -479,9 +480,9 @@ class _Exploration:
         K = explore_kernels
         arcs, top = self.arcs, int(self.ctl[K.TOP])
         if top + arcs.max_gain > np.iinfo(self.M.a.dtype).max:
-            self.M.widen(_smallest_uint(top + arcs.max_gain))
+            self.M.widen(smallest_uint(top + arcs.max_gain))
         if arcs.max_mult(top) > np.iinfo(self.e_mult.a.dtype).max:
-            self.e_mult.widen(_smallest_uint(arcs.max_mult(top)))  # a multiplicity might not fit
+            self.e_mult.widen(smallest_uint(arcs.max_mult(top)))  # a multiplicity might not fit
         limit = int(np.iinfo(self.M.a.dtype).max) - arcs.max_gain
         mult_max = int(np.iinfo(self.e_mult.a.dtype).max)
         if arcs.max_cap > mult_max:
@@ -566,11 +567,11 @@ class _Exploration:
         n, e, top = self.n, self.e, int(self.ctl[explore_kernels.TOP])
         self.H1 = self.H2 = self.words = None  # free them before trimming the rest
         markings = self.M.finish(n)
-        if _smallest_uint(top) != markings.dtype:
-            markings = markings.astype(_smallest_uint(top))
+        if smallest_uint(top) != markings.dtype:
+            markings = markings.astype(smallest_uint(top))
         mult = self.e_mult.finish(e)
-        if _smallest_uint(int(mult.max(initial=1))) != mult.dtype:
-            mult = mult.astype(_smallest_uint(int(mult.max(initial=1))))  # widened for nothing, or a loose bound
+        if smallest_uint(int(mult.max(initial=1))) != mult.dtype:
+            mult = mult.astype(smallest_uint(int(mult.max(initial=1))))  # widened for nothing, or a loose bound
         parent = self.parent.finish(n)
         if parent.dtype == np.int64 and e <= _MAX_INDEX - 1:
             parent = parent.astype(np.int32)
@@ -578,47 +579,3 @@ class _Exploration:
             net=self.net, markings=markings, kind=self.kinds.finish(n), src=self.e_src.finish(e),
             trans=self.e_trans.finish(e), dst=self.e_dst.finish(e), mult=mult, flag=self.e_flag.finish(e),
             parent=parent, allow_wait=self.allow_wait, levels=self.levels)
-
-
-class _Growable:
-    """A buffer that grows along its first axis by reallocation in place (``ndarray.resize``):
-    large buffers are remapped, so growing does not copy what is already written (numpy zeroes
-    the new part), and the result is the buffer itself, trimmed. A view of the buffer must not
-    be used after a call that may grow it."""
-
-    GROWTH = 1.25  # capacity factor per growth: the unused tail stays below a quarter
-
-    def __init__(self, dtype, width: int | None = None, capacity: int = 1024) -> None:
-        self.a = np.zeros((capacity,) if width is None else (capacity, width), dtype=dtype)
-
-    def ensure(self, need: int) -> None:
-        """Capacity for at least ``need`` rows."""
-        if need > len(self.a):
-            self.a.resize((max(need, int(len(self.a) * self.GROWTH)),) + self.a.shape[1:], refcheck=False)
-
-    def widen(self, dtype) -> None:
-        self.a = self.a.astype(dtype)
-
-    def finish(self, n: int) -> np.ndarray:
-        """The first ``n`` rows (the buffer itself, trimmed)."""
-        self.a.resize((n,) + self.a.shape[1:], refcheck=False)
-        return self.a
-
-
-def _smallest_uint(top: int):
-    for dt in (np.uint8, np.uint16, np.uint32, np.uint64):
-        if top <= np.iinfo(dt).max:
-            return dt
-    raise GspnrError(f"{top} tokens in a place: beyond 64 bits")  # pragma: no cover
-
-
-def _smallest_int(top: int):
-    """The smallest signed integer dtype holding 0 .. ``top``, int16 at least: int8 would save a
-    byte per edge on nets of under 128 transitions, at the price of a second compiled variant of
-    every kernel that reads the edges (compiled once per machine, a few seconds each)."""
-    for dt in (np.int16, np.int32):
-        if top <= np.iinfo(dt).max:
-            return dt
-    return np.int64
-
-
