@@ -137,7 +137,7 @@ class StateLimitError(ParameterError):
 
 
 # Work units (jit.THRESHOLD's, ~0.2 us of numpy work each) one step of the exploration kernel costs the numpy
-# chunks (_numpy_rows: 8-33 ns a step from a few thousand markings up) ...
+# chunks (_numpy_rows: 4-35 ns a step from a few thousand markings up, by net) ...
 EXPLORE_STEP = 0.1
 # ... and those the Gauss-Seidel sweeps of the MDP will cost per edge and marking found (bellman.SWEEPS
 # sweeps of bellman.ENTRY units per entry, about one entry per edge, two per marking) ...
@@ -258,7 +258,7 @@ class _Exploration:
     CAPACITY = 1 << 17  # states the buffers start with (4 times as many edges): zeros not touched until used
     INTERPRETED_ROWS = 2048  # rows per call of the interpreted kernel (the choice is made again after)
     CHUNK_STEPS = 32_000_000  # inner-loop steps of a chunk of rows (between the kernel's checkpoints)
-    NUMPY_CELLS = 1 << 20  # rows x transitions of one call of the numpy exploration (its arrays' size)
+    NUMPY_CELLS = 1 << 20  # rows x transitions, at most, in one call of the numpy exploration (a bound on its rows)
 
     def __init__(self, net: Net, arcs: _Arcs, hasher: MarkingHasher, allow_wait: bool, dtype, idx_dtype,
                  mult_dtype) -> None:
